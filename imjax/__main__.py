@@ -1,0 +1,5 @@
+import sys
+
+from imjax.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""Scores, statistics and figures (DESIGN.md layer 6)."""

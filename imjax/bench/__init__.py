@@ -1,0 +1,1 @@
+"""Benchmarks (not tests): `imjax bench ch4`."""

@@ -1,0 +1,84 @@
+"""`imjax bench ch4`: replication-steps per second of the chapter-4 training loop (SPEC.md §3).
+
+For each batch size B, a batch whose condition mix is that of the full sweep (every 2520/B-th row
+of the 14-condition table), one warm-up segment, then one timed segment of --trials trials:
+replication-steps/s = Σ steps / time; sequential step = time / while-loop iterations (the
+largest step count in the batch). Also: compile time, the device's empty while_loop iteration,
+and a plain NumPy loop over one replication (TP-PEI) for the ratio.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from imjax.bench.numpy_reference import run_tp_pei
+from imjax.engine.runner import SegmentRunner, device_description
+from imjax.experiments import ch4
+
+
+def empty_loop_seconds(n: int = 20000) -> float:
+    """Cost of one iteration of an (almost) empty lax.while_loop on the default device."""
+    @jax.jit
+    def loop(x):
+        return jax.lax.while_loop(lambda c: c[0] < n, lambda c: (c[0] + 1, c[1] * 1.0000001), (0, x))[1]
+
+    x = jnp.ones(())
+    loop(x).block_until_ready()
+    t0 = time.perf_counter()
+    loop(x).block_until_ready()
+    return (time.perf_counter() - t0) / n
+
+
+def bench_batch(batch: int, trials: int) -> dict:
+    cfg = ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=trials * 2, trials_per_segment=trials,
+                                                    test_trials_per_task=0))
+    full = ch4.replication_table(cfg)
+    idx = np.linspace(0, len(full) - 1, batch).round().astype(int) if batch < len(full) else np.arange(len(full))
+    rows = [full[i] for i in idx]
+    plan = ch4.build_plan(cfg, rows)
+    runner = SegmentRunner(plan)
+    state = runner.initial_state()
+    t0 = time.perf_counter()
+    runner.compile(state)
+    compile_s = time.perf_counter() - t0
+    state, m = runner.segment(state, 0)
+    jax.block_until_ready(m)
+    t0 = time.perf_counter()
+    state, m = runner.segment(state, 1)
+    jax.block_until_ready(m)
+    seconds = time.perf_counter() - t0
+    steps = runner.rows_of(m)["steps"]
+    return {"batch": len(rows), "compile_seconds": compile_s, "segment_seconds": seconds,
+            "replication_steps": int(steps.sum()), "loop_iterations": int(steps.max()),
+            "replication_steps_per_second": float(steps.sum() / seconds),
+            "sequential_step_seconds": float(seconds / steps.max())}
+
+
+def main(args) -> dict:
+    batches = [int(b) for b in args.batches.split(",")]
+    dev = device_description(jax.local_devices())
+    print(f"device: {dev}", flush=True)
+    empty = empty_loop_seconds()
+    print(f"empty while_loop iteration: {empty * 1e6:.2f} µs", flush=True)
+    ref = run_tp_pei(args.numpy_steps)
+    print(f"NumPy loop, 1 replication (TP-PEI): {ref['steps_per_second']:,.0f} replication-steps/s", flush=True)
+    results = []
+    for b in batches:
+        r = bench_batch(b, args.trials)
+        r["ratio_vs_numpy"] = r["replication_steps_per_second"] / ref["steps_per_second"]
+        r["step_over_empty_loop"] = r["sequential_step_seconds"] / empty
+        results.append(r)
+        print(f"batch {r['batch']:5d}: {r['replication_steps_per_second']:>14,.0f} replication-steps/s | "
+              f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs ({r['step_over_empty_loop']:.1f}× empty loop) | "
+              f"compile {r['compile_seconds']:.1f} s | {r['ratio_vs_numpy']:,.1f}× NumPy", flush=True)
+    out = {"device": dev, "jax": jax.__version__, "empty_loop_seconds": empty, "numpy_reference": ref,
+           "trials_per_segment": args.trials, "batches": results}
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(out, indent=2))
+    return out

@@ -1,0 +1,70 @@
+"""Command line: imjax run CONFIG | sweep SWEEP | report RUN_DIR | bench ch4."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from imjax.config import ConfigError
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, default=None,
+                   help="run directory (default: results/<experiment>/<config name>)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    p.add_argument("--max-segments", type=int, default=None,
+                   help="stop after this many segments in this call (resume later with --resume)")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.add_argument("--no-report", action="store_true", help="skip the report at the end")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="imjax", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p_run = sub.add_parser("run", help="run one experiment config (TOML)")
+    p_run.add_argument("config", type=Path)
+    _add_run_options(p_run)
+    p_sweep = sub.add_parser("sweep", help="run a sweep file: a base config plus axes")
+    p_sweep.add_argument("sweep", type=Path)
+    _add_run_options(p_sweep)
+    p_rep = sub.add_parser("report", help="(re)write scores, statistics, figures and report.md of a run")
+    p_rep.add_argument("run_dir", type=Path)
+    p_bench = sub.add_parser("bench", help="measure speed (not a test)")
+    p_bench.add_argument("which", choices=["ch4"])
+    p_bench.add_argument("--batches", type=str, default="1,64,512,2520", help="comma-separated batch sizes")
+    p_bench.add_argument("--trials", type=int, default=100, help="trials per measured segment")
+    p_bench.add_argument("--numpy-steps", type=int, default=20000, help="steps of the NumPy reference loop")
+    p_bench.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "run":
+            from imjax.experiments.runs import run_config
+
+            run_config(args.config, args)
+        elif args.command == "sweep":
+            from imjax.experiments.runs import run_sweep
+
+            run_sweep(args.sweep, args)
+        elif args.command == "report":
+            from imjax.experiments.runs import report
+
+            print(report(args.run_dir))
+        elif args.command == "bench":
+            from imjax.bench.ch4 import main as bench_main
+
+            bench_main(args)
+    except (ConfigError, FileNotFoundError) as e:
+        print(f"imjax: error: {e}", file=sys.stderr)
+        return 2
+    except RuntimeError as e:
+        if type(e).__name__ == "RunDirectoryError":
+            print(f"imjax: error: {e}", file=sys.stderr)
+            return 2
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

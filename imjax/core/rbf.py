@@ -1,0 +1,64 @@
+"""Gaussian radial-basis-function grids (SPEC.md §1.1)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+
+
+@dataclass(frozen=True)
+class RBFGrid:
+    """A full Cartesian grid of Gaussian units over a box (static structure, hashable).
+
+    lo, hi: per-dimension range; sizes: units per dimension (k_d ≥ 2). Units are ordered
+    row-major: the first dimension varies slowest.
+    """
+
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+    sizes: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if not (len(self.lo) == len(self.hi) == len(self.sizes)):
+            raise ValueError("RBFGrid: lo, hi and sizes must have the same length")
+        for d, (a, b, k) in enumerate(zip(self.lo, self.hi, self.sizes)):
+            if k < 2 or not b > a:
+                raise ValueError(f"RBFGrid dimension {d}: need k >= 2 and hi > lo, got k={k}, [{a}, {b}]")
+
+    @property
+    def n_units(self) -> int:
+        return math.prod(self.sizes)
+
+    @property
+    def ndim(self) -> int:
+        return len(self.sizes)
+
+    def widths(self) -> tuple[float, ...]:
+        """s_d = (Δ_d/2)/sqrt(2 ln 2): half-way between neighbours each unit gives 0.5 (§1.1)."""
+        return tuple(((b - a) / (k - 1) / 2) / math.sqrt(2 * math.log(2)) for a, b, k in
+                     zip(self.lo, self.hi, self.sizes))
+
+
+def axis_activations(grid: RBFGrid, x: jnp.ndarray) -> list[jnp.ndarray]:
+    """Per-dimension activations exp(-(x_d - c_id)²/(2 s_d²)), x: [ndim] -> list of [k_d]."""
+    out = []
+    for d, (a, b, k, s) in enumerate(zip(grid.lo, grid.hi, grid.sizes, grid.widths())):
+        centres = jnp.linspace(a, b, k, dtype=jnp.float32)
+        xd = jnp.clip(x[d], a, b)
+        out.append(jnp.exp(-((xd - centres) ** 2) / (2.0 * s * s)))
+    return out
+
+
+def activations(grid: RBFGrid, x: jnp.ndarray) -> jnp.ndarray:
+    """Activation of every unit of the grid for input x ([ndim]) -> [n_units] (§1.1).
+
+    The Gaussian of a sum of squares factorises, so the full grid is the outer product of the
+    per-dimension activations (inputs clipped to [lo, hi] first).
+    """
+    axes = axis_activations(grid, x)
+    act = axes[0]
+    for a in axes[1:]:
+        act = (act[:, None] * a[None, :]).reshape(-1)
+    return act

@@ -1,0 +1,28 @@
+"""What an experiment hands the engine (DESIGN.md layer 4 -> 5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+
+@dataclass
+class Plan:
+    """A batched experiment, ready to run segment by segment.
+
+    groups: group name -> indices (into ``table``) of its replications; every array of a group's
+    state, inputs and metrics has that group's replication axis first.
+    init_fn(*init_args) -> state; segment_fn(state, inputs, segment_index) -> (state, metrics),
+    both pure; state, inputs, metrics are dicts group -> pytree.
+    """
+
+    name: str
+    n_segments: int
+    trials_per_segment: int
+    groups: dict[str, list[int]]
+    n_rows: int
+    init_fn: Callable[..., Any]
+    init_args: tuple
+    inputs: Any
+    segment_fn: Callable[..., Any]
+    table: list[dict]

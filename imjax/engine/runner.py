@@ -1,0 +1,247 @@
+"""The segment loop: sharded over local devices, checkpointed, resumable, with a manifest.
+
+The replication axis of every group is padded to a multiple of the device count and sharded over
+a 1-D mesh ("rep") with ``shard_map``: each device runs its own while_loop on its replications,
+with no communication inside a segment. Python acts only at segment boundaries.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import platform
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from imjax.engine import io
+from imjax.engine.plan import Plan
+from imjax.engine.progress import Progress
+
+CHECKPOINT = "checkpoint.npz"
+AXIS = "rep"
+
+
+class RunDirectoryError(RuntimeError):
+    """The run directory exists (and neither resume nor overwrite was asked) or does not match."""
+
+
+@dataclass
+class RunResult:
+    metrics: dict[str, np.ndarray]  # name -> [n_rows, n_segments_done, ...]
+    segments_done: int
+    manifest: dict
+
+
+def _pad_rows(tree, n_rows: int, multiple: int):
+    pad = (-n_rows) % multiple
+    if pad == 0:
+        return tree
+    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)]), tree)
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
+                             text=True, timeout=10)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def versions() -> dict:
+    out = {"python": platform.python_version(), "jax": jax.__version__, "numpy": np.__version__}
+    import jaxlib
+
+    out["jaxlib"] = jaxlib.__version__
+    try:
+        import mujoco
+
+        out["mujoco"] = mujoco.__version__
+    except ImportError:  # optional at run time for chapter 4
+        pass
+    return out
+
+
+def device_description(devices) -> dict:
+    return {"platform": devices[0].platform, "count": len(devices),
+            "kinds": sorted({getattr(d, "device_kind", str(d)) for d in devices})}
+
+
+class SegmentRunner:
+    """The compiled init and segment programs of a plan on a device mesh."""
+
+    def __init__(self, plan: Plan, devices=None):
+        self.plan = plan
+        self.devices = list(devices) if devices is not None else jax.local_devices()
+        n = len(self.devices)
+        self.mesh = Mesh(np.array(self.devices), (AXIS,))
+        self.sizes = {g: len(idx) for g, idx in plan.groups.items()}
+        self.inputs = {g: _pad_rows(plan.inputs[g], self.sizes[g], n) for g in plan.groups}
+        init_inputs, keys = plan.init_args
+        self.init_args = ({g: _pad_rows(init_inputs[g], self.sizes[g], n) for g in plan.groups},
+                          {g: _pad_rows(keys[g], self.sizes[g], n) for g in plan.groups})
+        shard = NamedSharding(self.mesh, P(AXIS))
+        self.inputs = jax.device_put(self.inputs, shard)
+        self.init_args = jax.device_put(self.init_args, shard)
+        self._init = jax.jit(jax.shard_map(plan.init_fn, mesh=self.mesh, in_specs=(P(AXIS), P(AXIS)),
+                                           out_specs=P(AXIS), check_vma=False))
+        self._segment = jax.jit(
+            jax.shard_map(plan.segment_fn, mesh=self.mesh, in_specs=(P(AXIS), P(AXIS), P()),
+                          out_specs=(P(AXIS), P(AXIS)), check_vma=False), donate_argnums=0)
+        self.compiled = None
+        self.compile_seconds = None
+        self.shard = shard
+
+    def initial_state(self):
+        return self._init(*self.init_args)
+
+    def compile(self, state):
+        t0 = time.perf_counter()
+        self.compiled = self._segment.lower(state, self.inputs, jnp.int32(0)).compile()
+        self.compile_seconds = time.perf_counter() - t0
+        return self.compiled
+
+    def segment(self, state, index: int):
+        if self.compiled is None:
+            self.compile(state)
+        return self.compiled(state, self.inputs, jnp.int32(index))
+
+    def rows_of(self, metrics_by_group) -> dict[str, np.ndarray]:
+        """Group-wise metrics (padded) -> name -> [n_rows, ...] in table order, on the host."""
+        host = jax.device_get(metrics_by_group)
+        out: dict[str, np.ndarray] = {}
+        for g, idx in self.plan.groups.items():
+            for name, arr in host[g].items():
+                arr = np.asarray(arr)[: self.sizes[g]]
+                if name not in out:
+                    out[name] = np.zeros((self.plan.n_rows,) + arr.shape[1:], arr.dtype)
+                out[name][np.asarray(idx)] = arr
+        return out
+
+
+def _fingerprint(plan: Plan, config_text: str | None) -> str:
+    h = hashlib.sha256()
+    h.update(json.dumps(plan.table, sort_keys=True, default=str).encode())
+    h.update((config_text or "").encode())
+    return h.hexdigest()[:16]
+
+
+def save_checkpoint(path: Path, state, metrics_list: list[dict], segments_done: int, fingerprint: str):
+    leaves = jax.tree.leaves(jax.device_get(state))
+    arrays = {f"state_{i}": np.asarray(x) for i, x in enumerate(leaves)}
+    if metrics_list:
+        for name in metrics_list[0]:
+            arrays[f"metric_{name}"] = np.stack([m[name] for m in metrics_list], axis=1)
+    arrays["segments_done"] = np.asarray(segments_done)
+    arrays["fingerprint"] = np.asarray(fingerprint)
+    io.write_npz(path, arrays)
+
+
+def load_checkpoint(path: Path, state_like, fingerprint: str):
+    with np.load(path) as z:
+        if str(z["fingerprint"]) != fingerprint:
+            raise RunDirectoryError(f"{path}: checkpoint belongs to another config; refusing to resume")
+        treedef = jax.tree.structure(state_like)
+        n = treedef.num_leaves
+        leaves = [z[f"state_{i}"] for i in range(n)]
+        segments_done = int(z["segments_done"])
+        names = [k[len("metric_"):] for k in z.files if k.startswith("metric_")]
+        metrics_list = [{name: z[f"metric_{name}"][:, s] for name in names} for s in range(segments_done)]
+    return jax.tree.unflatten(treedef, leaves), metrics_list, segments_done
+
+
+def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> None:
+    """Refuse to reuse a finished or foreign run directory unless asked."""
+    if run_dir.exists() and any(run_dir.iterdir()):
+        if overwrite:
+            for name in (CHECKPOINT, "metrics.npz", "manifest.json"):
+                (run_dir / name).unlink(missing_ok=True)
+        elif not resume:
+            raise RunDirectoryError(f"run directory {run_dir} already exists and is not empty; "
+                                    "pass --resume to continue it or --overwrite to replace it")
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+
+def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwrite: bool = False,
+        checkpoint_every: int = 20, devices=None, progress: bool = True, config_text: str | None = None,
+        max_segments: int | None = None, should_stop: Callable[[dict], bool] | None = None,
+        seed: int | None = None) -> RunResult:
+    """Run (or resume) a plan segment by segment.
+
+    run_dir None: nothing is written (tests, benchmarks). max_segments: stop after this many
+    segments in this call (the run stays resumable). should_stop(metrics_so_far): early stop.
+    """
+    t_start = time.perf_counter()
+    fingerprint = _fingerprint(plan, config_text)
+    if run_dir is not None:
+        run_dir = Path(run_dir)
+        prepare_run_dir(run_dir, resume, overwrite)
+        if config_text is not None:
+            io.write_text(run_dir / "config.toml", config_text)
+    runner = SegmentRunner(plan, devices)
+    state = runner.initial_state()
+    metrics_list: list[dict] = []
+    start = 0
+    ckpt = run_dir / CHECKPOINT if run_dir is not None else None
+    if resume and ckpt is not None and ckpt.exists():
+        host_state, metrics_list, start = load_checkpoint(ckpt, state, fingerprint)
+        state = jax.device_put(host_state, runner.shard)
+        if progress:
+            print(f"[{plan.name}] resuming from segment {start}/{plan.n_segments}", flush=True)
+    runner.compile(state)
+    bar = Progress(plan.name, plan.n_segments, plan.trials_per_segment, plan.n_rows, start, enabled=progress)
+    end = plan.n_segments if max_segments is None else min(plan.n_segments, start + max_segments)
+    seg = start
+    t_loop = time.perf_counter()
+    for seg in range(start, end):
+        state, m = runner.segment(state, seg)
+        metrics_list.append(runner.rows_of(m))
+        done = seg + 1
+        bar.update(done, force=done == end)
+        if ckpt is not None and (done % checkpoint_every == 0 or done == end):
+            save_checkpoint(ckpt, state, metrics_list, done, fingerprint)
+        if should_stop is not None and should_stop(stack_metrics(metrics_list)):
+            break
+    segments_done = len(metrics_list)
+    loop_seconds = time.perf_counter() - t_loop
+    metrics = stack_metrics(metrics_list)
+    manifest = {
+        "experiment": plan.name, "seed": seed, "git_commit": git_commit(), "versions": versions(),
+        "device": device_description(runner.devices), "n_replications": plan.n_rows,
+        "segments_done": segments_done, "n_segments": plan.n_segments,
+        "trials_per_segment": plan.trials_per_segment, "compile_seconds": runner.compile_seconds,
+        "segment_loop_seconds_this_call": loop_seconds, "wall_seconds_this_call": time.perf_counter() - t_start,
+        "complete": segments_done == plan.n_segments, "config_fingerprint": fingerprint,
+    }
+    if run_dir is not None:
+        previous = run_dir / "manifest.json"
+        if resume and previous.exists():
+            old = json.loads(previous.read_text())
+            manifest["calls"] = old.get("calls", [old.get("wall_seconds_this_call")]) + [manifest["wall_seconds_this_call"]]
+        else:
+            manifest["calls"] = [manifest["wall_seconds_this_call"]]
+        manifest["wall_seconds_total"] = float(sum(c for c in manifest["calls"] if c is not None))
+        io.write_npz(run_dir / "metrics.npz", metrics)
+        io.write_json(run_dir / "replications.json", plan.table)
+        io.write_json(run_dir / "manifest.json", manifest)
+    return RunResult(metrics, segments_done, manifest)
+
+
+def stack_metrics(metrics_list: list[dict]) -> dict[str, np.ndarray]:
+    if not metrics_list:
+        return {}
+    return {k: np.stack([m[k] for m in metrics_list], axis=1) for k in metrics_list[0]}
+
+
+def n_padded(n: int, n_devices: int) -> int:
+    return int(math.ceil(n / n_devices) * n_devices)

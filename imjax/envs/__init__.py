@@ -1,0 +1,1 @@
+"""Worlds as pure functions (DESIGN.md layer 2)."""

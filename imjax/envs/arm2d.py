@@ -1,0 +1,59 @@
+"""The 2-DoF planar arm of chapters 3-4 (SPEC.md §2.1, §3.1).
+
+Shoulder at (0, 0), two segments of 4 units; shoulder angle α ∈ [0°, 180°] from +x, elbow angle
+β ∈ [0°, 180°] relative to the upper arm. Angles are kept in degrees.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+SEGMENT_LENGTH = 4.0
+JOINT_LO = 0.0
+JOINT_HI = 180.0
+
+
+class ObjectLayout(NamedTuple):
+    """Circular objects (tasks) on the plane: centres [n_objects, 2], common radius []."""
+
+    centres: jnp.ndarray
+    radius: jnp.ndarray
+
+
+def hand_position(q_deg: jnp.ndarray) -> jnp.ndarray:
+    """hand = 4 (cos α, sin α) + 4 (cos(α+β), sin(α+β)), q_deg = (α, β) in degrees -> [2]."""
+    a = jnp.deg2rad(q_deg[..., 0])
+    ab = a + jnp.deg2rad(q_deg[..., 1])
+    return SEGMENT_LENGTH * jnp.stack([jnp.cos(a) + jnp.cos(ab), jnp.sin(a) + jnp.sin(ab)], axis=-1)
+
+
+def command_to_delta(command: jnp.ndarray, max_delta: float) -> jnp.ndarray:
+    """Linear remap of a [0, 1] command to a joint displacement in [-max_delta, max_delta] degrees."""
+    return (2.0 * command - 1.0) * max_delta
+
+
+def move(q_deg: jnp.ndarray, delta_deg: jnp.ndarray) -> jnp.ndarray:
+    """q ← clip(q + Δq, joint limits)."""
+    return jnp.clip(q_deg + delta_deg, JOINT_LO, JOINT_HI)
+
+
+def touches(q_deg: jnp.ndarray, centre: jnp.ndarray, radius) -> jnp.ndarray:
+    """True when the hand (a point) lies inside the circular object [D]."""
+    d = hand_position(q_deg) - centre
+    return jnp.sum(d * d, axis=-1) <= radius * radius
+
+
+def random_start(key: jax.Array, centre: jnp.ndarray, radius, n_candidates: int = 16) -> jnp.ndarray:
+    """A uniform random joint configuration whose hand does not touch the object (§3.1 [D]).
+
+    Rejection sampling with a fixed number of candidates (traceable): the first candidate that does
+    not touch is taken. With objects of radius ~1 the chance that all 16 touch is negligible; if it
+    happens the last candidate is used.
+    """
+    cand = jax.random.uniform(key, (n_candidates, 2), minval=JOINT_LO, maxval=JOINT_HI)
+    ok = ~touches(cand, centre, radius)
+    idx = jnp.where(jnp.any(ok), jnp.argmax(ok), n_candidates - 1)
+    return cand[idx]

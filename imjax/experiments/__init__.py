@@ -1,0 +1,1 @@
+"""One module per experiment: which world, which system, which metrics, what a test is."""

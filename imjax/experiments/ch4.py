@@ -1,0 +1,269 @@
+"""Chapter 4 (SPEC.md §3): which IM signal drives the learning of many skills.
+
+A run is a set of conditions × predictor learning rates × replications. Replications are grouped
+by predictor family (the only thing that changes shapes); every group is vmapped, and all groups
+advance inside one ``lax.while_loop``, so the whole sweep is one compiled program whose sequential
+depth is paid once. Within a group the condition (signal, rule, temperature, learning rate) is data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from imjax.config import ConfigError, field
+from imjax.core import actor_critic, signals
+from imjax.engine.plan import Plan
+from imjax.envs import arm2d
+from imjax.systems.coupled_arm import (SIGNAL_PE, SIGNAL_PEI, SIGNAL_RND, SIGNAL_TD, ArmTaskSpec,
+                                       CoupledArmSystem, SystemParams, block_init)
+from imjax.systems.predictor_families import PredictorParams
+
+
+class Condition(NamedTuple):
+    name: str
+    family: str  # predictor family: none, tp, sp, sap, kb
+    signal: int  # SIGNAL_*
+    td_rule: bool  # SP-TD / SAP-TD
+
+
+def _conditions() -> dict[str, Condition]:
+    out = {}
+    for sig_name, sig in (("PE", SIGNAL_PE), ("PEI", SIGNAL_PEI)):
+        for pred, fam, td in (("KB", "kb", False), ("SAP", "sap", False), ("SP", "sp", False),
+                              ("SAP-TD", "sap", True), ("SP-TD", "sp", True), ("TP", "tp", False)):
+            name = f"{sig_name}-{pred}"
+            out[name] = Condition(name, fam, sig, td)
+    out["TD"] = Condition("TD", "none", SIGNAL_TD, False)
+    out["RND"] = Condition("RND", "none", SIGNAL_RND, False)
+    return out
+
+
+CONDITIONS: dict[str, Condition] = _conditions()
+CONDITION_NAMES = tuple(CONDITIONS)
+FAMILIES = ("none", "tp", "sp", "sap", "kb")
+N_TASKS = 8
+
+# Default object layout, chosen by the calibration experiment (results/ch4_calibration/).
+# Tasks 0-1 easy, 2-3 difficult, 4-7 outside the reachable set (|x| > 8 + radius).
+DEFAULT_CENTRES = (
+    (0.0, 8.0), (-8.0, 0.0), (2.5, 5.5), (-3.0, 3.0),
+    (10.0, 3.0), (-10.0, 3.0), (6.0, 9.0), (-6.0, 9.0),
+)
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    trials: int = field(400_000, range=(1, None), doc="trials per replication (§3.5)")
+    trials_per_segment: int = field(500, range=(1, None), doc="training trials between tests [D] (§3.5)")
+    test_trials_per_task: int = field(50, range=(0, None), doc="test trials per task, learning off [D]")
+    max_steps: int = field(20, range=(1, None), doc="steps before a time-out (§3.1)")
+
+    def validate(self):
+        if self.trials % self.trials_per_segment:
+            raise ConfigError(f"protocol.trials ({self.trials}) must be a multiple of "
+                              f"protocol.trials_per_segment ({self.trials_per_segment})")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    object_centres: tuple[tuple[float, float], ...] = field(
+        DEFAULT_CENTRES, doc="[D] 8 object centres (x, y): 2 easy, 2 difficult, 4 unreachable, from the calibration")
+    object_radius: float = field(1.0, range=(0.01, 4.0), doc="[D] object radius (units)")
+    learnable_tasks: tuple[int, ...] = field((0, 1, 2, 3), range=(0, 7),
+                                             doc="tasks whose mean test success defines the score")
+
+    def validate(self):
+        if len(self.object_centres) != N_TASKS:
+            raise ConfigError(f"world.object_centres: need {N_TASKS} objects, got {len(self.object_centres)}")
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    gamma: float = field(0.9, range=(0.0, 1.0))
+    lr_critic: float = field(0.08, range=(0.0, None))
+    lr_actor: float = field(0.8, range=(0.0, None))
+    noise: float = field(0.1, range=(0.0, 1.0), doc="half-width of the uniform command noise")
+
+
+@dataclass(frozen=True)
+class SelectorConfig:
+    tau_pe: float = field(0.01, range=(1e-6, None))
+    tau_pei: float = field(0.008, range=(1e-6, None))
+    tau_td: float = field(0.01, range=(1e-6, None))
+    alpha: float = field(0.35, range=(0.0, 1.0))
+    alpha_td: float = field(0.25, range=(0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    lrs: tuple[float, ...] = field((0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5),
+                                   range=(0.0, 1.0), doc="[D] swept predictor learning rates η")
+    gamma_td: float = field(0.99, range=(0.0, 1.0), doc="γ_p of SP-TD / SAP-TD")
+    pei_window: int = field(40, range=(1, None), doc="T of PEI")
+    pei_mode: str = field("abs", choices=signals.PEI_MODES, doc="[D] abs | signed | positive")
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    checkpoint_every: int = field(20, range=(1, None), doc="segments between checkpoints")
+
+
+@dataclass(frozen=True)
+class Ch4Config:
+    experiment: str = field("ch4", choices=("ch4",))
+    seed: int = field(0, range=(0, 2**31 - 1))
+    conditions: tuple[str, ...] = field(CONDITION_NAMES, choices=CONDITION_NAMES)
+    replications: int = field(20, range=(1, None), doc="replications per condition and learning rate")
+    replications_no_predictor: int = field(180, range=(1, None), doc="replications of TD and RND")
+    protocol: ProtocolConfig = field(ProtocolConfig())
+    world: WorldConfig = field(WorldConfig())
+    expert: ExpertConfig = field(ExpertConfig())
+    selector: SelectorConfig = field(SelectorConfig())
+    predictor: PredictorConfig = field(PredictorConfig())
+    engine: EngineConfig = field(EngineConfig())
+
+    def validate(self):
+        if len(set(self.conditions)) != len(self.conditions):
+            raise ConfigError("conditions: each condition may appear once")
+
+
+class Replication(NamedTuple):
+    """One row of the run's replication table."""
+
+    condition: str
+    lr_index: int  # -1 for conditions without a predictor
+    lr: float  # nan without a predictor
+    rep: int
+
+
+def replication_table(cfg: Ch4Config) -> list[Replication]:
+    rows = []
+    for c in cfg.conditions:
+        if CONDITIONS[c].family == "none":
+            rows += [Replication(c, -1, float("nan"), r) for r in range(cfg.replications_no_predictor)]
+        else:
+            rows += [Replication(c, i, lr, r) for i, lr in enumerate(cfg.predictor.lrs)
+                     for r in range(cfg.replications)]
+    return rows
+
+
+def replication_key(seed: int, row: Replication) -> jax.Array:
+    """Key of a replication from (seed, condition, sweep index, replication) (DESIGN.md)."""
+    key = jax.random.key(seed)
+    key = jax.random.fold_in(key, CONDITION_NAMES.index(row.condition))
+    key = jax.random.fold_in(key, row.lr_index + 1)
+    return jax.random.fold_in(key, row.rep)
+
+
+def system_params(cfg: Ch4Config, row: Replication) -> SystemParams:
+    cond = CONDITIONS[row.condition]
+    sel = cfg.selector
+    tau = {SIGNAL_PE: sel.tau_pe, SIGNAL_PEI: sel.tau_pei, SIGNAL_TD: sel.tau_td, SIGNAL_RND: 1.0}[cond.signal]
+    alpha = sel.alpha_td if cond.signal == SIGNAL_TD else sel.alpha
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return SystemParams(
+        expert=actor_critic.ExpertParams(f32(cfg.expert.gamma), f32(cfg.expert.lr_critic), f32(cfg.expert.lr_actor)),
+        noise=f32(cfg.expert.noise), signal=jnp.asarray(cond.signal, jnp.int32), tau=f32(tau), alpha=f32(alpha),
+        pei_mode=jnp.asarray(signals.PEI_MODES.index(cfg.predictor.pei_mode), jnp.int32),
+        predictor=PredictorParams(lr=f32(0.0 if np.isnan(row.lr) else row.lr),
+                                  td_rule=jnp.asarray(cond.td_rule), gamma=f32(cfg.predictor.gamma_td)))
+
+
+def layout_of(cfg: Ch4Config) -> arm2d.ObjectLayout:
+    return arm2d.ObjectLayout(jnp.asarray(cfg.world.object_centres, jnp.float32),
+                              jnp.asarray(cfg.world.object_radius, jnp.float32))
+
+
+def _stack(trees):
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+class GroupInputs(NamedTuple):
+    params: SystemParams
+    layout: arm2d.ObjectLayout
+
+
+def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: int, test_trials: int):
+    """segment(states, inputs, segment_index) -> (states, metrics): train, then test (§3.5).
+
+    states / inputs: dicts group -> batched pytrees (leading replication axis). All groups step
+    together in one while_loop until every replication has finished its trials.
+    """
+
+    n_tasks = next(iter(systems.values())).spec.n_tasks
+
+    def reset_block(st):
+        blk = jax.vmap(lambda _: block_init(n_tasks))(st.trials_done)
+        return st._replace(trials_done=jnp.zeros_like(st.trials_done), block=blk)
+
+    def segment(states, inputs, segment_index):
+        states = {g: reset_block(s) for g, s in states.items()}
+
+        def cond(c):
+            return jnp.any(jnp.stack([jnp.any(s.trials_done < trials_per_segment) for s in c.values()]))
+
+        def body(c):
+            return {g: jax.vmap(systems[g].train_step, in_axes=(0, 0, 0, None))(
+                s, inputs[g].layout, inputs[g].params, trials_per_segment) for g, s in c.items()}
+
+        states = jax.lax.while_loop(cond, body, states)
+        metrics = {}
+        for g, s in states.items():
+            b = s.block
+            n_sel = jnp.maximum(b.selections, 1).astype(jnp.float32)
+            m = {"train_selections": b.selections, "train_successes": b.successes,
+                 "signal_mean": b.signal_sum / n_sel, "prediction_mean": b.prediction_sum / n_sel,
+                 "steps": b.steps}
+            if test_trials > 0:
+                test_keys = jax.vmap(lambda kd: jax.random.fold_in(jax.random.wrap_key_data(kd), segment_index))(
+                    s.test_key)
+                m["test_success"] = jax.vmap(systems[g].test_success, in_axes=(0, 0, 0, 0, None))(
+                    s.experts, test_keys, inputs[g].layout, inputs[g].params, test_trials)
+            metrics[g] = m
+        return states, metrics
+
+    return segment
+
+
+def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
+    """The engine's plan of a chapter-4 run: groups, initial state, segment function, table.
+
+    rows: the replications to run (default: the config's whole table).
+    """
+    spec = ArmTaskSpec(n_tasks=N_TASKS, max_steps=cfg.protocol.max_steps, pei_window=cfg.predictor.pei_window)
+    rows = replication_table(cfg) if rows is None else rows
+    layout = layout_of(cfg)
+    groups: dict[str, list[int]] = {}
+    for i, row in enumerate(rows):
+        groups.setdefault(CONDITIONS[row.condition].family, []).append(i)
+    systems = {g: CoupledArmSystem(spec, g) for g in groups}
+    inputs = {}
+    keys = {}
+    for g, idx in groups.items():
+        params = _stack([system_params(cfg, rows[i]) for i in idx])
+        inputs[g] = GroupInputs(params, jax.tree.map(lambda a: jnp.broadcast_to(a, (len(idx),) + a.shape), layout))
+        keys[g] = jnp.stack([jax.random.key_data(replication_key(cfg.seed, rows[i])) for i in idx])
+
+    def init_group(g, key_data, inp):
+        return jax.vmap(lambda kd, lay, p: systems[g].init(jax.random.wrap_key_data(kd), lay, p))(
+            key_data, inp.layout, inp.params)
+
+    def init_state(inputs_, keys_):
+        return {g: init_group(g, keys_[g], inputs_[g]) for g in inputs_}
+
+    return Plan(
+        name="ch4", n_segments=cfg.protocol.trials // cfg.protocol.trials_per_segment,
+        trials_per_segment=cfg.protocol.trials_per_segment, groups=groups, n_rows=len(rows),
+        init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
+        segment_fn=make_segment_fn(systems, cfg.protocol.trials_per_segment, cfg.protocol.test_trials_per_task),
+        table=[r._asdict() for r in rows])
+
+
+def config_replace(cfg: Ch4Config, **changes) -> Ch4Config:
+    return dataclasses.replace(cfg, **changes)

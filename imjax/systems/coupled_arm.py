@@ -1,0 +1,210 @@
+"""Chapter-4 coupled system: 8 actor-critic experts, one per task, and a task selector driven by
+an IM signal (SPEC.md §3.2-3.3), on the 2-D arm (§3.1).
+
+One replication is a ``ReplicationState``; ``train_step`` advances it by one arm step with
+auto-reset (a finished trial does its end-of-trial updates, draws the next task and resets the arm
+in the same step). A replication that has done its trials of the segment idles, unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from imjax.core import actor_critic, rbf, selector, signals
+from imjax.envs import arm2d
+from imjax.systems.predictor_families import PredictorParams, make_family
+
+SIGNAL_PE, SIGNAL_PEI, SIGNAL_TD, SIGNAL_RND = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class ArmTaskSpec:
+    """Static structure of the chapter-4 system (shapes and counts, fixed at trace time)."""
+
+    n_tasks: int = 8
+    max_steps: int = 20
+    max_delta: float = 25.0
+    state_grid: rbf.RBFGrid = rbf.RBFGrid((0.0, 0.0), (180.0, 180.0), (10, 10))
+    state_action_grid: rbf.RBFGrid = rbf.RBFGrid(
+        (0.0, 0.0, -25.0, -25.0), (180.0, 180.0, 25.0, 25.0), (10, 10, 5, 5))
+    pei_window: int = 40
+    start_candidates: int = 16
+
+
+class SystemParams(NamedTuple):
+    """Traced numbers of one replication (everything that may be swept)."""
+
+    expert: actor_critic.ExpertParams
+    noise: jnp.ndarray  # half-width of the uniform motor noise
+    signal: jnp.ndarray  # SIGNAL_* (int32)
+    tau: jnp.ndarray
+    alpha: jnp.ndarray
+    pei_mode: jnp.ndarray  # index into signals.PEI_MODES
+    predictor: PredictorParams
+
+
+class TrialState(NamedTuple):
+    q: jnp.ndarray  # joint angles (deg) [2]
+    task: jnp.ndarray  # int32
+    t: jnp.ndarray  # steps done in this trial, int32
+    td_sum: jnp.ndarray  # Σ δ over the trial (TD signal)
+    pred: Any  # the predictor family's per-trial record
+
+
+class BlockStats(NamedTuple):
+    """Training statistics of the current block (segment), per task."""
+
+    selections: jnp.ndarray  # [n_tasks] int32
+    successes: jnp.ndarray  # [n_tasks] int32
+    signal_sum: jnp.ndarray  # [n_tasks]
+    prediction_sum: jnp.ndarray  # [n_tasks]
+    steps: jnp.ndarray  # int32
+
+
+class ReplicationState(NamedTuple):
+    key: jnp.ndarray  # raw key data (uint32), advanced every active step
+    test_key: jnp.ndarray  # raw key data, fixed: test keys are fold_in(test_key, segment)
+    experts: actor_critic.ExpertState  # stacked [n_tasks, ...]
+    selector_q: jnp.ndarray  # [n_tasks]
+    predictor: Any
+    history: signals.ErrorHistory
+    trial: TrialState
+    trials_done: jnp.ndarray  # int32, trials finished in the current segment
+    block: BlockStats
+
+
+def block_init(n_tasks: int) -> BlockStats:
+    zi = jnp.zeros((n_tasks,), jnp.int32)
+    zf = jnp.zeros((n_tasks,), jnp.float32)
+    return BlockStats(zi, zi, zf, zf, jnp.zeros((), jnp.int32))
+
+
+class CoupledArmSystem:
+    """Builder of the pure functions of the chapter-4 system for one predictor family."""
+
+    def __init__(self, spec: ArmTaskSpec, family: str):
+        self.spec = spec
+        self.family = make_family(family, spec.n_tasks, spec.state_grid, spec.state_action_grid)
+
+    # -- trials ------------------------------------------------------------------------------
+    def _new_trial(self, key, layout: arm2d.ObjectLayout, selector_q, predictor, params: SystemParams):
+        k_task, k_start = jax.random.split(key)
+        task = selector.draw(k_task, selector_q, params.tau, params.signal == SIGNAL_RND)
+        q = arm2d.random_start(k_start, layout.centres[task], layout.radius, self.spec.start_candidates)
+        return TrialState(q, task, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.float32),
+                          self.family.trial_init(predictor, task))
+
+    def init(self, key: jax.Array, layout: arm2d.ObjectLayout, params: SystemParams) -> ReplicationState:
+        """A fresh replication: all weights and values 0, the first trial drawn."""
+        s = self.spec
+        k_run, k_test, k_trial = jax.random.split(key, 3)
+        experts = actor_critic.init(s.state_grid.n_units, 2, n_experts=s.n_tasks)
+        q_sel = selector.init(s.n_tasks)
+        predictor = self.family.init()
+        return ReplicationState(
+            key=jax.random.key_data(k_run), test_key=jax.random.key_data(k_test), experts=experts,
+            selector_q=q_sel, predictor=predictor, history=signals.history_init(s.n_tasks, s.pei_window),
+            trial=self._new_trial(k_trial, layout, q_sel, predictor, params),
+            trials_done=jnp.zeros((), jnp.int32), block=block_init(s.n_tasks))
+
+    def train_step(self, st: ReplicationState, layout: arm2d.ObjectLayout, params: SystemParams,
+                   trials_per_segment) -> ReplicationState:
+        """One arm step of one replication, with learning and auto-reset (SPEC §1.2-1.4, §3)."""
+        s = self.spec
+        active = st.trials_done < trials_per_segment
+        gate = active.astype(jnp.float32)
+        key, k_noise, k_next = jax.random.split(jax.random.wrap_key_data(st.key), 3)
+        tr = st.trial
+        k = tr.task
+
+        # expert acts; the arm moves
+        feat = rbf.activations(s.state_grid, tr.q)
+        expert = actor_critic.select(st.experts, k)
+        o = actor_critic.actor_output(expert, feat)
+        o_noisy = actor_critic.noisy_command(
+            o, jax.random.uniform(k_noise, (2,), minval=-params.noise, maxval=params.noise))
+        dq = arm2d.command_to_delta(o_noisy, s.max_delta)
+        q_next = arm2d.move(tr.q, dq)
+        reached = arm2d.touches(q_next, layout.centres[k], layout.radius)
+        t = tr.t + 1
+        timeout = (~reached) & (t >= s.max_steps)
+        done = reached | timeout
+
+        # expert learns from this transition; at a time-out it bootstraps from V of the state reached
+        feat_next = rbf.activations(s.state_grid, q_next)
+        delta = actor_critic.td_error(reached.astype(jnp.float32), actor_critic.value(expert, feat),
+                                      actor_critic.value(expert, feat_next), reached, params.expert.gamma)
+        expert = actor_critic.update(expert, feat, o, o_noisy, delta, params.expert, gate)
+        experts = actor_critic.put(st.experts, k, expert)
+
+        predictor, pred_trial = self.family.step(st.predictor, tr.pred, k, tr.q, dq, q_next, reached,
+                                                 timeout, params.predictor, gate)
+        td_sum = tr.td_sum + delta
+
+        # end of trial: predictor, PEI history, IM signal, selector
+        end = done & active
+        end_f = end.astype(jnp.float32)
+        outcome = reached.astype(jnp.float32)
+        predictor, error, pe, prediction = self.family.trial_end(predictor, pred_trial, k, outcome,
+                                                                 params.predictor, end_f)
+        uses_history = (params.signal == SIGNAL_PE) | (params.signal == SIGNAL_PEI)
+        history = signals.history_push(st.history, k, error, end & uses_history)
+        signal = jnp.select(
+            [params.signal == SIGNAL_PEI, params.signal == SIGNAL_TD, params.signal == SIGNAL_RND],
+            [signals.pei(history, k, params.pei_mode), td_sum / t.astype(jnp.float32), 0.0], pe)
+        learns_selection = (params.signal != SIGNAL_RND).astype(jnp.float32)
+        q_sel = selector.update(st.selector_q, k, signal, params.alpha, end_f * learns_selection)
+
+        b = st.block
+        one_k = jax.nn.one_hot(k, s.n_tasks, dtype=jnp.int32) * end.astype(jnp.int32)
+        block = BlockStats(
+            selections=b.selections + one_k,
+            successes=b.successes + one_k * reached.astype(jnp.int32),
+            signal_sum=b.signal_sum + one_k * signal,
+            prediction_sum=b.prediction_sum + one_k * prediction,
+            steps=b.steps + active.astype(jnp.int32))
+
+        # next trial (auto-reset), or the same trial one step on; an idle replication stays as it was
+        cont = TrialState(q_next, k, t, td_sum, pred_trial)
+        fresh = self._new_trial(k_next, layout, q_sel, predictor, params)
+        trial = jax.tree.map(lambda a, b_: jnp.where(done, a, b_), fresh, cont)
+        trial = jax.tree.map(lambda a, b_: jnp.where(active, a, b_), trial, tr)
+        new_key = jnp.where(active, jax.random.key_data(key), st.key)
+        return st._replace(key=new_key, experts=experts, selector_q=q_sel, predictor=predictor,
+                           history=history, trial=trial, trials_done=st.trials_done + end.astype(jnp.int32),
+                           block=block)
+
+    # -- tests -------------------------------------------------------------------------------
+    def test_success(self, experts: actor_critic.ExpertState, key: jax.Array, layout: arm2d.ObjectLayout,
+                     params: SystemParams, trials_per_task: int) -> jnp.ndarray:
+        """Test of every task with learning off, noise on (§3.5) -> success rate per task [n_tasks].
+
+        trials_per_task trials of each task run in parallel (vmapped), each up to max_steps steps.
+        """
+        s = self.spec
+        tasks = jnp.repeat(jnp.arange(s.n_tasks, dtype=jnp.int32), trials_per_task)
+        keys = jax.random.split(key, tasks.shape[0])
+        reached = jax.vmap(lambda kk, task: run_test_trial(s, experts, kk, task, layout, params.noise))(keys, tasks)
+        return jnp.mean(reached.reshape(s.n_tasks, trials_per_task).astype(jnp.float32), axis=1)
+
+
+def run_test_trial(spec: ArmTaskSpec, experts: actor_critic.ExpertState, key, task, layout, noise):
+    """One test trial of the expert of `task` from a random non-touching start: True if reached."""
+    k_start, k_noise = jax.random.split(key)
+    q0 = arm2d.random_start(k_start, layout.centres[task], layout.radius, spec.start_candidates)
+    expert = actor_critic.select(experts, task)
+    noise_keys = jax.random.split(k_noise, spec.max_steps)
+
+    def body(carry, kn):
+        q, reached = carry
+        o = actor_critic.actor_output(expert, rbf.activations(spec.state_grid, q))
+        o_noisy = actor_critic.noisy_command(o, jax.random.uniform(kn, (2,), minval=-noise, maxval=noise))
+        q_next = jnp.where(reached, q, arm2d.move(q, arm2d.command_to_delta(o_noisy, spec.max_delta)))
+        return (q_next, reached | arm2d.touches(q_next, layout.centres[task], layout.radius)), None
+
+    (_, reached), _ = jax.lax.scan(body, (q0, jnp.array(False)), noise_keys)
+    return reached
