@@ -1,0 +1,19 @@
+"""Scores: trials to reach a success criterion (SPEC.md §3.5, §4.4)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def trials_to_criterion(test_success: np.ndarray, tasks, trials_per_segment: int, cap: int,
+                        threshold: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
+    """test_success [reps, tests, n_tasks] -> (score [reps], final mean success [reps]).
+
+    The score is the trial count of the first test whose mean success over `tasks` is ≥ threshold;
+    a replication that never gets there scores `cap` (its final mean success is returned too).
+    """
+    mean = test_success[:, :, list(tasks)].mean(axis=2)
+    hit = mean >= threshold - 1e-9
+    first = np.where(hit.any(axis=1), hit.argmax(axis=1), -1)
+    score = np.where(first >= 0, (first + 1) * trials_per_segment, cap)
+    return score.astype(np.int64), mean[:, -1]
