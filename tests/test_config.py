@@ -1,0 +1,58 @@
+import subprocess
+import sys
+
+import pytest
+
+from imjax.config import ConfigError, override
+from imjax.experiments import ch4
+from imjax.experiments.registry import config_from_dict, load_config
+from imjax.experiments.runs import load_sweep
+
+
+def test_committed_configs_and_sweep_load():
+    full = load_config("configs/ch4_full.toml")
+    assert full.protocol.trials == 400_000 and len(full.conditions) == 14
+    assert len(ch4.replication_table(full)) == 2520
+    sweep = load_sweep("sweeps/ch4_signals.toml")
+    assert len(ch4.replication_table(sweep)) == 2520
+    smoke = load_config("configs/ch4_smoke.toml")
+    assert smoke.protocol.trials < 10_000
+    load_config("configs/ch4_calibration.toml")
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"experiment": "ch4", "sed": 1}, "unknown key sed"),
+    ({"experiment": "ch4", "protocol": {"trails": 5}}, "unknown key protocol.trails"),
+    ({"experiment": "ch4", "seed": "zero"}, "seed: expected an integer"),
+    ({"experiment": "ch4", "protocol": {"trials": 1.5}}, "protocol.trials: expected an integer"),
+    ({"experiment": "ch4", "expert": {"gamma": 1.5}}, r"expert.gamma: 1.5 is out of range"),
+    ({"experiment": "ch4", "conditions": ["PE-XX"]}, "conditions: 'PE-XX' is not allowed"),
+    ({"experiment": "ch4", "predictor": {"pei_mode": "abs2"}}, "predictor.pei_mode"),
+    ({"experiment": "ch4", "protocol": {"trials": 1000, "trials_per_segment": 300}}, "multiple of"),
+    ({"experiment": "ch5"}, "key 'experiment' must be one of"),
+    ({"experiment": "ch4", "world": {"object_centres": [[0, 1]]}}, "need 8 objects"),
+])
+def test_bad_config_names_the_key(data, message):
+    with pytest.raises(ConfigError, match=message):
+        config_from_dict(data)
+
+
+def test_missing_file_and_override():
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config("configs/nope.toml")
+    cfg = override(ch4.Ch4Config(), "predictor.lrs", [0.1])
+    assert cfg.predictor.lrs == (0.1,)
+    with pytest.raises(ConfigError, match="unknown key predictor.lr"):
+        override(cfg, "predictor.lr", 0.1)
+
+
+def test_cli_rejects_bad_config_before_compute(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('experiment = "ch4"\n[expert]\nlr_actor = -1.0\n')
+    out = subprocess.run([sys.executable, "-m", "imjax", "run", str(bad), "--out", str(tmp_path / "r")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert "expert.lr_actor: -1.0 is out of range" in out.stderr
+    assert not (tmp_path / "r").exists()
+    help_out = subprocess.run([sys.executable, "-m", "imjax", "--help"], capture_output=True, text=True, timeout=60)
+    assert help_out.returncode == 0 and "sweep" in help_out.stdout

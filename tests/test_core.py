@@ -1,0 +1,153 @@
+"""Exact small cases of the core components (SPEC.md §1), worked by hand."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from imjax.core import actor_critic, predictors, rbf, selector, signals
+
+
+def test_rbf_half_way_is_half_and_centre_is_one():
+    g = rbf.RBFGrid((0.0,), (180.0,), (10,))
+    a = rbf.activations(g, jnp.array([10.0]))  # half-way between centres 0 and 20
+    np.testing.assert_allclose(a[0], 0.5, rtol=1e-6)
+    np.testing.assert_allclose(a[1], 0.5, rtol=1e-6)
+    np.testing.assert_allclose(rbf.activations(g, jnp.array([40.0]))[2], 1.0, rtol=1e-6)
+
+
+def test_rbf_grid_is_product_row_major_and_clipped():
+    g = rbf.RBFGrid((0.0, -25.0), (180.0, 25.0), (10, 5))
+    x = jnp.array([30.0, 3.0])
+    a = rbf.activations(g, x)
+    assert a.shape == (50,)
+    s0, s1 = g.widths()
+    i, j = 2, 3  # centre (40, 12.5)
+    expect = math.exp(-((30 - 40) ** 2) / (2 * s0**2) - ((3 - 12.5) ** 2) / (2 * s1**2))
+    np.testing.assert_allclose(a[i * 5 + j], expect, rtol=1e-5)
+    np.testing.assert_allclose(rbf.activations(g, jnp.array([-50.0, 99.0])), rbf.activations(g, jnp.array([0.0, 25.0])))
+
+
+def test_rbf_rejects_bad_grid():
+    with pytest.raises(ValueError, match="k >= 2"):
+        rbf.RBFGrid((0.0,), (1.0,), (1,))
+
+
+def test_one_td_update_by_hand():
+    e = actor_critic.init(n_feat=2, n_out=1)
+    e = e._replace(critic_w=jnp.array([0.5, 0.0]), actor_w=jnp.array([[0.0, 0.0]]))
+    feat, feat_next = jnp.array([1.0, 0.0]), jnp.array([0.0, 1.0])
+    p = actor_critic.ExpertParams(jnp.float32(0.9), jnp.float32(0.1), jnp.float32(0.2))
+    v, v_next = actor_critic.value(e, feat), actor_critic.value(e, feat_next)
+    delta = actor_critic.td_error(0.0, v, v_next, False, p.gamma)
+    np.testing.assert_allclose(delta, 0.0 + 0.9 * 0.0 - 0.5)
+    o = actor_critic.actor_output(e, feat)  # σ(0) = 0.5
+    on = jnp.array([0.7])
+    e2 = actor_critic.update(e, feat, o, on, delta, p)
+    np.testing.assert_allclose(e2.critic_w, [0.5 + 0.1 * -0.5 * 1.0, 0.0], rtol=1e-6)
+    g = (0.7 - 0.5) * 0.5 * 0.5
+    np.testing.assert_allclose(e2.actor_w, [[0.2 * -0.5 * g, 0.0]], rtol=1e-6)
+    np.testing.assert_allclose(e2.actor_b, [0.2 * -0.5 * g], rtol=1e-6)
+    # terminal step: V_t = 0, reward 1
+    np.testing.assert_allclose(actor_critic.td_error(1.0, 0.25, 123.0, True, 0.9), 0.75)
+    # gate 0 leaves the expert unchanged
+    e3 = actor_critic.update(e, feat, o, on, delta, p, gate=0.0)
+    jax.tree.map(np.testing.assert_array_equal, e3, e)
+
+
+def test_ema_step_and_softmax():
+    q = selector.init(3)
+    q = selector.update(q, jnp.int32(1), 1.0, 0.35)
+    np.testing.assert_allclose(q, [0.0, 0.35, 0.0], rtol=1e-6)
+    q = selector.update(q, jnp.int32(1), 0.0, 0.35)
+    np.testing.assert_allclose(q[1], 0.35 * 0.65, rtol=1e-6)
+    p = selector.probabilities(jnp.array([1000.0, 1000.0, 0.0]), 0.01)  # stable with huge values
+    np.testing.assert_allclose(p, [0.5, 0.5, 0.0], atol=1e-6)
+    p = selector.probabilities(jnp.array([0.0, 0.01]), 0.01)
+    np.testing.assert_allclose(p[1] / p[0], math.e, rtol=1e-5)
+
+
+def test_draw_follows_probabilities_and_uniform():
+    keys = jax.random.split(jax.random.key(0), 4000)
+    q = jnp.array([0.0, 0.01, 0.0])
+    k = jax.vmap(lambda kk: selector.draw(kk, q, 0.01))(keys)
+    freq = np.bincount(np.asarray(k), minlength=3) / 4000
+    p = np.asarray(selector.probabilities(q, 0.01))
+    np.testing.assert_allclose(freq, p, atol=0.03)
+    ku = jax.vmap(lambda kk: selector.draw(kk, jnp.array([0.0, 100.0, 0.0]), 0.01, True))(keys)
+    np.testing.assert_allclose(np.bincount(np.asarray(ku), minlength=3) / 4000, [1 / 3] * 3, atol=0.03)
+
+
+def test_tp_delta_rule():
+    w = predictors.tp_init(4)
+    w = predictors.tp_update(w, 2, 1.0, 0.05)
+    np.testing.assert_allclose(w, [0, 0, 0.05, 0], rtol=1e-6)
+    w = predictors.tp_update(w, 2, 1.0, 0.05)
+    np.testing.assert_allclose(w[2], 0.05 + 0.05 * 0.95, rtol=1e-6)
+
+
+def test_batched_delta_rule_equals_per_step_sum():
+    rng = np.random.default_rng(0)
+    feats = rng.random((5, 6)).astype(np.float32)
+    w = jnp.asarray(rng.normal(size=(3, 6)).astype(np.float32))
+    sums = predictors.trial_sums_init(6)
+    preds = []
+    for f in feats:
+        p = predictors.stepwise_predict(w, 1, jnp.asarray(f))
+        preds.append(float(p))
+        sums = predictors.trial_sums_add(sums, jnp.asarray(f), p)
+    w2 = predictors.delta_rule_update(w, 1, sums, 1.0, 0.1)
+    expect = np.asarray(w).copy()
+    for f, p in zip(feats, preds):
+        expect[1] += 0.1 * (1.0 - p) * f
+    np.testing.assert_allclose(w2, expect, rtol=1e-5)
+    np.testing.assert_allclose(predictors.trial_mean_error(sums, 1.0), np.mean([1 - p for p in preds]), rtol=1e-5)
+    np.testing.assert_allclose(predictors.trial_mean_error(sums, 0.0), np.mean(preds), rtol=1e-5)
+
+
+def test_predictor_td_error_and_kb():
+    np.testing.assert_allclose(predictors.predictor_td_error(0.0, 0.5, 0.2, False, 0.99), 0.99 * 0.5 - 0.2, rtol=1e-6)
+    np.testing.assert_allclose(predictors.predictor_td_error(1.0, 0.5, 0.2, True, 0.99), 0.8, rtol=1e-6)
+    w = predictors.kb_init(2, 3)
+    f = jnp.array([1.0, 0.5, 0.0])
+    y = predictors.kb_predict(w, f)
+    w = predictors.kb_update(w, f, jnp.array([0.2, 0.4]), y, 0.1)
+    np.testing.assert_allclose(w, [[0.02, 0.01, 0.0], [0.04, 0.02, 0.0]], rtol=1e-6)
+
+
+def test_pei_value_from_known_history():
+    h = signals.history_init(n_tasks=2, window=2)  # T = 2: needs 4 attempts
+    for e in (0.9, 0.7):
+        h = signals.history_push(h, 0, e)
+    assert float(signals.pei(h, 0, 0)) == 0.0  # fewer than 2T attempts
+    for e in (0.3, 0.1):
+        h = signals.history_push(h, 0, e)
+    # older mean (0.9+0.7)/2 = 0.8, newer (0.3+0.1)/2 = 0.2
+    np.testing.assert_allclose(signals.pei(h, 0, 0), 0.6, rtol=1e-6)
+    np.testing.assert_allclose(signals.pei(h, 0, 1), 0.6, rtol=1e-6)
+    h = signals.history_push(h, 0, 0.9)  # window slides: older (0.7, 0.3) = 0.5, newer (0.1, 0.9) = 0.5
+    np.testing.assert_allclose(signals.pei(h, 0, 0), 0.0, atol=1e-6)
+    h = signals.history_push(h, 0, 0.9)  # older (0.3, 0.1) = 0.2, newer (0.9, 0.9): signed = -0.7
+    np.testing.assert_allclose(signals.pei(h, 0, 0), 0.7, rtol=1e-5)
+    np.testing.assert_allclose(signals.pei(h, 0, 1), -0.7, rtol=1e-5)
+    np.testing.assert_allclose(signals.pei(h, 0, 2), 0.0)
+    assert int(h.count[1]) == 0 and float(signals.pei(h, 1, 0)) == 0.0
+    h2 = signals.history_push(h, 1, 0.5, gate=False)
+    assert int(h2.count[1]) == 0
+
+
+def test_competence_pe():
+    assert float(signals.competence_pe(True, 0.3)) == pytest.approx(0.7)
+    assert float(signals.competence_pe(False, 0.3)) == 0.0
+
+
+def test_components_jit_keep_shapes_and_finite():
+    g = rbf.RBFGrid((0.0, 0.0), (180.0, 180.0), (10, 10))
+    f = jax.jit(lambda x: rbf.activations(g, x))(jnp.array([33.0, 150.0]))
+    assert f.shape == (100,) and bool(jnp.all(jnp.isfinite(f)))
+    e = actor_critic.init(100, 2, n_experts=8)
+    o = jax.jit(lambda e_, f_: actor_critic.actor_output(actor_critic.select(e_, 3), f_))(e, f)
+    assert o.shape == (2,)
+    np.testing.assert_allclose(o, [0.5, 0.5])

@@ -1,0 +1,104 @@
+"""Engine invariants: determinism, batch = singles, resume = uninterrupted, sharding, no recompiles."""
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from imjax.engine import RunDirectoryError, run
+from imjax.engine.runner import SegmentRunner
+from imjax.experiments import ch4
+
+SMALL = ch4.Ch4Config(
+    conditions=("PEI-SAP-TD", "PE-KB", "PEI-TP", "PE-SP", "TD", "RND"), replications=2, replications_no_predictor=2,
+    predictor=ch4.PredictorConfig(lrs=(0.05, 0.2)),
+    protocol=ch4.ProtocolConfig(trials=120, trials_per_segment=40, test_trials_per_task=4))
+
+
+def _same(a: dict, b: dict):
+    assert a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return run(ch4.build_plan(SMALL), None, progress=False)
+
+
+def test_shapes_ranges_and_determinism(reference):
+    m = reference.metrics
+    n = len(ch4.replication_table(SMALL))
+    assert m["test_success"].shape == (n, 3, 8)
+    assert m["train_selections"].sum(axis=2).tolist() == [[40] * 3] * n
+    assert np.all((m["test_success"] >= 0) & (m["test_success"] <= 1))
+    assert all(np.all(np.isfinite(v)) for v in m.values())
+    again = run(ch4.build_plan(SMALL), None, progress=False)
+    _same(reference.metrics, again.metrics)
+
+
+def test_batch_equals_single_runs(reference):
+    rows = ch4.replication_table(SMALL)
+    for i in (0, 5, len(rows) - 1):
+        single = run(ch4.build_plan(SMALL, [rows[i]]), None, progress=False)
+        for k, v in reference.metrics.items():
+            np.testing.assert_array_equal(single.metrics[k][0], v[i], err_msg=f"{k} row {i}")
+
+
+def test_resume_equals_uninterrupted(tmp_path, reference):
+    plan = ch4.build_plan(SMALL)
+    part = run(plan, tmp_path / "r", progress=False, max_segments=2, checkpoint_every=1, config_text="x")
+    assert part.segments_done == 2 and not part.manifest["complete"]
+    with pytest.raises(RunDirectoryError, match="already exists"):
+        run(plan, tmp_path / "r", progress=False, config_text="x")
+    full = run(ch4.build_plan(SMALL), tmp_path / "r", resume=True, progress=False, config_text="x")
+    assert full.manifest["complete"]
+    _same(reference.metrics, full.metrics)
+    manifest = json.loads((tmp_path / "r" / "manifest.json").read_text())
+    assert manifest["segments_done"] == 3 and len(manifest["calls"]) == 2
+    with pytest.raises(RunDirectoryError, match="another config"):
+        run(ch4.build_plan(SMALL), tmp_path / "r", resume=True, progress=False, config_text="y")
+
+
+def test_no_recompilation_when_swept_values_change():
+    plan = ch4.build_plan(SMALL)
+    runner = SegmentRunner(plan)
+    state = runner.initial_state()
+    runner.segment(state, 0)
+    compiled = runner.compiled
+    other = ch4.build_plan(ch4.config_replace(SMALL, predictor=ch4.PredictorConfig(lrs=(0.5, 0.001))))
+    runner2 = SegmentRunner(other)
+    # the same compiled program serves other learning rates: the inputs are data, not constants
+    state2, m2 = compiled(runner2.initial_state(), runner2.inputs, jnp.int32(0))
+    jax.block_until_ready(m2)
+    seg = jax.jit(plan.segment_fn)
+    s = plan.init_fn(*plan.init_args)
+    seg(s, plan.inputs, jnp.int32(0))
+    seg(other.init_fn(*other.init_args), other.inputs, jnp.int32(1))
+    assert seg._cache_size() == 1
+
+
+def test_sharded_equals_unsharded(tmp_path):
+    script = textwrap.dedent("""
+        import os, sys
+        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+        os.environ["JAX_PLATFORMS"] = "cpu"
+        import jax, numpy as np
+        sys.path.insert(0, os.getcwd())
+        from tests.test_engine import SMALL
+        from imjax.engine import run
+        from imjax.experiments import ch4
+        assert len(jax.devices()) == 4
+        a = run(ch4.build_plan(SMALL), None, progress=False)
+        b = run(ch4.build_plan(SMALL), None, progress=False, devices=jax.devices()[:1])
+        for k in a.metrics:
+            np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
+        print("SHARDED-OK", a.manifest["device"]["count"])
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert "SHARDED-OK 4" in out.stdout, out.stderr[-3000:]
