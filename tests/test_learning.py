@@ -1,6 +1,5 @@
 """A short learning run must show learning: PE-TP's success on the easy tasks rises well above its start."""
 
-import numpy as np
 
 from imjax.engine import run
 from imjax.experiments import ch4

@@ -12,7 +12,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-
 # --- TP: one linear unit per task, one prediction per trial -------------------------------------
 
 

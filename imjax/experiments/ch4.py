@@ -20,8 +20,16 @@ from imjax.config import ConfigError, field
 from imjax.core import actor_critic, signals
 from imjax.engine.plan import Plan
 from imjax.envs import arm2d
-from imjax.systems.coupled_arm import (SIGNAL_PE, SIGNAL_PEI, SIGNAL_RND, SIGNAL_TD, ArmTaskSpec,
-                                       CoupledArmSystem, SystemParams, block_init)
+from imjax.systems.coupled_arm import (
+    SIGNAL_PE,
+    SIGNAL_PEI,
+    SIGNAL_RND,
+    SIGNAL_TD,
+    ArmTaskSpec,
+    CoupledArmSystem,
+    SystemParams,
+    block_init,
+)
 from imjax.systems.predictor_families import PredictorParams
 
 
