@@ -69,11 +69,6 @@ def delta_rule_update(w: jnp.ndarray, k, sums: TrialSums, outcome, lr, gate=1.0)
     return w.at[k].add(gate * lr * (outcome * sums.feat - sums.pred_feat))
 
 
-def td_rule_update(w: jnp.ndarray, k, feat_prev, delta, lr, gate=1.0) -> jnp.ndarray:
-    """SP-TD / SAP-TD: Δw_k = η δ_p a_{t-1} (§1.4)."""
-    return w.at[k].add(gate * lr * delta * feat_prev)
-
-
 def predictor_td_error(achieved, p_next, p_prev, terminal, gamma) -> jnp.ndarray:
     """δ_p = A_t + γ_p P_t - P_{t-1}, with P_t = 0 on a terminal step (§1.4)."""
     return achieved + gamma * jnp.where(terminal, 0.0, p_next) - p_prev

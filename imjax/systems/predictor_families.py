@@ -113,16 +113,21 @@ class StepwisePredictor:
         # TD rule (§1.4): the previous step bootstraps from this one; this step is terminal when it
         # reaches the goal (A = 1) or times out (A = 0: the goal is no longer reachable in time) [D].
         has_prev = tr.sums.steps > 0
-        delta_prev = jnp.where(has_prev, p.gamma * pred - tr.p_prev, 0.0)
-        delta_end = jnp.where(reached, 1.0 - pred, jnp.where(timeout, -pred, 0.0))
-        td_gate = gate * p.td_rule.astype(jnp.float32)
-        w = w.at[k].add(td_gate * p.lr * (delta_prev * tr.feat_prev + delta_end * feat))
+        delta_prev = jnp.where(has_prev, predictors.predictor_td_error(0.0, pred, tr.p_prev, False, p.gamma), 0.0)
+        delta_end = jnp.where(reached | timeout,
+                              predictors.predictor_td_error(reached.astype(jnp.float32), 0.0, pred, True, p.gamma), 0.0)
         sums = predictors.trial_sums_add(tr.sums, feat, pred)
+        # Delta rule (§1.4): applied on the trial's last step from the trial sums. Both rules write
+        # row k in one update, so each step costs a single row write of the weights.
+        td = p.td_rule.astype(jnp.float32)
+        ends = (reached | timeout).astype(jnp.float32)
+        outcome = reached.astype(jnp.float32)
+        row = (td * (delta_prev * tr.feat_prev + delta_end * feat)
+               + (1.0 - td) * ends * (outcome * sums.feat - sums.pred_feat))
+        w = w.at[k].add(gate * p.lr * row)
         return w, StepTrial(sums, feat, pred, pred)
 
     def trial_end(self, w, tr, k, outcome, p, gate):
-        delta_gate = gate * (1.0 - p.td_rule.astype(jnp.float32))
-        w = predictors.delta_rule_update(w, k, tr.sums, outcome, p.lr, delta_gate)
         error = predictors.trial_mean_error(tr.sums, outcome)
         mean_p = tr.sums.pred / jnp.maximum(tr.sums.steps, 1)
         return w, error, signals.competence_pe(outcome > 0.5, tr.p_last), mean_p
