@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 from imjax.analysis.scores import trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
-from imjax.experiments.ch4 import CONDITION_NAMES  # noqa: E402
+from imjax.experiments.ch4 import ALL_CONDITION_NAMES  # noqa: E402
 
 
 def _lr_key(row) -> str:
@@ -64,7 +64,7 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     cap = cfg.protocol.trials
     tps = cfg.protocol.trials_per_segment
     rows = score_table(cfg, metrics, table)
-    conditions = [c for c in CONDITION_NAMES if any(r["condition"] == c for r in rows)]
+    conditions = [c for c in ALL_CONDITION_NAMES if any(r["condition"] == c for r in rows)]
     best = best_lrs(rows, conditions)
     summary = {c: _summary([r for r in rows if r["condition"] == c and r["lr"] == best[c]], cap) for c in conditions}
     per_lr = {}

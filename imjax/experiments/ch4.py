@@ -38,6 +38,7 @@ class Condition(NamedTuple):
     family: str  # predictor family: none, tp, sp, sap, kb
     signal: int  # SIGNAL_*
     td_rule: bool  # SP-TD / SAP-TD
+    pei_mode: str | None = None  # None: the config's predictor.pei_mode
 
 
 def _conditions() -> dict[str, Condition]:
@@ -49,11 +50,17 @@ def _conditions() -> dict[str, Condition]:
             out[name] = Condition(name, fam, sig, td)
     out["TD"] = Condition("TD", "none", SIGNAL_TD, False)
     out["RND"] = Condition("RND", "none", SIGNAL_RND, False)
+    # PEI with an explicit mode (SPEC §1.4 [D]), e.g. "PEI-TP:signed", for the comparison of modes
+    for c in list(out.values()):
+        if c.signal == SIGNAL_PEI:
+            for mode in signals.PEI_MODES:
+                out[f"{c.name}:{mode}"] = c._replace(name=f"{c.name}:{mode}", pei_mode=mode)
     return out
 
 
 CONDITIONS: dict[str, Condition] = _conditions()
-CONDITION_NAMES = tuple(CONDITIONS)
+ALL_CONDITION_NAMES = tuple(CONDITIONS)  # the index of a name here seeds its replications
+CONDITION_NAMES = ALL_CONDITION_NAMES[:14]  # the study's 14 conditions
 FAMILIES = ("none", "tp", "sp", "sap", "kb")
 N_TASKS = 8
 
@@ -126,7 +133,8 @@ class EngineConfig:
 class Ch4Config:
     experiment: str = field("ch4", choices=("ch4",))
     seed: int = field(0, range=(0, 2**31 - 1))
-    conditions: tuple[str, ...] = field(CONDITION_NAMES, choices=CONDITION_NAMES)
+    conditions: tuple[str, ...] = field(CONDITION_NAMES, choices=ALL_CONDITION_NAMES,
+                                         doc="the 14 conditions; PEI-X:mode fixes PEI's mode")
     replications: int = field(20, range=(1, None), doc="replications per condition and learning rate")
     replications_no_predictor: int = field(180, range=(1, None), doc="replications of TD and RND")
     protocol: ProtocolConfig = field(ProtocolConfig())
@@ -164,7 +172,7 @@ def replication_table(cfg: Ch4Config) -> list[Replication]:
 def replication_key(seed: int, row: Replication) -> jax.Array:
     """Key of a replication from (seed, condition, sweep index, replication) (DESIGN.md)."""
     key = jax.random.key(seed)
-    key = jax.random.fold_in(key, CONDITION_NAMES.index(row.condition))
+    key = jax.random.fold_in(key, ALL_CONDITION_NAMES.index(row.condition))
     key = jax.random.fold_in(key, row.lr_index + 1)
     return jax.random.fold_in(key, row.rep)
 
@@ -178,7 +186,7 @@ def system_params(cfg: Ch4Config, row: Replication) -> SystemParams:
     return SystemParams(
         expert=actor_critic.ExpertParams(f32(cfg.expert.gamma), f32(cfg.expert.lr_critic), f32(cfg.expert.lr_actor)),
         noise=f32(cfg.expert.noise), signal=jnp.asarray(cond.signal, jnp.int32), tau=f32(tau), alpha=f32(alpha),
-        pei_mode=jnp.asarray(signals.PEI_MODES.index(cfg.predictor.pei_mode), jnp.int32),
+        pei_mode=jnp.asarray(signals.PEI_MODES.index(cond.pei_mode or cfg.predictor.pei_mode), jnp.int32),
         predictor=PredictorParams(lr=f32(0.0 if np.isnan(row.lr) else row.lr),
                                   td_rule=jnp.asarray(cond.td_rule), gamma=f32(cfg.predictor.gamma_td)))
 
