@@ -18,10 +18,21 @@ def probabilities(q: jnp.ndarray, tau) -> jnp.ndarray:
     return e / jnp.sum(e)
 
 
+def draw_from_uniform(u, q: jnp.ndarray, tau, uniform=False) -> jnp.ndarray:
+    """Index of the selected unit (int32) from one U[0, 1) sample u, by the inverse CDF.
+
+    uniform=True is the RND selector (nothing learnt). Taking u rather than a key lets a caller
+    draw all of a step's random numbers at once.
+    """
+    n = q.shape[0]
+    p = jnp.where(uniform, jnp.full_like(q, 1.0 / n), probabilities(q, tau))
+    below = jnp.cumsum(p) <= u * jnp.sum(p)
+    return jnp.minimum(jnp.sum(below), n - 1).astype(jnp.int32)
+
+
 def draw(key: jax.Array, q: jnp.ndarray, tau, uniform=False) -> jnp.ndarray:
-    """Index of the selected unit (int32); uniform=True is the RND selector (nothing learnt)."""
-    p = jnp.where(uniform, jnp.full_like(q, 1.0 / q.shape[0]), probabilities(q, tau))
-    return jax.random.choice(key, q.shape[0], p=p).astype(jnp.int32)
+    """Index of the selected unit, P_k = softmax(Q/τ)_k (or uniform), from a key."""
+    return draw_from_uniform(jax.random.uniform(key), q, tau, uniform)
 
 
 def update(q: jnp.ndarray, k: jnp.ndarray, r, alpha, gate=1.0) -> jnp.ndarray:

@@ -46,14 +46,19 @@ def touches(q_deg: jnp.ndarray, centre: jnp.ndarray, radius) -> jnp.ndarray:
     return jnp.sum(d * d, axis=-1) <= radius * radius
 
 
-def random_start(key: jax.Array, centre: jnp.ndarray, radius, n_candidates: int = 16) -> jnp.ndarray:
-    """A uniform random joint configuration whose hand does not touch the object (§3.1 [D]).
+def start_from_uniform(u: jnp.ndarray, centre: jnp.ndarray, radius) -> jnp.ndarray:
+    """A random joint configuration whose hand does not touch the object (§3.1 [D]).
 
-    Rejection sampling with a fixed number of candidates (traceable): the first candidate that does
-    not touch is taken. With objects of radius ~1 the chance that all 16 touch is negligible; if it
-    happens the last candidate is used.
+    u: [n_candidates, 2] U[0, 1) samples -> candidates uniform over the joint box; the first that
+    does not touch is taken (rejection sampling with a fixed count, traceable). With objects of
+    radius ~1 the chance that all 16 touch is negligible; if it happens the last one is used.
     """
-    cand = jax.random.uniform(key, (n_candidates, 2), minval=JOINT_LO, maxval=JOINT_HI)
+    cand = JOINT_LO + (JOINT_HI - JOINT_LO) * u
     ok = ~touches(cand, centre, radius)
-    idx = jnp.where(jnp.any(ok), jnp.argmax(ok), n_candidates - 1)
+    idx = jnp.where(jnp.any(ok), jnp.argmax(ok), u.shape[0] - 1)
     return cand[idx]
+
+
+def random_start(key: jax.Array, centre: jnp.ndarray, radius, n_candidates: int = 16) -> jnp.ndarray:
+    """start_from_uniform with its samples drawn from key."""
+    return start_from_uniform(jax.random.uniform(key, (n_candidates, 2)), centre, radius)

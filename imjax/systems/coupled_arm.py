@@ -91,12 +91,16 @@ class CoupledArmSystem:
         self.family = make_family(family, spec.n_tasks, spec.state_grid, spec.state_action_grid)
 
     # -- trials ------------------------------------------------------------------------------
-    def _new_trial(self, key, layout: arm2d.ObjectLayout, selector_q, predictor, params: SystemParams):
-        k_task, k_start = jax.random.split(key)
-        task = selector.draw(k_task, selector_q, params.tau, params.signal == SIGNAL_RND)
-        q = arm2d.random_start(k_start, layout.centres[task], layout.radius, self.spec.start_candidates)
+    def _new_trial(self, u, layout: arm2d.ObjectLayout, selector_q, predictor, params: SystemParams):
+        """Draw the next task and reset the arm from U[0, 1) samples u [1 + 2 * start_candidates]."""
+        task = selector.draw_from_uniform(u[0], selector_q, params.tau, params.signal == SIGNAL_RND)
+        q = arm2d.start_from_uniform(u[1:].reshape(-1, 2), layout.centres[task], layout.radius)
         return TrialState(q, task, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.float32),
                           self.family.trial_init(predictor, task))
+
+    @property
+    def _n_trial_uniforms(self) -> int:
+        return 1 + 2 * self.spec.start_candidates
 
     def init(self, key: jax.Array, layout: arm2d.ObjectLayout, params: SystemParams) -> ReplicationState:
         """A fresh replication: all weights and values 0, the first trial drawn."""
@@ -108,7 +112,8 @@ class CoupledArmSystem:
         return ReplicationState(
             key=jax.random.key_data(k_run), test_key=jax.random.key_data(k_test), experts=experts,
             selector_q=q_sel, predictor=predictor, history=signals.history_init(s.n_tasks, s.pei_window),
-            trial=self._new_trial(k_trial, layout, q_sel, predictor, params),
+            trial=self._new_trial(jax.random.uniform(k_trial, (self._n_trial_uniforms,)), layout, q_sel,
+                                  predictor, params),
             trials_done=jnp.zeros((), jnp.int32), block=block_init(s.n_tasks))
 
     def train_step(self, st: ReplicationState, layout: arm2d.ObjectLayout, params: SystemParams,
@@ -117,7 +122,9 @@ class CoupledArmSystem:
         s = self.spec
         active = st.trials_done < trials_per_segment
         gate = active.astype(jnp.float32)
-        key, k_noise, k_next = jax.random.split(jax.random.wrap_key_data(st.key), 3)
+        # all of this step's random numbers in one draw: motor noise, next task, start candidates
+        key, k_step = jax.random.split(jax.random.wrap_key_data(st.key))
+        u = jax.random.uniform(k_step, (2 + self._n_trial_uniforms,))
         tr = st.trial
         k = tr.task
 
@@ -125,8 +132,7 @@ class CoupledArmSystem:
         feat = rbf.activations(s.state_grid, tr.q)
         expert = actor_critic.select(st.experts, k)
         o = actor_critic.actor_output(expert, feat)
-        o_noisy = actor_critic.noisy_command(
-            o, jax.random.uniform(k_noise, (2,), minval=-params.noise, maxval=params.noise))
+        o_noisy = actor_critic.noisy_command(o, params.noise * (2.0 * u[:2] - 1.0))
         dq = arm2d.command_to_delta(o_noisy, s.max_delta)
         q_next = arm2d.move(tr.q, dq)
         reached = arm2d.touches(q_next, layout.centres[k], layout.radius)
@@ -170,7 +176,7 @@ class CoupledArmSystem:
 
         # next trial (auto-reset), or the same trial one step on; an idle replication stays as it was
         cont = TrialState(q_next, k, t, td_sum, pred_trial)
-        fresh = self._new_trial(k_next, layout, q_sel, predictor, params)
+        fresh = self._new_trial(u[2:], layout, q_sel, predictor, params)
         trial = jax.tree.map(lambda a, b_: jnp.where(done, a, b_), fresh, cont)
         trial = jax.tree.map(lambda a, b_: jnp.where(active, a, b_), trial, tr)
         new_key = jnp.where(active, jax.random.key_data(key), st.key)
@@ -194,17 +200,16 @@ class CoupledArmSystem:
 
 def run_test_trial(spec: ArmTaskSpec, experts: actor_critic.ExpertState, key, task, layout, noise):
     """One test trial of the expert of `task` from a random non-touching start: True if reached."""
-    k_start, k_noise = jax.random.split(key)
-    q0 = arm2d.random_start(k_start, layout.centres[task], layout.radius, spec.start_candidates)
+    u = jax.random.uniform(key, (spec.start_candidates + spec.max_steps, 2))
+    q0 = arm2d.start_from_uniform(u[:spec.start_candidates], layout.centres[task], layout.radius)
     expert = actor_critic.select(experts, task)
-    noise_keys = jax.random.split(k_noise, spec.max_steps)
 
-    def body(carry, kn):
+    def body(carry, u_noise):
         q, reached = carry
         o = actor_critic.actor_output(expert, rbf.activations(spec.state_grid, q))
-        o_noisy = actor_critic.noisy_command(o, jax.random.uniform(kn, (2,), minval=-noise, maxval=noise))
+        o_noisy = actor_critic.noisy_command(o, noise * (2.0 * u_noise - 1.0))
         q_next = jnp.where(reached, q, arm2d.move(q, arm2d.command_to_delta(o_noisy, spec.max_delta)))
         return (q_next, reached | arm2d.touches(q_next, layout.centres[task], layout.radius)), None
 
-    (_, reached), _ = jax.lax.scan(body, (q0, jnp.array(False)), noise_keys)
+    (_, reached), _ = jax.lax.scan(body, (q0, jnp.array(False)), u[spec.start_candidates:])
     return reached
