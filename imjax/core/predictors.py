@@ -12,6 +12,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from imjax.core import indexing
+
 # --- TP: one linear unit per task, one prediction per trial -------------------------------------
 
 
@@ -22,12 +24,12 @@ def tp_init(n_tasks: int) -> jnp.ndarray:
 
 def tp_predict(w: jnp.ndarray, k) -> jnp.ndarray:
     """P_k = w_k (input = one-hot of the task)."""
-    return w[k]
+    return indexing.take(w, k)
 
 
 def tp_update(w: jnp.ndarray, k, outcome, lr, gate=1.0) -> jnp.ndarray:
     """Delta rule after the trial: w_k ← w_k + η (outcome - w_k)."""
-    return w.at[k].add(gate * lr * (outcome - w[k]))
+    return indexing.add_at(w, k, gate * lr * (outcome - indexing.take(w, k)))
 
 
 # --- SP / SAP: one sigmoid unit per task over RBF features -------------------------------------

@@ -5,6 +5,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from imjax.core import indexing
+
 
 def init(n_units: int) -> jnp.ndarray:
     """Values Q_k, all 0 at start -> [n_units]."""
@@ -37,4 +39,4 @@ def draw(key: jax.Array, q: jnp.ndarray, tau, uniform=False) -> jnp.ndarray:
 
 def update(q: jnp.ndarray, k: jnp.ndarray, r, alpha, gate=1.0) -> jnp.ndarray:
     """Q_k ← Q_k + α (r - Q_k) for the selected unit only (gate 0: unchanged)."""
-    return q.at[k].add(gate * alpha * (r - q[k]))
+    return indexing.add_at(q, k, gate * alpha * (r - indexing.take(q, k)))

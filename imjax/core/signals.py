@@ -6,6 +6,8 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from imjax.core import indexing
+
 PEI_MODES = ("abs", "signed", "positive")
 
 
@@ -24,9 +26,10 @@ def history_init(n_tasks: int, window: int) -> ErrorHistory:
 def history_push(h: ErrorHistory, k, error, gate=True) -> ErrorHistory:
     """Record attempt error e of task k (gate False: unchanged)."""
     size = h.errors.shape[1]
-    pos = h.count[k] % size
-    errors = h.errors.at[k, pos].set(jnp.where(gate, error, h.errors[k, pos]))
-    return ErrorHistory(errors, h.count.at[k].add(jnp.where(gate, 1, 0).astype(jnp.int32)))
+    pos = indexing.take(h.count, k) % size
+    slot = (jnp.arange(size) == pos) & gate
+    row = jnp.where(slot, error, indexing.take(h.errors, k))
+    return ErrorHistory(indexing.set_at(h.errors, k, row), indexing.add_at(h.count, k, slot.any().astype(jnp.int32)))
 
 
 def pei(h: ErrorHistory, k, mode) -> jnp.ndarray:
@@ -38,10 +41,10 @@ def pei(h: ErrorHistory, k, mode) -> jnp.ndarray:
     """
     size = h.errors.shape[1]
     window = size // 2
-    count = h.count[k]
+    count = indexing.take(h.count, k)
     ages = (count - 1 - jnp.arange(size)) % size  # 0 = newest
     newer = ages < window
-    row = jnp.abs(h.errors[k])
+    row = jnp.abs(indexing.take(h.errors, k))
     mean_new = jnp.sum(jnp.where(newer, row, 0.0)) / window
     mean_old = jnp.sum(jnp.where(newer, 0.0, row)) / window
     signed = mean_old - mean_new

@@ -14,7 +14,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from imjax.core import actor_critic, rbf, selector, signals
+from imjax.core import actor_critic, indexing, rbf, selector, signals
 from imjax.envs import arm2d
 from imjax.systems.predictor_families import PredictorParams, make_family
 
@@ -94,7 +94,7 @@ class CoupledArmSystem:
     def _new_trial(self, u, layout: arm2d.ObjectLayout, selector_q, predictor, params: SystemParams):
         """Draw the next task and reset the arm from U[0, 1) samples u [1 + 2 * start_candidates]."""
         task = selector.draw_from_uniform(u[0], selector_q, params.tau, params.signal == SIGNAL_RND)
-        q = arm2d.start_from_uniform(u[1:].reshape(-1, 2), layout.centres[task], layout.radius)
+        q = arm2d.start_from_uniform(u[1:].reshape(-1, 2), indexing.take(layout.centres, task), layout.radius)
         return TrialState(q, task, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.float32),
                           self.family.trial_init(predictor, task))
 
@@ -135,7 +135,7 @@ class CoupledArmSystem:
         o_noisy = actor_critic.noisy_command(o, params.noise * (2.0 * u[:2] - 1.0))
         dq = arm2d.command_to_delta(o_noisy, s.max_delta)
         q_next = arm2d.move(tr.q, dq)
-        reached = arm2d.touches(q_next, layout.centres[k], layout.radius)
+        reached = arm2d.touches(q_next, indexing.take(layout.centres, k), layout.radius)
         t = tr.t + 1
         timeout = (~reached) & (t >= s.max_steps)
         done = reached | timeout
@@ -201,7 +201,7 @@ class CoupledArmSystem:
 def run_test_trial(spec: ArmTaskSpec, experts: actor_critic.ExpertState, key, task, layout, noise):
     """One test trial of the expert of `task` from a random non-touching start: True if reached."""
     u = jax.random.uniform(key, (spec.start_candidates + spec.max_steps, 2))
-    q0 = arm2d.start_from_uniform(u[:spec.start_candidates], layout.centres[task], layout.radius)
+    q0 = arm2d.start_from_uniform(u[:spec.start_candidates], indexing.take(layout.centres, task), layout.radius)
     expert = actor_critic.select(experts, task)
 
     def body(carry, u_noise):
@@ -209,7 +209,7 @@ def run_test_trial(spec: ArmTaskSpec, experts: actor_critic.ExpertState, key, ta
         o = actor_critic.actor_output(expert, rbf.activations(spec.state_grid, q))
         o_noisy = actor_critic.noisy_command(o, noise * (2.0 * u_noise - 1.0))
         q_next = jnp.where(reached, q, arm2d.move(q, arm2d.command_to_delta(o_noisy, spec.max_delta)))
-        return (q_next, reached | arm2d.touches(q_next, layout.centres[task], layout.radius)), None
+        return (q_next, reached | arm2d.touches(q_next, indexing.take(layout.centres, task), layout.radius)), None
 
     (_, reached), _ = jax.lax.scan(body, (q0, jnp.array(False)), u[spec.start_candidates:])
     return reached
