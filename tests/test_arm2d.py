@@ -24,10 +24,20 @@ def test_random_start_never_touches():
     assert float(qs.min()) >= 0.0 and float(qs.max()) <= 180.0
 
 
-def test_default_layout_learnable_reachable_others_not():
+def test_default_layout_learnable_touchable_others_not():
+    """Every learnable object can be touched within the joint limits; the impossible ones cannot."""
     cfg = ch4.Ch4Config()
-    for i, (x, y) in enumerate(cfg.world.object_centres):
-        reach = ch4_calibration.reachable(x, y)
-        assert reach == (i in cfg.world.learnable_tasks), (i, x, y)
-        if not reach:  # the whole disc is out of reach
-            assert np.hypot(x, y) > 8 + cfg.world.object_radius
+    a, b = np.meshgrid(np.linspace(0, 180, 721), np.linspace(0, 180, 721))
+    q = jnp.asarray(np.stack([a.ravel(), b.ravel()], axis=1), jnp.float32)
+    for i, centre in enumerate(cfg.world.object_centres):
+        touchable = bool(jnp.any(arm2d.touches(q, jnp.asarray(centre), cfg.world.object_radius)))
+        assert touchable == (i in cfg.world.learnable_tasks), (i, centre)
+        if i not in cfg.world.learnable_tasks:
+            assert np.hypot(*centre) > 8 + cfg.world.object_radius
+
+
+def test_calibration_reachability_and_candidates():
+    assert ch4_calibration.reachable(0.0, 8.0) and ch4_calibration.reachable(-4.0, -4.0)
+    assert not ch4_calibration.reachable(0.0, -7.9) and not ch4_calibration.reachable(9.0, 0.0)
+    cands = ch4_calibration.candidates(ch4_calibration.CalibrationConfig(extra_centres=()))
+    assert cands and all(ch4_calibration.reachable(x, y) for x, y in cands)

@@ -14,7 +14,7 @@ import numpy as np
 
 def run_tp_pei(n_steps: int, seed: int = 0, centres=None, radius: float = 1.0) -> dict:
     rng = np.random.default_rng(seed)
-    centres = np.asarray(centres if centres is not None else [(0, 8), (-8, 0), (2.5, 5.5), (-3, 3),
+    centres = np.asarray(centres if centres is not None else [(7.021, 2.908), (7.9, 0), (-5.374, 5.374), (5.6, 5.6),
                                                               (10, 3), (-10, 3), (6, 9), (-6, 9)], float)
     n_tasks, k, max_steps, window = 8, 10, 20, 40
     c = np.linspace(0.0, 180.0, k)

@@ -64,10 +64,12 @@ CONDITION_NAMES = ALL_CONDITION_NAMES[:14]  # the study's 14 conditions
 FAMILIES = ("none", "tp", "sp", "sap", "kb")
 N_TASKS = 8
 
-# Default object layout, chosen by the calibration experiment (results/ch4_calibration/).
-# Tasks 0-1 easy, 2-3 difficult, 4-7 outside the reachable set (|x| > 8 + radius).
+# Default object layout [D], chosen by the calibration experiment (results/ch4_calibration/,
+# radius 1): tasks 0-1 easy (median 700 and 1,150 trials to 95%), 2-3 difficult (median 37,550
+# and 33,050; every replication between 26,000 and 54,000), 4-7 outside the reachable set
+# (centre farther than 8 + radius from the shoulder).
 DEFAULT_CENTRES = (
-    (0.0, 8.0), (-8.0, 0.0), (2.5, 5.5), (-3.0, 3.0),
+    (7.021, 2.908), (7.9, 0.0), (-5.374, 5.374), (5.6, 5.6),
     (10.0, 3.0), (-10.0, 3.0), (6.0, 9.0), (-6.0, 9.0),
 )
 
