@@ -185,6 +185,7 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     axes[0, 1].set_title("selection frequency per 500-trial block")
     axes[0, 0].legend(fontsize=7)
     axes[0, 1].legend(fontsize=7)
+    fig.supxlabel("trials")
     fig.tight_layout()
     fig.savefig(fig_dir / "curves_best_lr.png", dpi=100)
     plt.close(fig)
