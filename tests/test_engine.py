@@ -102,3 +102,11 @@ def test_sharded_equals_unsharded(tmp_path):
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert "SHARDED-OK 4" in out.stdout, out.stderr[-3000:]
+
+
+def test_single_group_equals_one_group_per_family(reference):
+    per_family = ch4.config_replace(SMALL, engine=ch4.EngineConfig(grouping="family"))
+    plan = ch4.build_plan(per_family)
+    assert set(plan.groups) == {"sap", "kb", "tp", "sp", "none"}
+    assert set(ch4.build_plan(SMALL).groups) == {"all"}
+    _same(reference.metrics, run(plan, None, progress=False).metrics)

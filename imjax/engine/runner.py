@@ -53,7 +53,8 @@ def git_commit() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
                              text=True, timeout=10)
-        return out.stdout.strip() or "unknown"
+        commit = out.stdout.strip()
+        return commit if len(commit) == 40 else "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 

@@ -1,9 +1,10 @@
 """Chapter 4 (SPEC.md §3): which IM signal drives the learning of many skills.
 
-A run is a set of conditions × predictor learning rates × replications. Replications are grouped
-by predictor family (the only thing that changes shapes); every group is vmapped, and all groups
-advance inside one ``lax.while_loop``, so the whole sweep is one compiled program whose sequential
-depth is paid once. Within a group the condition (signal, rule, temperature, learning rate) is data.
+A run is a set of conditions × predictor learning rates × replications. By default
+(``engine.grouping = "single"``) all replications form one vmapped group: the predictor kind,
+signal, rule, temperature and learning rate are data, so the whole sweep is one compiled program
+whose sequential depth is paid once, with one set of kernels per step. ``"family"`` makes one group
+per predictor family instead (each with the narrowest state), all advancing in the same while_loop.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from imjax.systems.coupled_arm import (
     SystemParams,
     block_init,
 )
-from imjax.systems.predictor_families import PredictorParams
+from imjax.systems.predictor_families import KINDS, PredictorParams
 
 
 class Condition(NamedTuple):
@@ -129,6 +130,9 @@ class PredictorConfig:
 @dataclass(frozen=True)
 class EngineConfig:
     checkpoint_every: int = field(20, range=(1, None), doc="segments between checkpoints")
+    grouping: str = field("single", choices=("single", "family"),
+                          doc="[D] single: all replications in one vmapped group (fewest kernels per step); "
+                              "family: one group per predictor family (narrowest state)")
 
 
 @dataclass(frozen=True)
@@ -189,7 +193,8 @@ def system_params(cfg: Ch4Config, row: Replication) -> SystemParams:
         expert=actor_critic.ExpertParams(f32(cfg.expert.gamma), f32(cfg.expert.lr_critic), f32(cfg.expert.lr_actor)),
         noise=f32(cfg.expert.noise), signal=jnp.asarray(cond.signal, jnp.int32), tau=f32(tau), alpha=f32(alpha),
         pei_mode=jnp.asarray(signals.PEI_MODES.index(cond.pei_mode or cfg.predictor.pei_mode), jnp.int32),
-        predictor=PredictorParams(lr=f32(0.0 if np.isnan(row.lr) else row.lr),
+        predictor=PredictorParams(kind=jnp.asarray(KINDS[cond.family], jnp.int32),
+                                  lr=f32(0.0 if np.isnan(row.lr) else row.lr),
                                   td_rule=jnp.asarray(cond.td_rule), gamma=f32(cfg.predictor.gamma_td)))
 
 
@@ -259,8 +264,10 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
     layout = layout_of(cfg)
     groups: dict[str, list[int]] = {}
     for i, row in enumerate(rows):
-        groups.setdefault(CONDITIONS[row.condition].family, []).append(i)
-    systems = {g: CoupledArmSystem(spec, g) for g in groups}
+        name = "all" if cfg.engine.grouping == "single" else CONDITIONS[row.condition].family
+        groups.setdefault(name, []).append(i)
+    systems = {g: CoupledArmSystem(spec, tuple({CONDITIONS[rows[i].condition].family for i in idx}))
+               for g, idx in groups.items()}
     inputs = {}
     keys = {}
     for g, idx in groups.items():

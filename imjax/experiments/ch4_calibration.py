@@ -66,7 +66,7 @@ def candidates(cfg: CalibrationConfig) -> list[tuple[float, float]]:
 def build_plan(cfg: CalibrationConfig) -> tuple[Plan, list[tuple[float, float]]]:
     cands = candidates(cfg)
     spec = ArmTaskSpec(n_tasks=1, max_steps=cfg.max_steps)
-    system = CoupledArmSystem(spec, "none")
+    system = CoupledArmSystem(spec, ("none",))
     rows = [{"candidate": i, "x": c[0], "y": c[1], "rep": r} for i, c in enumerate(cands)
             for r in range(cfg.replications)]
     base = ch4.Ch4Config(expert=cfg.expert)

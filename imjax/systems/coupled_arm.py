@@ -16,7 +16,7 @@ import jax.numpy as jnp
 
 from imjax.core import actor_critic, indexing, rbf, selector, signals
 from imjax.envs import arm2d
-from imjax.systems.predictor_families import PredictorParams, make_family
+from imjax.systems.predictor_families import PredictorParams, TaskPredictors
 
 SIGNAL_PE, SIGNAL_PEI, SIGNAL_TD, SIGNAL_RND = 0, 1, 2, 3
 
@@ -52,7 +52,7 @@ class TrialState(NamedTuple):
     task: jnp.ndarray  # int32
     t: jnp.ndarray  # steps done in this trial, int32
     td_sum: jnp.ndarray  # Σ δ over the trial (TD signal)
-    pred: Any  # the predictor family's per-trial record
+    pred: Any  # the predictors' per-trial record
 
 
 class BlockStats(NamedTuple):
@@ -84,11 +84,15 @@ def block_init(n_tasks: int) -> BlockStats:
 
 
 class CoupledArmSystem:
-    """Builder of the pure functions of the chapter-4 system for one predictor family."""
+    """Builder of the pure functions of the chapter-4 system.
 
-    def __init__(self, spec: ArmTaskSpec, family: str):
+    kinds: the predictor kinds that can occur in the batch (none, tp, sp, sap, kb); static, it sets
+    the width of the predictor weights.
+    """
+
+    def __init__(self, spec: ArmTaskSpec, kinds: tuple[str, ...]):
         self.spec = spec
-        self.family = make_family(family, spec.n_tasks, spec.state_grid, spec.state_action_grid)
+        self.family = TaskPredictors(spec.n_tasks, spec.state_grid, spec.state_action_grid, tuple(sorted(kinds)))
 
     # -- trials ------------------------------------------------------------------------------
     def _new_trial(self, u, layout: arm2d.ObjectLayout, selector_q, predictor, params: SystemParams):
@@ -155,8 +159,7 @@ class CoupledArmSystem:
         end = done & active
         end_f = end.astype(jnp.float32)
         outcome = reached.astype(jnp.float32)
-        predictor, error, pe, prediction = self.family.trial_end(predictor, pred_trial, k, outcome,
-                                                                 params.predictor, end_f)
+        error, pe, prediction = self.family.trial_end(pred_trial, outcome, params.predictor)
         uses_history = (params.signal == SIGNAL_PE) | (params.signal == SIGNAL_PEI)
         history = signals.history_push(st.history, k, error, end & uses_history)
         signal = jnp.select(

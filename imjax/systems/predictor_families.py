@@ -1,12 +1,21 @@
-"""The chapter-4 predictors as interchangeable families with one interface (SPEC.md §1.4, §3.4).
+"""The chapter-4 predictors behind one interface, with the kind as data (SPEC.md §1.4, §3.4).
 
-A family fixes the shapes (static); within a family the learning rule (delta vs TD) is a traced
-flag, so PE-SP, PEI-SP, PE-SP-TD and PEI-SP-TD share one compiled step. Interface:
+Every competence predictor (TP, SP, SAP and the TD forms) and the forward model KB is stored in
+one per-replication weight array W [n_tasks, width] and addressed by rows:
 
-- ``init()`` -> weights; ``trial_init(w, k)`` -> per-trial record;
-- ``step(w, tr, k, q, dq, q_next, reached, timeout, p, gate)`` -> (w, tr), once per step;
-- ``trial_end(w, tr, k, outcome, p, gate)`` -> (w, error, pe, prediction), once per trial, where
-  error is e_i of the PEI history, pe the PE signal and prediction the logged predictor output.
+- TP: row k, one weight (feature e_0), linear, delta rule after the trial;
+- SP / SAP: row k, RBF features of the state (10×10, padded) or of state and command (10×10×5×5),
+  sigmoid, delta rule after the trial or TD rule online (``td_rule``);
+- KB: rows 0 and 1 (the two predicted joints), SAP features, linear, delta rule every step.
+
+The kind of each replication is a traced number, so all chapter-4 conditions share one compiled
+step; which kinds can occur (``kinds``) is static and sets the width (1 for TP only, 100 with SP,
+2,500 with SAP or KB) so that a run without the wide predictors does not pay for them. Each step
+reads and writes at most two rows of W, in one gather and one scatter.
+
+Interface: ``init()`` -> W; ``trial_init(W, k)`` -> per-trial record; ``step(...)`` -> (W, record),
+once per step; ``trial_end(...)`` -> (error, pe, prediction): e_i of the PEI history, the PE signal
+and the logged predictor output (TP: P at trial start; SP/SAP: mean P_t; KB: mean error).
 """
 
 from __future__ import annotations
@@ -14,166 +23,130 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from imjax.core import predictors, rbf, signals
 from imjax.envs import arm2d
 
+KIND_NONE, KIND_TP, KIND_SP, KIND_SAP, KIND_KB = 0, 1, 2, 3, 4
+KINDS = {"none": KIND_NONE, "tp": KIND_TP, "sp": KIND_SP, "sap": KIND_SAP, "kb": KIND_KB}
+
 
 class PredictorParams(NamedTuple):
     """Traced numbers of a predictor."""
 
+    kind: jnp.ndarray  # KIND_* (int32)
     lr: jnp.ndarray  # η, swept (§3.5)
     td_rule: jnp.ndarray  # bool: SP-TD / SAP-TD instead of the delta rule
     gamma: jnp.ndarray  # γ_p of the TD rule (0.99)
 
 
-class Empty(NamedTuple):
-    pass
+class PredictorTrial(NamedTuple):
+    sums: predictors.TrialSums  # Σ a_t, Σ P_t a_t, Σ P_t, steps (delta rule, errors)
+    feat_prev: jnp.ndarray  # features of the previous step (TD rule)
+    p_prev: jnp.ndarray  # prediction of the previous step (TD rule)
+    p_last: jnp.ndarray  # prediction of the latest step: the reaching one at trial end (PE)
+    p_start: jnp.ndarray  # TP: the start-of-trial prediction
+    kb_error_sum: jnp.ndarray  # KB: Σ_t mean |prediction - next state|
 
 
 _ZERO = jnp.zeros((), jnp.float32)
 
 
 @dataclass(frozen=True)
-class NoPredictor:
-    """TD and RND conditions: no predictor."""
-
-    name: str = "none"
-
-    def init(self):
-        return Empty()
-
-    def trial_init(self, w, k):
-        return Empty()
-
-    def step(self, w, tr, k, q, dq, q_next, reached, timeout, p, gate):
-        return w, tr
-
-    def trial_end(self, w, tr, k, outcome, p, gate):
-        return w, _ZERO, _ZERO, _ZERO
-
-
-class TPTrial(NamedTuple):
-    p_start: jnp.ndarray
-
-
-@dataclass(frozen=True)
-class TaskPredictor:
-    """TP: one linear unit per task, predicted at trial start, delta rule after the trial."""
+class TaskPredictors:
+    """All chapter-4 predictors in one weight array; ``kinds`` = the names that can occur."""
 
     n_tasks: int
-    name: str = "tp"
+    state_grid: rbf.RBFGrid
+    state_action_grid: rbf.RBFGrid
+    kinds: tuple[str, ...]
 
-    def init(self):
-        return predictors.tp_init(self.n_tasks)
+    def __post_init__(self):
+        unknown = set(self.kinds) - set(KINDS)
+        if unknown:
+            raise ValueError(f"unknown predictor kind(s) {sorted(unknown)}; known: {sorted(KINDS)}")
+        if "kb" in self.kinds and self.n_tasks < 2:
+            raise ValueError("KB needs at least 2 weight rows (n_tasks >= 2)")
 
-    def trial_init(self, w, k):
-        return TPTrial(predictors.tp_predict(w, k))
+    @property
+    def wide(self) -> bool:
+        return "sap" in self.kinds or "kb" in self.kinds
 
-    def step(self, w, tr, k, q, dq, q_next, reached, timeout, p, gate):
-        return w, tr
+    @property
+    def width(self) -> int:
+        if self.wide:
+            return self.state_action_grid.n_units
+        return self.state_grid.n_units if "sp" in self.kinds else 1
 
-    def trial_end(self, w, tr, k, outcome, p, gate):
-        w = predictors.tp_update(w, k, outcome, p.lr, gate)
-        error = jnp.abs(outcome - tr.p_start)
-        return w, error, signals.competence_pe(outcome > 0.5, tr.p_start), tr.p_start
+    def features(self, kind, q, dq) -> jnp.ndarray:
+        """The input of this replication's predictor, padded to the width [width]."""
+        feat = jnp.zeros((self.width,), jnp.float32)
+        if "tp" in self.kinds:
+            feat = jnp.where(kind == KIND_TP, jax.nn.one_hot(0, self.width, dtype=jnp.float32), feat)
+        if "sp" in self.kinds:
+            sp = jnp.pad(rbf.activations(self.state_grid, q), (0, self.width - self.state_grid.n_units))
+            feat = jnp.where(kind == KIND_SP, sp, feat)
+        if self.wide:
+            sap = rbf.activations(self.state_action_grid, jnp.concatenate([q, dq]))
+            feat = jnp.where((kind == KIND_SAP) | (kind == KIND_KB), sap, feat)
+        return feat
 
+    def init(self) -> jnp.ndarray:
+        """W [n_tasks, width], all 0 (§1.2 [D])."""
+        return jnp.zeros((self.n_tasks, self.width), jnp.float32)
 
-class StepTrial(NamedTuple):
-    sums: predictors.TrialSums
-    feat_prev: jnp.ndarray  # features of the previous step (TD rule)
-    p_prev: jnp.ndarray
-    p_last: jnp.ndarray  # prediction on the latest step (the reaching one at trial end)
+    def trial_init(self, w, k) -> PredictorTrial:
+        n = self.width
+        return PredictorTrial(predictors.trial_sums_init(n), jnp.zeros((n,), jnp.float32), _ZERO, _ZERO,
+                              w[k, 0], _ZERO)
 
-
-@dataclass(frozen=True)
-class StepwisePredictor:
-    """SP (state) or SAP (state and executed command): sigmoid unit per task over RBF features."""
-
-    n_tasks: int
-    grid: rbf.RBFGrid
-    with_action: bool
-    name: str = "sp"
-
-    def features(self, q, dq):
-        x = jnp.concatenate([q, dq]) if self.with_action else q
-        return rbf.activations(self.grid, x)
-
-    def init(self):
-        return predictors.stepwise_init(self.n_tasks, self.grid.n_units)
-
-    def trial_init(self, w, k):
-        n = self.grid.n_units
-        return StepTrial(predictors.trial_sums_init(n), jnp.zeros((n,), jnp.float32), _ZERO, _ZERO)
-
-    def step(self, w, tr, k, q, dq, q_next, reached, timeout, p, gate):
-        feat = self.features(q, dq)
-        pred = predictors.stepwise_predict(w, k, feat)
-        # TD rule (§1.4): the previous step bootstraps from this one; this step is terminal when it
-        # reaches the goal (A = 1) or times out (A = 0: the goal is no longer reachable in time) [D].
-        has_prev = tr.sums.steps > 0
-        delta_prev = jnp.where(has_prev, predictors.predictor_td_error(0.0, pred, tr.p_prev, False, p.gamma), 0.0)
-        delta_end = jnp.where(reached | timeout,
-                              predictors.predictor_td_error(reached.astype(jnp.float32), 0.0, pred, True, p.gamma), 0.0)
-        sums = predictors.trial_sums_add(tr.sums, feat, pred)
-        # Delta rule (§1.4): applied on the trial's last step from the trial sums. Both rules write
-        # row k in one update, so each step costs a single row write of the weights.
-        td = p.td_rule.astype(jnp.float32)
+    def step(self, w, tr: PredictorTrial, k, q, dq, q_next, reached, timeout, p: PredictorParams, gate):
+        """Predict for this step and learn what this step teaches (one row write of W, at most two)."""
+        feat = self.features(p.kind, q, dq)
+        is_kb = p.kind == KIND_KB
+        rows = jnp.stack([jnp.where(is_kb, 0, k), jnp.where(is_kb, 1, k)])
+        w_rows = w[rows]  # [2, width]
+        y = w_rows @ feat  # [2]
         ends = (reached | timeout).astype(jnp.float32)
         outcome = reached.astype(jnp.float32)
-        row = (td * (delta_prev * tr.feat_prev + delta_end * feat)
-               + (1.0 - td) * ends * (outcome * sums.feat - sums.pred_feat))
-        w = w.at[k].add(gate * p.lr * row)
-        return w, StepTrial(sums, feat, pred, pred)
 
-    def trial_end(self, w, tr, k, outcome, p, gate):
-        error = predictors.trial_mean_error(tr.sums, outcome)
-        mean_p = tr.sums.pred / jnp.maximum(tr.sums.steps, 1)
-        return w, error, signals.competence_pe(outcome > 0.5, tr.p_last), mean_p
-
-
-class KBTrial(NamedTuple):
-    error_sum: jnp.ndarray
-    steps: jnp.ndarray
-
-
-@dataclass(frozen=True)
-class ForwardModel:
-    """KB: predicts the next (α, β) scaled to [0, 1] from the SAP input; shared by all tasks."""
-
-    grid: rbf.RBFGrid
-    name: str = "kb"
-
-    def init(self):
-        return predictors.kb_init(2, self.grid.n_units)
-
-    def trial_init(self, w, k):
-        return KBTrial(_ZERO, jnp.zeros((), jnp.int32))
-
-    def step(self, w, tr, k, q, dq, q_next, reached, timeout, p, gate):
-        feat = rbf.activations(self.grid, jnp.concatenate([q, dq]))
-        pred = predictors.kb_predict(w, feat)
+        # SP / SAP (§1.4): P_t = σ(w_k · a_t). TD rule: the previous step bootstraps from this one;
+        # this step is terminal when it reaches the goal (A = 1) or times out (A = 0: the goal can no
+        # longer be reached in time) [D]. Delta rule: on the trial's last step, from the trial sums.
+        pred = jax.nn.sigmoid(y[0])
+        has_prev = tr.sums.steps > 0
+        delta_prev = jnp.where(has_prev, predictors.predictor_td_error(0.0, pred, tr.p_prev, False, p.gamma), 0.0)
+        delta_end = ends * predictors.predictor_td_error(outcome, 0.0, pred, True, p.gamma)
+        sums = predictors.trial_sums_add(tr.sums, feat, pred)
+        td = p.td_rule.astype(jnp.float32)
+        stepwise_row = (td * (delta_prev * tr.feat_prev + delta_end * feat)
+                        + (1.0 - td) * ends * (outcome * sums.feat - sums.pred_feat))
+        # TP: w_k ← w_k + η (outcome - w_k) after the trial (feature e_0, so y_0 = w_k)
+        tp_row = ends * (outcome - y[0]) * feat
+        # KB: Δw = η (target - prediction) a, every step, rows 0 and 1 = next α, β scaled to [0, 1]
         target = q_next / arm2d.JOINT_HI
-        w = predictors.kb_update(w, feat, target, pred, p.lr, gate)
-        error = jnp.mean(jnp.abs(pred - target))
-        return w, KBTrial(tr.error_sum + error, tr.steps + 1)
+        kb_rows = (target - y)[:, None] * feat[None, :]
+        kb_error = jnp.mean(jnp.abs(y - target))
 
-    def trial_end(self, w, tr, k, outcome, p, gate):
-        pe = tr.error_sum / jnp.maximum(tr.steps, 1)
-        return w, pe, pe, pe
+        zero_row = jnp.zeros_like(feat)
+        first = jnp.select([p.kind == KIND_TP, (p.kind == KIND_SP) | (p.kind == KIND_SAP), is_kb],
+                           [tp_row, stepwise_row, kb_rows[0]], zero_row)
+        second = jnp.where(is_kb, kb_rows[1], zero_row)
+        w = w.at[rows].add(gate * p.lr * jnp.stack([first, second]))
+        record = PredictorTrial(sums, feat, pred, pred, tr.p_start, tr.kb_error_sum + kb_error)
+        return w, record
 
-
-def make_family(name: str, n_tasks: int, state_grid: rbf.RBFGrid, state_action_grid: rbf.RBFGrid):
-    """The predictor family by name: none, tp, sp, sap, kb."""
-    if name == "none":
-        return NoPredictor()
-    if name == "tp":
-        return TaskPredictor(n_tasks)
-    if name == "sp":
-        return StepwisePredictor(n_tasks, state_grid, with_action=False, name="sp")
-    if name == "sap":
-        return StepwisePredictor(n_tasks, state_action_grid, with_action=True, name="sap")
-    if name == "kb":
-        return ForwardModel(state_action_grid)
-    raise ValueError(f"unknown predictor family {name!r}; known: none, tp, sp, sap, kb")
+    def trial_end(self, tr: PredictorTrial, outcome, p: PredictorParams):
+        """(error e_i for PEI, PE signal, logged prediction) of the finished trial (§1.4)."""
+        reached = outcome > 0.5
+        steps = jnp.maximum(tr.sums.steps, 1).astype(jnp.float32)
+        stepwise = (predictors.trial_mean_error(tr.sums, outcome), signals.competence_pe(reached, tr.p_last),
+                    tr.sums.pred / steps)
+        tp = (jnp.abs(outcome - tr.p_start), signals.competence_pe(reached, tr.p_start), tr.p_start)
+        kb_pe = tr.kb_error_sum / steps
+        kb = (kb_pe, kb_pe, kb_pe)
+        is_stepwise = (p.kind == KIND_SP) | (p.kind == KIND_SAP)
+        return tuple(jnp.select([p.kind == KIND_TP, is_stepwise, p.kind == KIND_KB], [a, b, c], 0.0)
+                     for a, b, c in zip(tp, stepwise, kb))
