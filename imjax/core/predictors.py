@@ -7,12 +7,10 @@ KB predicts the next state and is shared by all tasks.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 
-from imjax.core import indexing
+from imjax.core import indexing, rbf
 
 # --- TP: one linear unit per task, one prediction per trial -------------------------------------
 
@@ -35,18 +33,6 @@ def tp_update(w: jnp.ndarray, k, outcome, lr, gate=1.0) -> jnp.ndarray:
 # --- SP / SAP: one sigmoid unit per task over RBF features -------------------------------------
 
 
-class TrialSums(NamedTuple):
-    """What the delta rule needs of a trial, accumulated step by step (weights fixed in a trial).
-
-    Δw = η Σ_t (outcome - P_t) a_t = η (outcome · Σ_t a_t - Σ_t P_t a_t).
-    """
-
-    feat: jnp.ndarray  # Σ_t a_t  [n_feat]
-    pred_feat: jnp.ndarray  # Σ_t P_t a_t  [n_feat]
-    pred: jnp.ndarray  # Σ_t P_t  []
-    steps: jnp.ndarray  # number of steps  [] int32
-
-
 def stepwise_init(n_tasks: int, n_feat: int) -> jnp.ndarray:
     """Per-task weights of SP/SAP, start at 0 -> [n_tasks, n_feat]."""
     return jnp.zeros((n_tasks, n_feat), jnp.float32)
@@ -57,18 +43,15 @@ def stepwise_predict(w: jnp.ndarray, k, feat: jnp.ndarray) -> jnp.ndarray:
     return jax.nn.sigmoid(w[k] @ feat)
 
 
-def trial_sums_init(n_feat: int) -> TrialSums:
-    return TrialSums(jnp.zeros((n_feat,), jnp.float32), jnp.zeros((n_feat,), jnp.float32),
-                     jnp.zeros((), jnp.float32), jnp.zeros((), jnp.int32))
+def delta_rule_row(grid: rbf.RBFGrid, inputs: jnp.ndarray, preds: jnp.ndarray, steps, outcome) -> jnp.ndarray:
+    """Σ_t (outcome - P_t) a_t over the trial's steps t < steps: the batched delta rule of SP/SAP
+    after the trial, Δw_k = η Σ_t (outcome - P_t) a_t (§1.4 [D]), without its η.
 
-
-def trial_sums_add(s: TrialSums, feat, p) -> TrialSums:
-    return TrialSums(s.feat + feat, s.pred_feat + p * feat, s.pred + p, s.steps + 1)
-
-
-def delta_rule_update(w: jnp.ndarray, k, sums: TrialSums, outcome, lr, gate=1.0) -> jnp.ndarray:
-    """After the trial, for every step t: Δw_k = η (outcome - P_t) a_t, batched (§1.4, [D])."""
-    return w.at[k].add(gate * lr * (outcome * sums.feat - sums.pred_feat))
+    inputs [T, ndim] are the predictor inputs of each step (rows ≥ steps ignored), preds [T] the P_t.
+    The weights are fixed during a trial, so recomputing a_t at the end gives the per-step terms.
+    """
+    used = jnp.arange(preds.shape[0]) < steps
+    return rbf.weighted_activation_sum(grid, inputs, jnp.where(used, outcome - preds, 0.0))
 
 
 def predictor_td_error(achieved, p_next, p_prev, terminal, gamma) -> jnp.ndarray:
@@ -76,10 +59,10 @@ def predictor_td_error(achieved, p_next, p_prev, terminal, gamma) -> jnp.ndarray
     return achieved + gamma * jnp.where(terminal, 0.0, p_next) - p_prev
 
 
-def trial_mean_error(sums: TrialSums, outcome) -> jnp.ndarray:
-    """Mean over the trial's steps of |outcome - P_t| (outcome ∈ {0, 1}, P_t ∈ [0, 1]) (§1.4)."""
-    n = jnp.maximum(sums.steps, 1).astype(jnp.float32)
-    return jnp.where(outcome > 0.5, (n - sums.pred) / n, sums.pred / n)
+def trial_mean_error(preds: jnp.ndarray, steps, outcome) -> jnp.ndarray:
+    """Mean over the trial's steps of |outcome - P_t|, preds [T] with rows ≥ steps ignored (§1.4)."""
+    used = jnp.arange(preds.shape[0]) < steps
+    return jnp.sum(jnp.where(used, jnp.abs(outcome - preds), 0.0)) / jnp.maximum(steps, 1)
 
 
 # --- KB: forward model, two linear outputs, shared by all tasks --------------------------------

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from imjax.core import predictors, rbf, signals
+from imjax.core import indexing, predictors, rbf, signals
 from imjax.envs import arm2d
 
 KIND_NONE, KIND_TP, KIND_SP, KIND_SAP, KIND_KB = 0, 1, 2, 3, 4
@@ -43,8 +43,11 @@ class PredictorParams(NamedTuple):
 
 
 class PredictorTrial(NamedTuple):
-    sums: predictors.TrialSums  # Σ a_t, Σ P_t a_t, Σ P_t, steps (delta rule, errors)
-    feat_prev: jnp.ndarray  # features of the previous step (TD rule)
+    """What a trial keeps for its predictor: small per-step inputs, never feature vectors."""
+
+    inputs: jnp.ndarray  # [max_steps, 4] predictor input (α, β, Δα, Δβ) of each step
+    preds: jnp.ndarray  # [max_steps] P_t of each step (0 beyond the steps done)
+    steps: jnp.ndarray  # steps done (int32)
     p_prev: jnp.ndarray  # prediction of the previous step (TD rule)
     p_last: jnp.ndarray  # prediction of the latest step: the reaching one at trial end (PE)
     p_start: jnp.ndarray  # TP: the start-of-trial prediction
@@ -62,6 +65,7 @@ class TaskPredictors:
     state_grid: rbf.RBFGrid
     state_action_grid: rbf.RBFGrid
     kinds: tuple[str, ...]
+    max_steps: int = 20
 
     def __post_init__(self):
         unknown = set(self.kinds) - set(KINDS)
@@ -98,9 +102,20 @@ class TaskPredictors:
         return jnp.zeros((self.n_tasks, self.width), jnp.float32)
 
     def trial_init(self, w, k) -> PredictorTrial:
-        n = self.width
-        return PredictorTrial(predictors.trial_sums_init(n), jnp.zeros((n,), jnp.float32), _ZERO, _ZERO,
-                              w[k, 0], _ZERO)
+        t = self.max_steps
+        return PredictorTrial(jnp.zeros((t, 4), jnp.float32), jnp.zeros((t,), jnp.float32),
+                              jnp.zeros((), jnp.int32), _ZERO, _ZERO, w[k, 0], _ZERO)
+
+    def _delta_rule_row(self, kind, inputs, preds, steps, outcome):
+        """Σ_t (outcome - P_t) a_t of the trial for SP or SAP (0 for the other kinds)."""
+        row = jnp.zeros((self.width,), jnp.float32)
+        if "sp" in self.kinds:
+            sp = predictors.delta_rule_row(self.state_grid, inputs[:, :2], preds, steps, outcome)
+            row = jnp.where(kind == KIND_SP, jnp.pad(sp, (0, self.width - sp.shape[0])), row)
+        if "sap" in self.kinds:
+            sap = predictors.delta_rule_row(self.state_action_grid, inputs, preds, steps, outcome)
+            row = jnp.where(kind == KIND_SAP, sap, row)
+        return row
 
     def step(self, w, tr: PredictorTrial, k, q, dq, q_next, reached, timeout, p: PredictorParams, gate):
         """Predict for this step and learn what this step teaches (one row write of W, at most two)."""
@@ -114,15 +129,20 @@ class TaskPredictors:
 
         # SP / SAP (§1.4): P_t = σ(w_k · a_t). TD rule: the previous step bootstraps from this one;
         # this step is terminal when it reaches the goal (A = 1) or times out (A = 0: the goal can no
-        # longer be reached in time) [D]. Delta rule: on the trial's last step, from the trial sums.
+        # longer be reached in time) [D]. Delta rule: on the trial's last step, over all its steps.
         pred = jax.nn.sigmoid(y[0])
-        has_prev = tr.sums.steps > 0
+        t = tr.steps
+        x = jnp.concatenate([q, dq])
+        inputs = indexing.set_at(tr.inputs, t, x)
+        preds = indexing.set_at(tr.preds, t, pred)
+        has_prev = t > 0
+        x_prev = indexing.take(tr.inputs, jnp.maximum(t - 1, 0))
+        feat_prev = self.features(p.kind, x_prev[:2], x_prev[2:])
         delta_prev = jnp.where(has_prev, predictors.predictor_td_error(0.0, pred, tr.p_prev, False, p.gamma), 0.0)
         delta_end = ends * predictors.predictor_td_error(outcome, 0.0, pred, True, p.gamma)
-        sums = predictors.trial_sums_add(tr.sums, feat, pred)
         td = p.td_rule.astype(jnp.float32)
-        stepwise_row = (td * (delta_prev * tr.feat_prev + delta_end * feat)
-                        + (1.0 - td) * ends * (outcome * sums.feat - sums.pred_feat))
+        stepwise_row = (td * (delta_prev * feat_prev + delta_end * feat)
+                        + (1.0 - td) * ends * self._delta_rule_row(p.kind, inputs, preds, t + 1, outcome))
         # TP: w_k ← w_k + η (outcome - w_k) after the trial (feature e_0, so y_0 = w_k)
         tp_row = ends * (outcome - y[0]) * feat
         # KB: Δw = η (target - prediction) a, every step, rows 0 and 1 = next α, β scaled to [0, 1]
@@ -135,15 +155,15 @@ class TaskPredictors:
                            [tp_row, stepwise_row, kb_rows[0]], zero_row)
         second = jnp.where(is_kb, kb_rows[1], zero_row)
         w = w.at[rows].add(gate * p.lr * jnp.stack([first, second]))
-        record = PredictorTrial(sums, feat, pred, pred, tr.p_start, tr.kb_error_sum + kb_error)
+        record = PredictorTrial(inputs, preds, t + 1, pred, pred, tr.p_start, tr.kb_error_sum + kb_error)
         return w, record
 
     def trial_end(self, tr: PredictorTrial, outcome, p: PredictorParams):
         """(error e_i for PEI, PE signal, logged prediction) of the finished trial (§1.4)."""
         reached = outcome > 0.5
-        steps = jnp.maximum(tr.sums.steps, 1).astype(jnp.float32)
-        stepwise = (predictors.trial_mean_error(tr.sums, outcome), signals.competence_pe(reached, tr.p_last),
-                    tr.sums.pred / steps)
+        steps = jnp.maximum(tr.steps, 1).astype(jnp.float32)
+        stepwise = (predictors.trial_mean_error(tr.preds, tr.steps, outcome), signals.competence_pe(reached, tr.p_last),
+                    jnp.sum(tr.preds) / steps)
         tp = (jnp.abs(outcome - tr.p_start), signals.competence_pe(reached, tr.p_start), tr.p_start)
         kb_pe = tr.kb_error_sum / steps
         kb = (kb_pe, kb_pe, kb_pe)
