@@ -99,12 +99,13 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
         bars = ax.bar(range(len(cs)), means, yerr=sds, capsize=3, color="tab:blue")
         for b, c in zip(bars, cs):
             if summary[c]["reached_fraction"] < 1.0:
-                ax.text(b.get_x() + b.get_width() / 2, b.get_height(), f"final {summary[c]['mean_final_success']:.0%}",
-                        ha="center", va="bottom", fontsize=7, rotation=90)
+                ax.text(b.get_x() + b.get_width() / 2, 0.97 * b.get_height(), f"final {summary[c]['mean_final_success']:.0%}",
+                        ha="center", va="top", fontsize=7, rotation=90, color="white")
         ax.set_xticks(range(len(cs)))
         ax.set_xticklabels([f"{c}\n(η={best[c]})" for c in cs], fontsize=7)
         ax.set_title(f"{sig} signals: mean trials to 95% (best η)")
         ax.axhline(cap, color="gray", ls=":")
+        ax.set_ylim(0, 1.1 * cap)
     axes[0].set_ylabel("trials")
     fig.tight_layout()
     fig.savefig(fig_dir / "trials_to_95_by_condition.png", dpi=120)
