@@ -105,8 +105,7 @@ def test_sharded_equals_unsharded(tmp_path):
 
 
 def test_single_group_equals_one_group_per_family(reference):
-    per_family = ch4.config_replace(SMALL, engine=ch4.EngineConfig(grouping="family"))
-    plan = ch4.build_plan(per_family)
-    assert set(plan.groups) == {"sap", "kb", "tp", "sp", "none"}
-    assert set(ch4.build_plan(SMALL).groups) == {"all"}
+    plan = ch4.build_plan(ch4.config_replace(SMALL, engine=ch4.EngineConfig(grouping="single")))
+    assert set(plan.groups) == {"all"}
+    assert set(ch4.build_plan(SMALL).groups) == {"sap", "kb", "tp", "sp", "none"}  # auto on a CPU
     _same(reference.metrics, run(plan, None, progress=False).metrics)

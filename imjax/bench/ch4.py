@@ -34,9 +34,10 @@ def empty_loop_seconds(n: int = 20000) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def bench_batch(batch: int, trials: int) -> dict:
+def bench_batch(batch: int, trials: int, grouping: str = "auto") -> dict:
     cfg = ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=trials * 2, trials_per_segment=trials,
-                                                    test_trials_per_task=0))
+                                                    test_trials_per_task=0),
+                        engine=ch4.EngineConfig(grouping=grouping))
     full = ch4.replication_table(cfg)
     idx = np.linspace(0, len(full) - 1, batch).round().astype(int) if batch < len(full) else np.arange(len(full))
     rows = [full[i] for i in idx]
@@ -69,15 +70,15 @@ def main(args) -> dict:
     print(f"NumPy loop, 1 replication (TP-PEI): {ref['steps_per_second']:,.0f} replication-steps/s", flush=True)
     results = []
     for b in batches:
-        r = bench_batch(b, args.trials)
+        r = bench_batch(b, args.trials, args.grouping)
         r["ratio_vs_numpy"] = r["replication_steps_per_second"] / ref["steps_per_second"]
         r["step_over_empty_loop"] = r["sequential_step_seconds"] / empty
         results.append(r)
         print(f"batch {r['batch']:5d}: {r['replication_steps_per_second']:>14,.0f} replication-steps/s | "
               f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs ({r['step_over_empty_loop']:.1f}× empty loop) | "
               f"compile {r['compile_seconds']:.1f} s | {r['ratio_vs_numpy']:,.1f}× NumPy", flush=True)
-    out = {"device": dev, "jax": jax.__version__, "empty_loop_seconds": empty, "numpy_reference": ref,
-           "trials_per_segment": args.trials, "batches": results}
+    out = {"device": dev, "jax": jax.__version__, "grouping": args.grouping, "empty_loop_seconds": empty,
+           "numpy_reference": ref, "trials_per_segment": args.trials, "batches": results}
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(out, indent=2))

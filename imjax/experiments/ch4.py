@@ -1,10 +1,11 @@
 """Chapter 4 (SPEC.md §3): which IM signal drives the learning of many skills.
 
-A run is a set of conditions × predictor learning rates × replications. By default
-(``engine.grouping = "single"``) all replications form one vmapped group: the predictor kind,
+A run is a set of conditions × predictor learning rates × replications. With
+``engine.grouping = "single"`` (the default on accelerators) all replications form one vmapped group: the predictor kind,
 signal, rule, temperature and learning rate are data, so the whole sweep is one compiled program
-whose sequential depth is paid once, with one set of kernels per step. ``"family"`` makes one group
-per predictor family instead (each with the narrowest state), all advancing in the same while_loop.
+whose sequential depth is paid once, with one set of kernels per step. ``"family"`` (the default on a
+CPU) makes one group per predictor family instead (each with the narrowest state), all advancing in
+the same while_loop.
 """
 
 from __future__ import annotations
@@ -130,9 +131,10 @@ class PredictorConfig:
 @dataclass(frozen=True)
 class EngineConfig:
     checkpoint_every: int = field(20, range=(1, None), doc="segments between checkpoints")
-    grouping: str = field("single", choices=("single", "family"),
-                          doc="[D] single: all replications in one vmapped group (fewest kernels per step); "
-                              "family: one group per predictor family (narrowest state)")
+    grouping: str = field("auto", choices=("auto", "single", "family"),
+                          doc="[D] single: all replications in one vmapped group (fewest kernels per step, "
+                              "for GPUs); family: one group per predictor family (narrowest state, 2× faster "
+                              "on a CPU); auto: family on a CPU, single elsewhere")
 
 
 @dataclass(frozen=True)
@@ -262,9 +264,12 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
     spec = ArmTaskSpec(n_tasks=N_TASKS, max_steps=cfg.protocol.max_steps, pei_window=cfg.predictor.pei_window)
     rows = replication_table(cfg) if rows is None else rows
     layout = layout_of(cfg)
+    grouping = cfg.engine.grouping
+    if grouping == "auto":
+        grouping = "family" if jax.default_backend() == "cpu" else "single"
     groups: dict[str, list[int]] = {}
     for i, row in enumerate(rows):
-        name = "all" if cfg.engine.grouping == "single" else CONDITIONS[row.condition].family
+        name = "all" if grouping == "single" else CONDITIONS[row.condition].family
         groups.setdefault(name, []).append(i)
     systems = {g: CoupledArmSystem(spec, tuple({CONDITIONS[rows[i].condition].family for i in idx}))
                for g, idx in groups.items()}
