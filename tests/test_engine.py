@@ -94,10 +94,15 @@ def test_sharded_equals_unsharded(tmp_path):
         from imjax.engine import run
         from imjax.experiments import ch4
         assert len(jax.devices()) == 4
-        a = run(ch4.build_plan(SMALL), None, progress=False)
-        b = run(ch4.build_plan(SMALL), None, progress=False, devices=jax.devices()[:1])
-        for k in a.metrics:
-            np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
+        # SMALL's groups divide by 4; ODD has groups of 3 and 5 replications, which get padded
+        ODD = ch4.config_replace(SMALL, conditions=("PEI-TP", "RND"), replications=3, replications_no_predictor=5,
+                                 predictor=ch4.PredictorConfig(lrs=(0.05,)))
+        for cfg in (SMALL, ODD):
+            a = run(ch4.build_plan(cfg), None, progress=False)
+            b = run(ch4.build_plan(cfg), None, progress=False, devices=jax.devices()[:1])
+            for k in a.metrics:
+                np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
+            assert a.metrics["steps"].shape[0] == len(ch4.replication_table(cfg))
         print("SHARDED-OK", a.manifest["device"]["count"])
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)

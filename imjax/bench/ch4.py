@@ -34,15 +34,15 @@ def empty_loop_seconds(n: int = 20000) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def bench_batch(batch: int, trials: int, grouping: str = "auto") -> dict:
-    cfg = ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=trials * 2, trials_per_segment=trials,
-                                                    test_trials_per_task=0),
-                        engine=ch4.EngineConfig(grouping=grouping))
-    full = ch4.replication_table(cfg)
-    idx = np.linspace(0, len(full) - 1, batch).round().astype(int) if batch < len(full) else np.arange(len(full))
-    rows = [full[i] for i in idx]
-    plan = ch4.build_plan(cfg, rows)
-    runner = SegmentRunner(plan)
+def bench_config(trials: int, grouping: str = "auto") -> ch4.Ch4Config:
+    """The full sweep's config with short segments of `trials` trials and no tests."""
+    return ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=trials * 2, trials_per_segment=trials, test_trials_per_task=0),
+                         engine=ch4.EngineConfig(grouping=grouping))
+
+
+def time_segment(cfg: ch4.Ch4Config, rows: list[ch4.Replication]) -> dict:
+    """Compile, run one warm-up segment, then time one training segment of these replications."""
+    runner = SegmentRunner(ch4.build_plan(cfg, rows))
     state = runner.initial_state()
     t0 = time.perf_counter()
     runner.compile(state)
@@ -58,6 +58,14 @@ def bench_batch(batch: int, trials: int, grouping: str = "auto") -> dict:
             "replication_steps": int(steps.sum()), "loop_iterations": int(steps.max()),
             "replication_steps_per_second": float(steps.sum() / seconds),
             "sequential_step_seconds": float(seconds / steps.max())}
+
+
+def bench_batch(batch: int, trials: int, grouping: str = "auto") -> dict:
+    """A batch with the full sweep's condition mix (every 2520/B-th row of its table)."""
+    cfg = bench_config(trials, grouping)
+    full = ch4.replication_table(cfg)
+    idx = np.linspace(0, len(full) - 1, batch).round().astype(int) if batch < len(full) else np.arange(len(full))
+    return time_segment(cfg, [full[i] for i in idx])
 
 
 def main(args) -> dict:
