@@ -12,6 +12,14 @@ import jax.numpy as jnp
 
 from imjax.core import indexing, rbf
 
+
+def delta_rule_increment(target, prediction, feat) -> jnp.ndarray:
+    """(target - prediction) a: the delta rule's weight change without η, for linear outputs
+    (scalar or vector target/prediction; a vector gives one row per output)."""
+    err = jnp.asarray(target) - prediction
+    return err[..., None] * feat
+
+
 # --- TP: one linear unit per task, one prediction per trial -------------------------------------
 
 
@@ -80,4 +88,4 @@ def kb_predict(w: jnp.ndarray, feat: jnp.ndarray) -> jnp.ndarray:
 
 def kb_update(w: jnp.ndarray, feat, target, prediction, lr, gate=1.0) -> jnp.ndarray:
     """Delta rule each step: Δw = η (target - prediction) a."""
-    return w + gate * lr * (target - prediction)[:, None] * feat[None, :]
+    return w + gate * lr * delta_rule_increment(target, prediction, feat)

@@ -144,10 +144,10 @@ class TaskPredictors:
         stepwise_row = (td * (delta_prev * feat_prev + delta_end * feat)
                         + (1.0 - td) * ends * self._delta_rule_row(p.kind, inputs, preds, t + 1, outcome))
         # TP: w_k ← w_k + η (outcome - w_k) after the trial (feature e_0, so y_0 = w_k)
-        tp_row = ends * (outcome - y[0]) * feat
+        tp_row = ends * predictors.delta_rule_increment(outcome, y[0], feat)
         # KB: Δw = η (target - prediction) a, every step, rows 0 and 1 = next α, β scaled to [0, 1]
         target = q_next / arm2d.JOINT_HI
-        kb_rows = (target - y)[:, None] * feat[None, :]
+        kb_rows = predictors.delta_rule_increment(target, y, feat)
         kb_error = jnp.mean(jnp.abs(y - target))
 
         zero_row = jnp.zeros_like(feat)
