@@ -1,5 +1,6 @@
 """Engine invariants: determinism, batch = singles, resume = uninterrupted, sharding, no recompiles."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -71,7 +72,7 @@ def test_no_recompilation_when_swept_values_change():
     state = runner.initial_state()
     runner.segment(state, 0)
     compiled = runner.compiled
-    other = ch4.build_plan(ch4.config_replace(SMALL, predictor=ch4.PredictorConfig(lrs=(0.5, 0.001))))
+    other = ch4.build_plan(dataclasses.replace(SMALL, predictor=ch4.PredictorConfig(lrs=(0.5, 0.001))))
     runner2 = SegmentRunner(other)
     # the same compiled program serves other learning rates: the inputs are data, not constants
     state2, m2 = compiled(runner2.initial_state(), runner2.inputs, jnp.int32(0))
@@ -95,7 +96,7 @@ def test_sharded_equals_unsharded(tmp_path):
         from imjax.experiments import ch4
         assert len(jax.devices()) == 4
         # SMALL's groups divide by 4; ODD has groups of 3 and 5 replications, which get padded
-        ODD = ch4.config_replace(SMALL, conditions=("PEI-TP", "RND"), replications=3, replications_no_predictor=5,
+        ODD = dataclasses.replace(SMALL, conditions=("PEI-TP", "RND"), replications=3, replications_no_predictor=5,
                                  predictor=ch4.PredictorConfig(lrs=(0.05,)))
         for cfg in (SMALL, ODD):
             a = run(ch4.build_plan(cfg), None, progress=False)
@@ -110,7 +111,7 @@ def test_sharded_equals_unsharded(tmp_path):
 
 
 def test_single_group_equals_one_group_per_family(reference):
-    plan = ch4.build_plan(ch4.config_replace(SMALL, engine=ch4.EngineConfig(grouping="single")))
+    plan = ch4.build_plan(dataclasses.replace(SMALL, engine=ch4.EngineConfig(grouping="single")))
     assert set(plan.groups) == {"all"}
     assert set(ch4.build_plan(SMALL).groups) == {"sap", "kb", "tp", "sp", "none"}  # auto on a CPU
     _same(reference.metrics, run(plan, None, progress=False).metrics)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import platform
 import subprocess
 import time
@@ -242,7 +241,3 @@ def stack_metrics(metrics_list: list[dict]) -> dict[str, np.ndarray]:
     if not metrics_list:
         return {}
     return {k: np.stack([m[k] for m in metrics_list], axis=1) for k in metrics_list[0]}
-
-
-def n_padded(n: int, n_devices: int) -> int:
-    return int(math.ceil(n / n_devices) * n_devices)

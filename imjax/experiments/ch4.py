@@ -10,7 +10,6 @@ the same while_loop.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -293,7 +292,3 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
         init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
         segment_fn=make_segment_fn(systems, cfg.protocol.trials_per_segment, cfg.protocol.test_trials_per_task),
         table=[r._asdict() for r in rows])
-
-
-def config_replace(cfg: Ch4Config, **changes) -> Ch4Config:
-    return dataclasses.replace(cfg, **changes)

@@ -92,7 +92,7 @@ class CoupledArmSystem:
 
     def __init__(self, spec: ArmTaskSpec, kinds: tuple[str, ...]):
         self.spec = spec
-        self.family = TaskPredictors(spec.n_tasks, spec.state_grid, spec.state_action_grid, tuple(sorted(kinds)),
+        self.predictors = TaskPredictors(spec.n_tasks, spec.state_grid, spec.state_action_grid, tuple(sorted(kinds)),
                                      spec.max_steps)
 
     # -- trials ------------------------------------------------------------------------------
@@ -101,7 +101,7 @@ class CoupledArmSystem:
         task = selector.draw_from_uniform(u[0], selector_q, params.tau, params.signal == SIGNAL_RND)
         q = arm2d.start_from_uniform(u[1:].reshape(-1, 2), indexing.take(layout.centres, task), layout.radius)
         return TrialState(q, task, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.float32),
-                          self.family.trial_init(predictor, task))
+                          self.predictors.trial_init(predictor, task))
 
     @property
     def _n_trial_uniforms(self) -> int:
@@ -113,7 +113,7 @@ class CoupledArmSystem:
         k_run, k_test, k_trial = jax.random.split(key, 3)
         experts = actor_critic.init(s.state_grid.n_units, 2, n_experts=s.n_tasks)
         q_sel = selector.init(s.n_tasks)
-        predictor = self.family.init()
+        predictor = self.predictors.init()
         return ReplicationState(
             key=jax.random.key_data(k_run), test_key=jax.random.key_data(k_test), experts=experts,
             selector_q=q_sel, predictor=predictor, history=signals.history_init(s.n_tasks, s.pei_window),
@@ -152,7 +152,7 @@ class CoupledArmSystem:
         expert = actor_critic.update(expert, feat, o, o_noisy, delta, params.expert, gate)
         experts = actor_critic.put(st.experts, k, expert)
 
-        predictor, pred_trial = self.family.step(st.predictor, tr.pred, k, tr.q, dq, q_next, reached,
+        predictor, pred_trial = self.predictors.step(st.predictor, tr.pred, k, tr.q, dq, q_next, reached,
                                                  timeout, params.predictor, gate)
         td_sum = tr.td_sum + delta
 
@@ -160,7 +160,7 @@ class CoupledArmSystem:
         end = done & active
         end_f = end.astype(jnp.float32)
         outcome = reached.astype(jnp.float32)
-        error, pe, prediction = self.family.trial_end(pred_trial, outcome, params.predictor)
+        error, pe, prediction = self.predictors.trial_end(pred_trial, outcome, params.predictor)
         uses_history = (params.signal == SIGNAL_PE) | (params.signal == SIGNAL_PEI)
         history = signals.history_push(st.history, k, error, end & uses_history)
         signal = jnp.select(
