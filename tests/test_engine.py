@@ -89,7 +89,7 @@ def test_sharded_equals_unsharded(tmp_path):
         import os, sys
         os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
         os.environ["JAX_PLATFORMS"] = "cpu"
-        import jax, numpy as np
+        import dataclasses, jax, numpy as np
         sys.path.insert(0, os.getcwd())
         from tests.test_engine import SMALL
         from imjax.engine import run
