@@ -16,6 +16,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     p.add_argument("--max-segments", type=int, default=None,
                    help="stop after this many segments in this call (resume later with --resume)")
+    p.add_argument("--max-seconds", type=float, default=None,
+                   help="stop (with a checkpoint) after the first segment that ends past this many seconds")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
     p.add_argument("--no-report", action="store_true", help="skip the report at the end")
 
@@ -38,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     p_bench.add_argument("--numpy-steps", type=int, default=20000, help="steps of the NumPy reference loop")
     p_bench.add_argument("--grouping", choices=["auto", "single", "family"], default="auto",
                          help="one vmapped group, one group per predictor family, or auto (family on a CPU)")
+    p_bench.add_argument("--steps-per-iteration", type=int, default=1, help="arm steps per while_loop iteration")
     p_bench.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = parser.parse_args(argv)
     try:

@@ -115,3 +115,21 @@ def test_single_group_equals_one_group_per_family(reference):
     assert set(plan.groups) == {"all"}
     assert set(ch4.build_plan(SMALL).groups) == {"sap", "kb", "tp", "sp", "none"}  # auto on a CPU
     _same(reference.metrics, run(plan, None, progress=False).metrics)
+
+
+def test_steps_per_iteration_changes_only_float_rounding(reference):
+    # unrolled steps are fused differently by XLA: same trajectory, last-bit differences in floats
+    cfg = dataclasses.replace(SMALL, engine=ch4.EngineConfig(steps_per_iteration=3))
+    m = run(ch4.build_plan(cfg), None, progress=False).metrics
+    for k, v in reference.metrics.items():
+        if v.dtype.kind in "iu":
+            np.testing.assert_array_equal(m[k], v, err_msg=k)
+        else:
+            np.testing.assert_allclose(m[k], v, rtol=1e-5, atol=1e-6, err_msg=k)
+
+
+def test_max_seconds_stops_with_a_checkpoint(tmp_path, reference):
+    part = run(ch4.build_plan(SMALL), tmp_path / "r", progress=False, max_seconds=0.0, config_text="x")
+    assert part.segments_done == 1 and (tmp_path / "r" / "checkpoint.npz").exists()
+    full = run(ch4.build_plan(SMALL), tmp_path / "r", resume=True, progress=False, config_text="x")
+    _same(reference.metrics, full.metrics)

@@ -175,11 +175,13 @@ def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> None:
 def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwrite: bool = False,
         checkpoint_every: int = 20, devices=None, progress: bool = True, config_text: str | None = None,
         max_segments: int | None = None, should_stop: Callable[[dict], bool] | None = None,
-        seed: int | None = None) -> RunResult:
+        seed: int | None = None, max_seconds: float | None = None) -> RunResult:
     """Run (or resume) a plan segment by segment.
 
     run_dir None: nothing is written (tests, benchmarks). max_segments: stop after this many
-    segments in this call (the run stays resumable). should_stop(metrics_so_far): early stop.
+    segments in this call; max_seconds: stop after the first segment that ends more than this many
+    seconds after the call began (either way a checkpoint is written and the run stays
+    resumable). should_stop(metrics_so_far): early stop.
     """
     t_start = time.perf_counter()
     fingerprint = _fingerprint(plan, config_text)
@@ -207,9 +209,12 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         state, m = runner.segment(state, seg)
         metrics_list.append(runner.rows_of(m))
         done = seg + 1
-        bar.update(done, force=done == end)
-        if ckpt is not None and (done % checkpoint_every == 0 or done == end):
+        out_of_time = max_seconds is not None and time.perf_counter() - t_start > max_seconds
+        bar.update(done, force=done == end or out_of_time)
+        if ckpt is not None and (done % checkpoint_every == 0 or done == end or out_of_time):
             save_checkpoint(ckpt, state, metrics_list, done, fingerprint)
+        if out_of_time:
+            break
         if should_stop is not None and should_stop(stack_metrics(metrics_list)):
             break
     segments_done = len(metrics_list)

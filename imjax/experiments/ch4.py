@@ -134,6 +134,10 @@ class EngineConfig:
                           doc="[D] single: all replications in one vmapped group (fewest kernels per step, "
                               "for GPUs); family: one group per predictor family (narrowest state, 2× faster "
                               "on a CPU); auto: family on a CPU, single elsewhere")
+    steps_per_iteration: int = field(1, range=(1, 64),
+                                     doc="[D] arm steps per while_loop iteration (unrolled): fewer loop "
+                                         "iterations; the same trajectories up to float rounding (XLA fuses "
+                                         "the unrolled body differently)")
 
 
 @dataclass(frozen=True)
@@ -213,11 +217,13 @@ class GroupInputs(NamedTuple):
     layout: arm2d.ObjectLayout
 
 
-def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: int, test_trials: int):
+def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: int, test_trials: int,
+                    steps_per_iteration: int = 1):
     """segment(states, inputs, segment_index) -> (states, metrics): train, then test (§3.5).
 
     states / inputs: dicts group -> batched pytrees (leading replication axis). All groups step
-    together in one while_loop until every replication has finished its trials.
+    together in one while_loop until every replication has finished its trials; each iteration
+    does steps_per_iteration steps (a replication that has finished idles, unchanged).
     """
 
     n_tasks = next(iter(systems.values())).spec.n_tasks
@@ -232,9 +238,14 @@ def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: in
         def cond(c):
             return jnp.any(jnp.stack([jnp.any(s.trials_done < trials_per_segment) for s in c.values()]))
 
-        def body(c):
+        def step(c):
             return {g: jax.vmap(systems[g].train_step, in_axes=(0, 0, 0, None))(
                 s, inputs[g].layout, inputs[g].params, trials_per_segment) for g, s in c.items()}
+
+        def body(c):
+            for _ in range(steps_per_iteration):
+                c = step(c)
+            return c
 
         states = jax.lax.while_loop(cond, body, states)
         metrics = {}
@@ -290,5 +301,6 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
         name="ch4", n_segments=cfg.protocol.trials // cfg.protocol.trials_per_segment,
         trials_per_segment=cfg.protocol.trials_per_segment, groups=groups, n_rows=len(rows),
         init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
-        segment_fn=make_segment_fn(systems, cfg.protocol.trials_per_segment, cfg.protocol.test_trials_per_task),
+        segment_fn=make_segment_fn(systems, cfg.protocol.trials_per_segment, cfg.protocol.test_trials_per_task,
+                                   cfg.engine.steps_per_iteration),
         table=[r._asdict() for r in rows])

@@ -30,7 +30,7 @@ def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
         plan, cands = cal.build_plan(cfg)
         print(f"[calibration] {len(cands)} candidates × {cfg.replications} replications", flush=True)
         res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=text,
-                  progress=not args.no_progress, max_segments=args.max_segments,
+                  progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
                   should_stop=cal.stop_when_all_reached(cfg), seed=cfg.seed, checkpoint_every=50)
         print(write_outputs(out, cfg, cands, res.metrics["train_successes"][..., 0]))
         return out
@@ -40,7 +40,7 @@ def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
     print(f"[ch4] {plan.n_rows} replications ({', '.join(f'{g}: {len(i)}' for g, i in plan.groups.items())}), "
           f"{cfg.protocol.trials:,} trials each", flush=True)
     res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=text,
-              progress=not args.no_progress, max_segments=args.max_segments, seed=cfg.seed,
+              progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds, seed=cfg.seed,
               checkpoint_every=cfg.engine.checkpoint_every)
     if res.manifest["complete"] and not args.no_report:
         print(report(out))
