@@ -24,10 +24,15 @@ def _lr_key(row) -> str:
     return "-" if lr is None or (isinstance(lr, float) and math.isnan(lr)) else f"{lr:g}"
 
 
+def trials_run(cfg, metrics) -> int:
+    """Trials per replication covered by the metrics (the config's total once the run is complete)."""
+    return metrics["test_success"].shape[1] * cfg.protocol.trials_per_segment
+
+
 def score_table(cfg, metrics, table):
-    """Per replication: condition, lr, rep, score, final success."""
+    """Per replication: condition, lr, rep, score (capped at the trials run), final success."""
     score, final = trials_to_criterion(metrics["test_success"], cfg.world.learnable_tasks,
-                                       cfg.protocol.trials_per_segment, cfg.protocol.trials)
+                                       cfg.protocol.trials_per_segment, trials_run(cfg, metrics))
     return [{"condition": r["condition"], "lr": _lr_key(r), "rep": r["rep"], "score": int(s), "final_success": float(f)}
             for r, s, f in zip(table, score, final)]
 
@@ -61,7 +66,7 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     run_dir = Path(run_dir)
     fig_dir = run_dir / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    cap = cfg.protocol.trials
+    cap = trials_run(cfg, metrics)
     tps = cfg.protocol.trials_per_segment
     rows = score_table(cfg, metrics, table)
     conditions = [c for c in ALL_CONDITION_NAMES if any(r["condition"] == c for r in rows)]
@@ -230,8 +235,11 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
          f"({cfg.protocol.test_trials_per_task} test trials per task, learning off, noise on). "
          f"PEI mode: `{cfg.predictor.pei_mode}`. Device: {manifest.get('device')}. "
          f"Wall time: {manifest.get('wall_seconds_total', manifest.get('wall_seconds_this_call', 0)):.1f} s "
-         f"(compile {manifest.get('compile_seconds') or 0:.1f} s). Git commit {manifest.get('git_commit')}.", "",
-         "Score = first test at which the mean success over the learnable tasks "
+         f"(compile {manifest.get('compile_seconds') or 0:.1f} s). Git commit {manifest.get('git_commit')}.", ""]
+    if cap < cfg.protocol.trials:
+        L += [f"**Partial run: {cap:,} of {cfg.protocol.trials:,} trials per replication** "
+              f"({cap // tps} of {cfg.protocol.trials // tps} segments); scores are capped at {cap:,}.", ""]
+    L += ["Score = first test at which the mean success over the learnable tasks "
          f"{learnable} is ≥ 95%; {cap:,} if never (final success reported).", "",
          "## Scores at the best learning rate of each condition", "",
          "| rank | condition | best η | n | mean score | sd | median | reached 95% | final success |",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 import subprocess
 import time
@@ -49,6 +50,10 @@ def _pad_rows(tree, n_rows: int, multiple: int):
 
 
 def git_commit() -> str:
+    """HEAD of the checkout, or $IMJAX_GIT_COMMIT (a copy without .git, e.g. on a device machine)."""
+    env = os.environ.get("IMJAX_GIT_COMMIT", "")
+    if len(env) == 40:
+        return env
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True,
                              text=True, timeout=10)
