@@ -24,6 +24,9 @@ if [ "${1:-}" = bench ]; then
   bench single_k4 "" --grouping single --batches 2520 --steps-per-iteration 4
   bench single_k1_cb "$CB" --grouping single --batches 2520
   bench single_k4_cb "$CB" --grouping single --batches 2520 --steps-per-iteration 4
+  XLA_FLAGS="--xla_dump_to=/tmp/hlo --xla_dump_hlo_as_text" timeout 120 python3 -m imjax bench ch4 --batches 64 --trials 2 \
+    --numpy-steps 10 --grouping single > /dev/null 2>&1
+  python3 scripts/hlo_kernels.py /tmp/hlo --list > "$OUT/hlo_kernels.txt" 2>&1; head -1 "$OUT/hlo_kernels.txt" | cut -c1-400
   python3 - "$OUT" <<'PY'
 import json, pathlib, sys
 out = pathlib.Path(sys.argv[1]); best = None
