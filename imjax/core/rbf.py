@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 
 @dataclass(frozen=True)
@@ -43,32 +42,14 @@ class RBFGrid:
                      zip(self.lo, self.hi, self.sizes))
 
 
-def _stacked_axes(grid: RBFGrid):
-    """Centres, 2 s², clip bounds and input dimension of every unit of every axis, as [Σ k_d] constants."""
-    centres, two_s2, lo, hi, dim = [], [], [], [], []
-    for d, (a, b, k, s) in enumerate(zip(grid.lo, grid.hi, grid.sizes, grid.widths())):
-        centres.append(np.linspace(a, b, k, dtype=np.float32))
-        for lst, v in ((two_s2, 2.0 * s * s), (lo, a), (hi, b), (dim, d)):
-            lst.append(np.full((k,), v))
-    return (np.concatenate(centres), np.concatenate(two_s2).astype(np.float32), np.concatenate(lo).astype(np.float32),
-            np.concatenate(hi).astype(np.float32), np.concatenate(dim).astype(np.int32))
-
-
-def stacked_axis_activations(grid: RBFGrid, x: jnp.ndarray) -> jnp.ndarray:
-    """All per-dimension activations exp(-(x_d - c_id)²/(2 s_d²)) in one vector [Σ k_d] (inputs clipped).
-
-    One elementwise expression for every axis (one fused kernel, not one per dimension).
-    """
-    centres, two_s2, lo, hi, dim = _stacked_axes(grid)
-    xd = jnp.clip(jnp.asarray(x, jnp.float32)[dim], lo, hi)
-    return jnp.exp(-((xd - centres) ** 2) / two_s2)
-
-
 def axis_activations(grid: RBFGrid, x: jnp.ndarray) -> list[jnp.ndarray]:
-    """Per-dimension activations, x: [ndim] -> list of [k_d] (§1.1)."""
-    stacked = stacked_axis_activations(grid, x)
-    offsets = np.cumsum((0,) + grid.sizes)
-    return [stacked[offsets[d]:offsets[d + 1]] for d in range(grid.ndim)]
+    """Per-dimension activations exp(-(x_d - c_id)²/(2 s_d²)), x: [ndim] -> list of [k_d]."""
+    out = []
+    for d, (a, b, k, s) in enumerate(zip(grid.lo, grid.hi, grid.sizes, grid.widths())):
+        centres = jnp.linspace(a, b, k, dtype=jnp.float32)
+        xd = jnp.clip(x[d], a, b)
+        out.append(jnp.exp(-((xd - centres) ** 2) / (2.0 * s * s)))
+    return out
 
 
 def activations(grid: RBFGrid, x: jnp.ndarray) -> jnp.ndarray:
@@ -91,7 +72,7 @@ def weighted_activation_sum(grid: RBFGrid, xs: jnp.ndarray, weights: jnp.ndarray
     halves, each half's activations are outer products of its per-dimension activations
     ([T, n_first], [T, n_second]), and the sum is one [n_first, T] × [T, n_second] product.
     """
-    axes = jax.vmap(lambda x: stacked_axis_activations(grid, x))(xs)  # [T, Σ k_d]
+    axes = jax.vmap(lambda x: jnp.concatenate(axis_activations(grid, x)))(xs)  # [T, Σ k_d]
     offsets = [0]
     for k in grid.sizes:
         offsets.append(offsets[-1] + k)
