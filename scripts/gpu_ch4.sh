@@ -51,7 +51,7 @@ LEFT=$(( BUDGET - ($(date +%s) - T0) - 30 ))
 XLA_FLAGS="$(cat runs/xla_flags)" python3 -m imjax run runs/ch4_full.toml --out runs/ch4_full $RESUME --max-seconds $LEFT \
   2>&1 | tee -a "$OUT/log.txt" | awk 'NR % 25 == 1 || !/segment/'
 cp runs/ch4_full/manifest.json "$OUT/manifest.json" 2>/dev/null
-[ -f runs/ch4_full/report.md ] || python3 -m imjax report runs/ch4_full > /dev/null 2>>"$OUT/log.txt"  # partial run
+python3 -m imjax report runs/ch4_full > /dev/null 2>>"$OUT/log.txt"  # partial run
 if [ -f runs/ch4_full/report.md ]; then
   tar czf "$OUT/ch4_results.tgz" -C runs/ch4_full report.md scores.csv stats.json manifest.json config.toml replications.json figures
 fi
