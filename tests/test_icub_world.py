@@ -1,0 +1,80 @@
+"""The chapter-5 world (SPEC.md §4.1): reachability of the spheres, touch, velocity response, starts."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from imjax.envs import icub_reach as w
+
+
+@pytest.fixture(scope="module")
+def world():
+    return w.ICubReach()
+
+
+@pytest.fixture(scope="module")
+def samples(world):
+    """Fingertips of 40,000 random configurations within the limits (both arms move)."""
+    rng = np.random.default_rng(0)
+    lo, hi = np.asarray(world.lo), np.asarray(world.hi)
+    q = rng.uniform(lo, hi, size=(40000, 8)).astype(np.float32)
+    tips = np.asarray(jax.jit(jax.vmap(world.fingertips))(jnp.asarray(q)))
+    return q, tips
+
+
+def test_every_sphere_is_reachable_by_each_arm(world, samples):
+    q, tips = samples
+    for g, centre in enumerate(w.SPHERE_CENTRES):
+        for arm in (w.RIGHT, w.LEFT):
+            inside = np.linalg.norm(tips[:, arm] - np.asarray(centre), axis=1) < w.SPHERE_RADIUS
+            assert inside.any(), f"sphere {g} not reached by arm {arm}"
+            cfg = q[np.argmax(inside)]
+            assert np.all(cfg >= np.asarray(world.lo)) and np.all(cfg <= np.asarray(world.hi))
+            assert bool(world.touching(jnp.asarray(cfg))[arm, g])
+
+
+def test_spheres_are_either_side_of_the_sagittal_plane():
+    y = np.asarray(w.SPHERE_CENTRES)[:, 1]
+    assert (y > 0).sum() == 2 and (y < 0).sum() == 2 and np.all(np.abs(y) < 0.1)
+
+
+def test_kinematic_step_by_hand(world):
+    q0 = jnp.asarray((np.asarray(world.lo) + np.asarray(world.hi)) / 2)
+    s = w.ArmsState(q0, jnp.zeros(8))
+    s1 = world.step(s, w.RIGHT, jnp.ones(4))  # command 1 → +1 rad/s on the right arm
+    v = 0.05 / 0.15 * 1.0
+    np.testing.assert_allclose(s1.v, [v] * 4 + [0] * 4, rtol=1e-6)
+    np.testing.assert_allclose(s1.q, q0 + jnp.asarray([v * 0.05] * 4 + [0] * 4), rtol=1e-6)
+    s2 = world.step(s1, w.RIGHT, jnp.ones(4))
+    np.testing.assert_allclose(s2.v[:4], v + v * (1 - v), rtol=1e-5)
+    # at a limit the joint stops and its velocity is 0
+    at_hi = w.ArmsState(world.hi, jnp.ones(8))
+    s3 = world.step(at_hi, w.LEFT, jnp.ones(4))
+    np.testing.assert_array_equal(s3.q, world.hi)
+    np.testing.assert_array_equal(s3.v, jnp.zeros(8))
+
+
+def test_random_starts_touch_nothing_and_move_only_the_selected_arm(world):
+    base = w.ArmsState(jnp.asarray((np.asarray(world.lo) + np.asarray(world.hi)) / 2), jnp.ones(8))
+    keys = jax.random.split(jax.random.key(0), 64)
+    for arm in (w.RIGHT, w.LEFT):
+        starts = jax.vmap(lambda k: world.random_arm_start(k, base, arm))(keys)
+        touch = jax.vmap(world.touching)(starts.q)
+        assert not bool(jnp.any(touch[:, arm]))
+        other = slice(4, 8) if arm == w.RIGHT else slice(0, 4)
+        mine = slice(0, 4) if arm == w.RIGHT else slice(4, 8)
+        np.testing.assert_array_equal(starts.q[:, other], jnp.broadcast_to(base.q[other], (64, 4)))
+        np.testing.assert_array_equal(starts.v[:, mine], 0.0)
+        assert float(jnp.std(starts.q[:, mine])) > 0.1
+
+
+def test_dynamic_backend_follows_the_command(world):
+    dyn = w.ICubReach(w.WorldParams(backend="dynamic"), model=world.mj_model)
+    q0 = jnp.asarray((np.asarray(world.lo) + np.asarray(world.hi)) / 2)
+    s = w.ArmsState(q0, jnp.zeros(8))
+    step = jax.jit(lambda st: dyn.step(st, w.RIGHT, jnp.ones(4)))
+    for _ in range(20):
+        s = step(s)
+    assert np.all(np.asarray(s.q[:4] - q0[:4]) > 0.05)  # the right arm moved up its ranges
+    np.testing.assert_allclose(s.q[4:], q0[4:], atol=1e-3)  # the left one stayed
