@@ -9,9 +9,9 @@ from imjax.config import ConfigError
 
 
 def _experiments():
-    from imjax.experiments import ch4, ch4_calibration
+    from imjax.experiments import ch4, ch4_calibration, ch5
 
-    return {"ch4": ch4.Ch4Config, "ch4_calibration": ch4_calibration.CalibrationConfig}
+    return {"ch4": ch4.Ch4Config, "ch4_calibration": ch4_calibration.CalibrationConfig, "ch5": ch5.Ch5Config}
 
 
 def load_config(path: str | Path, overrides: dict | None = None):
