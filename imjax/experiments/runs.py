@@ -34,6 +34,18 @@ def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
                   should_stop=cal.stop_when_all_reached(cfg), seed=cfg.seed, checkpoint_every=50)
         print(write_outputs(out, cfg, cands, res.metrics["train_successes"][..., 0]))
         return out
+    if cfg.experiment == "ch5":
+        from imjax.experiments import ch5
+
+        plan = ch5.build_plan(cfg)
+        print(f"[ch5] {plan.n_rows} replications ({', '.join(cfg.systems)}), {cfg.protocol.trials:,} trials each, "
+              f"backend {cfg.world.backend}", flush=True)
+        res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=text,
+                  progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
+                  seed=cfg.seed, checkpoint_every=cfg.engine.checkpoint_every)
+        if not args.no_report:
+            print(report(out))
+        return out
     from imjax.experiments import ch4
 
     plan = ch4.build_plan(cfg)
@@ -91,6 +103,10 @@ def report(run_dir: Path) -> str:
         from imjax.experiments import ch4_calibration as cal
 
         return write_outputs(run_dir, cfg, cal.candidates(cfg), metrics["train_successes"][..., 0])
+    if cfg.experiment == "ch5":
+        from imjax.analysis.ch5_report import write_report as write_ch5
+
+        return write_ch5(run_dir, cfg, metrics, table, manifest)
     from imjax.analysis.ch4_report import write_report
 
     return write_report(run_dir, cfg, metrics, table, manifest)
