@@ -7,11 +7,16 @@ from pathlib import Path
 from imjax import config as cfgmod
 from imjax.config import ConfigError
 
+_CONFIG_CLASSES = {"ch4": ("ch4", "Ch4Config"), "ch4_calibration": ("ch4_calibration", "CalibrationConfig"),
+                   "ch5": ("ch5", "Ch5Config")}
 
-def _experiments():
-    from imjax.experiments import ch4, ch4_calibration, ch5
 
-    return {"ch4": ch4.Ch4Config, "ch4_calibration": ch4_calibration.CalibrationConfig, "ch5": ch5.Ch5Config}
+def _config_class(name: str):
+    """The config dataclass of an experiment, importing only that experiment (ch4 needs no MuJoCo)."""
+    import importlib
+
+    module, cls = _CONFIG_CLASSES[name]
+    return getattr(importlib.import_module(f"imjax.experiments.{module}"), cls)
 
 
 def load_config(path: str | Path, overrides: dict | None = None):
@@ -21,11 +26,10 @@ def load_config(path: str | Path, overrides: dict | None = None):
 
 
 def config_from_dict(data: dict, overrides: dict | None = None, source: str = "config"):
-    exps = _experiments()
     name = data.get("experiment")
-    if name not in exps:
-        raise ConfigError(f"{source}: key 'experiment' must be one of {sorted(exps)}, got {name!r}")
-    cfg = cfgmod.from_dict(exps[name], data)
+    if name not in _CONFIG_CLASSES:
+        raise ConfigError(f"{source}: key 'experiment' must be one of {sorted(_CONFIG_CLASSES)}, got {name!r}")
+    cfg = cfgmod.from_dict(_config_class(name), data)
     for key, value in (overrides or {}).items():
         cfg = cfgmod.override(cfg, key, value)
     return cfg
