@@ -1,0 +1,113 @@
+"""Chapter-5 systems (SPEC.md §1.5, §4.2-4.3): noise, selectors, goal→expert maps, determinism."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from imjax.engine.runner import SegmentRunner
+from imjax.envs import icub_reach
+from imjax.experiments import ch5
+from imjax.systems import icub_goal_expert as ge
+
+
+@pytest.fixture(scope="module")
+def world():
+    return icub_reach.ICubReach()
+
+
+@pytest.fixture(scope="module")
+def ds(world):
+    return ge.GoalExpertSystem(ge.GoalExpertSpec(decoupled=True), world, trials_per_segment=10)
+
+
+@pytest.fixture(scope="module")
+def cs(world):
+    return ge.GoalExpertSystem(ge.GoalExpertSpec(decoupled=False), world, trials_per_segment=10)
+
+
+def test_noise_ema_by_hand(ds):
+    p = ge.default_params()
+    key = jax.random.key(3)
+    n = jnp.asarray([0.1, -0.2, 0.3, 0.0])
+    competence = jnp.zeros(8).at[5].set(0.25)
+    out = ds._noise_step(key, n, competence, jnp.int32(5), p)
+    z = jax.random.normal(key, (4,))
+    sd = 2.0 * (1 - 0.25)  # S_e = S (1 - d_e)
+    np.testing.assert_allclose(out, n + 0.08 * (sd * z - n), rtol=1e-6)
+
+
+def _touching_configuration(world, goal, arm, n=20000):
+    rng = np.random.default_rng(goal)
+    q = rng.uniform(np.asarray(world.lo), np.asarray(world.hi), size=(n, 8)).astype(np.float32)
+    touch = np.asarray(jax.jit(jax.vmap(world.touching))(jnp.asarray(q)))[:, arm, goal]
+    return q[np.argmax(touch)]
+
+
+def test_a_reaching_trial_updates_every_level_by_hand(ds, world):
+    p = ge.default_params()
+    st = ds.init(jax.random.key(0), p)
+    goal, expert = 1, 6  # expert 6 moves the left arm
+    q = _touching_configuration(world, goal, icub_reach.LEFT)
+    st = st._replace(arms=icub_reach.ArmsState(jnp.asarray(q), jnp.zeros(8)),
+                     trial=st.trial._replace(goal=jnp.int32(goal), expert=jnp.int32(expert), p_start=jnp.float32(0.0)))
+    out = jax.jit(ds.train_step)(st, p)
+    assert int(out.trials_done) == 1 and int(out.block.success[0]) == 1 and int(out.block.steps[0]) == 1
+    np.testing.assert_allclose(out.competence, np.eye(8)[expert] * 0.0005, rtol=1e-6)  # d_e: noise S (1 - d_e) shrinks
+    expected_q = np.zeros((4, 8))
+    expected_q[goal, expert] = 0.35  # EMA of success for this goal-expert pair only
+    np.testing.assert_allclose(out.expert_q, expected_q, rtol=1e-6)
+    np.testing.assert_allclose(out.tp, np.eye(4)[goal] * 0.05, rtol=1e-6)  # TP delta rule, η = 0.05
+    np.testing.assert_array_equal(out.goal_q, np.zeros(4))  # PEI is 0 before 2T = 80 attempts
+    assert int(out.history.count[goal]) == 1 and float(out.history.errors[goal, 0]) == 1.0
+    # the next trial was drawn and its arm reset (not touching any sphere)
+    assert int(out.trial.t) == 0
+    arm = int(ds.expert_arms[int(out.trial.expert)])
+    assert not bool(jnp.any(world.touching(out.arms.q)[arm]))
+
+
+def test_ds_draws_goal_then_that_goals_expert(ds):
+    p = ge.default_params()
+    st = ds.init(jax.random.key(1), p)
+    goal_q = jnp.asarray([0.0, 0.0, 1.0, 0.0])  # τ = 0.008: goal 3 (index 2) always
+    expert_q = jnp.zeros((4, 8)).at[2, 5].set(1.0)  # for that goal, expert 6 (index 5, left arm)
+    for seed in range(5):
+        _, trial = ds._new_trial(jax.random.key(seed), st.arms, goal_q, expert_q, st.tp, p)
+        assert (int(trial.goal), int(trial.expert)) == (2, 5)
+        assert int(ds.expert_arms[5]) == icub_reach.LEFT
+
+
+def test_cs_map_is_fixed_by_side(cs):
+    p = ge.default_params()
+    st = cs.init(jax.random.key(2), p)
+    assert cs.spec.n_experts == 4
+    np.testing.assert_array_equal(cs.expert_arms, [icub_reach.RIGHT, icub_reach.RIGHT, icub_reach.LEFT, icub_reach.LEFT])
+    y = np.asarray(icub_reach.SPHERE_CENTRES)[:, 1]
+    np.testing.assert_array_equal(np.asarray(cs.expert_arms) == icub_reach.RIGHT, y > 0)  # y > 0: robot's right
+    for g in range(4):
+        _, trial = cs._new_trial(jax.random.key(g), st.arms, jnp.eye(4)[g], st.expert_q, st.tp, p)
+        assert int(trial.goal) == g and int(trial.expert) == g
+
+
+SMOKE = ch5.Ch5Config(replications=2, protocol=ch5.Ch5Protocol(trials=20, trials_per_segment=10, test_trials_per_goal=2,
+                                                              max_steps=60))
+
+
+def test_determinism_and_shapes():
+    runner = SegmentRunner(ch5.build_plan(SMOKE))
+
+    def two_segments():
+        state = runner.initial_state()
+        out = []
+        for seg in range(2):
+            state, m = runner.segment(state, seg)
+            out.append(runner.rows_of(m))
+        return {k: np.stack([o[k] for o in out], axis=1) for k in out[0]}
+
+    a, b = two_segments(), two_segments()  # same seed, same program: identical arrays
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    assert a["test_success"].shape == (4, 2, 4)
+    assert a["trial_goal"].shape == (4, 2, 10)
+    assert np.all((a["trial_steps"] >= 1) & (a["trial_steps"] <= 60))
+    assert np.all(a["steps"] == a["trial_steps"].sum(axis=2))  # every active step belongs to a trial
