@@ -1,4 +1,4 @@
-"""Command line: imjax run CONFIG | sweep SWEEP | report RUN_DIR | bench ch4."""
+"""Command line: imjax run CONFIG | sweep SWEEP | report RUN_DIR | bench ch4 | bench ch5."""
 
 from __future__ import annotations
 
@@ -34,13 +34,15 @@ def main(argv: list[str] | None = None) -> int:
     p_rep = sub.add_parser("report", help="(re)write scores, statistics, figures and report.md of a run")
     p_rep.add_argument("run_dir", type=Path)
     p_bench = sub.add_parser("bench", help="measure speed (not a test)")
-    p_bench.add_argument("which", choices=["ch4"])
+    p_bench.add_argument("which", choices=["ch4", "ch5"])
     p_bench.add_argument("--batches", type=str, default="1,64,512,2520", help="comma-separated batch sizes")
     p_bench.add_argument("--trials", type=int, default=100, help="trials per measured segment")
     p_bench.add_argument("--numpy-steps", type=int, default=20000, help="steps of the NumPy reference loop")
     p_bench.add_argument("--grouping", choices=["auto", "single", "family"], default="auto",
                          help="one vmapped group, one group per predictor family, or auto (family on a CPU)")
     p_bench.add_argument("--steps-per-iteration", type=int, default=1, help="arm steps per while_loop iteration")
+    p_bench.add_argument("--world-steps", type=int, default=2000, help="ch5: control steps of the world-only loops")
+    p_bench.add_argument("--max-steps", type=int, default=800, help="ch5: time-out of the timed training trials")
     p_bench.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = parser.parse_args(argv)
     try:
@@ -57,8 +59,10 @@ def main(argv: list[str] | None = None) -> int:
 
             print(report(args.run_dir))
         elif args.command == "bench":
-            from imjax.bench.ch4 import main as bench_main
-
+            if args.which == "ch5":
+                from imjax.bench.ch5 import main as bench_main
+            else:
+                from imjax.bench.ch4 import main as bench_main
             bench_main(args)
     except (ConfigError, FileNotFoundError) as e:
         print(f"imjax: error: {e}", file=sys.stderr)

@@ -1,0 +1,167 @@
+"""`imjax bench ch5`: control steps per second of the chapter-5 world and training loop (SPEC.md §4).
+
+- world alone, batched with MJX: kinematic backend (velocity response + mjx.kinematics + touch) and
+  dynamic backend (mjx.step substeps with the velocity actuators), at each batch size: B control
+  steps per iteration of a jitted fori_loop;
+- the same world stepped by MuJoCo's C library: ``mujoco.rollout`` (dynamic, batch of B, threads)
+  and a Python loop of ``mj_kinematics`` (kinematic, one replication), for the ratios;
+- the whole DS training loop (train step with learning and auto-reset) at each batch size:
+  replication-steps/s over one timed segment, sequential step, compile time, mean steps per trial.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from imjax.engine.runner import SegmentRunner, device_description
+from imjax.envs import icub_reach
+from imjax.experiments import ch5
+
+
+def _timed(fn, *args):
+    out = fn(*args)
+    jax.block_until_ready(out)
+    t0 = time.perf_counter()
+    out = fn(*args)
+    jax.block_until_ready(out)
+    return time.perf_counter() - t0
+
+
+def world_steps_per_second(world: icub_reach.ICubReach, batch: int, steps: int) -> dict:
+    """MJX world alone: `steps` sequential control steps of `batch` replications (right arm commanded)."""
+    q0 = jnp.tile((world.lo + world.hi) / 2.0, (batch, 1))
+    state = icub_reach.ArmsState(q0, jnp.zeros_like(q0))
+    command = jax.random.uniform(jax.random.key(0), (batch, 4))
+
+    @jax.jit
+    def loop(s, c):
+        def body(_, carry):
+            s, hits = carry
+            s = jax.vmap(world.step, in_axes=(0, None, 0))(s, icub_reach.RIGHT, c)
+            return s, hits + jnp.sum(jax.vmap(world.touching)(s.q))
+        return jax.lax.fori_loop(0, steps, body, (s, jnp.zeros((), jnp.int32)))
+
+    t0 = time.perf_counter()
+    jax.block_until_ready(loop(state, command))
+    compile_s = time.perf_counter() - t0
+    seconds = _timed(loop, state, command)
+    return {"batch": batch, "steps": steps, "seconds": seconds, "compile_seconds": compile_s,
+            "control_steps_per_second": batch * steps / seconds, "sequential_step_seconds": seconds / steps}
+
+
+def mujoco_rollout_steps_per_second(model: mujoco.MjModel, batch: int, control_steps: int, substeps: int) -> dict:
+    """MuJoCo C, dynamic: mujoco.rollout of `batch` trajectories (threaded), substeps per control step."""
+    data = [mujoco.MjData(model) for _ in range(os.cpu_count() or 1)]
+    d0 = mujoco.MjData(model)
+    d0.qpos[:] = (model.jnt_range[:, 0] + model.jnt_range[:, 1]) / 2
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    init = np.zeros((batch, mujoco.mj_stateSize(model, spec)))
+    state = np.zeros(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, d0, state, spec)
+    init[:] = state
+    ctrl = np.random.default_rng(0).uniform(-1, 1, (batch, control_steps * substeps, model.nu))
+    rollout.rollout(model, data, init[:1], ctrl[:1, :10])  # warm-up
+    t0 = time.perf_counter()
+    rollout.rollout(model, data, init, ctrl)
+    seconds = time.perf_counter() - t0
+    return {"batch": batch, "control_steps": control_steps, "substeps": substeps, "threads": len(data),
+            "seconds": seconds, "control_steps_per_second": batch * control_steps / seconds}
+
+
+def mujoco_kinematic_loop_steps_per_second(world: icub_reach.ICubReach, steps: int) -> dict:
+    """MuJoCo C, kinematic backend written as a Python loop over one replication."""
+    m = world.mj_model
+    d = mujoco.MjData(m)
+    lo, hi = m.jnt_range[:, 0], m.jnt_range[:, 1]
+    q, v = (lo + hi) / 2, np.zeros(m.nq)
+    p = world.params
+    spheres = np.asarray(p.sphere_centres)
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    hits = 0
+    for _ in range(steps):
+        v_cmd = np.zeros(m.nq)
+        v_cmd[:4] = (2 * rng.uniform(size=4) - 1) * p.max_velocity
+        v = v + (p.dt / p.tau_v) * (v_cmd - v)
+        q_free = q + v * p.dt
+        q = np.clip(q_free, lo, hi)
+        v = np.where(q == q_free, v, 0.0)
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        hits += int((np.linalg.norm(d.site_xpos[:, None] - spheres[None], axis=-1) < p.sphere_radius).sum())
+    seconds = time.perf_counter() - t0
+    return {"steps": steps, "seconds": seconds, "control_steps_per_second": steps / seconds}
+
+
+def training_loop(batch: int, trials: int, max_steps: int) -> dict:
+    """DS training: one warm-up and one timed segment of `trials` trials of at most max_steps steps."""
+    cfg = ch5.Ch5Config(systems=("DS",), replications=batch,
+                        protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
+                                                 max_steps=max_steps))
+    runner = SegmentRunner(ch5.build_plan(cfg))
+    state = runner.initial_state()
+    t0 = time.perf_counter()
+    runner.compile(state)
+    compile_s = time.perf_counter() - t0
+    state, m = runner.segment(state, 0)
+    jax.block_until_ready(m)
+    t0 = time.perf_counter()
+    state, m = runner.segment(state, 1)
+    jax.block_until_ready(m)
+    seconds = time.perf_counter() - t0
+    rows = runner.rows_of(m)
+    steps = rows["steps"]
+    return {"batch": batch, "trials_per_segment": trials, "max_steps": max_steps, "compile_seconds": compile_s,
+            "segment_seconds": seconds, "replication_steps_per_second": float(steps.sum() / seconds),
+            "sequential_step_seconds": float(seconds / steps.max()), "loop_iterations": int(steps.max()),
+            "mean_steps_per_trial": float(rows["trial_steps"].mean())}
+
+
+def main(args) -> dict:
+    batches = [int(b) for b in args.batches.split(",")]
+    dev = device_description(jax.local_devices())
+    print(f"device: {dev}", flush=True)
+    kin = icub_reach.ICubReach()
+    dyn = icub_reach.ICubReach(icub_reach.WorldParams(backend="dynamic"), model=kin.mj_model)
+    out = {"device": dev, "jax": jax.__version__, "mujoco": mujoco.__version__, "world": [], "training": []}
+    ref_kin = mujoco_kinematic_loop_steps_per_second(kin, args.world_steps)
+    print(f"MuJoCo C, kinematic backend, Python loop (1 replication): {ref_kin['control_steps_per_second']:,.0f} "
+          "control steps/s", flush=True)
+    out["mujoco_kinematic_python_loop"] = ref_kin
+    out["mujoco_rollout"] = []
+    for b in batches:
+        r = mujoco_rollout_steps_per_second(kin.mj_model, b, max(1, args.world_steps // max(b, 1) // 4), dyn.substeps)
+        out["mujoco_rollout"].append(r)
+        print(f"MuJoCo C, dynamic, mujoco.rollout batch {b:5d} ({r['threads']} threads): "
+              f"{r['control_steps_per_second']:,.0f} control steps/s", flush=True)
+    for b in batches:
+        for name, world in (("kinematic", kin), ("dynamic", dyn)):
+            r = world_steps_per_second(world, b, args.world_steps if name == "kinematic" else max(1, args.world_steps // 10))
+            r["backend"] = name
+            r["ratio_vs_mujoco_kinematic_loop"] = r["control_steps_per_second"] / ref_kin["control_steps_per_second"]
+            rollout_b = next(x for x in out["mujoco_rollout"] if x["batch"] == b)
+            r["ratio_vs_mujoco_rollout"] = r["control_steps_per_second"] / rollout_b["control_steps_per_second"]
+            out["world"].append(r)
+            print(f"MJX world, {name:9s} batch {b:5d}: {r['control_steps_per_second']:>13,.0f} control steps/s | "
+                  f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs | compile {r['compile_seconds']:.1f} s | "
+                  f"{r['ratio_vs_mujoco_kinematic_loop']:,.1f}× MuJoCo kinematic loop, "
+                  f"{r['ratio_vs_mujoco_rollout']:,.2f}× mujoco.rollout", flush=True)
+    for b in batches:
+        r = training_loop(b, args.trials, args.max_steps)
+        r["ratio_vs_mujoco_kinematic_loop"] = r["replication_steps_per_second"] / ref_kin["control_steps_per_second"]
+        out["training"].append(r)
+        print(f"DS training loop batch {b:5d}: {r['replication_steps_per_second']:>13,.0f} replication-steps/s | "
+              f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs | compile {r['compile_seconds']:.1f} s | "
+              f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(out, indent=2))
+    return out
