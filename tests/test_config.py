@@ -29,7 +29,7 @@ def test_committed_configs_and_sweep_load():
     ({"experiment": "ch4", "conditions": ["PE-XX"]}, "conditions: 'PE-XX' is not allowed"),
     ({"experiment": "ch4", "predictor": {"pei_mode": "abs2"}}, "predictor.pei_mode"),
     ({"experiment": "ch4", "protocol": {"trials": 1000, "trials_per_segment": 300}}, "multiple of"),
-    ({"experiment": "ch5"}, "key 'experiment' must be one of"),
+    ({"experiment": "ch9"}, "key 'experiment' must be one of"),
     ({"experiment": "ch4", "world": {"object_centres": [[0, 1]]}}, "need 8 objects"),
 ])
 def test_bad_config_names_the_key(data, message):

@@ -100,3 +100,26 @@ def test_none_learns_nothing_and_width_follows_kinds():
     assert TaskPredictors(8, GRID, SA_GRID, ("kb",)).width == 16
     with pytest.raises(ValueError, match="unknown predictor kind"):
         TaskPredictors(8, GRID, SA_GRID, ("xx",))
+
+
+def test_sap_delta_rule_over_a_longer_trial_equals_the_per_step_sum():
+    """Four steps with non-zero weights (so the P_t differ): Δw_k = η Σ_t (outcome - P_t) a_t at the
+    end, the accumulator rows back at 0, and the PEI error = mean_t |outcome - P_t|."""
+    fam = TaskPredictors(3, GRID, SA_GRID, ALL)
+    p = params("sap", lr=0.2)
+    rng = np.random.default_rng(0)
+    w0 = fam.init().at[2].set(jnp.asarray(rng.normal(size=SA_GRID.n_units), jnp.float32))
+    qs = [jnp.asarray(rng.uniform(0, 180, 2), jnp.float32) for _ in range(5)]
+    dqs = [jnp.asarray(rng.uniform(-25, 25, 2), jnp.float32) for _ in range(4)]
+    w, tr = w0, fam.trial_init(w0, 2)
+    for t in range(4):
+        last = t == 3
+        w, tr = fam.step(w, tr, 2, qs[t], dqs[t], qs[t + 1], jnp.array(last), jnp.array(False), p, 1.0)
+    feats = [np.asarray(rbf.activations(SA_GRID, jnp.concatenate([q, dq]))) for q, dq in zip(qs, dqs)]
+    preds = [1 / (1 + np.exp(-float(np.dot(np.asarray(w0[2]), f)))) for f in feats]
+    expect = np.asarray(w0[2]) + 0.2 * sum((1.0 - pt) * f for pt, f in zip(preds, feats))
+    np.testing.assert_allclose(w[2], expect, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(w[3:], 0.0)  # accumulators cleared at the trial's end
+    error, pe, mean_p = fam.trial_end(tr, 1.0, p)
+    np.testing.assert_allclose([error, pe, mean_p], [np.mean([1 - x for x in preds]), 1 - preds[-1], np.mean(preds)],
+                               rtol=1e-5)

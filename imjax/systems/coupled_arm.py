@@ -92,8 +92,7 @@ class CoupledArmSystem:
 
     def __init__(self, spec: ArmTaskSpec, kinds: tuple[str, ...]):
         self.spec = spec
-        self.predictors = TaskPredictors(spec.n_tasks, spec.state_grid, spec.state_action_grid, tuple(sorted(kinds)),
-                                     spec.max_steps)
+        self.predictors = TaskPredictors(spec.n_tasks, spec.state_grid, spec.state_action_grid, tuple(sorted(kinds)))
 
     # -- trials ------------------------------------------------------------------------------
     def _new_trial(self, u, layout: arm2d.ObjectLayout, selector_q, predictor, params: SystemParams):

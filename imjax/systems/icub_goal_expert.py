@@ -33,6 +33,7 @@ class GoalExpertSpec:
     grid_size: int = 5
     pei_window: int = 40
     goal_arms: tuple[int, ...] = (icub_reach.RIGHT, icub_reach.RIGHT, icub_reach.LEFT, icub_reach.LEFT)  # CS map
+    start_candidates: int = 4  # [D] rejection draws for a start touching no sphere (computed every step)
 
     @property
     def n_experts(self) -> int:
@@ -128,7 +129,8 @@ class GoalExpertSystem:
         k_goal, k_expert, k_start = jax.random.split(key, 3)
         goal = selector.draw(k_goal, goal_q, params.tau_goal)
         expert = self._draw_expert(jax.random.uniform(k_expert), expert_q, goal, params)
-        arms = self.world.random_arm_start(k_start, arms, indexing.take(self.expert_arms, expert))
+        arms = self.world.random_arm_start(k_start, arms, indexing.take(self.expert_arms, expert),
+                                           self.spec.start_candidates)
         return arms, Trial(goal, expert, jnp.zeros((), jnp.int32), jnp.zeros((N_JOINTS,), jnp.float32),
                            predictors.tp_predict(tp, goal))
 
@@ -229,7 +231,8 @@ class GoalExpertSystem:
         def start(k, goal):
             k_expert, k_start, k_run = jax.random.split(k, 3)
             expert = self._draw_expert(jax.random.uniform(k_expert), st.expert_q, goal, params)
-            arms = self.world.random_arm_start(k_start, st.arms, indexing.take(self.expert_arms, expert))
+            arms = self.world.random_arm_start(k_start, st.arms, indexing.take(self.expert_arms, expert),
+                                               self.spec.start_candidates)
             trial = Trial(goal, expert, jnp.zeros((), jnp.int32), jnp.zeros((N_JOINTS,), jnp.float32),
                           jnp.zeros(()))
             return (arms, trial, jnp.array(False), jax.random.key_data(k_run))
