@@ -18,6 +18,9 @@ def test_committed_configs_and_sweep_load():
     smoke = load_config("configs/ch4_smoke.toml")
     assert smoke.protocol.trials < 10_000
     load_config("configs/ch4_calibration.toml")
+    ch5_full = load_config("configs/ch5_full.toml")
+    assert ch5_full.replications == 20 and ch5_full.protocol.trials == 20_000 and ch5_full.protocol.max_steps == 800
+    assert load_config("configs/ch5_smoke.toml").protocol.trials < 1_000
 
 
 @pytest.mark.parametrize("data, message", [
@@ -31,6 +34,10 @@ def test_committed_configs_and_sweep_load():
     ({"experiment": "ch4", "protocol": {"trials": 1000, "trials_per_segment": 300}}, "multiple of"),
     ({"experiment": "ch9"}, "key 'experiment' must be one of"),
     ({"experiment": "ch4", "world": {"object_centres": [[0, 1]]}}, "need 8 objects"),
+    ({"experiment": "ch5", "world": {"backend": "magic"}}, "world.backend"),
+    ({"experiment": "ch5", "systems": ["DS", "XS"]}, "systems"),
+    ({"experiment": "ch5", "learning": {"alpha_goal": 2.0}}, "learning.alpha_goal: 2.0 is out of range"),
+    ({"experiment": "ch5", "world": {"sphere_centres": [[0, 0, 0]]}}, "need 4 spheres"),
 ])
 def test_bad_config_names_the_key(data, message):
     with pytest.raises(ConfigError, match=message):
