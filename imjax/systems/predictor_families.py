@@ -1,21 +1,22 @@
 """The chapter-4 predictors behind one interface, with the kind as data (SPEC.md §1.4, §3.4).
 
 Every competence predictor (TP, SP, SAP and the TD forms) and the forward model KB is stored in
-one per-replication weight array W [n_tasks + 2, width] and addressed by rows:
+one per-replication weight array W [n_tasks (+ 2), width] and addressed by rows:
 
 - TP: row k, one weight (feature e_0), linear, delta rule after the trial;
 - SP / SAP: row k, RBF features of the state (10×10, padded) or of state and command (10×10×5×5),
   sigmoid, delta rule after the trial or TD rule online (``td_rule``);
 - KB: rows 0 and 1 (the two predicted joints), SAP features, linear, delta rule every step;
-- rows n_tasks and n_tasks + 1: the current trial's Σ_t a_t and Σ_t P_t a_t (delta rule of SP/SAP),
+- rows n_tasks and n_tasks + 1 (only when SP or SAP can occur): the current trial's Σ_t a_t and
+  Σ_t P_t a_t (delta rule of SP/SAP),
   so that the trial-end update Δw_k = η (outcome Σ_t a_t − Σ_t P_t a_t) = η Σ_t (outcome − P_t) a_t
   needs no per-step record of features; they are reset to 0 when the trial ends.
 
 The kind of each replication is a traced number, so all chapter-4 conditions share one compiled
 step; which kinds can occur (``kinds``) is static and sets the width (1 for TP only, 100 with SP,
 2,500 with SAP or KB) so that a run without the wide predictors does not pay for them. Each step
-reads and writes four rows of W (the predictor's one or two and the two accumulators), in one
-gather and one in-place scatter.
+reads and writes two rows of W (four with the accumulators), in one gather and one in-place
+scatter.
 
 Interface: ``init()`` -> W; ``trial_init(W, k)`` -> per-trial record; ``step(...)`` -> (W, record),
 once per step; ``trial_end(...)`` -> (error, pe, prediction): e_i of the PEI history, the PE signal
@@ -100,9 +101,15 @@ class TaskPredictors:
             feat = jnp.where((kind == KIND_SAP) | (kind == KIND_KB), sap, feat)
         return feat
 
+    @property
+    def accumulates(self) -> bool:
+        """Whether W carries the two delta-rule accumulator rows (only with SP or SAP in the batch)."""
+        return "sp" in self.kinds or "sap" in self.kinds
+
     def init(self) -> jnp.ndarray:
-        """W [n_tasks + 2, width], all 0 (§1.2 [D]); the last two rows are the trial accumulators."""
-        return jnp.zeros((self.n_tasks + 2, self.width), jnp.float32)
+        """W [n_tasks (+ 2), width], all 0 (§1.2 [D]); with SP/SAP the last two rows are the trial
+        accumulators."""
+        return jnp.zeros((self.n_tasks + 2 * self.accumulates, self.width), jnp.float32)
 
     def trial_init(self, w, k) -> PredictorTrial:
         return PredictorTrial(jnp.zeros((4,), jnp.float32), _ZERO, jnp.zeros((), jnp.int32), _ZERO, _ZERO, w[k, 0],
@@ -112,9 +119,11 @@ class TaskPredictors:
         """Predict for this step and learn what this step teaches (four rows of W read and written)."""
         feat = self.features(p.kind, q, dq)
         is_kb = p.kind == KIND_KB
-        acc1, acc2 = self.n_tasks, self.n_tasks + 1
-        rows = jnp.stack([jnp.where(is_kb, 0, k), jnp.where(is_kb, 1, k), jnp.int32(acc1), jnp.int32(acc2)])
-        w_rows = w[rows]  # [4, width]
+        rows = [jnp.where(is_kb, 0, k), jnp.where(is_kb, 1, k)]
+        if self.accumulates:
+            rows += [jnp.int32(self.n_tasks), jnp.int32(self.n_tasks + 1)]
+        rows = jnp.stack(rows)
+        w_rows = w[rows]  # [2 or 4, width]
         y = w_rows[:2] @ feat  # [2]
         ends = (reached | timeout).astype(jnp.float32)
         outcome = reached.astype(jnp.float32)
@@ -130,12 +139,13 @@ class TaskPredictors:
         delta_prev = jnp.where(has_prev, predictors.predictor_td_error(0.0, pred, tr.p_prev, False, p.gamma), 0.0)
         delta_end = ends * predictors.predictor_td_error(outcome, 0.0, pred, True, p.gamma)
         td = p.td_rule.astype(jnp.float32)
-        uses_delta_rule = ((p.kind == KIND_SP) | (p.kind == KIND_SAP)).astype(jnp.float32) * (1.0 - td)
-        sum_a = w_rows[2] + feat
-        sum_pa = w_rows[3] + pred * feat
-        stepwise_row = td * (delta_prev * feat_prev + delta_end * feat) + (1.0 - td) * ends * (outcome * sum_a - sum_pa)
-        # accumulators: add this step's terms, or (trial over) clear them
-        acc_rows = uses_delta_rule * jnp.where(ends > 0, -w_rows[2:], jnp.stack([feat, pred * feat]))
+        stepwise_row = td * (delta_prev * feat_prev + delta_end * feat)
+        if self.accumulates:
+            sum_a, sum_pa = w_rows[2] + feat, w_rows[3] + pred * feat
+            stepwise_row = stepwise_row + (1.0 - td) * ends * (outcome * sum_a - sum_pa)
+            # accumulators: add this step's terms, or (trial over) clear them
+            uses_delta_rule = ((p.kind == KIND_SP) | (p.kind == KIND_SAP)).astype(jnp.float32) * (1.0 - td)
+            acc_rows = uses_delta_rule * jnp.where(ends > 0, -w_rows[2:], jnp.stack([feat, pred * feat]))
         # TP: w_k ← w_k + η (outcome - w_k) after the trial (feature e_0, so y_0 = w_k)
         tp_row = ends * predictors.delta_rule_increment(outcome, y[0], feat)
         # KB: Δw = η (target - prediction) a, every step, rows 0 and 1 = next α, β scaled to [0, 1]
@@ -147,7 +157,10 @@ class TaskPredictors:
         first = jnp.select([p.kind == KIND_TP, (p.kind == KIND_SP) | (p.kind == KIND_SAP), is_kb],
                            [tp_row, stepwise_row, kb_rows[0]], zero_row)
         second = jnp.where(is_kb, kb_rows[1], zero_row)
-        w = w.at[rows].add(gate * jnp.concatenate([p.lr * jnp.stack([first, second]), acc_rows]))
+        increments = p.lr * jnp.stack([first, second])
+        if self.accumulates:
+            increments = jnp.concatenate([increments, acc_rows])
+        w = w.at[rows].add(gate * increments)
         record = PredictorTrial(jnp.concatenate([q, dq]), tr.p_sum + pred, t + 1, pred, pred, tr.p_start,
                                 tr.kb_error_sum + kb_error)
         return w, record
