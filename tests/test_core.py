@@ -88,6 +88,32 @@ def test_tp_delta_rule():
     np.testing.assert_allclose(w[2], 0.05 + 0.05 * 0.95, rtol=1e-6)
 
 
+@pytest.mark.parametrize("sizes", [(7,), (10, 10), (10, 10, 5, 5), (3, 4, 5)])
+def test_weighted_activation_sum_equals_naive_sum(sizes):
+    grid = rbf.RBFGrid(tuple(0.0 for _ in sizes), tuple(10.0 for _ in sizes), sizes)
+    rng = np.random.default_rng(1)
+    xs = jnp.asarray(rng.uniform(-1, 11, (6, len(sizes))), jnp.float32)
+    wts = jnp.asarray(rng.normal(size=6), jnp.float32)
+    naive = sum(float(w) * rbf.activations(grid, x) for w, x in zip(wts, xs))
+    np.testing.assert_allclose(rbf.weighted_activation_sum(grid, xs, wts), naive, rtol=1e-5, atol=1e-6)
+
+
+def test_batched_delta_rule_equals_per_step_sum():
+    grid = rbf.RBFGrid((0.0, 0.0, -25.0, -25.0), (180.0, 180.0, 25.0, 25.0), (10, 10, 5, 5))
+    rng = np.random.default_rng(0)
+    xs = np.concatenate([rng.uniform(0, 180, (5, 2)), rng.uniform(-25, 25, (5, 2))], axis=1).astype(np.float32)
+    w = jnp.asarray(rng.normal(size=(3, grid.n_units)).astype(np.float32) * 0.01)
+    preds = np.array([float(predictors.stepwise_predict(w, 1, rbf.activations(grid, jnp.asarray(x)))) for x in xs])
+    steps = 4  # the 5th row is past the trial's end and must be ignored
+    row = predictors.delta_rule_row(grid, jnp.asarray(xs), jnp.asarray(preds, jnp.float32), steps, 1.0)
+    expect = sum((1.0 - p) * np.asarray(rbf.activations(grid, jnp.asarray(x))) for x, p in zip(xs[:steps], preds))
+    np.testing.assert_allclose(row, expect, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(predictors.trial_mean_error(jnp.asarray(preds), steps, 1.0),
+                               np.mean(1 - preds[:steps]), rtol=1e-5)
+    np.testing.assert_allclose(predictors.trial_mean_error(jnp.asarray(preds), steps, 0.0), np.mean(preds[:steps]),
+                               rtol=1e-5)
+
+
 def test_predictor_td_error_and_kb():
     np.testing.assert_allclose(predictors.predictor_td_error(0.0, 0.5, 0.2, False, 0.99), 0.99 * 0.5 - 0.2, rtol=1e-6)
     np.testing.assert_allclose(predictors.predictor_td_error(1.0, 0.5, 0.2, True, 0.99), 0.8, rtol=1e-6)

@@ -104,7 +104,7 @@ def test_none_learns_nothing_and_width_follows_kinds():
 
 def test_sap_delta_rule_over_a_longer_trial_equals_the_per_step_sum():
     """Four steps with non-zero weights (so the P_t differ): Δw_k = η Σ_t (outcome - P_t) a_t at the
-    end, the accumulator rows back at 0, and the PEI error = mean_t |outcome - P_t|."""
+    end, and the PEI error = mean_t |outcome - P_t|."""
     fam = TaskPredictors(3, GRID, SA_GRID, ALL)
     p = params("sap", lr=0.2)
     rng = np.random.default_rng(0)
@@ -119,7 +119,7 @@ def test_sap_delta_rule_over_a_longer_trial_equals_the_per_step_sum():
     preds = [1 / (1 + np.exp(-float(np.dot(np.asarray(w0[2]), f)))) for f in feats]
     expect = np.asarray(w0[2]) + 0.2 * sum((1.0 - pt) * f for pt, f in zip(preds, feats))
     np.testing.assert_allclose(w[2], expect, rtol=1e-5, atol=1e-6)
-    np.testing.assert_array_equal(w[3:], 0.0)  # accumulators cleared at the trial's end
+    np.testing.assert_array_equal(w[:2], 0.0)
     error, pe, mean_p = fam.trial_end(tr, 1.0, p)
     np.testing.assert_allclose([error, pe, mean_p], [np.mean([1 - x for x in preds]), 1 - preds[-1], np.mean(preds)],
                                rtol=1e-5)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from imjax.core import indexing
+from imjax.core import indexing, rbf
 
 
 def delta_rule_increment(target, prediction, feat) -> jnp.ndarray:
@@ -51,9 +51,26 @@ def stepwise_predict(w: jnp.ndarray, k, feat: jnp.ndarray) -> jnp.ndarray:
     return jax.nn.sigmoid(w[k] @ feat)
 
 
+def delta_rule_row(grid: rbf.RBFGrid, inputs: jnp.ndarray, preds: jnp.ndarray, steps, outcome) -> jnp.ndarray:
+    """Σ_t (outcome - P_t) a_t over the trial's steps t < steps: the batched delta rule of SP/SAP
+    after the trial, Δw_k = η Σ_t (outcome - P_t) a_t (§1.4 [D]), without its η.
+
+    inputs [T, ndim] are the predictor inputs of each step (rows ≥ steps ignored), preds [T] the P_t.
+    The weights are fixed during a trial, so recomputing a_t at the end gives the per-step terms.
+    """
+    used = jnp.arange(preds.shape[0]) < steps
+    return rbf.weighted_activation_sum(grid, inputs, jnp.where(used, outcome - preds, 0.0))
+
+
 def predictor_td_error(achieved, p_next, p_prev, terminal, gamma) -> jnp.ndarray:
     """δ_p = A_t + γ_p P_t - P_{t-1}, with P_t = 0 on a terminal step (§1.4)."""
     return achieved + gamma * jnp.where(terminal, 0.0, p_next) - p_prev
+
+
+def trial_mean_error(preds: jnp.ndarray, steps, outcome) -> jnp.ndarray:
+    """Mean over the trial's steps of |outcome - P_t|, preds [T] with rows ≥ steps ignored (§1.4)."""
+    used = jnp.arange(preds.shape[0]) < steps
+    return jnp.sum(jnp.where(used, jnp.abs(outcome - preds), 0.0)) / jnp.maximum(steps, 1)
 
 
 # --- KB: forward model, two linear outputs, shared by all tasks --------------------------------

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import jax
 import jax.numpy as jnp
 
 
@@ -62,3 +63,29 @@ def activations(grid: RBFGrid, x: jnp.ndarray) -> jnp.ndarray:
     for a in axes[1:]:
         act = (act[:, None] * a[None, :]).reshape(-1)
     return act
+
+
+def weighted_activation_sum(grid: RBFGrid, xs: jnp.ndarray, weights: jnp.ndarray) -> jnp.ndarray:
+    """Σ_t w_t a(x_t) over a sequence of inputs xs [T, ndim] with weights [T] -> [n_units].
+
+    Computed without forming the T × n_units activations: the grid's dimensions are split in two
+    halves, each half's activations are outer products of its per-dimension activations
+    ([T, n_first], [T, n_second]), and the sum is one [n_first, T] × [T, n_second] product.
+    """
+    axes = jax.vmap(lambda x: jnp.concatenate(axis_activations(grid, x)))(xs)  # [T, Σ k_d]
+    offsets = [0]
+    for k in grid.sizes:
+        offsets.append(offsets[-1] + k)
+    per_dim = [axes[:, offsets[d]:offsets[d + 1]] for d in range(grid.ndim)]
+
+    def outer(parts):
+        acc = parts[0]
+        for a in parts[1:]:
+            acc = (acc[:, :, None] * a[:, None, :]).reshape(acc.shape[0], -1)
+        return acc
+
+    half = max(1, grid.ndim // 2)
+    first = outer(per_dim[:half]) * weights[:, None]
+    if half == grid.ndim:
+        return jnp.sum(first, axis=0)
+    return (first.T @ outer(per_dim[half:])).reshape(-1)

@@ -92,7 +92,8 @@ class CoupledArmSystem:
 
     def __init__(self, spec: ArmTaskSpec, kinds: tuple[str, ...]):
         self.spec = spec
-        self.predictors = TaskPredictors(spec.n_tasks, spec.state_grid, spec.state_action_grid, tuple(sorted(kinds)))
+        self.predictors = TaskPredictors(spec.n_tasks, spec.state_grid, spec.state_action_grid, tuple(sorted(kinds)),
+                                     spec.max_steps)
 
     # -- trials ------------------------------------------------------------------------------
     def _new_trial(self, u, layout: arm2d.ObjectLayout, selector_q, predictor, params: SystemParams):

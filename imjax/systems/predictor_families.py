@@ -1,22 +1,17 @@
 """The chapter-4 predictors behind one interface, with the kind as data (SPEC.md §1.4, §3.4).
 
 Every competence predictor (TP, SP, SAP and the TD forms) and the forward model KB is stored in
-one per-replication weight array W [n_tasks (+ 2), width] and addressed by rows:
+one per-replication weight array W [n_tasks, width] and addressed by rows:
 
 - TP: row k, one weight (feature e_0), linear, delta rule after the trial;
 - SP / SAP: row k, RBF features of the state (10×10, padded) or of state and command (10×10×5×5),
   sigmoid, delta rule after the trial or TD rule online (``td_rule``);
-- KB: rows 0 and 1 (the two predicted joints), SAP features, linear, delta rule every step;
-- rows n_tasks and n_tasks + 1 (only when SP or SAP can occur): the current trial's Σ_t a_t and
-  Σ_t P_t a_t (delta rule of SP/SAP),
-  so that the trial-end update Δw_k = η (outcome Σ_t a_t − Σ_t P_t a_t) = η Σ_t (outcome − P_t) a_t
-  needs no per-step record of features; they are reset to 0 when the trial ends.
+- KB: rows 0 and 1 (the two predicted joints), SAP features, linear, delta rule every step.
 
 The kind of each replication is a traced number, so all chapter-4 conditions share one compiled
 step; which kinds can occur (``kinds``) is static and sets the width (1 for TP only, 100 with SP,
 2,500 with SAP or KB) so that a run without the wide predictors does not pay for them. Each step
-reads and writes two rows of W (four with the accumulators), in one gather and one in-place
-scatter.
+reads and writes at most two rows of W, in one gather and one scatter.
 
 Interface: ``init()`` -> W; ``trial_init(W, k)`` -> per-trial record; ``step(...)`` -> (W, record),
 once per step; ``trial_end(...)`` -> (error, pe, prediction): e_i of the PEI history, the PE signal
@@ -31,7 +26,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from imjax.core import predictors, rbf, signals
+from imjax.core import indexing, predictors, rbf, signals
 from imjax.envs import arm2d
 
 KIND_NONE, KIND_TP, KIND_SP, KIND_SAP, KIND_KB = 0, 1, 2, 3, 4
@@ -48,10 +43,10 @@ class PredictorParams(NamedTuple):
 
 
 class PredictorTrial(NamedTuple):
-    """What a trial keeps for its predictor: a few numbers, never feature vectors."""
+    """What a trial keeps for its predictor: small per-step inputs, never feature vectors."""
 
-    x_prev: jnp.ndarray  # [4] predictor input (α, β, Δα, Δβ) of the previous step (TD rule)
-    p_sum: jnp.ndarray  # Σ_t P_t (mean prediction; with outcome ∈ {0, 1} also Σ_t |outcome − P_t|)
+    inputs: jnp.ndarray  # [max_steps, 4] predictor input (α, β, Δα, Δβ) of each step
+    preds: jnp.ndarray  # [max_steps] P_t of each step (0 beyond the steps done)
     steps: jnp.ndarray  # steps done (int32)
     p_prev: jnp.ndarray  # prediction of the previous step (TD rule)
     p_last: jnp.ndarray  # prediction of the latest step: the reaching one at trial end (PE)
@@ -70,6 +65,7 @@ class TaskPredictors:
     state_grid: rbf.RBFGrid
     state_action_grid: rbf.RBFGrid
     kinds: tuple[str, ...]
+    max_steps: int = 20
 
     def __post_init__(self):
         unknown = set(self.kinds) - set(KINDS)
@@ -101,51 +97,52 @@ class TaskPredictors:
             feat = jnp.where((kind == KIND_SAP) | (kind == KIND_KB), sap, feat)
         return feat
 
-    @property
-    def accumulates(self) -> bool:
-        """Whether W carries the two delta-rule accumulator rows (only with SP or SAP in the batch)."""
-        return "sp" in self.kinds or "sap" in self.kinds
-
     def init(self) -> jnp.ndarray:
-        """W [n_tasks (+ 2), width], all 0 (§1.2 [D]); with SP/SAP the last two rows are the trial
-        accumulators."""
-        return jnp.zeros((self.n_tasks + 2 * self.accumulates, self.width), jnp.float32)
+        """W [n_tasks, width], all 0 (§1.2 [D])."""
+        return jnp.zeros((self.n_tasks, self.width), jnp.float32)
 
     def trial_init(self, w, k) -> PredictorTrial:
-        return PredictorTrial(jnp.zeros((4,), jnp.float32), _ZERO, jnp.zeros((), jnp.int32), _ZERO, _ZERO, w[k, 0],
-                              _ZERO)
+        t = self.max_steps
+        return PredictorTrial(jnp.zeros((t, 4), jnp.float32), jnp.zeros((t,), jnp.float32),
+                              jnp.zeros((), jnp.int32), _ZERO, _ZERO, w[k, 0], _ZERO)
+
+    def _delta_rule_row(self, kind, inputs, preds, steps, outcome):
+        """Σ_t (outcome - P_t) a_t of the trial for SP or SAP (0 for the other kinds)."""
+        row = jnp.zeros((self.width,), jnp.float32)
+        if "sp" in self.kinds:
+            sp = predictors.delta_rule_row(self.state_grid, inputs[:, :2], preds, steps, outcome)
+            row = jnp.where(kind == KIND_SP, jnp.pad(sp, (0, self.width - sp.shape[0])), row)
+        if "sap" in self.kinds:
+            sap = predictors.delta_rule_row(self.state_action_grid, inputs, preds, steps, outcome)
+            row = jnp.where(kind == KIND_SAP, sap, row)
+        return row
 
     def step(self, w, tr: PredictorTrial, k, q, dq, q_next, reached, timeout, p: PredictorParams, gate):
-        """Predict for this step and learn what this step teaches (four rows of W read and written)."""
+        """Predict for this step and learn what this step teaches (one row write of W, at most two)."""
         feat = self.features(p.kind, q, dq)
         is_kb = p.kind == KIND_KB
-        rows = [jnp.where(is_kb, 0, k), jnp.where(is_kb, 1, k)]
-        if self.accumulates:
-            rows += [jnp.int32(self.n_tasks), jnp.int32(self.n_tasks + 1)]
-        rows = jnp.stack(rows)
-        w_rows = w[rows]  # [2 or 4, width]
-        y = w_rows[:2] @ feat  # [2]
+        rows = jnp.stack([jnp.where(is_kb, 0, k), jnp.where(is_kb, 1, k)])
+        w_rows = w[rows]  # [2, width]
+        y = w_rows @ feat  # [2]
         ends = (reached | timeout).astype(jnp.float32)
         outcome = reached.astype(jnp.float32)
 
         # SP / SAP (§1.4): P_t = σ(w_k · a_t). TD rule: the previous step bootstraps from this one;
         # this step is terminal when it reaches the goal (A = 1) or times out (A = 0: the goal can no
-        # longer be reached in time) [D]. Delta rule: on the trial's last step, over all its steps,
-        # from the accumulated Σ_t a_t and Σ_t P_t a_t (this step's terms included).
+        # longer be reached in time) [D]. Delta rule: on the trial's last step, over all its steps.
         pred = jax.nn.sigmoid(y[0])
         t = tr.steps
+        x = jnp.concatenate([q, dq])
+        inputs = indexing.set_at(tr.inputs, t, x)
+        preds = indexing.set_at(tr.preds, t, pred)
         has_prev = t > 0
-        feat_prev = self.features(p.kind, tr.x_prev[:2], tr.x_prev[2:])
+        x_prev = indexing.take(tr.inputs, jnp.maximum(t - 1, 0))
+        feat_prev = self.features(p.kind, x_prev[:2], x_prev[2:])
         delta_prev = jnp.where(has_prev, predictors.predictor_td_error(0.0, pred, tr.p_prev, False, p.gamma), 0.0)
         delta_end = ends * predictors.predictor_td_error(outcome, 0.0, pred, True, p.gamma)
         td = p.td_rule.astype(jnp.float32)
-        stepwise_row = td * (delta_prev * feat_prev + delta_end * feat)
-        if self.accumulates:
-            sum_a, sum_pa = w_rows[2] + feat, w_rows[3] + pred * feat
-            stepwise_row = stepwise_row + (1.0 - td) * ends * (outcome * sum_a - sum_pa)
-            # accumulators: add this step's terms, or (trial over) clear them
-            uses_delta_rule = ((p.kind == KIND_SP) | (p.kind == KIND_SAP)).astype(jnp.float32) * (1.0 - td)
-            acc_rows = uses_delta_rule * jnp.where(ends > 0, -w_rows[2:], jnp.stack([feat, pred * feat]))
+        stepwise_row = (td * (delta_prev * feat_prev + delta_end * feat)
+                        + (1.0 - td) * ends * self._delta_rule_row(p.kind, inputs, preds, t + 1, outcome))
         # TP: w_k ← w_k + η (outcome - w_k) after the trial (feature e_0, so y_0 = w_k)
         tp_row = ends * predictors.delta_rule_increment(outcome, y[0], feat)
         # KB: Δw = η (target - prediction) a, every step, rows 0 and 1 = next α, β scaled to [0, 1]
@@ -157,21 +154,16 @@ class TaskPredictors:
         first = jnp.select([p.kind == KIND_TP, (p.kind == KIND_SP) | (p.kind == KIND_SAP), is_kb],
                            [tp_row, stepwise_row, kb_rows[0]], zero_row)
         second = jnp.where(is_kb, kb_rows[1], zero_row)
-        increments = p.lr * jnp.stack([first, second])
-        if self.accumulates:
-            increments = jnp.concatenate([increments, acc_rows])
-        w = w.at[rows].add(gate * increments)
-        record = PredictorTrial(jnp.concatenate([q, dq]), tr.p_sum + pred, t + 1, pred, pred, tr.p_start,
-                                tr.kb_error_sum + kb_error)
+        w = w.at[rows].add(gate * p.lr * jnp.stack([first, second]))
+        record = PredictorTrial(inputs, preds, t + 1, pred, pred, tr.p_start, tr.kb_error_sum + kb_error)
         return w, record
 
     def trial_end(self, tr: PredictorTrial, outcome, p: PredictorParams):
         """(error e_i for PEI, PE signal, logged prediction) of the finished trial (§1.4)."""
         reached = outcome > 0.5
         steps = jnp.maximum(tr.steps, 1).astype(jnp.float32)
-        # P_t ∈ (0, 1) and outcome ∈ {0, 1}: Σ_t |outcome - P_t| = outcome T + (1 - 2 outcome) Σ_t P_t
-        mean_error = (outcome * tr.steps + (1.0 - 2.0 * outcome) * tr.p_sum) / steps
-        stepwise = (mean_error, signals.competence_pe(reached, tr.p_last), tr.p_sum / steps)
+        stepwise = (predictors.trial_mean_error(tr.preds, tr.steps, outcome), signals.competence_pe(reached, tr.p_last),
+                    jnp.sum(tr.preds) / steps)
         tp = (jnp.abs(outcome - tr.p_start), signals.competence_pe(reached, tr.p_start), tr.p_start)
         kb_pe = tr.kb_error_sum / steps
         kb = (kb_pe, kb_pe, kb_pe)
