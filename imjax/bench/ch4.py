@@ -18,7 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from imjax.bench.numpy_reference import run_tp_pei
-from imjax.engine.runner import SegmentRunner, device_description
+from imjax.bench.segment_timing import time_training_segment
+from imjax.engine.runner import device_description
 from imjax.experiments import ch4
 
 
@@ -43,23 +44,8 @@ def bench_config(trials: int, grouping: str = "auto", steps_per_iteration: int =
 
 def time_segment(cfg: ch4.Ch4Config, rows: list[ch4.Replication]) -> dict:
     """Compile, run one warm-up segment, then time one training segment of these replications."""
-    runner = SegmentRunner(ch4.build_plan(cfg, rows))
-    state = runner.initial_state()
-    t0 = time.perf_counter()
-    runner.compile(state)
-    compile_s = time.perf_counter() - t0
-    state, m = runner.segment(state, 0)
-    jax.block_until_ready(m)
-    t0 = time.perf_counter()
-    state, m = runner.segment(state, 1)
-    jax.block_until_ready(m)
-    seconds = time.perf_counter() - t0
-    steps = runner.rows_of(m)["steps"]
-    return {"batch": len(rows), "compile_seconds": compile_s, "segment_seconds": seconds,
-            "replication_steps": int(steps.sum()), "loop_iterations": int(steps.max()),
-            "replication_steps_per_second": float(steps.sum() / seconds),
-            "sequential_step_seconds": float(seconds / steps.max()),
-            "steps_per_iteration": cfg.engine.steps_per_iteration}
+    figures, _ = time_training_segment(ch4.build_plan(cfg, rows))
+    return {**figures, "steps_per_iteration": cfg.engine.steps_per_iteration}
 
 
 def bench_batch(batch: int, trials: int, grouping: str = "auto", steps_per_iteration: int = 1) -> dict:

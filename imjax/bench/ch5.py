@@ -21,7 +21,8 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from imjax.engine.runner import SegmentRunner, device_description
+from imjax.bench.segment_timing import time_training_segment
+from imjax.engine.runner import device_description
 from imjax.envs import icub_reach
 from imjax.experiments import ch5
 
@@ -106,22 +107,8 @@ def training_loop(batch: int, trials: int, max_steps: int) -> dict:
     cfg = ch5.Ch5Config(systems=("DS",), replications=batch,
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps))
-    runner = SegmentRunner(ch5.build_plan(cfg))
-    state = runner.initial_state()
-    t0 = time.perf_counter()
-    runner.compile(state)
-    compile_s = time.perf_counter() - t0
-    state, m = runner.segment(state, 0)
-    jax.block_until_ready(m)
-    t0 = time.perf_counter()
-    state, m = runner.segment(state, 1)
-    jax.block_until_ready(m)
-    seconds = time.perf_counter() - t0
-    rows = runner.rows_of(m)
-    steps = rows["steps"]
-    return {"batch": batch, "trials_per_segment": trials, "max_steps": max_steps, "compile_seconds": compile_s,
-            "segment_seconds": seconds, "replication_steps_per_second": float(steps.sum() / seconds),
-            "sequential_step_seconds": float(seconds / steps.max()), "loop_iterations": int(steps.max()),
+    figures, rows = time_training_segment(ch5.build_plan(cfg))
+    return {**figures, "trials_per_segment": trials, "max_steps": max_steps,
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}
 
 
