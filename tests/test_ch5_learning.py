@@ -1,0 +1,25 @@
+"""A chapter-5 smoke run that must show learning (SPEC.md §4): CS, 2 replications, 2,000 trials of at
+most 200 steps (~1.5 min on 2 CPU cores). The run is deterministic (fixed seed)."""
+
+import numpy as np
+
+from imjax.engine import run
+from imjax.experiments import ch5
+
+
+def test_success_on_a_sphere_rises_above_its_start():
+    cfg = ch5.Ch5Config(systems=("CS",), replications=2,
+                        protocol=ch5.Ch5Protocol(trials=2000, trials_per_segment=250, test_trials_per_goal=20,
+                                                 max_steps=200))
+    m = run(ch5.build_plan(cfg), None, progress=False).metrics
+    goals, success = m["trial_goal"], m["trial_success"]  # [reps, segments, trials]
+
+    def rate(goal, segments):
+        sel = goals[:, segments] == goal
+        return success[:, segments][sel].mean()
+
+    rise = [rate(g, slice(-2, None)) - rate(g, slice(0, 2)) for g in range(4)]  # last 500 vs first 500 trials
+    best = int(np.argmax(rise))
+    assert rise[best] > 0.12, rise
+    test = m["test_success"].mean(axis=0)  # [tests, goals]
+    assert test[-2:, best].max() > test[0, best] + 0.1, test[:, best]
