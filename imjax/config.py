@@ -30,6 +30,13 @@ def field(default, *, range=None, choices=None, doc: str = ""):
     return dataclasses.field(default=default, metadata=meta)
 
 
+def require_whole_segments(trials: int, trials_per_segment: int) -> None:
+    """A protocol's trials must be a whole number of segments (a test after each)."""
+    if trials % trials_per_segment:
+        raise ConfigError(f"protocol.trials ({trials}) must be a multiple of "
+                          f"protocol.trials_per_segment ({trials_per_segment})")
+
+
 def _freeze(x):
     if isinstance(x, (list, tuple)):
         return tuple(_freeze(v) for v in x)

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.config import ConfigError, field
+from imjax.config import ConfigError, field, require_whole_segments
 from imjax.core import actor_critic, signals
 from imjax.engine.plan import Plan
 from imjax.envs import arm2d
@@ -83,9 +83,7 @@ class ProtocolConfig:
     max_steps: int = field(20, range=(1, None), doc="steps before a time-out (§3.1)")
 
     def validate(self):
-        if self.trials % self.trials_per_segment:
-            raise ConfigError(f"protocol.trials ({self.trials}) must be a multiple of "
-                              f"protocol.trials_per_segment ({self.trials_per_segment})")
+        require_whole_segments(self.trials, self.trials_per_segment)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from imjax.config import ConfigError, field
+from imjax.config import ConfigError, field, require_whole_segments
 from imjax.core import actor_critic
 from imjax.engine.plan import Plan
 from imjax.envs import icub_reach
@@ -29,9 +29,7 @@ class Ch5Protocol:
     max_steps: int = field(800, range=(1, None), doc="steps before a time-out: 800 × 0.05 s = 40 s (§4.1)")
 
     def validate(self):
-        if self.trials % self.trials_per_segment:
-            raise ConfigError(f"protocol.trials ({self.trials}) must be a multiple of "
-                              f"protocol.trials_per_segment ({self.trials_per_segment})")
+        require_whole_segments(self.trials, self.trials_per_segment)
 
 
 @dataclass(frozen=True)
