@@ -55,7 +55,12 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("run_dir", type=Path)
     args = parser.parse_args(argv)
-    for p in render(args.run_dir / "figures"):
+    try:
+        paths = render(args.run_dir / "figures")
+    except Exception as e:  # no OpenGL context: say so instead of a GL traceback
+        raise SystemExit(f"ch5_render: could not render ({type(e).__name__}: {e}); MuJoCo's renderer needs an "
+                         "OpenGL context, e.g. MUJOCO_GL=egl on a machine with a GPU driver") from e
+    for p in paths:
         print(f"wrote {p}")
 
 
