@@ -42,8 +42,8 @@ def render(out_dir: Path, qpos=None) -> list[Path]:
         paths.append(out_dir / "scene_eye.png")
         plt.imsave(paths[-1], r.render())
     cam = mujoco.MjvCamera()
-    cam.lookat[:] = [-0.2, 0.0, 0.15]
-    cam.distance, cam.azimuth, cam.elevation = 1.3, 150.0, -20.0
+    cam.lookat[:] = [-0.2, 0.0, 0.2]
+    cam.distance, cam.azimuth, cam.elevation = 1.4, 25.0, -15.0  # in front of the robot (it faces -x)
     with mujoco.Renderer(model, 480, 640) as r:
         r.update_scene(data, camera=cam)
         paths.append(out_dir / "scene_outside.png")
