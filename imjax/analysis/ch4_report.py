@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imjax.analysis.scores import trials_to_criterion  # noqa: E402
+from imjax.analysis.scores import trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.experiments.ch4 import ALL_CONDITION_NAMES  # noqa: E402
@@ -24,15 +24,11 @@ def _lr_key(row) -> str:
     return "-" if lr is None or (isinstance(lr, float) and math.isnan(lr)) else f"{lr:g}"
 
 
-def trials_run(cfg, metrics) -> int:
-    """Trials per replication covered by the metrics (the config's total once the run is complete)."""
-    return metrics["test_success"].shape[1] * cfg.protocol.trials_per_segment
-
-
 def score_table(cfg, metrics, table):
     """Per replication: condition, lr, rep, score (capped at the trials run), final success."""
-    score, final = trials_to_criterion(metrics["test_success"], cfg.world.learnable_tasks,
-                                       cfg.protocol.trials_per_segment, trials_run(cfg, metrics))
+    tps = cfg.protocol.trials_per_segment
+    score, final = trials_to_criterion(metrics["test_success"], cfg.world.learnable_tasks, tps,
+                                       trials_covered(metrics["test_success"], tps))
     return [{"condition": r["condition"], "lr": _lr_key(r), "rep": r["rep"], "score": int(s), "final_success": float(f)}
             for r, s, f in zip(table, score, final)]
 
@@ -66,7 +62,7 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     run_dir = Path(run_dir)
     fig_dir = run_dir / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    cap = trials_run(cfg, metrics)
+    cap = trials_covered(metrics["test_success"], cfg.protocol.trials_per_segment)
     tps = cfg.protocol.trials_per_segment
     rows = score_table(cfg, metrics, table)
     conditions = [c for c in ALL_CONDITION_NAMES if any(r["condition"] == c for r in rows)]

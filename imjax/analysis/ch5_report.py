@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imjax.analysis.scores import trials_to_criterion  # noqa: E402
+from imjax.analysis.scores import trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.envs.icub_reach import N_ARM_JOINTS  # noqa: E402
@@ -33,9 +33,9 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     fig_dir.mkdir(parents=True, exist_ok=True)
     tps = cfg.protocol.trials_per_segment
     n_tests = metrics["test_success"].shape[1]
-    cap = n_tests * tps
+    cap = trials_covered(metrics["test_success"], tps)
     score, final = trials_to_criterion(metrics["test_success"], range(4), tps, cap)
-    systems = [s for s in cfg.systems]
+    systems = list(cfg.systems)
     idx = {s: [i for i, r in enumerate(table) if r["system"] == s] for s in systems}
     rows = []
     for i, r in enumerate(table):

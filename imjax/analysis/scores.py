@@ -17,3 +17,9 @@ def trials_to_criterion(test_success: np.ndarray, tasks, trials_per_segment: int
     first = np.where(hit.any(axis=1), hit.argmax(axis=1), -1)
     score = np.where(first >= 0, (first + 1) * trials_per_segment, cap)
     return score.astype(np.int64), mean[:, -1]
+
+
+def trials_covered(test_success: np.ndarray, trials_per_segment: int) -> int:
+    """Trials per replication that metrics with a test after each segment cover ([reps, tests, ...]):
+    the config's total once a run is complete, less for a partial run."""
+    return test_success.shape[1] * trials_per_segment

@@ -15,7 +15,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import mujoco
-import numpy as np
 from mujoco import mjx
 
 from imjax.robots import icub_arms
@@ -124,6 +123,3 @@ class ICubReach:
         pick = jnp.where(jnp.all(touches), candidates - 1, first)
         return ArmsState(qs[pick], jnp.where(mask, 0.0, state.v))
 
-
-def sphere_centres_array(params: WorldParams = WorldParams()) -> np.ndarray:
-    return np.asarray(params.sphere_centres, float)

@@ -20,6 +20,7 @@ import numpy as np
 from imjax.config import ConfigError, field, require_whole_segments
 from imjax.core import actor_critic, signals
 from imjax.engine.plan import Plan
+from imjax.engine.segment import segment_test_keys, train_until_done
 from imjax.envs import arm2d
 from imjax.systems.coupled_arm import (
     SIGNAL_PE,
@@ -233,19 +234,11 @@ def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: in
     def segment(states, inputs, segment_index):
         states = {g: reset_block(s) for g, s in states.items()}
 
-        def cond(c):
-            return jnp.any(jnp.stack([jnp.any(s.trials_done < trials_per_segment) for s in c.values()]))
-
         def step(c):
             return {g: jax.vmap(systems[g].train_step, in_axes=(0, 0, 0, None))(
                 s, inputs[g].layout, inputs[g].params, trials_per_segment) for g, s in c.items()}
 
-        def body(c):
-            for _ in range(steps_per_iteration):
-                c = step(c)
-            return c
-
-        states = jax.lax.while_loop(cond, body, states)
+        states = train_until_done(states, step, trials_per_segment, steps_per_iteration)
         metrics = {}
         for g, s in states.items():
             b = s.block
@@ -254,8 +247,7 @@ def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: in
                  "signal_mean": b.signal_sum / n_sel, "prediction_mean": b.prediction_sum / n_sel,
                  "steps": b.steps}
             if test_trials > 0:
-                test_keys = jax.vmap(lambda kd: jax.random.fold_in(jax.random.wrap_key_data(kd), segment_index))(
-                    s.test_key)
+                test_keys = segment_test_keys(s.test_key, segment_index)
                 m["test_success"] = jax.vmap(systems[g].test_success, in_axes=(0, 0, 0, 0, None))(
                     s.experts, test_keys, inputs[g].layout, inputs[g].params, test_trials)
             metrics[g] = m

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 from imjax.config import ConfigError, field, require_whole_segments
 from imjax.core import actor_critic
 from imjax.engine.plan import Plan
+from imjax.engine.segment import segment_test_keys, train_until_done
 from imjax.envs import icub_reach
 from imjax.systems import icub_goal_expert as ge
 
@@ -107,19 +108,16 @@ def build_systems(cfg: Ch5Config, world=None) -> dict[str, ge.GoalExpertSystem]:
             for name in cfg.systems}
 
 
-def make_segment_fn(systems: dict[str, ge.GoalExpertSystem], test_trials: int):
+def make_segment_fn(systems: dict[str, ge.GoalExpertSystem], trials_per_segment: int, test_trials: int):
     def segment(states, inputs, segment_index):
         states = {g: s._replace(trials_done=jnp.zeros_like(s.trials_done),
                                 block=jax.vmap(lambda _: systems[g].block_init())(s.trials_done))
                   for g, s in states.items()}
 
-        def cond(c):
-            return jnp.any(jnp.stack([jnp.any(s.trials_done < systems[g].tps) for g, s in c.items()]))
-
-        def body(c):
+        def step(c):
             return {g: jax.vmap(systems[g].train_step)(s, inputs[g]) for g, s in c.items()}
 
-        states = jax.lax.while_loop(cond, body, states)
+        states = train_until_done(states, step, trials_per_segment)
         metrics = {}
         for g, s in states.items():
             b = s.block
@@ -128,9 +126,8 @@ def make_segment_fn(systems: dict[str, ge.GoalExpertSystem], test_trials: int):
                  # CS has 4 experts and no expert selector: padded to DS's 8 columns (zeros)
                  "expert_q": jnp.pad(s.expert_q, ((0, 0), (0, 0), (0, 2 * ge.N_JOINTS - s.expert_q.shape[-1])))}
             if test_trials > 0:
-                keys = jax.vmap(lambda kd: jax.random.fold_in(jax.random.wrap_key_data(kd), segment_index))(s.test_key)
                 m["test_success"] = jax.vmap(lambda st, k, p: systems[g].test_success(st, k, p, test_trials))(
-                    s, keys, inputs[g])
+                    s, segment_test_keys(s.test_key, segment_index), inputs[g])
             metrics[g] = m
         return states, metrics
 
@@ -158,4 +155,4 @@ def build_plan(cfg: Ch5Config) -> Plan:
     p = cfg.protocol
     return Plan(name="ch5", n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
                 groups=groups, n_rows=len(table), init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
-                segment_fn=make_segment_fn(systems, p.test_trials_per_goal), table=table)
+                segment_fn=make_segment_fn(systems, p.trials_per_segment, p.test_trials_per_goal), table=table)

@@ -19,6 +19,13 @@ def _default_out(cfg, name: str) -> Path:
     return REPO_RESULTS / cfg.experiment / name
 
 
+def _run(plan, out, args, cfg, text: str, **options):
+    """engine.run with the command line's options (resume, overwrite, stops, progress) and the config's seed."""
+    return run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=text,
+               progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
+               seed=cfg.seed, **options)
+
+
 def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
     cfg = cfg if cfg is not None else load_config(path)
     out = args.out or _default_out(cfg, name or Path(path).stem)
@@ -29,9 +36,7 @@ def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
 
         plan, cands = cal.build_plan(cfg)
         print(f"[calibration] {len(cands)} candidates × {cfg.replications} replications", flush=True)
-        res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=text,
-                  progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
-                  should_stop=cal.stop_when_all_reached(cfg), seed=cfg.seed, checkpoint_every=50)
+        res = _run(plan, out, args, cfg, text, should_stop=cal.stop_when_all_reached(cfg), checkpoint_every=50)
         print(write_outputs(out, cfg, cands, res.metrics["train_successes"][..., 0]))
         return out
     if cfg.experiment == "ch5":
@@ -40,9 +45,7 @@ def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
         plan = ch5.build_plan(cfg)
         print(f"[ch5] {plan.n_rows} replications ({', '.join(cfg.systems)}), {cfg.protocol.trials:,} trials each, "
               f"backend {cfg.world.backend}", flush=True)
-        res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=text,
-                  progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
-                  seed=cfg.seed, checkpoint_every=cfg.engine.checkpoint_every)
+        _run(plan, out, args, cfg, text, checkpoint_every=cfg.engine.checkpoint_every)
         if not args.no_report:
             print(report(out))
         return out
@@ -51,9 +54,7 @@ def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
     plan = ch4.build_plan(cfg)
     print(f"[ch4] {plan.n_rows} replications ({', '.join(f'{g}: {len(i)}' for g, i in plan.groups.items())}), "
           f"{cfg.protocol.trials:,} trials each", flush=True)
-    res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=text,
-              progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds, seed=cfg.seed,
-              checkpoint_every=cfg.engine.checkpoint_every)
+    res = _run(plan, out, args, cfg, text, checkpoint_every=cfg.engine.checkpoint_every)
     if res.manifest["complete"] and not args.no_report:
         print(report(out))
     elif not res.manifest["complete"]:
