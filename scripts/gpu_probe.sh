@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# One device call of measurements for the next design step (see docs/performance.md):
+# ncu per-kernel profile of the chapter-4 loop at batch 2,520; bench ch4 of main against the variant
+# worktrees given as arguments (each a copy of the package, e.g. .variants/fused, carried); the chapter-5
+# DS training loop at batch 40 with and without CUDA-graph command buffers.
+set -u -o pipefail
+T0=$(date +%s)
+export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:/tmp/site
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+nvidia-smi -L | tee "$OUT/log_probe.txt"
+python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl
+NCU=$(command -v ncu || ls /opt/nvidia/nsight-compute/*/ncu | head -1)
+if [ -z "${SKIP_NCU:-}" ]; then
+  XLA_FLAGS=--xla_gpu_autotune_level=0 timeout 180 "$NCU" --clock-control none --csv --launch-count 6000 \
+    --metrics gpu__time_duration.sum,dram__bytes_read.sum,dram__bytes_write.sum \
+    python3 scripts/ncu_ch4.py 2520 2 > "$OUT/ncu_2520.csv" 2> "$OUT/ncu_err.txt"
+  echo "ncu rc $?, $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_probe.txt"
+  python3 scripts/ncu_summary.py "$OUT/ncu_2520.csv" | tee "$OUT/ncu_summary_2520.txt" | head -32
+  gzip -f "$OUT/ncu_2520.csv"
+fi
+for v in . "$@"; do
+  name=$(basename "$v"); [ "$v" = . ] && name=main
+  PYTHONPATH=$PWD/$v:/tmp/site timeout 150 python3 -m imjax bench ch4 --grouping single --batches 64,2520 --trials 50 \
+    --numpy-steps 3000 --out "$OUT/bench_ch4_$name.json" 2>&1 | grep -E "batch|empty|NumPy" | sed "s/^/$name: /" \
+    | tee -a "$OUT/log_probe.txt"
+done
+echo "$(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_probe.txt"
+if [ -z "${SKIP_CH5:-}" ]; then
+  for f in .gl/*.deb; do dpkg -x "$f" /; done; ldconfig
+  python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl_ch5/*.whl
+  CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"
+  for flags in "" "$CB"; do
+    XLA_FLAGS="$flags" timeout 120 python3 scripts/probe_ch5.py 40 2 800 2>&1 | grep -v warp | tee -a "$OUT/probe_ch5.jsonl"
+  done
+fi
+echo "done in $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_probe.txt"
