@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     p_bench.add_argument("--batches", type=str, default="1,64,512,2520", help="comma-separated batch sizes")
     p_bench.add_argument("--trials", type=int, default=100, help="trials per measured segment")
     p_bench.add_argument("--numpy-steps", type=int, default=20000, help="steps of the NumPy reference loop")
-    p_bench.add_argument("--grouping", choices=["auto", "single", "family"], default="auto",
+    p_bench.add_argument("--grouping", choices=["auto", "single", "width", "family"], default="auto",
                          help="one vmapped group, one group per predictor family, or auto (family on a CPU)")
     p_bench.add_argument("--steps-per-iteration", type=int, default=1, help="arm steps per while_loop iteration")
     p_bench.add_argument("--world-steps", type=int, default=2000, help="ch5: control steps of the world-only loops")

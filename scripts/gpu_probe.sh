@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One device call of measurements for the next design step (see docs/performance.md):
 # ncu per-kernel profile of the chapter-4 loop at batch 2,520; bench ch4 of main against the variant
-# worktrees given as arguments (each a copy of the package, e.g. .variants/fused, carried); the chapter-5
+# worktrees given as arguments (PATH:GROUPING, each PATH a copy of the package, e.g. .variants/fused, carried); the chapter-5
 # DS training loop at batch 40 with and without CUDA-graph command buffers.
 set -u -o pipefail
 T0=$(date +%s)
@@ -18,11 +18,11 @@ if [ -z "${SKIP_NCU:-}" ]; then
   python3 scripts/ncu_summary.py "$OUT/ncu_2520.csv" | tee "$OUT/ncu_summary_2520.txt" | head -32
   gzip -f "$OUT/ncu_2520.csv"
 fi
-for v in . "$@"; do
-  name=$(basename "$v"); [ "$v" = . ] && name=main
-  PYTHONPATH=$PWD/$v:/tmp/site timeout 150 python3 -m imjax bench ch4 --grouping single --batches 64,2520 --trials 50 \
-    --numpy-steps 3000 --out "$OUT/bench_ch4_$name.json" 2>&1 | grep -E "batch|empty|NumPy" | sed "s/^/$name: /" \
-    | tee -a "$OUT/log_probe.txt"
+for spec in .:single .:width "$@"; do  # PATH:GROUPING
+  v=${spec%%:*}; grouping=${spec##*:}; name=$(basename "$v")_$grouping; [ "$v" = . ] && name=main_$grouping
+  PYTHONPATH=$PWD/$v:/tmp/site timeout 150 python3 -m imjax bench ch4 --grouping "$grouping" --batches 64,2520 \
+    --trials 50 --numpy-steps 3000 --out "$OUT/bench_ch4_$name.json" 2>&1 | grep -E "batch|empty|NumPy" \
+    | sed "s/^/$name: /" | tee -a "$OUT/log_probe.txt"
 done
 echo "$(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_probe.txt"
 if [ -z "${SKIP_CH5:-}" ]; then

@@ -115,6 +115,9 @@ def test_single_group_equals_one_group_per_family(reference):
     assert set(plan.groups) == {"all"}
     assert set(ch4.build_plan(SMALL).groups) == {"sap", "kb", "tp", "sp", "none"}  # auto on a CPU
     _same(reference.metrics, run(plan, None, progress=False).metrics)
+    width = ch4.build_plan(dataclasses.replace(SMALL, engine=ch4.EngineConfig(grouping="width")))
+    assert set(width.groups) == {"wide", "narrow"}
+    _same(reference.metrics, run(width, None, progress=False).metrics)
 
 
 def test_steps_per_iteration_changes_only_float_rounding(reference):

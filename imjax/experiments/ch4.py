@@ -129,10 +129,11 @@ class PredictorConfig:
 @dataclass(frozen=True)
 class EngineConfig:
     checkpoint_every: int = field(20, range=(1, None), doc="segments between checkpoints")
-    grouping: str = field("auto", choices=("auto", "single", "family"),
+    grouping: str = field("auto", choices=("auto", "single", "width", "family"),
                           doc="[D] single: all replications in one vmapped group (fewest kernels per step, "
-                              "for GPUs); family: one group per predictor family (narrowest state, 2× faster "
-                              "on a CPU); auto: family on a CPU, single elsewhere")
+                              "for GPUs); width: two groups, the 2,500-wide predictors (SAP, KB) and the rest; "
+                              "family: one group per predictor family (narrowest state, 2× faster on a CPU); "
+                              "auto: family on a CPU, single elsewhere")
     steps_per_iteration: int = field(1, range=(1, 64),
                                      doc="[D] arm steps per while_loop iteration (unrolled): fewer loop "
                                          "iterations; the same trajectories up to float rounding (XLA fuses "
@@ -256,6 +257,9 @@ def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: in
     return segment
 
 
+WIDE_FAMILIES = ("sap", "kb")  # predictors over the 10×10×5×5 state-action grid
+
+
 def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
     """The engine's plan of a chapter-4 run: groups, initial state, segment function, table.
 
@@ -269,7 +273,8 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
         grouping = "family" if jax.default_backend() == "cpu" else "single"
     groups: dict[str, list[int]] = {}
     for i, row in enumerate(rows):
-        name = "all" if grouping == "single" else CONDITIONS[row.condition].family
+        family = CONDITIONS[row.condition].family
+        name = {"single": "all", "width": "wide" if family in WIDE_FAMILIES else "narrow"}.get(grouping, family)
         groups.setdefault(name, []).append(i)
     systems = {g: CoupledArmSystem(spec, tuple({CONDITIONS[rows[i].condition].family for i in idx}))
                for g, idx in groups.items()}
