@@ -20,6 +20,8 @@ if [ "${1:-}" = bench ]; then
   exit 0
 fi
 if [ ! -d runs/ch5_full ] && [ -f .carry/ch5_run.tgz ]; then tar xzf .carry/ch5_run.tgz -C runs; fi
+if [ -z "${XLA_FLAGS:-}" ] && [ -f /tmp/ch5_flags ]; then export XLA_FLAGS="$(cat /tmp/ch5_flags)"; fi
+echo "XLA_FLAGS=${XLA_FLAGS:-}" | tee -a "$OUT/log_ch5.txt"
 LEFT=$(( BUDGET - ($(date +%s) - T0) - 40 ))
 python3 -m imjax run configs/ch5_full.toml --out runs/ch5_full --resume --max-seconds $LEFT --no-report \
   2>&1 | grep -v warp | tee -a "$OUT/log_ch5.txt" | awk 'NR % 10 == 1 || !/segment/'
