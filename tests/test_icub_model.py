@@ -83,7 +83,27 @@ def test_fingertips_equal_the_full_urdf_model(reduced, full_with_tips):
     assert worst < 1e-6
 
 
-def test_mjx_kinematics_equals_mujoco(reduced):
+def test_fused_static_bodies_keep_the_kinematics(reduced):
+    fused = icub_arms.load_model(fuse_static=True)
+    depth = [0] * fused.nbody
+    for b in range(1, fused.nbody):
+        depth[b] = depth[fused.body_parentid[b]] + 1
+    assert max(depth) == 4 and fused.njnt == reduced.njnt and fused.nsite == 2 and fused.ncam == 1
+    np.testing.assert_array_equal(fused.jnt_range, reduced.jnt_range)
+    angles = _random_arm_angles(reduced, 50, 2)
+    a, b = mujoco.MjData(reduced), mujoco.MjData(fused)
+    for i in range(50):
+        a.qpos[:] = b.qpos[:] = [angles[j][i] for j in icub_arms.joint_names()]
+        mujoco.mj_kinematics(reduced, a)
+        mujoco.mj_kinematics(fused, b)
+        np.testing.assert_allclose(b.site_xpos, a.site_xpos, atol=1e-12)
+        np.testing.assert_allclose(b.cam_xpos, a.cam_xpos, atol=1e-12)
+        np.testing.assert_allclose(b.cam_xmat, a.cam_xmat, atol=1e-12)
+
+
+@pytest.mark.parametrize("fuse_static", [False, True])
+def test_mjx_kinematics_equals_mujoco(fuse_static):
+    reduced = icub_arms.load_model(fuse_static=fuse_static)
     mx = mjx.put_model(reduced)
     angles = _random_arm_angles(reduced, 32, 1)
     qpos = np.stack([angles[j] for j in icub_arms.joint_names()], axis=1)

@@ -49,11 +49,14 @@ class ArmsState(NamedTuple):
 
 
 class ICubReach:
-    """Pure functions of the world on one replication (vmap them for a batch)."""
+    """Pure functions of the world on one replication (vmap them for a batch).
+
+    model: default the committed model with its static bodies fused (``icub_arms.load_model``).
+    """
 
     def __init__(self, params: WorldParams = WorldParams(), model: mujoco.MjModel | None = None):
         self.params = params
-        self.mj_model = model if model is not None else icub_arms.load_model()
+        self.mj_model = model if model is not None else icub_arms.load_model(fuse_static=True)
         self.mjx_model = mjx.put_model(self.mj_model)
         self.lo = jnp.asarray(self.mj_model.jnt_range[:, 0], jnp.float32)
         self.hi = jnp.asarray(self.mj_model.jnt_range[:, 1], jnp.float32)

@@ -238,12 +238,22 @@ def build_xml() -> str:
     return _restore_precision(spec.to_xml(), spec)
 
 
-def load_model(path: Path | None = None) -> mujoco.MjModel:
-    """The committed reduced model (or another MJCF file)."""
+def load_model(path: Path | None = None, fuse_static: bool = False) -> mujoco.MjModel:
+    """The committed reduced model (or another MJCF file).
+
+    fuse_static: let MuJoCo's compiler merge every body without a joint into its parent (the locked
+    torso, neck, head, wrists and hands), with their geoms, sites and camera moved along: the same
+    kinematics (tested to 1e-12 m) with a kinematic tree 4 bodies deep instead of 12, which is what
+    MJX's per-level kernels pay for on a GPU. The committed file keeps every body.
+    """
     path = Path(path) if path is not None else ASSET
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such model file (generate it: python -m imjax.robots.icub_arms)")
-    return mujoco.MjModel.from_xml_path(str(path))
+    if not fuse_static:
+        return mujoco.MjModel.from_xml_path(str(path))
+    spec = mujoco.MjSpec.from_file(str(path))
+    spec.compiler.fusestatic = True
+    return spec.compile()
 
 
 def main(argv: list[str] | None = None) -> None:
