@@ -34,9 +34,11 @@ def main(argv: list[str] | None = None) -> int:
     p_rep = sub.add_parser("report", help="(re)write scores, statistics, figures and report.md of a run")
     p_rep.add_argument("run_dir", type=Path)
     p_bench = sub.add_parser("bench", help="measure speed (not a test)")
-    p_bench.add_argument("which", choices=["ch4", "ch5"])
+    p_bench.add_argument("which", choices=["ch4", "ch5", "scaling"],
+                         help="ch4 / ch5: training-loop speed; scaling: the ch4 sweep on 1 device vs all local devices")
     p_bench.add_argument("--batches", type=str, default="1,64,512,2520", help="comma-separated batch sizes")
-    p_bench.add_argument("--trials", type=int, default=100, help="trials per measured segment")
+    p_bench.add_argument("--trials", type=int, default=100,
+                         help="trials per measured segment (scaling: trials of the sweep slice, whole segments)")
     p_bench.add_argument("--numpy-steps", type=int, default=20000, help="steps of the NumPy reference loop")
     p_bench.add_argument("--grouping", choices=["auto", "single", "width", "family"], default="auto",
                          help="one vmapped group, one group per predictor family, or auto (family on a CPU)")
@@ -61,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "bench":
             if args.which == "ch5":
                 from imjax.bench.ch5 import main as bench_main
+            elif args.which == "scaling":
+                from imjax.bench.scaling import main as bench_main
             else:
                 from imjax.bench.ch4 import main as bench_main
             bench_main(args)

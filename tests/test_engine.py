@@ -136,3 +136,23 @@ def test_max_seconds_stops_with_a_checkpoint(tmp_path, reference):
     assert part.segments_done == 1 and (tmp_path / "r" / "checkpoint.npz").exists()
     full = run(ch4.build_plan(SMALL), tmp_path / "r", resume=True, progress=False, config_text="x")
     _same(reference.metrics, full.metrics)
+
+
+def test_scaling_bench_one_device_equals_all(tmp_path):
+    script = textwrap.dedent("""
+        import os, sys
+        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+        os.environ["JAX_PLATFORMS"] = "cpu"
+        import dataclasses, jax
+        sys.path.insert(0, os.getcwd())
+        from tests.test_engine import SMALL
+        from imjax.bench import scaling
+        cfg = scaling.sweep_slice_config(2 * SMALL.protocol.trials_per_segment, "single", base=SMALL)
+        assert cfg.protocol.trials == 2 * SMALL.protocol.trials_per_segment and cfg.conditions == SMALL.conditions
+        out = scaling.scaling(cfg)
+        assert out["runs"]["one_device"]["devices"]["count"] == 1 and out["runs"]["all_devices"]["devices"]["count"] == 4
+        assert out["segments"] == 2 and out["speedup"] > 0
+        print("SCALING-OK", out["identical"], max(out["max_abs_difference"].values()))
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert "SCALING-OK True 0.0" in out.stdout, out.stderr[-3000:]

@@ -1,0 +1,74 @@
+"""`imjax bench scaling`: the chapter-4 sweep on one device, then sharded over all local devices.
+
+The whole replication table of the full sweep (2,520 replications by default) for a fixed number
+of trials (whole segments, each with its test), run twice in one process through the engine's
+jax.sharding path: on the first device alone and over every local device. Prints and writes the
+wall and loop times, the speed-up and scaling efficiency, the devices, and whether every metric
+array of the two runs is identical (else the largest difference per metric).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import jax
+import numpy as np
+
+from imjax.engine import run
+from imjax.engine.runner import device_description
+from imjax.experiments import ch4
+
+
+def sweep_slice_config(trials: int, grouping: str = "auto", base: ch4.Ch4Config | None = None) -> ch4.Ch4Config:
+    """The full sweep's table (or `base`'s) for `trials` trials, segments and tests as in the protocol."""
+    base = base if base is not None else ch4.Ch4Config()
+    protocol = ch4.ProtocolConfig(trials=trials, trials_per_segment=base.protocol.trials_per_segment,
+                                  test_trials_per_task=base.protocol.test_trials_per_task,
+                                  max_steps=base.protocol.max_steps)
+    return ch4.Ch4Config(**{**base.__dict__, "protocol": protocol,
+                            "engine": ch4.EngineConfig(grouping=grouping)})
+
+
+def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict:
+    """identical: every array equal; max_abs_difference per metric."""
+    diff = {k: float(np.max(np.abs(a[k].astype(np.float64) - b[k].astype(np.float64)), initial=0.0)) for k in a}
+    return {"identical": all(np.array_equal(a[k], b[k]) for k in a) and a.keys() == b.keys(),
+            "max_abs_difference": diff}
+
+
+def scaling(cfg: ch4.Ch4Config, devices=None) -> dict:
+    devices = list(devices) if devices is not None else jax.local_devices()
+    plan = ch4.build_plan(cfg)
+    runs = {}
+    metrics = {}
+    for name, devs in (("one_device", devices[:1]), ("all_devices", devices)):
+        t0 = time.perf_counter()
+        r = run(plan, None, progress=False, devices=devs)
+        wall = time.perf_counter() - t0
+        metrics[name] = r.metrics
+        runs[name] = {"devices": device_description(devs), "wall_seconds": wall,
+                      "compile_seconds": r.manifest["compile_seconds"],
+                      "loop_seconds": r.manifest["segment_loop_seconds_this_call"]}
+        print(f"{name:12s} ({len(devs)} × {runs[name]['devices']['kinds']}): loop {runs[name]['loop_seconds']:.2f} s, "
+              f"compile {runs[name]['compile_seconds']:.1f} s, wall {wall:.1f} s", flush=True)
+    speedup = runs["one_device"]["loop_seconds"] / runs["all_devices"]["loop_seconds"]
+    out = {"replications": plan.n_rows, "trials": cfg.protocol.trials, "segments": plan.n_segments,
+           "grouping": cfg.engine.grouping, "runs": runs, "speedup": speedup,
+           "efficiency": speedup / len(devices), **compare(metrics["one_device"], metrics["all_devices"])}
+    print(f"speed-up {speedup:.2f}× on {len(devices)} devices (efficiency {out['efficiency']:.0%}); "
+          f"arrays identical: {out['identical']}", flush=True)
+    return out
+
+
+def main(args) -> dict:
+    os.environ["NCCL_NVLS_ENABLE"] = "0"  # never NVLink multicast on the shared hosts (before any NCCL init)
+    devices = jax.local_devices()
+    print(f"devices: {device_description(devices)}", flush=True)
+    out = {"jax": jax.__version__, "xla_flags": os.environ.get("XLA_FLAGS", ""),
+           **scaling(sweep_slice_config(args.trials, args.grouping), devices)}
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(out, indent=2))
+    return out
