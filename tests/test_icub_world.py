@@ -69,6 +69,20 @@ def test_random_starts_touch_nothing_and_move_only_the_selected_arm(world):
         assert float(jnp.std(starts.q[:, mine])) > 0.1
 
 
+def test_an_arms_touches_depend_only_on_its_own_joints(world):
+    """What start_candidates relies on: a candidate for both arms at once tests either arm's touches
+    exactly as the configuration that moves that arm alone (bit for bit: the chains are independent)."""
+    cands = world.start_candidates(jax.random.key(3), 256)
+    both = jax.vmap(world.touching)(cands)
+    base = jnp.asarray((np.asarray(world.lo) + np.asarray(world.hi)) / 2)
+    for arm, mine in ((w.RIGHT, slice(0, 4)), (w.LEFT, slice(4, 8))):
+        alone = jax.vmap(lambda c: world.fingertips(base.at[mine].set(c[mine]))[arm])(cands)
+        np.testing.assert_array_equal(jax.vmap(world.fingertips)(cands)[:, arm], alone)
+        touched = jax.vmap(lambda c: world.touching(base.at[mine].set(c[mine]))[arm])(cands)
+        np.testing.assert_array_equal(both[:, arm], touched)
+    assert bool(jnp.any(both)) and not bool(jnp.all(both))  # the draws do hit spheres sometimes
+
+
 def test_dynamic_backend_follows_the_command(world):
     dyn = w.ICubReach(w.WorldParams(backend="dynamic"), model=world.mj_model)
     q0 = jnp.asarray((np.asarray(world.lo) + np.asarray(world.hi)) / 2)

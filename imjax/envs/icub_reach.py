@@ -108,21 +108,24 @@ class ICubReach:
         return ArmsState(q, v)
 
     # -- trials -----------------------------------------------------------------------------
+    def start_candidates(self, key, candidates: int) -> jnp.ndarray:
+        """[candidates, 8]: start configurations for either arm, both arms at the same uniform draws
+        u [candidates, 4] scaled to each arm's limits. The arms are independent chains, so one
+        kinematics call over these tells each candidate's touches for both arms."""
+        u = jax.random.uniform(key, (candidates, N_ARM_JOINTS))
+        return self.lo + jnp.tile(u, (1, 2)) * (self.hi - self.lo)
+
+    def start_from_candidates(self, cands, touches, state: ArmsState, arm) -> ArmsState:
+        """The selected arm at the first candidate whose fingertip touches no sphere (the last if all
+        do), at rest; the other arm as it was [D]. touches [candidates, 2, n_spheres] of the cands."""
+        mask = jnp.arange(2 * N_ARM_JOINTS) // N_ARM_JOINTS == arm
+        hits = jnp.any(jnp.where(arm == RIGHT, touches[:, RIGHT], touches[:, LEFT]), axis=-1)  # [candidates]
+        pick = jnp.where(jnp.all(hits), cands.shape[0] - 1, jnp.argmin(hits))  # first False
+        return ArmsState(jnp.where(mask, cands[pick], state.q), jnp.where(mask, 0.0, state.v))
+
     def random_arm_start(self, key, state: ArmsState, arm, candidates: int = 16) -> ArmsState:
         """The selected arm at a uniform random configuration touching no sphere (first of
         `candidates` draws that touches none; the last if all do), at rest [D]."""
-        u = jax.random.uniform(key, (candidates, N_ARM_JOINTS))
-        arm_lo = jnp.where(arm == RIGHT, self.lo[:N_ARM_JOINTS], self.lo[N_ARM_JOINTS:])
-        arm_hi = jnp.where(arm == RIGHT, self.hi[:N_ARM_JOINTS], self.hi[N_ARM_JOINTS:])
-        cand = arm_lo + u * (arm_hi - arm_lo)
-        mask = jnp.arange(2 * N_ARM_JOINTS) // N_ARM_JOINTS == arm
-
-        def full(c):
-            return jnp.where(mask, jnp.tile(c, 2), state.q)
-
-        qs = jax.vmap(full)(cand)
-        touches = jax.vmap(lambda q: jnp.any(self.touching(q)[arm]))(qs)
-        first = jnp.argmin(touches)  # first False (0 if all touch → then take the last)
-        pick = jnp.where(jnp.all(touches), candidates - 1, first)
-        return ArmsState(qs[pick], jnp.where(mask, 0.0, state.v))
+        cands = self.start_candidates(key, candidates)
+        return self.start_from_candidates(cands, jax.vmap(self.touching)(cands), state, arm)
 
