@@ -1,9 +1,11 @@
-"""Building blocks of the fused kernels against the plain-JAX reference."""
+"""Building blocks of the fused kernels against the plain-JAX reference; lowering for the GPU is
+checked on the CPU too (Pallas' Triton backend lowers without a GPU)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import pallas as pl
+from jax.experimental.pallas import triton as pltriton
 
 from imjax.kernels import threefry
 
@@ -16,23 +18,37 @@ def test_threefry_equals_jax_random_bit_for_bit():
     for key in _keys(6):
         raw = jax.random.key_data(key)
         np.testing.assert_array_equal(threefry.split(raw, 3), jax.random.key_data(jax.random.split(key, 3)))
-        np.testing.assert_array_equal(threefry.random_bits(raw, 35), jax.random.bits(key, (35,)))
-        np.testing.assert_array_equal(threefry.uniform(raw, 35), jax.random.uniform(key, (35,)))
-        np.testing.assert_array_equal(threefry.uniform(raw, 64)[:35], jax.random.uniform(key, (35,)))
+        (a1, a2), (b1, b2) = threefry.split2(raw[0], raw[1])
+        np.testing.assert_array_equal(jnp.array([[a1, a2], [b1, b2]]), jax.random.key_data(jax.random.split(key)))
+        np.testing.assert_array_equal(threefry.random_bits(raw[0], raw[1], 35), jax.random.bits(key, (35,)))
+        np.testing.assert_array_equal(threefry.uniform(raw[0], raw[1], 35), jax.random.uniform(key, (35,)))
+        np.testing.assert_array_equal(threefry.uniform(raw[0], raw[1], 64)[:35], jax.random.uniform(key, (35,)))
+
+
+def _chain_kernel(key_ref, out_ref):
+    """8 times: (key, sub) = split(key); a row of uniform(sub, 64)."""
+    def body(i, key):
+        (k1, k2), (s1, s2) = threefry.split2(*key)
+        out_ref[pl.ds(i, 1), :] = threefry.uniform(s1, s2, 64)[None, :]
+        return k1, k2
+    jax.lax.fori_loop(0, 8, body, (key_ref[0], key_ref[1]))
+
+
+def _chain(raw, interpret):
+    return pl.pallas_call(_chain_kernel, out_shape=jax.ShapeDtypeStruct((8, 64), jnp.float32), interpret=interpret,
+                          compiler_params=pltriton.CompilerParams(num_warps=4))(raw)
 
 
 def test_threefry_inside_a_pallas_kernel():
     """Chained split + uniform in a kernel's loop (interpret mode) = the same chain with jax.random."""
-    def kernel(key_ref, out_ref):
-        def body(i, key):
-            pair = threefry.split(key, 2)
-            out_ref[i, :] = threefry.uniform(pair[1], 64)
-            return pair[0]
-        jax.lax.fori_loop(0, 8, body, key_ref[...])
-
-    raw = jax.random.key_data(jax.random.key(11))
-    got = pl.pallas_call(kernel, out_shape=jax.ShapeDtypeStruct((8, 64), jnp.float32), interpret=True)(raw)
+    got = _chain(jax.random.key_data(jax.random.key(11)), interpret=True)
     key = jax.random.key(11)
     for i in range(8):
         key, sub = jax.random.split(key)
         np.testing.assert_array_equal(got[i, :35], jax.random.uniform(sub, (35,)))
+
+
+def test_threefry_kernel_lowers_for_the_gpu():
+    raw = jax.random.key_data(jax.random.key(11))
+    text = jax.jit(lambda r: _chain(r, interpret=False)).trace(raw).lower(lowering_platforms=("cuda",)).as_text()
+    assert "triton" in text.lower()

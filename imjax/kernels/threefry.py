@@ -34,6 +34,13 @@ def threefry2x32(k1, k2, x1, x2):
     return x1, x2
 
 
+def split2(k1, k2):
+    """jax.random.split(key, 2) of the raw key (k1, k2): ((k1', k2'), (k1'', k2'')), scalars or arrays
+    (elementwise over a batch of keys); no slicing, so it lowers in Pallas' Triton backend."""
+    zero = jnp.zeros_like(k1)
+    return threefry2x32(k1, k2, zero, zero), threefry2x32(k1, k2, zero, zero + jnp.uint32(1))
+
+
 def split(key, n: int):
     """[n, 2] raw keys: jax.random.split(key, n) for the raw key data key [2] (uint32)."""
     i = lax.iota(jnp.uint32, n)
@@ -41,14 +48,14 @@ def split(key, n: int):
     return jnp.stack([b1, b2], axis=-1)
 
 
-def random_bits(key, n: int):
-    """[n] uint32: jax.random.bits(key, (n,)) for the raw key data key [2]."""
+def random_bits(k1, k2, n: int):
+    """[n] uint32: jax.random.bits(key, (n,)) for the raw key (k1, k2) (scalars)."""
     i = lax.iota(jnp.uint32, n)
-    b1, b2 = threefry2x32(key[0], key[1], jnp.zeros_like(i), i)
+    b1, b2 = threefry2x32(k1, k2, jnp.zeros_like(i), i)
     return b1 ^ b2
 
 
-def uniform(key, n: int):
-    """[n] float32 in [0, 1): jax.random.uniform(key, (n,)) for the raw key data key [2]."""
-    bits = lax.shift_right_logical(random_bits(key, n), jnp.uint32(9)) | jnp.uint32(0x3F800000)
+def uniform(k1, k2, n: int):
+    """[n] float32 in [0, 1): jax.random.uniform(key, (n,)) for the raw key (k1, k2) (scalars)."""
+    bits = lax.shift_right_logical(random_bits(k1, k2, n), jnp.uint32(9)) | jnp.uint32(0x3F800000)
     return jnp.maximum(0.0, lax.bitcast_convert_type(bits, jnp.float32) - 1.0)
