@@ -52,3 +52,38 @@ def test_threefry_kernel_lowers_for_the_gpu():
     raw = jax.random.key_data(jax.random.key(11))
     text = jax.jit(lambda r: _chain(r, interpret=False)).trace(raw).lower(lowering_platforms=("cuda",)).as_text()
     assert "triton" in text.lower()
+
+
+def test_grid_features_equal_the_reference_activations():
+    from imjax.core import rbf
+    from imjax.kernels import lanes
+    from imjax.systems.coupled_arm import ArmTaskSpec
+
+    spec = ArmTaskSpec()
+    rng = np.random.default_rng(0)
+    for grid, lo, hi in ((spec.state_grid, (0, 0), (180, 180)), (spec.state_action_grid, (0, 0, -25, -25), (180, 180, 25, 25))):
+        for _ in range(20):
+            x = rng.uniform(np.array(lo) - 5, np.array(hi) + 5).astype(np.float32)
+            ref = rbf.activations(grid, jnp.asarray(x))
+            got = lanes.grid_features(grid, [jnp.float32(v) for v in x])
+            assert got.shape == (lanes.padded(grid.n_units),)
+            np.testing.assert_allclose(got[:grid.n_units], ref, rtol=1e-6, atol=1e-7)
+            assert float(jnp.abs(got[grid.n_units:]).sum()) == 0.0
+
+
+def test_grid_features_lower_for_the_gpu():
+    from imjax.kernels import lanes
+    from imjax.systems.coupled_arm import ArmTaskSpec
+
+    grid = ArmTaskSpec().state_action_grid
+
+    def kernel(x_ref, w_ref, o_ref):
+        feat = lanes.grid_features(grid, [x_ref[0], x_ref[1], x_ref[2], x_ref[3]])
+        o_ref[...] = jnp.zeros((8,), jnp.float32) + lanes.lane_dot(w_ref[...], feat)
+
+    def f(x, w):
+        return pl.pallas_call(kernel, out_shape=jax.ShapeDtypeStruct((8,), jnp.float32),
+                              compiler_params=pltriton.CompilerParams(num_warps=4))(x, w)
+
+    x, w = jnp.ones((4,), jnp.float32), jnp.ones((4096,), jnp.float32)
+    assert "triton" in jax.jit(f).trace(x, w).lower(lowering_platforms=("cuda",)).as_text().lower()

@@ -1,0 +1,43 @@
+"""Per-lane forms of the chapter-4 building blocks for Pallas' Triton backend (SPEC.md §1.1-1.2):
+arrays padded to power-of-two lane counts, every value computed from the lane index, no slicing or
+concatenation (docs/fused_segment_kernel.md). Padding lanes hold 0, so sums over lanes equal the
+reference's sums over units (to float rounding: the order of the additions differs).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+from imjax.core import rbf
+
+
+def padded(n: int) -> int:
+    """The power of two ≥ n."""
+    return 1 << max(0, math.ceil(math.log2(n)))
+
+
+def grid_features(grid: rbf.RBFGrid, xs, lanes: int | None = None) -> jnp.ndarray:
+    """[lanes] activations of the grid's units (§1.1) in the reference order (row-major unit index =
+    lane), 0 on lanes ≥ n_units. xs: the input's coordinates as scalars (one per dimension).
+
+    Each lane's unit index is split into per-dimension indices by // and %, and its activation is the
+    product of the per-dimension Gaussians, as rbf.activations' outer product gives it.
+    """
+    lanes = padded(grid.n_units) if lanes is None else lanes
+    unit = jax.lax.iota(jnp.int32, lanes)
+    act = (unit < grid.n_units).astype(jnp.float32)
+    stride = grid.n_units
+    for x, a, b, k, s in zip(xs, grid.lo, grid.hi, grid.sizes, grid.widths()):
+        stride //= k
+        index = (unit // stride) % k
+        centre = a + index.astype(jnp.float32) * jnp.float32((b - a) / (k - 1))
+        act = act * jnp.exp(-((jnp.clip(x, a, b) - centre) ** 2) / (2.0 * s * s))
+    return act
+
+
+def lane_dot(w, feat) -> jnp.ndarray:
+    """Σ_lanes w · feat along the last axis (the reference's w @ a)."""
+    return jnp.sum(w * feat, axis=-1)
