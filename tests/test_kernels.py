@@ -61,7 +61,8 @@ def test_grid_features_equal_the_reference_activations():
 
     spec = ArmTaskSpec()
     rng = np.random.default_rng(0)
-    for grid, lo, hi in ((spec.state_grid, (0, 0), (180, 180)), (spec.state_action_grid, (0, 0, -25, -25), (180, 180, 25, 25))):
+    cases = ((spec.state_grid, (0, 0), (180, 180)), (spec.state_action_grid, (0, 0, -25, -25), (180, 180, 25, 25)))
+    for grid, lo, hi in cases:
         for _ in range(20):
             x = rng.uniform(np.array(lo) - 5, np.array(hi) + 5).astype(np.float32)
             ref = rbf.activations(grid, jnp.asarray(x))
