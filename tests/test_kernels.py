@@ -88,3 +88,47 @@ def test_grid_features_lower_for_the_gpu():
 
     x, w = jnp.ones((4,), jnp.float32), jnp.ones((4096,), jnp.float32)
     assert "triton" in jax.jit(f).trace(x, w).lower(lowering_platforms=("cuda",)).as_text().lower()
+
+
+def test_uniform_at_chosen_counters():
+    key = jax.random.key(5)
+    raw = jax.random.key_data(key)
+    counters = 3 + 2 * jax.lax.iota(jnp.uint32, 16)
+    np.testing.assert_array_equal(threefry.uniform_at(raw[0], raw[1], counters),
+                                  jax.random.uniform(key, (35,))[3::2])
+
+
+def test_arm_starts_and_touches_equal_the_reference():
+    from imjax.envs import arm2d
+    from imjax.kernels import lanes
+
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        u = jnp.asarray(rng.uniform(size=(16, 2)), jnp.float32)
+        centre = jnp.asarray(rng.uniform(-8, 8, size=2), jnp.float32)
+        radius = jnp.float32(rng.choice([1.0, 6.0]))  # 6: most candidates touch, some draws all do
+        ref = arm2d.start_from_uniform(u, centre, radius)
+        got = lanes.start_from_uniform(u[:, 0], u[:, 1], centre[0], centre[1], radius)
+        np.testing.assert_array_equal(jnp.stack(got), ref)
+        q = jnp.asarray(rng.uniform(0, 180, size=2), jnp.float32)
+        assert bool(lanes.hand_touches(q[0], q[1], centre[0], centre[1], radius)) == bool(
+            arm2d.touches(q, centre, radius))
+
+
+def test_arm_parts_lower_for_the_gpu():
+    from imjax.kernels import lanes
+
+    def kernel(key_ref, c_ref, o_ref):
+        k1, k2 = key_ref[0], key_ref[1]
+        counters = 3 + 2 * jax.lax.iota(jnp.uint32, 16)
+        ua = threefry.uniform_at(k1, k2, counters)
+        ub = threefry.uniform_at(k1, k2, counters + 1)
+        a, b = lanes.start_from_uniform(ua, ub, c_ref[0], c_ref[1], 1.0)
+        o_ref[...] = jnp.zeros((8,), jnp.float32) + a + b
+
+    def f(key, c):
+        return pl.pallas_call(kernel, out_shape=jax.ShapeDtypeStruct((8,), jnp.float32),
+                              compiler_params=pltriton.CompilerParams(num_warps=4))(key, c)
+
+    raw, c = jax.random.key_data(jax.random.key(0)), jnp.ones((2,), jnp.float32)
+    assert "triton" in jax.jit(f).trace(raw, c).lower(lowering_platforms=("cuda",)).as_text().lower()

@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from imjax.core import rbf
+from imjax.envs import arm2d
 
 
 def padded(n: int) -> int:
@@ -41,3 +42,25 @@ def grid_features(grid: rbf.RBFGrid, xs, lanes: int | None = None) -> jnp.ndarra
 def lane_dot(w, feat) -> jnp.ndarray:
     """Σ_lanes w · feat along the last axis (the reference's w @ a)."""
     return jnp.sum(w * feat, axis=-1)
+
+
+def hand_touches(alpha, beta, cx, cy, radius):
+    """arm2d.touches with the joint angles (degrees) and the object's centre as separate values
+    (scalars or arrays of one shape), so that no [..., 2] array is sliced (§3.1)."""
+    a = jnp.deg2rad(alpha)
+    ab = a + jnp.deg2rad(beta)
+    dx = arm2d.SEGMENT_LENGTH * (jnp.cos(a) + jnp.cos(ab)) - cx
+    dy = arm2d.SEGMENT_LENGTH * (jnp.sin(a) + jnp.sin(ab)) - cy
+    return dx * dx + dy * dy <= radius * radius
+
+
+def start_from_uniform(ua, ub, cx, cy, radius):
+    """arm2d.start_from_uniform from the candidates' uniforms for α (ua [n]) and β (ub [n]): the first
+    candidate whose hand does not touch the object, the last if all do -> (α, β) scalars."""
+    ca = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * ua
+    cb = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * ub
+    ok = (~hand_touches(ca, cb, cx, cy, radius)).astype(jnp.int32)
+    n = ua.shape[0]
+    lane = jax.lax.iota(jnp.int32, n)
+    pick = jnp.where(jnp.max(ok) > 0, jnp.min(jnp.where(ok > 0, lane, n)), n - 1)
+    return jnp.sum(jnp.where(lane == pick, ca, 0.0)), jnp.sum(jnp.where(lane == pick, cb, 0.0))

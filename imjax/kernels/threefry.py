@@ -59,3 +59,11 @@ def uniform(k1, k2, n: int):
     """[n] float32 in [0, 1): jax.random.uniform(key, (n,)) for the raw key (k1, k2) (scalars)."""
     bits = lax.shift_right_logical(random_bits(k1, k2, n), jnp.uint32(9)) | jnp.uint32(0x3F800000)
     return jnp.maximum(0.0, lax.bitcast_convert_type(bits, jnp.float32) - 1.0)
+
+
+def uniform_at(k1, k2, counters):
+    """jax.random.uniform(key, (n,))[counters] for the raw key (k1, k2): the uniforms at chosen
+    positions (uint32 counters of any shape), without drawing and slicing the whole vector."""
+    b1, b2 = threefry2x32(k1, k2, jnp.zeros_like(counters), counters)
+    bits = lax.shift_right_logical(b1 ^ b2, jnp.uint32(9)) | jnp.uint32(0x3F800000)
+    return jnp.maximum(0.0, lax.bitcast_convert_type(bits, jnp.float32) - 1.0)
