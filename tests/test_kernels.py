@@ -132,3 +132,39 @@ def test_arm_parts_lower_for_the_gpu():
 
     raw, c = jax.random.key_data(jax.random.key(0)), jnp.ones((2,), jnp.float32)
     assert "triton" in jax.jit(f).trace(raw, c).lower(lowering_platforms=("cuda",)).as_text().lower()
+
+
+def test_padded_history_and_pei_equal_the_reference():
+    from imjax.core import signals
+    from imjax.kernels import lanes
+
+    rng = np.random.default_rng(2)
+    ref = signals.history_init(8, 40)
+    errors, count = jnp.zeros((8, 128), jnp.float32), jnp.zeros((8,), jnp.int32)
+    for step in range(1500):
+        k, e, gate = int(rng.integers(8)), jnp.float32(rng.uniform()), bool(rng.uniform() < 0.9)
+        ref = signals.history_push(ref, k, e, gate)
+        errors, count = lanes.history_push(errors, count, k, e, gate, 80)
+        if step % 50 == 0:
+            for task in range(8):
+                for mode in range(3):
+                    np.testing.assert_allclose(lanes.pei(errors, count, task, mode, 80),
+                                               signals.pei(ref, task, mode), atol=1e-6)
+    np.testing.assert_array_equal(errors[:, :80], ref.errors)
+    np.testing.assert_array_equal(count, ref.count)
+    assert float(jnp.abs(errors[:, 80:]).sum()) == 0.0 and int(count.min()) >= 80  # PEI was live
+
+
+def test_padded_history_lowers_for_the_gpu():
+    from imjax.kernels import lanes
+
+    def kernel(e_ref, c_ref, o_ref):
+        errors, count = lanes.history_push(e_ref[...], c_ref[...], 3, 0.5, True, 80)
+        o_ref[...] = jnp.zeros((8,), jnp.float32) + lanes.pei(errors, count, 3, 0, 80)
+
+    def f(e, c):
+        return pl.pallas_call(kernel, out_shape=jax.ShapeDtypeStruct((8,), jnp.float32),
+                              compiler_params=pltriton.CompilerParams(num_warps=4))(e, c)
+
+    e, c = jnp.zeros((8, 128), jnp.float32), jnp.zeros((8,), jnp.int32)
+    assert "triton" in jax.jit(f).trace(e, c).lower(lowering_platforms=("cuda",)).as_text().lower()
