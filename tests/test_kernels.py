@@ -168,3 +168,62 @@ def test_padded_history_lowers_for_the_gpu():
 
     e, c = jnp.zeros((8, 128), jnp.float32), jnp.zeros((8,), jnp.int32)
     assert "triton" in jax.jit(f).trace(e, c).lower(lowering_platforms=("cuda",)).as_text().lower()
+
+
+def _expert_step(select, put, output, value, stack, k, feat, feat_next, noise, reached):
+    """One expert step of the chapter-4 system: act, TD error, update, put back (§1.2)."""
+    from imjax.core import actor_critic
+
+    params = actor_critic.ExpertParams(jnp.float32(0.9), jnp.float32(0.08), jnp.float32(0.8))
+    e = select(stack, k)
+    o = output(e, feat)
+    o_noisy = actor_critic.noisy_command(o, noise)
+    delta = actor_critic.td_error(reached.astype(jnp.float32), value(e, feat), value(e, feat_next), reached, 0.9)
+    return put(stack, k, actor_critic.update(e, feat, o, o_noisy, delta, params, 1.0)), o, delta
+
+
+def test_padded_expert_step_equals_the_reference():
+    from imjax.core import actor_critic, rbf
+    from imjax.kernels import lanes
+    from imjax.systems.coupled_arm import ArmTaskSpec
+
+    grid = ArmTaskSpec().state_grid
+    rng = np.random.default_rng(3)
+    ref = actor_critic.ExpertState(*(jnp.asarray(rng.normal(size=s), jnp.float32) for s in ((8, 2, 100), (8, 2), (8, 100))))
+    pad = actor_critic.ExpertState(jnp.pad(ref.actor_w, ((0, 0), (0, 0), (0, 28))), ref.actor_b,
+                                   jnp.pad(ref.critic_w, ((0, 0), (0, 28))))
+    for i in range(20):
+        q, q2 = rng.uniform(0, 180, size=2).astype(np.float32), rng.uniform(0, 180, size=2).astype(np.float32)
+        k, noise, reached = i % 8, jnp.asarray(rng.uniform(-0.1, 0.1, 2), jnp.float32), jnp.array(i % 3 == 0)
+        ref, o_r, d_r = _expert_step(actor_critic.select, actor_critic.put, actor_critic.actor_output, actor_critic.value,
+                                     ref, k, rbf.activations(grid, jnp.asarray(q)), rbf.activations(grid, jnp.asarray(q2)),
+                                     noise, reached)
+        pad, o_p, d_p = _expert_step(lanes.expert_select, lanes.expert_put, lanes.actor_output, lanes.value, pad, k,
+                                     lanes.grid_features(grid, list(q)), lanes.grid_features(grid, list(q2)), noise, reached)
+        np.testing.assert_allclose(o_p, o_r, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(d_p, d_r, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(pad.actor_w[..., :100], ref.actor_w, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(pad.critic_w[..., :100], ref.critic_w, rtol=1e-4, atol=1e-5)
+    assert float(jnp.abs(pad.critic_w[..., 100:]).sum()) == 0.0  # padding stays 0
+
+
+def test_padded_expert_step_lowers_for_the_gpu():
+    from imjax.core import actor_critic
+    from imjax.kernels import lanes
+    from imjax.systems.coupled_arm import ArmTaskSpec
+
+    grid = ArmTaskSpec().state_grid
+
+    def kernel(aw_ref, ab_ref, cw_ref, q_ref, o_ref):
+        stack = actor_critic.ExpertState(aw_ref[...], ab_ref[...], cw_ref[...])
+        feat = lanes.grid_features(grid, [q_ref[0], q_ref[1]])
+        new, o, delta = _expert_step(lanes.expert_select, lanes.expert_put, lanes.actor_output, lanes.value, stack, 3,
+                                     feat, feat, jnp.zeros((2,), jnp.float32), q_ref[0] > 90.0)
+        o_ref[...] = jnp.zeros((8,), jnp.float32) + delta + jnp.sum(new.critic_w)
+
+    def f(*xs):
+        return pl.pallas_call(kernel, out_shape=jax.ShapeDtypeStruct((8,), jnp.float32),
+                              compiler_params=pltriton.CompilerParams(num_warps=4))(*xs)
+
+    args = (jnp.zeros((8, 2, 128)), jnp.zeros((8, 2)), jnp.zeros((8, 128)), jnp.ones((2,)))
+    assert "triton" in jax.jit(f).trace(*args).lower(lowering_platforms=("cuda",)).as_text().lower()

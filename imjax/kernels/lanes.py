@@ -11,7 +11,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from imjax.core import indexing, rbf
+from imjax.core import actor_critic, indexing, rbf
 from imjax.envs import arm2d
 
 
@@ -88,3 +88,23 @@ def pei(errors, count, k, mode, size: int):
     signed = mean_old - mean_new
     value = jnp.where(mode == 0, jnp.abs(signed), jnp.where(mode == 1, signed, jnp.maximum(signed, 0.0)))
     return jnp.where(c >= size, value, 0.0)
+
+
+def expert_select(stack: actor_critic.ExpertState, k) -> actor_critic.ExpertState:
+    """actor_critic.select as a one-hot take (a[k] with a traced k does not lower)."""
+    return jax.tree.map(lambda a: indexing.take(a, k), stack)
+
+
+def expert_put(stack: actor_critic.ExpertState, k, expert: actor_critic.ExpertState) -> actor_critic.ExpertState:
+    """actor_critic.put as a one-hot blend."""
+    return jax.tree.map(lambda a, e: indexing.set_at(a, k, e), stack, expert)
+
+
+def actor_output(expert: actor_critic.ExpertState, feat) -> jnp.ndarray:
+    """o = σ(b + W a) (§1.2) with the product as multiply + sum (Triton's dot wants 2-D ≥ 16 operands)."""
+    return jax.nn.sigmoid(expert.actor_b + lane_dot(expert.actor_w, feat))
+
+
+def value(expert: actor_critic.ExpertState, feat) -> jnp.ndarray:
+    """V = w · a (§1.2)."""
+    return lane_dot(expert.critic_w, feat)
