@@ -21,6 +21,7 @@ if [ "${1:-}" = bench ]; then
   python3 -c "import jax, numpy, scipy; print('jax', jax.__version__, jax.devices(), 'numpy', numpy.__version__, 'scipy', scipy.__version__)" | tee -a "$OUT/log.txt"
   bench single_k1 "" --grouping single --batches 1,64,512,2520
   bench family_k1 "" --grouping family --batches 2520
+  bench width_k1 "" --grouping width --batches 2520
   bench single_k4 "" --grouping single --batches 2520 --steps-per-iteration 4
   bench single_k1_cb "$CB" --grouping single --batches 2520
   bench single_k4_cb "$CB" --grouping single --batches 2520 --steps-per-iteration 4
