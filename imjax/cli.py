@@ -33,6 +33,11 @@ def main(argv: list[str] | None = None) -> int:
     _add_run_options(p_sweep)
     p_rep = sub.add_parser("report", help="(re)write scores, statistics, figures and report.md of a run")
     p_rep.add_argument("run_dir", type=Path)
+    p_merge = sub.add_parser("merge", help="one chapter-4 run directory from runs that differ only in conditions "
+                                           "(then: imjax report OUT)")
+    p_merge.add_argument("run_dirs", type=Path, nargs="+")
+    p_merge.add_argument("--out", type=Path, required=True, help="the merged run directory")
+    p_merge.add_argument("--overwrite", action="store_true", help="replace an existing directory")
     p_bench = sub.add_parser("bench", help="measure speed (not a test)")
     p_bench.add_argument("which", choices=["ch4", "ch5", "scaling"],
                          help="ch4 / ch5: training-loop speed; scaling: the ch4 sweep on 1 device vs all local devices")
@@ -60,6 +65,10 @@ def main(argv: list[str] | None = None) -> int:
             from imjax.experiments.runs import report
 
             print(report(args.run_dir))
+        elif args.command == "merge":
+            from imjax.experiments.runs import merge_runs
+
+            print(f"merged into {merge_runs(args.run_dirs, args.out, args.overwrite)}")
         elif args.command == "bench":
             if args.which == "ch5":
                 from imjax.bench.ch5 import main as bench_main

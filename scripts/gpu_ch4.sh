@@ -2,6 +2,9 @@
 # The chapter-4 GPU session (device machine; see docs/performance.md):
 #   scripts/gpu_ch4.sh bench   - benchmark variants of the engine settings, pick the fastest, start the full sweep
 #   scripts/gpu_ch4.sh resume  - continue the full sweep (runs/ survives while the machine stays warm)
+#   scripts/gpu_ch4.sh part P  - run or continue one part of the sweep (sweeps/ch4_signals_P.toml: tp, sp, sap,
+#                                kb); once complete its run directory comes back in pieces (cat them, untar,
+#                                then imjax merge runs/ch4_tp runs/ch4_sp runs/ch4_sap runs/ch4_kb --out …)
 # Both stop cleanly before the device's 600 s per-command limit (checkpoint + resume) and leave under $OUT the
 # bench JSON, the log and, once complete, one archive with the report, figures, scores.csv and stats.json.
 set -u -o pipefail
@@ -16,6 +19,17 @@ bench() {  # name, xla flags, extra args
   XLA_FLAGS="$flags" timeout 120 python3 -m imjax bench ch4 --trials 50 --numpy-steps 3000 --out "$OUT/bench_$name.json" "$@" \
     2>&1 | tee -a "$OUT/log.txt" | grep -E "batch|empty|NumPy|Error" || echo "variant $name failed" | tee -a "$OUT/log.txt"
 }
+if [ "${1:-}" = part ]; then  # scripts/gpu_ch4.sh part NAME: sweeps/ch4_signals_NAME.toml, resumable
+  NAME=$2; RUN=runs/ch4_$NAME
+  LEFT=$(( BUDGET - ($(date +%s) - T0) - 60 ))
+  XLA_FLAGS="$(cat runs/xla_flags 2>/dev/null)" python3 -m imjax sweep "sweeps/ch4_signals_$NAME.toml" --out "$RUN" \
+    --resume --no-report --max-seconds $LEFT 2>&1 | tee -a "$OUT/log.txt" | awk 'NR % 25 == 1 || !/segment/'
+  cp "$RUN/manifest.json" "$OUT/manifest_$NAME.json" 2>/dev/null
+  if grep -q '"complete": true' "$RUN/manifest.json"; then  # metrics (~100 MB) come back in 15 MiB pieces
+    tar czf - -C runs --exclude checkpoint.npz "ch4_$NAME" | split -b 15M - "$OUT/ch4_${NAME}.tgz.part-"
+  fi
+  ls -la "$OUT"; exit 0
+fi
 if [ "${1:-}" = bench ]; then
   nvidia-smi -L | tee "$OUT/log.txt"
   python3 -c "import jax, numpy, scipy; print('jax', jax.__version__, jax.devices(), 'numpy', numpy.__version__, 'scipy', scipy.__version__)" | tee -a "$OUT/log.txt"

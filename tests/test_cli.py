@@ -55,3 +55,32 @@ def test_run_report_sweep(tmp_path):
     assert r.returncode == 2 and "unknown key predictor.lr" in r.stderr
     r = imjax("report", tmp_path / "nothing", cwd=tmp_path)
     assert r.returncode == 2 and "no metrics.npz" in r.stderr
+
+
+def test_merge_of_parts_equals_the_whole_run(tmp_path):
+    import numpy as np
+
+    whole = TINY.replace('conditions = ["PEI-TP", "RND"]', 'conditions = ["PEI-TP", "PE-SP", "RND"]')
+    parts = {"whole": whole, "a": TINY.replace('["PEI-TP", "RND"]', '["PEI-TP"]'),
+             "b": TINY.replace('["PEI-TP", "RND"]', '["PE-SP", "RND"]'),
+             "c": TINY.replace('["PEI-TP", "RND"]', '["RND"]').replace("seed = 3", "seed = 4")}
+    for name, text in parts.items():
+        (tmp_path / f"{name}.toml").write_text(text)
+        r = imjax("run", f"{name}.toml", "--out", name, "--no-report", "--no-progress", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+    r = imjax("merge", "a", "b", "--out", "merged", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "whole" / "metrics.npz") as w, np.load(tmp_path / "merged" / "metrics.npz") as m:
+        assert sorted(w.files) == sorted(m.files)
+        for k in w.files:
+            np.testing.assert_array_equal(w[k], m[k], err_msg=k)
+    assert (json.loads((tmp_path / "merged" / "replications.json").read_text())
+            == json.loads((tmp_path / "whole" / "replications.json").read_text()))
+    r = imjax("report", "merged", cwd=tmp_path)
+    assert r.returncode == 0 and "| rank | condition" in r.stdout, r.stderr
+    for args, message in ((("a", "b", "--out", "merged"), "already exists"),
+                          (("a", "whole", "--out", "m2"), "condition PEI-TP is already in another run"),
+                          (("a", "c", "--out", "m3"), "differs from"),
+                          (("a", "nowhere", "--out", "m4"), "no config.toml")):
+        r = imjax("merge", *args, cwd=tmp_path)
+        assert r.returncode == 2 and message in r.stderr, (args, r.stderr)

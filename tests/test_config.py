@@ -63,3 +63,15 @@ def test_cli_rejects_bad_config_before_compute(tmp_path):
     assert not (tmp_path / "r").exists()
     help_out = subprocess.run([sys.executable, "-m", "imjax", "--help"], capture_output=True, text=True, timeout=60)
     assert help_out.returncode == 0 and "sweep" in help_out.stdout
+
+
+def test_the_sweep_parts_cover_the_sweep_once():
+    from imjax.config import to_dict
+
+    whole = load_sweep("sweeps/ch4_signals.toml")
+    parts = [load_sweep(f"sweeps/ch4_signals_{p}.toml") for p in ("tp", "sp", "sap", "kb")]
+    ids = lambda cfg: [(r.condition, r.lr_index, r.rep) for r in ch4.replication_table(cfg)]  # noqa: E731 (lr: nan)
+    rows = [row for p in parts for row in ids(p)]
+    assert sorted(rows) == sorted(ids(whole)) and len(set(rows)) == len(rows) == 2520
+    strip = lambda c: {k: v for k, v in to_dict(c).items() if k != "conditions"}  # noqa: E731
+    assert all(strip(p) == strip(whole) for p in parts)

@@ -111,3 +111,57 @@ def report(run_dir: Path) -> str:
     from imjax.analysis.ch4_report import write_report
 
     return write_report(run_dir, cfg, metrics, table, manifest)
+
+
+def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False) -> Path:
+    """One chapter-4 run directory from runs of the same config that differ only in ``conditions``
+    (e.g. a sweep run in parts, one device call each): tables and metrics side by side, the parts'
+    manifests kept. A replication's numbers depend on (seed, condition, learning-rate index,
+    replication) only, so the merge equals the run of all conditions at once (tested).
+    """
+    from imjax.engine import io
+    from imjax.engine.runner import prepare_run_dir
+
+    if len(run_dirs) < 2:
+        raise ConfigError("merge: give at least two run directories")
+    parts = []
+    for d in map(Path, run_dirs):
+        for name in ("config.toml", "metrics.npz", "replications.json", "manifest.json"):
+            if not (d / name).exists():
+                raise FileNotFoundError(f"{d}: no {name} (is this a finished run directory?)")
+        cfg = load_config(d / "config.toml")
+        if cfg.experiment != "ch4":
+            raise ConfigError(f"{d}: merge takes chapter-4 runs, this one is {cfg.experiment!r}")
+        with np.load(d / "metrics.npz") as z:
+            metrics = {k: z[k] for k in z.files}
+        parts.append((d, cfg, metrics, json.loads((d / "replications.json").read_text()),
+                      json.loads((d / "manifest.json").read_text())))
+    first = parts[0]
+    # engine settings (grouping, checkpoints) do not change the numbers (tested), so parts may differ there
+    rest_of = lambda cfg: {k: v for k, v in cfgmod.to_dict(cfg).items() if k not in ("conditions", "engine")}  # noqa: E731
+    conditions: list[str] = []
+    for d, cfg, _, _, manifest in parts:
+        if rest_of(cfg) != rest_of(first[1]):
+            raise ConfigError(f"{d}: its config differs from {first[0]}'s in more than 'conditions' (and 'engine')")
+        if manifest["segments_done"] != first[4]["segments_done"]:
+            raise ConfigError(f"{d}: {manifest['segments_done']} segments done, {first[0]}: "
+                              f"{first[4]['segments_done']}; merge runs that stopped at the same segment")
+        twice = sorted(set(cfg.conditions) & set(conditions))
+        if twice:
+            raise ConfigError(f"{d}: condition {twice[0]} is already in another run")
+        conditions += list(cfg.conditions)
+    merged = cfgmod.override(first[1], "conditions", conditions)
+    out = Path(out)
+    prepare_run_dir(out, resume=False, overwrite=overwrite)
+    manifests = [p[4] for p in parts]
+    manifest = {**first[4], "merged_from": [str(p[0]) for p in parts], "parts": manifests,
+                "n_replications": sum(len(p[3]) for p in parts),
+                "complete": all(m["complete"] for m in manifests),
+                "wall_seconds_total": float(sum(m.get("wall_seconds_total", 0.0) for m in manifests)),
+                "compile_seconds": float(sum(m.get("compile_seconds") or 0.0 for m in manifests)),
+                "device": [m.get("device") for m in manifests], "git_commit": [m.get("git_commit") for m in manifests]}
+    io.write_text(out / "config.toml", cfgmod.dumps_toml(cfgmod.to_dict(merged)))
+    io.write_npz(out / "metrics.npz", {k: np.concatenate([p[2][k] for p in parts], axis=0) for k in first[2]})
+    io.write_json(out / "replications.json", [row for p in parts for row in p[3]])
+    io.write_json(out / "manifest.json", manifest)
+    return out
