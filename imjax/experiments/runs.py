@@ -154,12 +154,14 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False) -> Path
     out = Path(out)
     prepare_run_dir(out, resume=False, overwrite=overwrite)
     manifests = [p[4] for p in parts]
-    manifest = {**first[4], "merged_from": [str(p[0]) for p in parts], "parts": manifests,
+    keep = ("experiment", "seed", "versions", "segments_done", "n_segments", "trials_per_segment")
+    manifest = {**{k: first[4].get(k) for k in keep}, "merged_from": [str(p[0]) for p in parts],
                 "n_replications": sum(len(p[3]) for p in parts),
                 "complete": all(m["complete"] for m in manifests),
                 "wall_seconds_total": float(sum(m.get("wall_seconds_total", 0.0) for m in manifests)),
                 "compile_seconds": float(sum(m.get("compile_seconds") or 0.0 for m in manifests)),
-                "device": [m.get("device") for m in manifests], "git_commit": [m.get("git_commit") for m in manifests]}
+                "device": [m.get("device") for m in manifests], "git_commit": [m.get("git_commit") for m in manifests],
+                "parts": manifests}
     io.write_text(out / "config.toml", cfgmod.dumps_toml(cfgmod.to_dict(merged)))
     io.write_npz(out / "metrics.npz", {k: np.concatenate([p[2][k] for p in parts], axis=0) for k in first[2]})
     io.write_json(out / "replications.json", [row for p in parts for row in p[3]])
