@@ -2,9 +2,9 @@
 # The chapter-4 GPU session (device machine; see docs/performance.md):
 #   scripts/gpu_ch4.sh bench   - benchmark variants of the engine settings, pick the fastest, start the full sweep
 #   scripts/gpu_ch4.sh resume  - continue the full sweep (runs/ survives while the machine stays warm)
-#   scripts/gpu_ch4.sh part P  - run or continue one part of the sweep (sweeps/ch4_signals_P.toml: tp, sp, sap,
-#                                kb); once complete its run directory comes back in pieces (cat them, untar,
-#                                then imjax merge runs/ch4_tp runs/ch4_sp runs/ch4_sap runs/ch4_kb --out …)
+#   scripts/gpu_ch4.sh part P  - run or continue one part of the sweep (sweeps/ch4_signals_P.toml: tp, sp,
+#                                sap_pe, sap_pei, kb), also on a fresh machine from the pieces in .carry/; its
+#                                run directory comes back in pieces (then imjax merge … --out …)
 # Both stop cleanly before the device's 600 s per-command limit (checkpoint + resume) and leave under $OUT the
 # bench JSON, the log and, once complete, one archive with the report, figures, scores.csv and stats.json.
 set -u -o pipefail
@@ -21,13 +21,15 @@ bench() {  # name, xla flags, extra args
 }
 if [ "${1:-}" = part ]; then  # scripts/gpu_ch4.sh part NAME: sweeps/ch4_signals_NAME.toml, resumable
   NAME=$2; RUN=runs/ch4_$NAME
+  if [ ! -d "$RUN" ] && ls .carry/ch4_$NAME.tgz.part-* > /dev/null 2>&1; then cat .carry/ch4_$NAME.tgz.part-* | tar xzf - -C runs; fi
   LEFT=$(( BUDGET - ($(date +%s) - T0) - 60 ))
   XLA_FLAGS="$(cat runs/xla_flags 2>/dev/null)" python3 -m imjax sweep "sweeps/ch4_signals_$NAME.toml" --out "$RUN" \
     --resume --no-report --max-seconds $LEFT 2>&1 | tee -a "$OUT/log.txt" | awk 'NR % 25 == 1 || !/segment/'
   cp "$RUN/manifest.json" "$OUT/manifest_$NAME.json" 2>/dev/null
-  if grep -q '"complete": true' "$RUN/manifest.json"; then  # metrics (~100 MB) come back in 15 MiB pieces
-    tar czf - -C runs --exclude checkpoint.npz "ch4_$NAME" | split -b 15M - "$OUT/ch4_${NAME}.tgz.part-"
-  fi
+  # the run directory comes back in 15 MiB pieces: with its checkpoint while unfinished (carry the pieces in
+  # .carry/ to continue on a fresh machine), without it once complete (cat, untar, then imjax merge)
+  EXCLUDE=""; grep -q '"complete": true' "$RUN/manifest.json" && EXCLUDE="--exclude checkpoint.npz"
+  tar czf - -C runs $EXCLUDE "ch4_$NAME" | split -b 15M - "$OUT/ch4_${NAME}.tgz.part-"
   ls -la "$OUT"; exit 0
 fi
 if [ "${1:-}" = bench ]; then

@@ -69,7 +69,7 @@ def test_the_sweep_parts_cover_the_sweep_once():
     from imjax.config import to_dict
 
     whole = load_sweep("sweeps/ch4_signals.toml")
-    parts = [load_sweep(f"sweeps/ch4_signals_{p}.toml") for p in ("tp", "sp", "sap", "kb")]
+    parts = [load_sweep(f"sweeps/ch4_signals_{p}.toml") for p in ("tp", "sp", "sap_pe", "sap_pei", "kb")]
     ids = lambda cfg: [(r.condition, r.lr_index, r.rep) for r in ch4.replication_table(cfg)]  # noqa: E731 (lr: nan)
     rows = [row for p in parts for row in ids(p)]
     assert sorted(rows) == sorted(ids(whole)) and len(set(rows)) == len(rows) == 2520
