@@ -26,7 +26,7 @@ def _run(plan, out, args, cfg, text: str, **options):
                seed=cfg.seed, **options)
 
 
-def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
+def run_config(path: Path, args, cfg=None, name: str | None = None, command: str = "run") -> Path:
     cfg = cfg if cfg is not None else load_config(path)
     out = args.out or _default_out(cfg, name or Path(path).stem)
     text = cfgmod.dumps_toml(cfgmod.to_dict(cfg))
@@ -59,7 +59,7 @@ def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
         print(report(out))
     elif not res.manifest["complete"]:
         print(f"[ch4] stopped after {res.segments_done}/{plan.n_segments} segments; "
-              f"continue with: imjax run {path} --out {out} --resume")
+              f"continue with: imjax {command} {path} --out {out} --resume")
     return out
 
 
@@ -87,7 +87,7 @@ def load_sweep(path: Path):
 
 def run_sweep(path: Path, args) -> Path:
     cfg = load_sweep(path)
-    return run_config(path, args, cfg=cfg, name=Path(path).stem)
+    return run_config(path, args, cfg=cfg, name=Path(path).stem, command="sweep")
 
 
 def report(run_dir: Path) -> str:
