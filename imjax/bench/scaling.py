@@ -16,6 +16,7 @@ import time
 import jax
 import numpy as np
 
+from imjax import config as cfgmod
 from imjax.engine import run
 from imjax.engine.runner import device_description
 from imjax.experiments import ch4
@@ -23,12 +24,8 @@ from imjax.experiments import ch4
 
 def sweep_slice_config(trials: int, grouping: str = "auto", base: ch4.Ch4Config | None = None) -> ch4.Ch4Config:
     """The full sweep's table (or `base`'s) for `trials` trials, segments and tests as in the protocol."""
-    base = base if base is not None else ch4.Ch4Config()
-    protocol = ch4.ProtocolConfig(trials=trials, trials_per_segment=base.protocol.trials_per_segment,
-                                  test_trials_per_task=base.protocol.test_trials_per_task,
-                                  max_steps=base.protocol.max_steps)
-    return ch4.Ch4Config(**{**base.__dict__, "protocol": protocol,
-                            "engine": ch4.EngineConfig(grouping=grouping)})
+    cfg = cfgmod.override(base if base is not None else ch4.Ch4Config(), "protocol.trials", trials)
+    return cfgmod.override(cfg, "engine.grouping", grouping)
 
 
 def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -90,15 +91,31 @@ def run_sweep(path: Path, args) -> Path:
     return run_config(path, args, cfg=cfg, name=Path(path).stem, command="sweep")
 
 
-def report(run_dir: Path) -> str:
+class SavedRun(NamedTuple):
+    """What a run directory holds: its config, metrics by name, replication table and manifest."""
+
+    run_dir: Path
+    cfg: object
+    metrics: dict
+    table: list
+    manifest: dict
+
+
+def load_run(run_dir: Path) -> SavedRun:
+    """Read a run directory (any experiment); every missing file is named."""
     run_dir = Path(run_dir)
-    if not (run_dir / "metrics.npz").exists():
-        raise FileNotFoundError(f"{run_dir}: no metrics.npz (is this a run directory?)")
-    cfg = load_config(run_dir / "config.toml")
+    missing = [n for n in ("metrics.npz", "config.toml", "replications.json", "manifest.json") if not (run_dir / n).exists()]
+    if missing:
+        raise FileNotFoundError(f"{run_dir}: {'; '.join(f'no {n}' for n in missing)} (is this a run directory?)")
     with np.load(run_dir / "metrics.npz") as z:
         metrics = {k: z[k] for k in z.files}
-    table = json.loads((run_dir / "replications.json").read_text())
-    manifest = json.loads((run_dir / "manifest.json").read_text())
+    return SavedRun(run_dir, load_config(run_dir / "config.toml"), metrics,
+                    json.loads((run_dir / "replications.json").read_text()),
+                    json.loads((run_dir / "manifest.json").read_text()))
+
+
+def report(run_dir: Path) -> str:
+    run_dir, cfg, metrics, table, manifest = load_run(run_dir)
     if cfg.experiment == "ch4_calibration":
         from imjax.analysis.calibration import write_outputs
         from imjax.experiments import ch4_calibration as cal
@@ -124,46 +141,43 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False) -> Path
 
     if len(run_dirs) < 2:
         raise ConfigError("merge: give at least two run directories")
-    parts = []
-    for d in map(Path, run_dirs):
-        for name in ("config.toml", "metrics.npz", "replications.json", "manifest.json"):
-            if not (d / name).exists():
-                raise FileNotFoundError(f"{d}: no {name} (is this a finished run directory?)")
-        cfg = load_config(d / "config.toml")
-        if cfg.experiment != "ch4":
-            raise ConfigError(f"{d}: merge takes chapter-4 runs, this one is {cfg.experiment!r}")
-        with np.load(d / "metrics.npz") as z:
-            metrics = {k: z[k] for k in z.files}
-        parts.append((d, cfg, metrics, json.loads((d / "replications.json").read_text()),
-                      json.loads((d / "manifest.json").read_text())))
+    parts = [load_run(d) for d in run_dirs]
+    for p in parts:
+        if p.cfg.experiment != "ch4":
+            raise ConfigError(f"{p.run_dir}: merge takes chapter-4 runs, this one is {p.cfg.experiment!r}")
     first = parts[0]
-    # engine settings (grouping, checkpoints) do not change the numbers (tested), so parts may differ there
-    rest_of = lambda cfg: {k: v for k, v in cfgmod.to_dict(cfg).items() if k not in ("conditions", "engine")}  # noqa: E731
+
+    def rest_of(cfg) -> dict:
+        """The config without what parts may differ in: conditions, and the engine settings (grouping,
+        checkpoints), which do not change the numbers (tested)."""
+        return {k: v for k, v in cfgmod.to_dict(cfg).items() if k not in ("conditions", "engine")}
+
     conditions: list[str] = []
-    for d, cfg, _, _, manifest in parts:
-        if rest_of(cfg) != rest_of(first[1]):
-            raise ConfigError(f"{d}: its config differs from {first[0]}'s in more than 'conditions' (and 'engine')")
-        if manifest["segments_done"] != first[4]["segments_done"]:
-            raise ConfigError(f"{d}: {manifest['segments_done']} segments done, {first[0]}: "
-                              f"{first[4]['segments_done']}; merge runs that stopped at the same segment")
-        twice = sorted(set(cfg.conditions) & set(conditions))
+    for p in parts:
+        if rest_of(p.cfg) != rest_of(first.cfg):
+            raise ConfigError(f"{p.run_dir}: its config differs from {first.run_dir}'s in more than 'conditions' "
+                              "(and 'engine')")
+        if p.manifest["segments_done"] != first.manifest["segments_done"]:
+            raise ConfigError(f"{p.run_dir}: {p.manifest['segments_done']} segments done, {first.run_dir}: "
+                              f"{first.manifest['segments_done']}; merge runs that stopped at the same segment")
+        twice = sorted(set(p.cfg.conditions) & set(conditions))
         if twice:
-            raise ConfigError(f"{d}: condition {twice[0]} is already in another run")
-        conditions += list(cfg.conditions)
-    merged = cfgmod.override(first[1], "conditions", conditions)
+            raise ConfigError(f"{p.run_dir}: condition {twice[0]} is already in another run")
+        conditions += list(p.cfg.conditions)
+    merged = cfgmod.override(first.cfg, "conditions", conditions)
     out = Path(out)
     prepare_run_dir(out, resume=False, overwrite=overwrite)
-    manifests = [p[4] for p in parts]
+    manifests = [p.manifest for p in parts]
     keep = ("experiment", "seed", "versions", "segments_done", "n_segments", "trials_per_segment")
-    manifest = {**{k: first[4].get(k) for k in keep}, "merged_from": [str(p[0]) for p in parts],
-                "n_replications": sum(len(p[3]) for p in parts),
+    manifest = {**{k: first.manifest.get(k) for k in keep}, "merged_from": [str(p.run_dir) for p in parts],
+                "n_replications": sum(len(p.table) for p in parts),
                 "complete": all(m["complete"] for m in manifests),
                 "wall_seconds_total": float(sum(m.get("wall_seconds_total", 0.0) for m in manifests)),
                 "compile_seconds": float(sum(m.get("compile_seconds") or 0.0 for m in manifests)),
                 "device": [m.get("device") for m in manifests], "git_commit": [m.get("git_commit") for m in manifests],
                 "parts": manifests}
     io.write_text(out / "config.toml", cfgmod.dumps_toml(cfgmod.to_dict(merged)))
-    io.write_npz(out / "metrics.npz", {k: np.concatenate([p[2][k] for p in parts], axis=0) for k in first[2]})
-    io.write_json(out / "replications.json", [row for p in parts for row in p[3]])
+    io.write_npz(out / "metrics.npz", {k: np.concatenate([p.metrics[k] for p in parts], axis=0) for k in first.metrics})
+    io.write_json(out / "replications.json", [row for p in parts for row in p.table])
     io.write_json(out / "manifest.json", manifest)
     return out

@@ -126,18 +126,19 @@ class GoalExpertSystem:
         return selector.draw_from_uniform(u, indexing.take(expert_q, goal), params.tau_expert)
 
     def _start_candidates(self, key):
-        """The next trial's start candidates from its key (see _new_trial)."""
+        """The start candidates of the trial drawn from `key` (its third subkey, see _new_trial)."""
         return self.world.start_candidates(jax.random.split(key, 3)[2], self.spec.start_candidates)
 
-    def _new_trial(self, key, arms, goal_q, expert_q, tp, params, start_touches=None):
-        """Goal, expert and start of a new trial. start_touches: the candidates' touches if the caller
-        has them (train_step tests them in the same kinematics call as its step's touch)."""
+    def _new_trial(self, key, arms, goal_q, expert_q, tp, params, start=None):
+        """Goal, expert and start of a new trial. start: (candidates, their touches) if the caller has
+        them (train_step tests them in the same kinematics call as its step's touch)."""
         k_goal, k_expert, _ = jax.random.split(key, 3)
         goal = selector.draw(k_goal, goal_q, params.tau_goal)
         expert = self._draw_expert(jax.random.uniform(k_expert), expert_q, goal, params)
-        cands = self._start_candidates(key)
-        touches = jax.vmap(self.world.touching)(cands) if start_touches is None else start_touches
-        arms = self.world.start_from_candidates(cands, touches, arms, indexing.take(self.expert_arms, expert))
+        if start is None:
+            cands = self._start_candidates(key)
+            start = (cands, jax.vmap(self.world.touching)(cands))
+        arms = self.world.start_from_candidates(*start, arms, indexing.take(self.expert_arms, expert))
         return arms, Trial(goal, expert, jnp.zeros((), jnp.int32), jnp.zeros((N_JOINTS,), jnp.float32),
                            predictors.tp_predict(tp, goal))
 
@@ -187,7 +188,8 @@ class GoalExpertSystem:
         arm, feat, expert, o, o_noisy, noise, arms_next = self._act(k_noise, st.arms, tr, st.experts, st.competence,
                                                                     params)
         # one kinematics call: this step's fingertips and the next trial's start candidates
-        touches = jax.vmap(self.world.touching)(jnp.concatenate([arms_next.q[None], self._start_candidates(k_next)]))
+        cands = self._start_candidates(k_next)
+        touches = jax.vmap(self.world.touching)(jnp.concatenate([arms_next.q[None], cands]))
         reached = touches[0][arm, tr.goal]
         t = tr.t + 1
         timeout = (~reached) & (t >= s.max_steps)
@@ -218,7 +220,7 @@ class GoalExpertSystem:
                       steps=jnp.where(slot, t, b.steps), signal=jnp.where(slot, pei, b.signal),
                       active_steps=b.active_steps + active.astype(jnp.int32))
 
-        fresh_arms, fresh = self._new_trial(k_next, arms_next, goal_q, expert_q, tp, params, touches[1:])
+        fresh_arms, fresh = self._new_trial(k_next, arms_next, goal_q, expert_q, tp, params, (cands, touches[1:]))
         cont = Trial(tr.goal, tr.expert, t, noise, tr.p_start)
         trial = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh, cont)
         arms = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh_arms, arms_next)
