@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,7 +27,7 @@ def _run(plan, out, args, cfg, text: str, **options):
                seed=cfg.seed, **options)
 
 
-def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
+def run_config(path: Path, args, cfg=None, name: str | None = None, command: str = "run") -> Path:
     cfg = cfg if cfg is not None else load_config(path)
     out = args.out or _default_out(cfg, name or Path(path).stem)
     text = cfgmod.dumps_toml(cfgmod.to_dict(cfg))
@@ -59,7 +60,7 @@ def run_config(path: Path, args, cfg=None, name: str | None = None) -> Path:
         print(report(out))
     elif not res.manifest["complete"]:
         print(f"[ch4] stopped after {res.segments_done}/{plan.n_segments} segments; "
-              f"continue with: imjax run {path} --out {out} --resume")
+              f"continue with: imjax {command} {path} --out {out} --resume")
     return out
 
 
@@ -87,18 +88,34 @@ def load_sweep(path: Path):
 
 def run_sweep(path: Path, args) -> Path:
     cfg = load_sweep(path)
-    return run_config(path, args, cfg=cfg, name=Path(path).stem)
+    return run_config(path, args, cfg=cfg, name=Path(path).stem, command="sweep")
+
+
+class SavedRun(NamedTuple):
+    """What a run directory holds: its config, metrics by name, replication table and manifest."""
+
+    run_dir: Path
+    cfg: object
+    metrics: dict
+    table: list
+    manifest: dict
+
+
+def load_run(run_dir: Path) -> SavedRun:
+    """Read a run directory (any experiment); every missing file is named."""
+    run_dir = Path(run_dir)
+    missing = [n for n in ("metrics.npz", "config.toml", "replications.json", "manifest.json") if not (run_dir / n).exists()]
+    if missing:
+        raise FileNotFoundError(f"{run_dir}: {'; '.join(f'no {n}' for n in missing)} (is this a run directory?)")
+    with np.load(run_dir / "metrics.npz") as z:
+        metrics = {k: z[k] for k in z.files}
+    return SavedRun(run_dir, load_config(run_dir / "config.toml"), metrics,
+                    json.loads((run_dir / "replications.json").read_text()),
+                    json.loads((run_dir / "manifest.json").read_text()))
 
 
 def report(run_dir: Path) -> str:
-    run_dir = Path(run_dir)
-    if not (run_dir / "metrics.npz").exists():
-        raise FileNotFoundError(f"{run_dir}: no metrics.npz (is this a run directory?)")
-    cfg = load_config(run_dir / "config.toml")
-    with np.load(run_dir / "metrics.npz") as z:
-        metrics = {k: z[k] for k in z.files}
-    table = json.loads((run_dir / "replications.json").read_text())
-    manifest = json.loads((run_dir / "manifest.json").read_text())
+    run_dir, cfg, metrics, table, manifest = load_run(run_dir)
     if cfg.experiment == "ch4_calibration":
         from imjax.analysis.calibration import write_outputs
         from imjax.experiments import ch4_calibration as cal
@@ -111,3 +128,56 @@ def report(run_dir: Path) -> str:
     from imjax.analysis.ch4_report import write_report
 
     return write_report(run_dir, cfg, metrics, table, manifest)
+
+
+def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False) -> Path:
+    """One chapter-4 run directory from runs of the same config that differ only in ``conditions``
+    (e.g. a sweep run in parts, one device call each): tables and metrics side by side, the parts'
+    manifests kept. A replication's numbers depend on (seed, condition, learning-rate index,
+    replication) only, so the merge equals the run of all conditions at once (tested).
+    """
+    from imjax.engine import io
+    from imjax.engine.runner import prepare_run_dir
+
+    if len(run_dirs) < 2:
+        raise ConfigError("merge: give at least two run directories")
+    parts = [load_run(d) for d in run_dirs]
+    for p in parts:
+        if p.cfg.experiment != "ch4":
+            raise ConfigError(f"{p.run_dir}: merge takes chapter-4 runs, this one is {p.cfg.experiment!r}")
+    first = parts[0]
+
+    def rest_of(cfg) -> dict:
+        """The config without what parts may differ in: conditions, and the engine settings (grouping,
+        checkpoints), which do not change the numbers (tested)."""
+        return {k: v for k, v in cfgmod.to_dict(cfg).items() if k not in ("conditions", "engine")}
+
+    conditions: list[str] = []
+    for p in parts:
+        if rest_of(p.cfg) != rest_of(first.cfg):
+            raise ConfigError(f"{p.run_dir}: its config differs from {first.run_dir}'s in more than 'conditions' "
+                              "(and 'engine')")
+        if p.manifest["segments_done"] != first.manifest["segments_done"]:
+            raise ConfigError(f"{p.run_dir}: {p.manifest['segments_done']} segments done, {first.run_dir}: "
+                              f"{first.manifest['segments_done']}; merge runs that stopped at the same segment")
+        twice = sorted(set(p.cfg.conditions) & set(conditions))
+        if twice:
+            raise ConfigError(f"{p.run_dir}: condition {twice[0]} is already in another run")
+        conditions += list(p.cfg.conditions)
+    merged = cfgmod.override(first.cfg, "conditions", conditions)
+    out = Path(out)
+    prepare_run_dir(out, resume=False, overwrite=overwrite)
+    manifests = [p.manifest for p in parts]
+    keep = ("experiment", "seed", "versions", "segments_done", "n_segments", "trials_per_segment")
+    manifest = {**{k: first.manifest.get(k) for k in keep}, "merged_from": [str(p.run_dir) for p in parts],
+                "n_replications": sum(len(p.table) for p in parts),
+                "complete": all(m["complete"] for m in manifests),
+                "wall_seconds_total": float(sum(m.get("wall_seconds_total", 0.0) for m in manifests)),
+                "compile_seconds": float(sum(m.get("compile_seconds") or 0.0 for m in manifests)),
+                "device": [m.get("device") for m in manifests], "git_commit": [m.get("git_commit") for m in manifests],
+                "parts": manifests}
+    io.write_text(out / "config.toml", cfgmod.dumps_toml(cfgmod.to_dict(merged)))
+    io.write_npz(out / "metrics.npz", {k: np.concatenate([p.metrics[k] for p in parts], axis=0) for k in first.metrics})
+    io.write_json(out / "replications.json", [row for p in parts for row in p.table])
+    io.write_json(out / "manifest.json", manifest)
+    return out
