@@ -36,21 +36,24 @@ def empty_loop_seconds(n: int = 20000) -> float:
     return (time.perf_counter() - t0) / n
 
 
-def bench_config(trials: int, grouping: str = "auto", steps_per_iteration: int = 1) -> ch4.Ch4Config:
+def bench_config(trials: int, grouping: str = "auto", steps_per_iteration: int = 1,
+                 step_kernel: str = "xla") -> ch4.Ch4Config:
     """The full sweep's config with short segments of `trials` trials and no tests."""
     return ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=trials * 2, trials_per_segment=trials, test_trials_per_task=0),
-                         engine=ch4.EngineConfig(grouping=grouping, steps_per_iteration=steps_per_iteration))
+                         engine=ch4.EngineConfig(grouping=grouping, steps_per_iteration=steps_per_iteration,
+                                                 step_kernel=step_kernel))
 
 
 def time_segment(cfg: ch4.Ch4Config, rows: list[ch4.Replication]) -> dict:
     """Compile, run one warm-up segment, then time one training segment of these replications."""
     figures, _ = time_training_segment(ch4.build_plan(cfg, rows))
-    return {**figures, "steps_per_iteration": cfg.engine.steps_per_iteration}
+    return {**figures, "steps_per_iteration": cfg.engine.steps_per_iteration, "step_kernel": cfg.engine.step_kernel}
 
 
-def bench_batch(batch: int, trials: int, grouping: str = "auto", steps_per_iteration: int = 1) -> dict:
+def bench_batch(batch: int, trials: int, grouping: str = "auto", steps_per_iteration: int = 1,
+                step_kernel: str = "xla") -> dict:
     """A batch with the full sweep's condition mix (every 2520/B-th row of its table)."""
-    cfg = bench_config(trials, grouping, steps_per_iteration)
+    cfg = bench_config(trials, grouping, steps_per_iteration, step_kernel)
     full = ch4.replication_table(cfg)
     idx = np.linspace(0, len(full) - 1, batch).round().astype(int) if batch < len(full) else np.arange(len(full))
     return time_segment(cfg, [full[i] for i in idx])
@@ -66,14 +69,14 @@ def main(args) -> dict:
     print(f"NumPy loop, 1 replication (TP-PEI): {ref['steps_per_second']:,.0f} replication-steps/s", flush=True)
     results = []
     for b in batches:
-        r = bench_batch(b, args.trials, args.grouping, args.steps_per_iteration)
+        r = bench_batch(b, args.trials, args.grouping, args.steps_per_iteration, args.step_kernel)
         r["ratio_vs_numpy"] = r["replication_steps_per_second"] / ref["steps_per_second"]
         r["step_over_empty_loop"] = r["sequential_step_seconds"] / empty
         results.append(r)
         print(f"batch {r['batch']:5d}: {r['replication_steps_per_second']:>14,.0f} replication-steps/s | "
               f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs ({r['step_over_empty_loop']:.1f}× empty loop) | "
               f"compile {r['compile_seconds']:.1f} s | {r['ratio_vs_numpy']:,.1f}× NumPy", flush=True)
-    out = {"device": dev, "jax": jax.__version__, "grouping": args.grouping,
+    out = {"device": dev, "jax": jax.__version__, "grouping": args.grouping, "step_kernel": args.step_kernel,
            "steps_per_iteration": args.steps_per_iteration, "xla_flags": os.environ.get("XLA_FLAGS", ""),
            "empty_loop_seconds": empty,
            "numpy_reference": ref, "trials_per_segment": args.trials, "batches": results}

@@ -22,6 +22,7 @@ from imjax.core import actor_critic, signals
 from imjax.engine.plan import Plan
 from imjax.engine.segment import segment_test_keys, train_until_done
 from imjax.envs import arm2d
+from imjax.kernels import ch4_segment
 from imjax.systems.coupled_arm import (
     SIGNAL_PE,
     SIGNAL_PEI,
@@ -134,6 +135,10 @@ class EngineConfig:
                               "for GPUs); width: two groups, the 2,500-wide predictors (SAP, KB) and the rest; "
                               "family: one group per predictor family (narrowest state, 2× faster on a CPU); "
                               "auto: family on a CPU, single elsewhere")
+    step_kernel: str = field("xla", choices=("xla", "pallas"),
+                             doc="[D] xla: the training loop as one lax.while_loop of vmapped steps (XLA); pallas: "
+                                 "each group's training segment as one Pallas kernel, one program per replication "
+                                 "(imjax/kernels/ch4_segment.py; interpret mode off the GPU: for tests only)")
     steps_per_iteration: int = field(1, range=(1, 64),
                                      doc="[D] arm steps per while_loop iteration (unrolled): fewer loop "
                                          "iterations; the same trajectories up to float rounding (XLA fuses "
@@ -218,12 +223,13 @@ class GroupInputs(NamedTuple):
 
 
 def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: int, test_trials: int,
-                    steps_per_iteration: int = 1):
+                    steps_per_iteration: int = 1, step_kernel: str = "xla"):
     """segment(states, inputs, segment_index) -> (states, metrics): train, then test (§3.5).
 
     states / inputs: dicts group -> batched pytrees (leading replication axis). All groups step
     together in one while_loop until every replication has finished its trials; each iteration
-    does steps_per_iteration steps (a replication that has finished idles, unchanged).
+    does steps_per_iteration steps (a replication that has finished idles, unchanged). With
+    step_kernel "pallas" each group trains in one Pallas kernel instead (ch4_segment.train_segment).
     """
 
     n_tasks = next(iter(systems.values())).spec.n_tasks
@@ -239,7 +245,11 @@ def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: in
             return {g: jax.vmap(systems[g].train_step, in_axes=(0, 0, 0, None))(
                 s, inputs[g].layout, inputs[g].params, trials_per_segment) for g, s in c.items()}
 
-        states = train_until_done(states, step, trials_per_segment, steps_per_iteration)
+        if step_kernel == "pallas":
+            states = {g: ch4_segment.train_segment(systems[g], st, inputs[g], trials_per_segment)
+                      for g, st in states.items()}
+        else:
+            states = train_until_done(states, step, trials_per_segment, steps_per_iteration)
         metrics = {}
         for g, s in states.items():
             b = s.block
@@ -278,6 +288,9 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
         groups.setdefault(name, []).append(i)
     systems = {g: CoupledArmSystem(spec, tuple({CONDITIONS[rows[i].condition].family for i in idx}))
                for g, idx in groups.items()}
+    if cfg.engine.step_kernel == "pallas":
+        for system in systems.values():
+            ch4_segment.check_supported(system)
     inputs = {}
     keys = {}
     for g, idx in groups.items():
@@ -297,5 +310,5 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
         trials_per_segment=cfg.protocol.trials_per_segment, groups=groups, n_rows=len(rows),
         init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
         segment_fn=make_segment_fn(systems, cfg.protocol.trials_per_segment, cfg.protocol.test_trials_per_task,
-                                   cfg.engine.steps_per_iteration),
+                                   cfg.engine.steps_per_iteration, cfg.engine.step_kernel),
         table=[r._asdict() for r in rows])

@@ -1,0 +1,397 @@
+"""The chapter-4 training segment as one Pallas kernel: one program per replication runs its own
+while_loop over arm steps until it has done the segment's trials (SPEC.md §3, §1.2-1.4;
+docs/fused_segment_kernel.md).
+
+The step is the reference's (`CoupledArmSystem.train_step`) written in padded per-lane form
+(`imjax.kernels.lanes`): features on 128 / 4,096 lanes, the 8 experts, the PEI history and the trial
+record in registers, the predictor weights W [8, lanes] in global memory (one or two rows read and
+written per step). Random numbers are the reference's stream (`imjax.kernels.threefry`), so a kernel
+trajectory equals the reference's until float rounding (exp, the order of sums) tips a discrete event.
+
+`train_segment(system, states, inputs, trials)` converts a group's batched `ReplicationState` to the
+kernel's padded arrays, runs the kernel (interpret mode on a CPU) and converts back.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jax.experimental import pallas as pl
+from jax.experimental.pallas import triton as pltriton
+
+from imjax.core import actor_critic, selector, signals
+from imjax.envs import arm2d
+from imjax.kernels import lanes, threefry
+from imjax.systems.coupled_arm import SIGNAL_PE, SIGNAL_PEI, SIGNAL_RND, SIGNAL_TD, CoupledArmSystem
+from imjax.systems.predictor_families import KIND_KB, KIND_SAP, KIND_SP, KIND_TP, PredictorTrial
+
+FEATURE_LANES = 128  # the 10×10 state grid
+TRIAL_SLOTS = 32  # steps of a trial kept for the predictors (max_steps ≤ 32)
+HISTORY_LANES = 128  # the PEI ring of 2T attempts (2T ≤ 128)
+N_FLOAT_PARAMS, N_INT_PARAMS, N_TRIAL = 16, 8, 8
+
+
+def check_supported(system: CoupledArmSystem) -> None:
+    """The kernel's static limits (powers of two for Triton); a clear error otherwise."""
+    s = system.spec
+    problems = []
+    if s.n_tasks != 8:
+        problems.append(f"n_tasks = {s.n_tasks} (the kernel is written for 8)")
+    if s.max_steps > TRIAL_SLOTS:
+        problems.append(f"max_steps = {s.max_steps} > {TRIAL_SLOTS}")
+    if 2 * s.pei_window > HISTORY_LANES:
+        problems.append(f"pei_window = {s.pei_window} > {HISTORY_LANES // 2}")
+    if s.start_candidates != 16:
+        problems.append(f"start_candidates = {s.start_candidates} (the kernel draws 16)")
+    if s.state_grid.n_units > FEATURE_LANES:
+        problems.append(f"state grid of {s.state_grid.n_units} units > {FEATURE_LANES}")
+    if problems:
+        raise ValueError("engine.step_kernel = 'pallas' does not support: " + "; ".join(problems))
+
+
+def predictor_lanes(system: CoupledArmSystem) -> int:
+    """Lanes of a W row: 4,096 with the state-action grid (SAP, KB), else 128."""
+    return lanes.padded(system.predictors.width) if system.predictors.wide else FEATURE_LANES
+
+
+class KernelState(NamedTuple):
+    """A group's replication state as padded [B, n] arrays (the kernel's in/out buffers)."""
+
+    actor_w: jnp.ndarray  # [B, 8 * 2 * 128] (task, output, lane)
+    actor_b: jnp.ndarray  # [B, 16] (task, output)
+    critic_w: jnp.ndarray  # [B, 8 * 128]
+    weights: jnp.ndarray  # [B, 8 * lanes] predictor W
+    history: jnp.ndarray  # [B, 8 * 128] PEI errors
+    history_count: jnp.ndarray  # [B, 8] int32
+    selector_q: jnp.ndarray  # [B, 8]
+    trial_f: jnp.ndarray  # [B, 8]: α, β, td_sum, p_prev, p_last, p_start, kb_error_sum, 0
+    trial_i: jnp.ndarray  # [B, 8] int32: task, t, predictor steps, trials_done, block steps, 0, 0, 0
+    key: jnp.ndarray  # [B, 2] uint32
+    inputs: jnp.ndarray  # [B, 4 * 32] predictor inputs (α, β, Δα, Δβ) by (dimension, slot)
+    preds: jnp.ndarray  # [B, 32]
+    selections: jnp.ndarray  # [B, 8] int32
+    successes: jnp.ndarray  # [B, 8] int32
+    signal_sum: jnp.ndarray  # [B, 8]
+    prediction_sum: jnp.ndarray  # [B, 8]
+
+
+class KernelParams(NamedTuple):
+    floats: jnp.ndarray  # [B, 16]: γ, η_c, η_a, noise, τ, α, η_p, γ_p, radius, 0...
+    ints: jnp.ndarray  # [B, 8] int32: signal, PEI mode, predictor kind, TD rule, 0...
+    cx: jnp.ndarray  # [B, 8] object centres
+    cy: jnp.ndarray  # [B, 8]
+
+
+def _pad_last(a, n):
+    return jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, n - a.shape[-1])])
+
+
+def _columns(*cols, n):
+    """[B] columns -> [B, n] (zero-filled on the right)."""
+    return _pad_last(jnp.stack(cols, axis=-1), n)
+
+
+def to_kernel(system: CoupledArmSystem, st, inputs) -> tuple[KernelState, KernelParams]:
+    """Batched ReplicationState + GroupInputs -> the kernel's padded arrays."""
+    b = st.trials_done.shape[0]
+    wl = predictor_lanes(system)
+    e, tr, pt = st.experts, st.trial, st.trial.pred
+    f32 = jnp.float32
+    state = KernelState(
+        actor_w=_pad_last(e.actor_w, FEATURE_LANES).reshape(b, -1), actor_b=e.actor_b.reshape(b, -1),
+        critic_w=_pad_last(e.critic_w, FEATURE_LANES).reshape(b, -1), weights=_pad_last(st.predictor, wl).reshape(b, -1),
+        history=_pad_last(st.history.errors, HISTORY_LANES).reshape(b, -1), history_count=st.history.count,
+        selector_q=st.selector_q,
+        trial_f=_columns(tr.q[:, 0], tr.q[:, 1], tr.td_sum, pt.p_prev, pt.p_last, pt.p_start, pt.kb_error_sum, n=N_TRIAL),
+        trial_i=_columns(tr.task, tr.t, pt.steps, st.trials_done, st.block.steps, n=N_TRIAL),
+        key=st.key, inputs=_pad_last(jnp.swapaxes(pt.inputs, 1, 2), TRIAL_SLOTS).reshape(b, -1),
+        preds=_pad_last(pt.preds, TRIAL_SLOTS), selections=st.block.selections, successes=st.block.successes,
+        signal_sum=st.block.signal_sum, prediction_sum=st.block.prediction_sum)
+    p = inputs.params
+    bc = lambda x: jnp.broadcast_to(jnp.asarray(x, f32), (b,))  # noqa: E731
+    params = KernelParams(
+        floats=_columns(*(bc(x) for x in (p.expert.gamma, p.expert.lr_critic, p.expert.lr_actor, p.noise, p.tau, p.alpha,
+                                          p.predictor.lr, p.predictor.gamma, inputs.layout.radius)), n=N_FLOAT_PARAMS),
+        ints=_columns(p.signal, p.pei_mode, p.predictor.kind, p.predictor.td_rule.astype(jnp.int32), n=N_INT_PARAMS),
+        cx=inputs.layout.centres[..., 0], cy=inputs.layout.centres[..., 1])
+    return state, params
+
+
+def from_kernel(system: CoupledArmSystem, ks: KernelState, st):
+    """The kernel's arrays -> the batched ReplicationState (st gives the shapes and test keys)."""
+    s = system.spec
+    b, n, t = st.trials_done.shape[0], s.n_tasks, s.max_steps
+    nf, width, hist = s.state_grid.n_units, st.predictor.shape[-1], st.history.errors.shape[-1]
+    wl = predictor_lanes(system)
+    experts = actor_critic.ExpertState(ks.actor_w.reshape(b, n, 2, FEATURE_LANES)[..., :nf], ks.actor_b.reshape(b, n, 2),
+                                       ks.critic_w.reshape(b, n, FEATURE_LANES)[..., :nf])
+    f, i = ks.trial_f, ks.trial_i
+    pred = PredictorTrial(inputs=jnp.swapaxes(ks.inputs.reshape(b, 4, TRIAL_SLOTS)[..., :t], 1, 2),
+                          preds=ks.preds[:, :t], steps=i[:, 2], p_prev=f[:, 3], p_last=f[:, 4], p_start=f[:, 5],
+                          kb_error_sum=f[:, 6])
+    trial = st.trial._replace(q=f[:, :2], task=i[:, 0], t=i[:, 1], td_sum=f[:, 2], pred=pred)
+    block = st.block._replace(selections=ks.selections, successes=ks.successes, signal_sum=ks.signal_sum,
+                              prediction_sum=ks.prediction_sum, steps=i[:, 4])
+    return st._replace(
+        key=ks.key, experts=experts, selector_q=ks.selector_q, predictor=ks.weights.reshape(b, n, wl)[..., :width],
+        history=signals.ErrorHistory(ks.history.reshape(b, n, HISTORY_LANES)[..., :hist], ks.history_count),
+        trial=trial, trials_done=i[:, 3], block=block)
+
+
+def _lane(v, j):
+    """v[j] of a small vector (static or traced j) as a reduction (no slicing in Triton)."""
+    return jnp.sum(jnp.where(lax.iota(jnp.int32, v.shape[0]) == j, v, jnp.zeros_like(v)))
+
+
+def _vector(*xs):
+    """[len(xs)] from scalars (no stack in Triton): a chain of wheres over the lane index."""
+    lane = lax.iota(jnp.int32, len(xs))
+    out = jnp.zeros((len(xs),), jnp.asarray(xs[0]).dtype) + xs[-1]
+    for j in range(len(xs) - 2, -1, -1):
+        out = jnp.where(lane == j, xs[j], out)
+    return out
+
+
+def _row_mask(k, n):
+    return (lax.iota(jnp.int32, n) == k).astype(jnp.float32)
+
+
+class _Carry(NamedTuple):
+    aw: jnp.ndarray  # [8, 2, 128]
+    ab: jnp.ndarray  # [8, 2]
+    cw: jnp.ndarray  # [8, 128]
+    he: jnp.ndarray  # [8, 128]
+    hc: jnp.ndarray  # [8]
+    sq: jnp.ndarray  # [8]
+    q0: jnp.ndarray
+    q1: jnp.ndarray
+    td_sum: jnp.ndarray
+    p_prev: jnp.ndarray
+    p_last: jnp.ndarray
+    p_start: jnp.ndarray
+    kb_sum: jnp.ndarray
+    task: jnp.ndarray
+    t: jnp.ndarray
+    p_steps: jnp.ndarray
+    done_trials: jnp.ndarray
+    b_steps: jnp.ndarray
+    k1: jnp.ndarray
+    k2: jnp.ndarray
+    inp: jnp.ndarray  # [4, 32]
+    prd: jnp.ndarray  # [32]
+    bs: jnp.ndarray  # [8]
+    bk: jnp.ndarray
+    bg: jnp.ndarray
+    bp: jnp.ndarray
+
+
+def make_kernel(system: CoupledArmSystem, trials_per_segment: int):
+    """The kernel body for one replication (refs: KernelState, KernelParams, then KernelState out)."""
+    s = system.spec
+    fam = system.predictors
+    kinds = set(fam.kinds)
+    wl = predictor_lanes(system)
+    n_state = len(KernelState._fields)
+    ring = 2 * s.pei_window
+
+    def predictor_features(kind, x0, x1, x2, x3):
+        """TaskPredictors.features on wl lanes."""
+        feat = jnp.zeros((wl,), jnp.float32)
+        if "tp" in kinds:
+            feat = jnp.where(kind == KIND_TP, (lax.iota(jnp.int32, wl) == 0).astype(jnp.float32), feat)
+        if "sp" in kinds:
+            feat = jnp.where(kind == KIND_SP, lanes.grid_features(s.state_grid, (x0, x1), wl), feat)
+        if fam.wide:
+            feat = jnp.where((kind == KIND_SAP) | (kind == KIND_KB),
+                             lanes.grid_features(s.state_action_grid, (x0, x1, x2, x3), wl), feat)
+        return feat
+
+    def kernel(*refs):
+        ins = KernelState(*refs[:n_state])
+        par = KernelParams(*refs[n_state:n_state + 4])
+        outs = KernelState(*refs[n_state + 4:])
+        pf = [par.floats[j] for j in range(9)]
+        gamma, lr_c, lr_a, noise, tau, alpha, p_lr, p_gamma, radius = pf
+        sig, pei_mode, kind, td_rule = (par.ints[j] for j in range(4))
+        cx, cy = par.cx[...], par.cy[...]
+        expert_params = actor_critic.ExpertParams(gamma, lr_c, lr_a)
+        is_kb, is_tp = kind == KIND_KB, kind == KIND_TP
+        stepwise = (kind == KIND_SP) | (kind == KIND_SAP)
+        uses_td_rule = stepwise & (td_rule > 0)
+        uses_delta_rule = stepwise & (td_rule == 0)
+        w_ref = outs.weights  # aliased to ins.weights: rows read and written in place
+
+        def step(c: _Carry) -> _Carry:
+            (key1, key2), (s1, s2) = threefry.split2(c.k1, c.k2)
+            u0 = threefry.uniform_at(s1, s2, jnp.uint32(0))
+            u1 = threefry.uniform_at(s1, s2, jnp.uint32(1))
+            u2 = threefry.uniform_at(s1, s2, jnp.uint32(2))
+            cand = 3 + 2 * lax.iota(jnp.uint32, 16)
+            ua, ub = threefry.uniform_at(s1, s2, cand), threefry.uniform_at(s1, s2, cand + 1)
+            k = c.task
+            m8 = _row_mask(k, 8)
+
+            # expert acts; the arm moves (§1.2, §3.1)
+            feat = lanes.grid_features(s.state_grid, (c.q0, c.q1), FEATURE_LANES)
+            expert = actor_critic.ExpertState(jnp.sum(m8[:, None, None] * c.aw, axis=0), jnp.sum(m8[:, None] * c.ab, axis=0),
+                                              jnp.sum(m8[:, None] * c.cw, axis=0))
+            o = lanes.actor_output(expert, feat)
+            o_noisy = actor_critic.noisy_command(o, noise * (2.0 * _vector(u0, u1) - 1.0))
+            dq = arm2d.command_to_delta(o_noisy, s.max_delta)
+            dq0, dq1 = _lane(dq, 0), _lane(dq, 1)
+            qn0 = jnp.clip(c.q0 + dq0, arm2d.JOINT_LO, arm2d.JOINT_HI)
+            qn1 = jnp.clip(c.q1 + dq1, arm2d.JOINT_LO, arm2d.JOINT_HI)
+            reached = lanes.hand_touches(qn0, qn1, _lane(cx, k), _lane(cy, k), radius)
+            t = c.t + 1
+            timeout = (~reached) & (t >= s.max_steps)
+            done = reached | timeout
+            outcome = reached.astype(jnp.float32)
+
+            feat_next = lanes.grid_features(s.state_grid, (qn0, qn1), FEATURE_LANES)
+            delta = actor_critic.td_error(outcome, lanes.value(expert, feat), lanes.value(expert, feat_next), reached, gamma)
+            new = actor_critic.update(expert, feat, o, o_noisy, delta, expert_params, 1.0)
+            aw = c.aw * (1.0 - m8[:, None, None]) + m8[:, None, None] * new.actor_w[None]
+            ab = c.ab * (1.0 - m8[:, None]) + m8[:, None] * new.actor_b[None]
+            cw = c.cw * (1.0 - m8[:, None]) + m8[:, None] * new.critic_w[None]
+
+            # predictor (TaskPredictors.step): rows r0, r1 of W
+            feat_p = predictor_features(kind, c.q0, c.q1, dq0, dq1)
+            r0, r1 = jnp.where(is_kb, 0, k), jnp.where(is_kb, 1, k)
+            w0 = w_ref[pl.ds(r0 * wl, wl)]
+            w1 = w_ref[pl.ds(r1 * wl, wl)]
+            y0, y1 = jnp.sum(w0 * feat_p), jnp.sum(w1 * feat_p)
+            ends = done.astype(jnp.float32)
+            pred = jax.nn.sigmoid(y0)
+            slot = lax.iota(jnp.int32, TRIAL_SLOTS)
+            x_new = _vector(c.q0, c.q1, dq0, dq1)
+            inp = jnp.where((slot == c.p_steps)[None, :], x_new[:, None], c.inp)
+            prd = jnp.where(slot == c.p_steps, pred, c.prd)
+            prev = (slot == jnp.maximum(c.p_steps - 1, 0))[None, :]
+            x_prev = jnp.sum(jnp.where(prev, c.inp, 0.0), axis=1)
+            # predictors.predictor_td_error: δ_p = A + γ_p P_t - P_{t-1}, P_t = 0 when terminal (§1.4)
+            delta_prev = jnp.where(c.p_steps > 0, p_gamma * pred - c.p_prev, 0.0)
+            delta_end = ends * (outcome - pred)
+
+            def td_row():
+                fp = predictor_features(kind, *(_lane(x_prev, j) for j in range(4)))
+                return delta_prev * fp + delta_end * feat_p
+
+            def delta_rule_row():  # Σ_t (outcome - P_t) a_t over the trial (§1.4 [D])
+                def add(j, acc):
+                    xj = jnp.sum(jnp.where((slot == j)[None, :], inp, 0.0), axis=1)
+                    return acc + (outcome - _lane(prd, j)) * predictor_features(kind, *(_lane(xj, d) for d in range(4)))
+                return lax.fori_loop(0, c.p_steps + 1, add, jnp.zeros((wl,), jnp.float32))
+
+            zero_row = jnp.zeros((wl,), jnp.float32)
+            row_td = lax.cond(uses_td_rule, td_row, lambda: zero_row)
+            row_delta = lax.cond(uses_delta_rule & done, delta_rule_row, lambda: zero_row)
+            stepwise_row = jnp.where(uses_td_rule, row_td, ends * row_delta)
+            tp_row = ends * (outcome - y0) * feat_p
+            target0, target1 = qn0 / arm2d.JOINT_HI, qn1 / arm2d.JOINT_HI
+            kb_error = (jnp.abs(y0 - target0) + jnp.abs(y1 - target1)) / 2.0
+            first = jnp.where(is_tp, tp_row, jnp.where(stepwise, stepwise_row,
+                                                       jnp.where(is_kb, (target0 - y0) * feat_p, zero_row)))
+            w0_new = w0 + p_lr * first
+            w1_new = jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new)
+            w_ref[pl.ds(r0 * wl, wl)] = w0_new
+            w_ref[pl.ds(r1 * wl, wl)] = w1_new
+            p_steps = c.p_steps + 1
+            kb_sum = c.kb_sum + kb_error
+
+            # end of trial: error, PE, logged prediction (TaskPredictors.trial_end), PEI history, signal, selector
+            steps_f = jnp.maximum(p_steps, 1).astype(jnp.float32)
+            used = slot < p_steps
+            sw = (jnp.sum(jnp.where(used, jnp.abs(outcome - prd), 0.0)) / steps_f,
+                  signals.competence_pe(reached, pred), jnp.sum(prd) / steps_f)
+            tp = (jnp.abs(outcome - c.p_start), signals.competence_pe(reached, c.p_start), c.p_start)
+            kb_mean = kb_sum / steps_f
+            error, pe, prediction = (jnp.where(is_tp, a, jnp.where(stepwise, b_, jnp.where(is_kb, kb_mean, 0.0)))
+                                     for a, b_ in zip(tp, sw))
+            uses_history = (sig == SIGNAL_PE) | (sig == SIGNAL_PEI)
+            he, hc = lanes.history_push(c.he, c.hc, k, error, done & uses_history, ring)
+            td_sum = c.td_sum + delta
+            signal = jnp.where(sig == SIGNAL_PEI, lanes.pei(he, hc, k, pei_mode, ring),
+                               jnp.where(sig == SIGNAL_TD, td_sum / t.astype(jnp.float32),
+                                         jnp.where(sig == SIGNAL_RND, 0.0, pe)))
+            learns = (sig != SIGNAL_RND).astype(jnp.float32)
+            sq = selector.update(c.sq, k, signal, alpha, ends * learns)
+            one_k = (lax.iota(jnp.int32, 8) == k).astype(jnp.int32) * done.astype(jnp.int32)
+
+            # the next trial (auto-reset) or the same one a step on
+            task_new = selector.draw_from_uniform(u2, sq, tau, sig == SIGNAL_RND)
+            qa, qb = lanes.start_from_uniform(ua, ub, _lane(cx, task_new), _lane(cy, task_new), radius)
+            row_new = w_ref[pl.ds(task_new * wl, wl)]  # W[task_new, 0] after this step's writes: TP's P
+            p_start_new = _lane(row_new, 0)
+            z = jnp.zeros((), jnp.float32)
+            pick = lambda a, b_: jnp.where(done, a, b_)  # noqa: E731
+            return _Carry(
+                aw=aw, ab=ab, cw=cw, he=he, hc=hc, sq=sq, q0=pick(qa, qn0), q1=pick(qb, qn1), td_sum=pick(z, td_sum),
+                p_prev=pick(z, pred), p_last=pick(z, pred), p_start=pick(p_start_new, c.p_start), kb_sum=pick(z, kb_sum),
+                task=pick(task_new, k), t=pick(0, t), p_steps=pick(0, p_steps),
+                done_trials=c.done_trials + done.astype(jnp.int32), b_steps=c.b_steps + 1, k1=key1, k2=key2,
+                inp=jnp.where(done, 0.0, inp), prd=jnp.where(done, 0.0, prd), bs=c.bs + one_k,
+                bk=c.bk + one_k * reached.astype(jnp.int32), bg=c.bg + one_k.astype(jnp.float32) * signal,
+                bp=c.bp + one_k.astype(jnp.float32) * prediction)
+
+        tf, ti = ins.trial_f, ins.trial_i
+        c0 = _Carry(
+            aw=ins.actor_w[...].reshape(8, 2, FEATURE_LANES), ab=ins.actor_b[...].reshape(8, 2),
+            cw=ins.critic_w[...].reshape(8, FEATURE_LANES), he=ins.history[...].reshape(8, HISTORY_LANES),
+            hc=ins.history_count[...], sq=ins.selector_q[...], q0=tf[0], q1=tf[1], td_sum=tf[2], p_prev=tf[3],
+            p_last=tf[4], p_start=tf[5], kb_sum=tf[6], task=ti[0], t=ti[1], p_steps=ti[2], done_trials=ti[3],
+            b_steps=ti[4], k1=ins.key[0], k2=ins.key[1], inp=ins.inputs[...].reshape(4, TRIAL_SLOTS),
+            prd=ins.preds[...], bs=ins.selections[...], bk=ins.successes[...], bg=ins.signal_sum[...],
+            bp=ins.prediction_sum[...])
+        c = lax.while_loop(lambda c: c.done_trials < trials_per_segment, step, c0)
+        outs.actor_w[...] = c.aw.reshape(-1)
+        outs.actor_b[...] = c.ab.reshape(-1)
+        outs.critic_w[...] = c.cw.reshape(-1)
+        outs.history[...] = c.he.reshape(-1)
+        outs.history_count[...] = c.hc
+        outs.selector_q[...] = c.sq
+        z = jnp.zeros((), jnp.float32)
+        outs.trial_f[...] = _vector(c.q0, c.q1, c.td_sum, c.p_prev, c.p_last, c.p_start, c.kb_sum, z)
+        zi = jnp.zeros((), jnp.int32)
+        outs.trial_i[...] = _vector(c.task, c.t, c.p_steps, c.done_trials, c.b_steps, zi, zi, zi)
+        outs.key[...] = _vector(c.k1, c.k2)
+        outs.inputs[...] = c.inp.reshape(-1)
+        outs.preds[...] = c.prd
+        outs.selections[...] = c.bs
+        outs.successes[...] = c.bk
+        outs.signal_sum[...] = c.bg
+        outs.prediction_sum[...] = c.bp
+
+    return kernel
+
+
+def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: bool = False, num_warps: int = 4):
+    """(KernelState, KernelParams) -> KernelState after the segment's training (one pallas_call)."""
+    check_supported(system)
+    kernel = make_kernel(system, trials_per_segment)
+
+    def spec(a):
+        return pl.BlockSpec((None, a.shape[1]), lambda i: (i, 0))
+
+    def call(ks: KernelState, kp: KernelParams) -> KernelState:
+        b = ks.key.shape[0]
+        n_state = len(ks)
+        out = pl.pallas_call(
+            kernel, grid=(b,), in_specs=[spec(a) for a in (*ks, *kp)], out_specs=[spec(a) for a in ks],
+            out_shape=[jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ks],
+            input_output_aliases={i: i for i in range(n_state)}, interpret=interpret,
+            compiler_params=pltriton.CompilerParams(num_warps=num_warps))(*ks, *kp)
+        return KernelState(*out)
+
+    return call
+
+
+def train_segment(system: CoupledArmSystem, states, inputs, trials_per_segment: int, interpret: bool | None = None):
+    """A group's training segment (the reference: train_until_done over CoupledArmSystem.train_step)."""
+    if interpret is None:
+        interpret = jax.default_backend() != "gpu"
+    ks, kp = to_kernel(system, states, inputs)
+    ks = segment_call(system, trials_per_segment, interpret)(ks, kp)
+    return from_kernel(system, ks, states)
