@@ -20,7 +20,8 @@ rows = []
 seen = set()
 for r in full:
     if r.condition not in seen and (r.lr_index in (-1, 6)):
-        seen.add(r.condition); rows.append(r)
+        seen.add(r.condition)
+        rows.append(r)
 plan = ch4.build_plan(cfg, rows)
 spec = ArmTaskSpec(n_tasks=8, max_steps=cfg.protocol.max_steps, pei_window=cfg.predictor.pei_window)
 state = plan.init_fn(*plan.init_args)
@@ -29,7 +30,9 @@ for g, idx in plan.groups.items():
     st, inp = state[g], plan.inputs[g]
     def ref_train(st, n):
         st = st._replace(trials_done=jnp.zeros_like(st.trials_done))
-        step = lambda c: {"g": jax.vmap(system.train_step, in_axes=(0, 0, 0, None))(c["g"], inp.layout, inp.params, n)}
+
+        def step(c, n=n, system=system, inp=inp):
+            return {"g": jax.vmap(system.train_step, in_axes=(0, 0, 0, None))(c["g"], inp.layout, inp.params, n)}
         return train_until_done({"g": st}, step, n)["g"]
     st = jax.jit(ref_train, static_argnums=1)(st, warm)
     st = st._replace(trials_done=jnp.zeros_like(st.trials_done))

@@ -227,3 +227,72 @@ def test_padded_expert_step_lowers_for_the_gpu():
 
     args = (jnp.zeros((8, 2, 128)), jnp.zeros((8, 2)), jnp.zeros((8, 128)), jnp.ones((2,)))
     assert "triton" in jax.jit(f).trace(*args).lower(lowering_platforms=("cuda",)).as_text().lower()
+
+
+def _kernel_plans(trials_per_segment, segments, test_trials=2):
+    """One replication of each of the 14 conditions (learning rate 0.1) as an XLA and a Pallas plan."""
+    from imjax.experiments import ch4
+
+    def cfg(kernel):
+        return ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=trials_per_segment * segments,
+                                                         trials_per_segment=trials_per_segment,
+                                                         test_trials_per_task=test_trials),
+                             engine=ch4.EngineConfig(grouping="width", step_kernel=kernel))
+
+    table = ch4.replication_table(cfg("xla"))
+    rows = [next(r for r in table if r.condition == c and r.lr_index in (-1, 6)) for c in ch4.CONDITION_NAMES]
+    return ch4.build_plan(cfg("xla"), rows), ch4.build_plan(cfg("pallas"), rows)
+
+
+def test_segment_kernel_equals_the_xla_engine():
+    """Two segments of 8 trials from a fresh start, every condition: the Pallas kernel (interpret mode)
+    and the XLA loop give the same trajectories (integers equal, floats to 1e-4) and test results."""
+    from imjax.engine.runner import SegmentRunner
+
+    plans = _kernel_plans(8, 2)
+    runs = []
+    for plan in plans:
+        runner = SegmentRunner(plan)
+        state = runner.initial_state()
+        metrics = []
+        for i in range(2):
+            state, m = runner.segment(state, i)
+            metrics.append(runner.rows_of(m))
+        runs.append((state, metrics))
+    (s_x, m_x), (s_p, m_p) = runs
+    for a, b in zip(jax.tree.leaves(s_x), jax.tree.leaves(s_p)):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(b, a, atol=1e-4, rtol=1e-4)
+        else:
+            np.testing.assert_array_equal(b, a)
+    for mx, mp in zip(m_x, m_p):
+        for name in mx:
+            np.testing.assert_allclose(mp[name], mx[name], atol=1e-4, rtol=1e-4, err_msg=name)
+    assert m_x[1]["train_selections"].sum() == 14 * 8  # every replication did its 8 trials
+
+
+def test_segment_kernel_lowers_for_the_gpu():
+    """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend."""
+    from imjax.experiments import ch4
+    from imjax.kernels import ch4_segment
+    from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
+
+    plan = _kernel_plans(500, 1)[1]
+    state = plan.init_fn(*plan.init_args)
+    for g, idx in plan.groups.items():
+        system = CoupledArmSystem(ArmTaskSpec(), tuple({ch4.CONDITIONS[plan.table[i]["condition"]].family for i in idx}))
+        fn = jax.jit(lambda s, inp, system=system: ch4_segment.train_segment(system, s, inp, 500, interpret=False))
+        assert "triton" in fn.trace(state[g], plan.inputs[g]).lower(lowering_platforms=("cuda",)).as_text().lower()
+
+
+def test_segment_kernel_rejects_what_it_cannot_run():
+    import pytest
+
+    from imjax.kernels import ch4_segment
+    from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
+
+    with pytest.raises(ValueError, match="max_steps = 40"):
+        ch4_segment.check_supported(CoupledArmSystem(ArmTaskSpec(max_steps=40), ("tp",)))
+    with pytest.raises(ValueError, match="pei_window = 80"):
+        ch4_segment.check_supported(CoupledArmSystem(ArmTaskSpec(pei_window=80), ("tp",)))
