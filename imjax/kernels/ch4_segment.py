@@ -32,6 +32,8 @@ FEATURE_LANES = 128  # the 10×10 state grid
 TRIAL_SLOTS = 32  # steps of a trial kept for the predictors (max_steps ≤ 32)
 HISTORY_LANES = 128  # the PEI ring of 2T attempts (2T ≤ 128)
 N_FLOAT_PARAMS, N_INT_PARAMS, N_TRIAL = 16, 8, 8
+# warps per program (replication), by predictor width: a wide program's 4,096-lane rows want more threads
+NUM_WARPS = {"narrow": 4, "wide": 8}
 
 
 def check_supported(system: CoupledArmSystem) -> None:
@@ -367,9 +369,12 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int):
     return kernel
 
 
-def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: bool = False, num_warps: int = 4):
+def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: bool = False,
+                 num_warps: int | None = None):
     """(KernelState, KernelParams) -> KernelState after the segment's training (one pallas_call)."""
     check_supported(system)
+    if num_warps is None:
+        num_warps = NUM_WARPS["wide" if system.predictors.wide else "narrow"]
     kernel = make_kernel(system, trials_per_segment)
 
     def spec(a):
