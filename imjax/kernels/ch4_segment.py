@@ -325,8 +325,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int):
             # the next trial (auto-reset) or the same one a step on
             task_new = selector.draw_from_uniform(u2, sq, tau, sig == SIGNAL_RND)
             qa, qb = lanes.start_from_uniform(ua, ub, _lane(cx, task_new), _lane(cy, task_new), radius)
-            row_new = w_ref[pl.ds(task_new * wl, wl)]  # W[task_new, 0] after this step's writes: TP's P
-            p_start_new = _lane(row_new, 0)
+            # W[task_new, 0] after this step's writes (TP's P of the next trial), read only when a trial ends
+            p_start_new = lax.cond(done, lambda: _lane(w_ref[pl.ds(task_new * wl, wl)], 0), lambda: c.p_start)
             z = jnp.zeros((), jnp.float32)
             pick = lambda a, b_: jnp.where(done, a, b_)  # noqa: E731
             return _Carry(
