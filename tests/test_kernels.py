@@ -141,15 +141,16 @@ def test_padded_history_and_pei_equal_the_reference():
     rng = np.random.default_rng(2)
     ref = signals.history_init(8, 40)
     errors, count = jnp.zeros((8, 128), jnp.float32), jnp.zeros((8,), jnp.int32)
+    push_ref, push = jax.jit(signals.history_push), jax.jit(lanes.history_push, static_argnums=5)
+    pei_ref, pei = jax.jit(signals.pei), jax.jit(lanes.pei, static_argnums=4)
     for step in range(1500):
-        k, e, gate = int(rng.integers(8)), jnp.float32(rng.uniform()), bool(rng.uniform() < 0.9)
-        ref = signals.history_push(ref, k, e, gate)
-        errors, count = lanes.history_push(errors, count, k, e, gate, 80)
+        k, e, gate = jnp.int32(rng.integers(8)), jnp.float32(rng.uniform()), jnp.bool_(rng.uniform() < 0.9)
+        ref = push_ref(ref, k, e, gate)
+        errors, count = push(errors, count, k, e, gate, 80)
         if step % 50 == 0:
             for task in range(8):
                 for mode in range(3):
-                    np.testing.assert_allclose(lanes.pei(errors, count, task, mode, 80),
-                                               signals.pei(ref, task, mode), atol=1e-6)
+                    np.testing.assert_allclose(pei(errors, count, task, mode, 80), pei_ref(ref, task, mode), atol=1e-6)
     np.testing.assert_array_equal(errors[:, :80], ref.errors)
     np.testing.assert_array_equal(count, ref.count)
     assert float(jnp.abs(errors[:, 80:]).sum()) == 0.0 and int(count.min()) >= 80  # PEI was live
