@@ -1,0 +1,110 @@
+"""Per-lane forms of the chapter-4 building blocks for Pallas' Triton backend (SPEC.md §1.1-1.2):
+arrays padded to power-of-two lane counts, every value computed from the lane index, no slicing or
+concatenation (docs/fused_segment_kernel.md). Padding lanes hold 0, so sums over lanes equal the
+reference's sums over units (to float rounding: the order of the additions differs).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+from imjax.core import actor_critic, indexing, rbf
+from imjax.envs import arm2d
+
+
+def padded(n: int) -> int:
+    """The power of two ≥ n."""
+    return 1 << max(0, math.ceil(math.log2(n)))
+
+
+def grid_features(grid: rbf.RBFGrid, xs, lanes: int | None = None) -> jnp.ndarray:
+    """[lanes] activations of the grid's units (§1.1) in the reference order (row-major unit index =
+    lane), 0 on lanes ≥ n_units. xs: the input's coordinates as scalars (one per dimension).
+
+    Each lane's unit index is split into per-dimension indices by // and %, and its activation is the
+    product of the per-dimension Gaussians, as rbf.activations' outer product gives it.
+    """
+    lanes = padded(grid.n_units) if lanes is None else lanes
+    unit = jax.lax.iota(jnp.int32, lanes)
+    act = (unit < grid.n_units).astype(jnp.float32)
+    stride = grid.n_units
+    for x, a, b, k, s in zip(xs, grid.lo, grid.hi, grid.sizes, grid.widths()):
+        stride //= k
+        index = (unit // stride) % k
+        centre = a + index.astype(jnp.float32) * jnp.float32((b - a) / (k - 1))
+        act = act * jnp.exp(-((jnp.clip(x, a, b) - centre) ** 2) / (2.0 * s * s))
+    return act
+
+
+def lane_dot(w, feat) -> jnp.ndarray:
+    """Σ_lanes w · feat along the last axis (the reference's w @ a)."""
+    return jnp.sum(w * feat, axis=-1)
+
+
+def hand_touches(alpha, beta, cx, cy, radius):
+    """arm2d.touches with the joint angles (degrees) and the object's centre as separate values
+    (scalars or arrays of one shape), so that no [..., 2] array is sliced (§3.1)."""
+    a = jnp.deg2rad(alpha)
+    ab = a + jnp.deg2rad(beta)
+    dx = arm2d.SEGMENT_LENGTH * (jnp.cos(a) + jnp.cos(ab)) - cx
+    dy = arm2d.SEGMENT_LENGTH * (jnp.sin(a) + jnp.sin(ab)) - cy
+    return dx * dx + dy * dy <= radius * radius
+
+
+def start_from_uniform(ua, ub, cx, cy, radius):
+    """arm2d.start_from_uniform from the candidates' uniforms for α (ua [n]) and β (ub [n]): the first
+    candidate whose hand does not touch the object, the last if all do -> (α, β) scalars."""
+    ca = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * ua
+    cb = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * ub
+    ok = (~hand_touches(ca, cb, cx, cy, radius)).astype(jnp.int32)
+    n = ua.shape[0]
+    lane = jax.lax.iota(jnp.int32, n)
+    pick = jnp.where(jnp.max(ok) > 0, jnp.min(jnp.where(ok > 0, lane, n)), n - 1)
+    return jnp.sum(jnp.where(lane == pick, ca, 0.0)), jnp.sum(jnp.where(lane == pick, cb, 0.0))
+
+
+def history_push(errors, count, k, error, gate, size: int):
+    """signals.history_push on a history padded to a power-of-two lane count: errors [n_tasks, lanes],
+    the ring's live slots are lanes < size (= 2T); no reduce_or (§1.4)."""
+    lane = jax.lax.iota(jnp.int32, errors.shape[1])
+    slot = (lane == indexing.take(count, k) % size) & gate
+    row = jnp.where(slot, error, indexing.take(errors, k))
+    return indexing.set_at(errors, k, row), indexing.add_at(count, k, jnp.max(slot.astype(jnp.int32)))
+
+
+def pei(errors, count, k, mode, size: int):
+    """signals.pei on the padded history (lanes ≥ size are never read)."""
+    window = size // 2
+    c = indexing.take(count, k)
+    lane = jax.lax.iota(jnp.int32, errors.shape[1])
+    ages = (c - 1 - lane) % size  # 0 = newest
+    live = lane < size
+    row = jnp.abs(indexing.take(errors, k))
+    mean_new = jnp.sum(jnp.where(live & (ages < window), row, 0.0)) / window
+    mean_old = jnp.sum(jnp.where(live & (ages >= window), row, 0.0)) / window
+    signed = mean_old - mean_new
+    value = jnp.where(mode == 0, jnp.abs(signed), jnp.where(mode == 1, signed, jnp.maximum(signed, 0.0)))
+    return jnp.where(c >= size, value, 0.0)
+
+
+def expert_select(stack: actor_critic.ExpertState, k) -> actor_critic.ExpertState:
+    """actor_critic.select as a one-hot take (a[k] with a traced k does not lower)."""
+    return jax.tree.map(lambda a: indexing.take(a, k), stack)
+
+
+def expert_put(stack: actor_critic.ExpertState, k, expert: actor_critic.ExpertState) -> actor_critic.ExpertState:
+    """actor_critic.put as a one-hot blend."""
+    return jax.tree.map(lambda a, e: indexing.set_at(a, k, e), stack, expert)
+
+
+def actor_output(expert: actor_critic.ExpertState, feat) -> jnp.ndarray:
+    """o = σ(b + W a) (§1.2) with the product as multiply + sum (Triton's dot wants 2-D ≥ 16 operands)."""
+    return jax.nn.sigmoid(expert.actor_b + lane_dot(expert.actor_w, feat))
+
+
+def value(expert: actor_critic.ExpertState, feat) -> jnp.ndarray:
+    """V = w · a (§1.2)."""
+    return lane_dot(expert.critic_w, feat)
