@@ -12,7 +12,7 @@ export PYTHONUNBUFFERED=1
 HERE=$(cd "$(dirname "$0")/.." && pwd)
 export PYTHONPATH=$HERE:/tmp/site
 python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl 2>&1 | tail -1
-sed -e 's/^checkpoint_every = 20/checkpoint_every = 40\ngrouping = "width"\nstep_kernel = "pallas"/' \
+sed -e 's/^checkpoint_every = 20/checkpoint_every = 100\ngrouping = "width"\nstep_kernel = "pallas"/' \
   -e 's|^# Chapter 4 at|# (scripts/gpu_ch4_kernel.sh: configs/ch4_full.toml with the Pallas kernel) Chapter 4 at|' \
   configs/ch4_full.toml > runs/ch4_full_kernel.toml
 LEFT=$(( BUDGET - ($(date +%s) - T0) - 75 ))
