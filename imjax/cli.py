@@ -46,9 +46,10 @@ def main(argv: list[str] | None = None) -> int:
                          help="trials per measured segment (scaling: trials of the sweep slice, whole segments)")
     p_bench.add_argument("--numpy-steps", type=int, default=20000, help="steps of the NumPy reference loop")
     p_bench.add_argument("--grouping", choices=["auto", "single", "width", "family"], default="auto",
-                         help="one vmapped group, one group per predictor family, or auto (family on a CPU)")
-    p_bench.add_argument("--step-kernel", choices=["xla", "pallas"], default="xla",
-                         help="ch4: the training loop in XLA or as one Pallas kernel per group")
+                         help="one vmapped group, SAP/KB apart (width), one group per predictor family, or auto "
+                              "(family on a CPU; width with the Pallas kernel, else single, on a GPU)")
+    p_bench.add_argument("--step-kernel", choices=["auto", "xla", "pallas"], default="auto",
+                         help="ch4: the training loop in XLA or as one Pallas kernel per group (auto: pallas on a GPU)")
     p_bench.add_argument("--steps-per-iteration", type=int, default=1, help="arm steps per while_loop iteration")
     p_bench.add_argument("--world-steps", type=int, default=2000, help="ch5: control steps of the world-only loops")
     p_bench.add_argument("--max-steps", type=int, default=800, help="ch5: time-out of the timed training trials")

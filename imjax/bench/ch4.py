@@ -37,7 +37,7 @@ def empty_loop_seconds(n: int = 20000) -> float:
 
 
 def bench_config(trials: int, grouping: str = "auto", steps_per_iteration: int = 1,
-                 step_kernel: str = "xla") -> ch4.Ch4Config:
+                 step_kernel: str = "auto") -> ch4.Ch4Config:
     """The full sweep's config with short segments of `trials` trials and no tests."""
     return ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=trials * 2, trials_per_segment=trials, test_trials_per_task=0),
                          engine=ch4.EngineConfig(grouping=grouping, steps_per_iteration=steps_per_iteration,
@@ -51,7 +51,7 @@ def time_segment(cfg: ch4.Ch4Config, rows: list[ch4.Replication]) -> dict:
 
 
 def bench_batch(batch: int, trials: int, grouping: str = "auto", steps_per_iteration: int = 1,
-                step_kernel: str = "xla") -> dict:
+                step_kernel: str = "auto") -> dict:
     """A batch with the full sweep's condition mix (every 2520/B-th row of its table)."""
     cfg = bench_config(trials, grouping, steps_per_iteration, step_kernel)
     full = ch4.replication_table(cfg)

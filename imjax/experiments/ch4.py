@@ -1,11 +1,13 @@
 """Chapter 4 (SPEC.md §3): which IM signal drives the learning of many skills.
 
-A run is a set of conditions × predictor learning rates × replications. With
-``engine.grouping = "single"`` (the default on accelerators) all replications form one vmapped group: the predictor kind,
-signal, rule, temperature and learning rate are data, so the whole sweep is one compiled program
-whose sequential depth is paid once, with one set of kernels per step. ``"family"`` (the default on a
-CPU) makes one group per predictor family instead (each with the narrowest state), all advancing in
-the same while_loop.
+A run is a set of conditions × predictor learning rates × replications. The predictor kind,
+signal, rule, temperature and learning rate of a replication are data, so one compiled program
+runs any mix of conditions, its sequential depth paid once. Replications are batched in groups
+(``engine.grouping``): ``"single"`` (one vmapped group), ``"width"`` (the 2,500-wide SAP/KB
+predictors apart from the rest) or ``"family"`` (one group per predictor family, the default on a
+CPU). A group's training segment runs either as one XLA while_loop of vmapped steps or, with
+``engine.step_kernel = "pallas"`` (the default on a GPU, with ``width`` groups), as one Pallas
+kernel with one program per replication (imjax/kernels/ch4_segment.py).
 """
 
 from __future__ import annotations
@@ -134,11 +136,13 @@ class EngineConfig:
                           doc="[D] single: all replications in one vmapped group (fewest kernels per step, "
                               "for GPUs); width: two groups, the 2,500-wide predictors (SAP, KB) and the rest; "
                               "family: one group per predictor family (narrowest state, 2× faster on a CPU); "
-                              "auto: family on a CPU, single elsewhere")
-    step_kernel: str = field("xla", choices=("xla", "pallas"),
+                              "auto: family on a CPU; on a GPU width with the Pallas step kernel, else single")
+    step_kernel: str = field("auto", choices=("auto", "xla", "pallas"),
                              doc="[D] xla: the training loop as one lax.while_loop of vmapped steps (XLA); pallas: "
                                  "each group's training segment as one Pallas kernel, one program per replication "
-                                 "(imjax/kernels/ch4_segment.py; interpret mode off the GPU: for tests only)")
+                                 "(imjax/kernels/ch4_segment.py; off the GPU in interpret mode, for tests); auto: "
+                                 "pallas on a GPU where the kernel supports the shapes (2.3x faster on an H100, "
+                                 "docs/performance.md), xla elsewhere")
     steps_per_iteration: int = field(1, range=(1, 64),
                                      doc="[D] arm steps per while_loop iteration (unrolled): fewer loop "
                                          "iterations; the same trajectories up to float rounding (XLA fuses "
@@ -270,6 +274,19 @@ def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: in
 WIDE_FAMILIES = ("sap", "kb")  # predictors over the 10×10×5×5 state-action grid
 
 
+def resolve_engine(engine: EngineConfig, spec: ArmTaskSpec, backend: str) -> tuple[str, str]:
+    """(step kernel, grouping) that "auto" stands for on this backend: on a GPU the Pallas kernel
+    where it supports the shapes, with width groups; on a CPU the XLA loop, one group per family."""
+    step_kernel = engine.step_kernel
+    if step_kernel == "auto":
+        supported = not ch4_segment.unsupported(CoupledArmSystem(spec, tuple(FAMILIES)))
+        step_kernel = "pallas" if backend == "gpu" and supported else "xla"
+    grouping = engine.grouping
+    if grouping == "auto":
+        grouping = "family" if backend == "cpu" else ("width" if step_kernel == "pallas" else "single")
+    return step_kernel, grouping
+
+
 def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
     """The engine's plan of a chapter-4 run: groups, initial state, segment function, table.
 
@@ -278,9 +295,7 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
     spec = ArmTaskSpec(n_tasks=N_TASKS, max_steps=cfg.protocol.max_steps, pei_window=cfg.predictor.pei_window)
     rows = replication_table(cfg) if rows is None else rows
     layout = layout_of(cfg)
-    grouping = cfg.engine.grouping
-    if grouping == "auto":
-        grouping = "family" if jax.default_backend() == "cpu" else "single"
+    step_kernel, grouping = resolve_engine(cfg.engine, spec, jax.default_backend())
     groups: dict[str, list[int]] = {}
     for i, row in enumerate(rows):
         family = CONDITIONS[row.condition].family
@@ -288,7 +303,7 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
         groups.setdefault(name, []).append(i)
     systems = {g: CoupledArmSystem(spec, tuple({CONDITIONS[rows[i].condition].family for i in idx}))
                for g, idx in groups.items()}
-    if cfg.engine.step_kernel == "pallas":
+    if step_kernel == "pallas":
         for system in systems.values():
             ch4_segment.check_supported(system)
     inputs = {}
@@ -310,5 +325,5 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
         trials_per_segment=cfg.protocol.trials_per_segment, groups=groups, n_rows=len(rows),
         init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
         segment_fn=make_segment_fn(systems, cfg.protocol.trials_per_segment, cfg.protocol.test_trials_per_task,
-                                   cfg.engine.steps_per_iteration, cfg.engine.step_kernel),
+                                   cfg.engine.steps_per_iteration, step_kernel),
         table=[r._asdict() for r in rows])

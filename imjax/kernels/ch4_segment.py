@@ -38,6 +38,13 @@ NUM_WARPS = {"narrow": 4, "wide": 8}
 
 def check_supported(system: CoupledArmSystem) -> None:
     """The kernel's static limits (powers of two for Triton); a clear error otherwise."""
+    problems = unsupported(system)
+    if problems:
+        raise ValueError("engine.step_kernel = 'pallas' does not support: " + "; ".join(problems))
+
+
+def unsupported(system: CoupledArmSystem) -> list[str]:
+    """What in this system the kernel cannot run (empty: supported)."""
     s = system.spec
     problems = []
     if s.n_tasks != 8:
@@ -50,8 +57,7 @@ def check_supported(system: CoupledArmSystem) -> None:
         problems.append(f"start_candidates = {s.start_candidates} (the kernel draws 16)")
     if s.state_grid.n_units > FEATURE_LANES:
         problems.append(f"state grid of {s.state_grid.n_units} units > {FEATURE_LANES}")
-    if problems:
-        raise ValueError("engine.step_kernel = 'pallas' does not support: " + "; ".join(problems))
+    return problems
 
 
 def predictor_lanes(system: CoupledArmSystem) -> int:
