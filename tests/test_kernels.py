@@ -230,9 +230,11 @@ def test_padded_expert_step_lowers_for_the_gpu():
     assert "triton" in jax.jit(f).trace(*args).lower(lowering_platforms=("cuda",)).as_text().lower()
 
 
-def _kernel_plans(trials_per_segment, segments, test_trials=2):
+def _kernel_plans(trials_per_segment, segments, test_trials=2, conditions=None):
     """One replication of each of the 14 conditions (learning rate 0.1) as an XLA and a Pallas plan."""
     from imjax.experiments import ch4
+
+    conditions = ch4.CONDITION_NAMES if conditions is None else conditions
 
     def cfg(kernel):
         return ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=trials_per_segment * segments,
@@ -241,25 +243,26 @@ def _kernel_plans(trials_per_segment, segments, test_trials=2):
                              engine=ch4.EngineConfig(grouping="width", step_kernel=kernel))
 
     table = ch4.replication_table(cfg("xla"))
-    rows = [next(r for r in table if r.condition == c and r.lr_index in (-1, 6)) for c in ch4.CONDITION_NAMES]
+    rows = [next(r for r in table if r.condition == c and r.lr_index in (-1, 6)) for c in conditions]
     return ch4.build_plan(cfg("xla"), rows), ch4.build_plan(cfg("pallas"), rows)
 
 
-def test_segment_kernel_equals_the_xla_engine():
-    """Two segments of 8 trials from a fresh start, every condition: the Pallas kernel (interpret mode)
-    and the XLA loop give the same trajectories (integers equal, floats to 1e-4) and test results."""
+def _run_both(plans, segments):
     from imjax.engine.runner import SegmentRunner
 
-    plans = _kernel_plans(8, 2)
     runs = []
     for plan in plans:
         runner = SegmentRunner(plan)
         state = runner.initial_state()
         metrics = []
-        for i in range(2):
+        for i in range(segments):
             state, m = runner.segment(state, i)
             metrics.append(runner.rows_of(m))
         runs.append((state, metrics))
+    return runs
+
+
+def _assert_same_runs(runs):
     (s_x, m_x), (s_p, m_p) = runs
     for a, b in zip(jax.tree.leaves(s_x), jax.tree.leaves(s_p)):
         a, b = np.asarray(a), np.asarray(b)
@@ -270,11 +273,29 @@ def test_segment_kernel_equals_the_xla_engine():
     for mx, mp in zip(m_x, m_p):
         for name in mx:
             np.testing.assert_allclose(mp[name], mx[name], atol=1e-4, rtol=1e-4, err_msg=name)
+    return m_x
+
+
+def test_segment_kernel_equals_the_xla_engine():
+    """Two segments of 8 trials from a fresh start, every condition: the Pallas kernel (interpret mode)
+    and the XLA loop give the same trajectories (integers equal, floats to 1e-4) and test results."""
+    m_x = _assert_same_runs(_run_both(_kernel_plans(8, 2), 2))
     assert m_x[1]["train_selections"].sum() == 14 * 8  # every replication did its 8 trials
 
 
-def test_segment_kernel_lowers_for_the_gpu():
-    """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend."""
+def test_segment_kernel_in_row_chunks_equals_the_xla_engine(monkeypatch):
+    """The wide predictors' rows processed 512 lanes at a time (5 chunks of the 2,500 units): the same."""
+    from imjax.kernels import ch4_segment
+
+    monkeypatch.setattr(ch4_segment, "ROW_CHUNK", 512)
+    wide = ("PE-KB", "PE-SAP", "PE-SAP-TD", "PEI-KB", "PEI-SAP", "PEI-SAP-TD")
+    m_x = _assert_same_runs(_run_both(_kernel_plans(6, 1, 0, wide), 1))
+    assert m_x[0]["train_selections"].sum() == 6 * 6
+
+
+def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
+    """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend, the wide one
+    also in row chunks."""
     from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
     from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
@@ -283,8 +304,10 @@ def test_segment_kernel_lowers_for_the_gpu():
     state = plan.init_fn(*plan.init_args)
     for g, idx in plan.groups.items():
         system = CoupledArmSystem(ArmTaskSpec(), tuple({ch4.CONDITIONS[plan.table[i]["condition"]].family for i in idx}))
-        fn = jax.jit(lambda s, inp, system=system: ch4_segment.train_segment(system, s, inp, 500, interpret=False))
-        assert "triton" in fn.trace(state[g], plan.inputs[g]).lower(lowering_platforms=("cuda",)).as_text().lower()
+        for chunk in (4096, 512) if system.predictors.wide else (4096,):
+            monkeypatch.setattr(ch4_segment, "ROW_CHUNK", chunk)
+            fn = jax.jit(lambda s, inp, system=system: ch4_segment.train_segment(system, s, inp, 500, interpret=False))
+            assert "triton" in fn.trace(state[g], plan.inputs[g]).lower(lowering_platforms=("cuda",)).as_text().lower()
 
 
 def test_segment_kernel_rejects_what_it_cannot_run():

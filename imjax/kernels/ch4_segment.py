@@ -34,6 +34,8 @@ HISTORY_LANES = 128  # the PEI ring of 2T attempts (2T ≤ 128)
 N_FLOAT_PARAMS, N_INT_PARAMS, N_TRIAL = 16, 8, 8
 # warps per program (replication), by predictor width: a wide program's 4,096-lane rows want more threads
 NUM_WARPS = {"narrow": 4, "wide": 8}
+# lanes of a W row handled at once (a 4,096-lane row in registers limits the programs an SM can hold)
+ROW_CHUNK = 4096
 
 
 def check_supported(system: CoupledArmSystem) -> None:
@@ -196,7 +198,7 @@ class _Carry(NamedTuple):
     bp: jnp.ndarray
 
 
-def make_kernel(system: CoupledArmSystem, trials_per_segment: int):
+def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | None = None):
     """The kernel body for one replication (refs: KernelState, KernelParams, then KernelState out)."""
     s = system.spec
     fam = system.predictors
@@ -205,17 +207,30 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int):
     n_state = len(KernelState._fields)
     ring = 2 * s.pei_window
 
-    def predictor_features(kind, x0, x1, x2, x3):
-        """TaskPredictors.features on wl lanes."""
-        feat = jnp.zeros((wl,), jnp.float32)
+    # W rows are processed in chunks of `chunk` lanes (fewer registers per program); chunks past the
+    # last unit are skipped
+    chunk = min(wl, ROW_CHUNK) if chunk is None else chunk
+    if wl % chunk or chunk & (chunk - 1):
+        raise ValueError(f"row chunk {chunk} must be a power of two dividing {wl}")
+    n_chunks = -(-fam.width // chunk)
+
+    def predictor_features(kind, x0, x1, x2, x3, offset=0):
+        """TaskPredictors.features, the chunk of lanes [offset, offset + chunk)."""
+        feat = jnp.zeros((chunk,), jnp.float32)
         if "tp" in kinds:
-            feat = jnp.where(kind == KIND_TP, (lax.iota(jnp.int32, wl) == 0).astype(jnp.float32), feat)
+            feat = jnp.where(kind == KIND_TP, (lax.iota(jnp.int32, chunk) + offset == 0).astype(jnp.float32), feat)
         if "sp" in kinds:
-            feat = jnp.where(kind == KIND_SP, lanes.grid_features(s.state_grid, (x0, x1), wl), feat)
+            feat = jnp.where(kind == KIND_SP, lanes.grid_features(s.state_grid, (x0, x1), chunk, offset), feat)
         if fam.wide:
             feat = jnp.where((kind == KIND_SAP) | (kind == KIND_KB),
-                             lanes.grid_features(s.state_action_grid, (x0, x1, x2, x3), wl), feat)
+                             lanes.grid_features(s.state_action_grid, (x0, x1, x2, x3), chunk, offset), feat)
         return feat
+
+    def over_chunks(body, init):
+        """body(offset, carry) -> carry over the row's chunks (unrolled when there is one)."""
+        if n_chunks == 1:
+            return body(0, init)
+        return lax.fori_loop(0, n_chunks, lambda i, c: body(i * chunk, c), init)
 
     def kernel(*refs):
         ins = KernelState(*refs[:n_state])
@@ -265,16 +280,25 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int):
             ab = c.ab * (1.0 - m8[:, None]) + m8[:, None] * new.actor_b[None]
             cw = c.cw * (1.0 - m8[:, None]) + m8[:, None] * new.critic_w[None]
 
-            # predictor (TaskPredictors.step): rows r0, r1 of W
-            feat_p = predictor_features(kind, c.q0, c.q1, dq0, dq1)
-            r0, r1 = jnp.where(is_kb, 0, k), jnp.where(is_kb, 1, k)
-            w0 = w_ref[pl.ds(r0 * wl, wl)]
-            w1 = w_ref[pl.ds(r1 * wl, wl)]
-            y0, y1 = jnp.sum(w0 * feat_p), jnp.sum(w1 * feat_p)
+            # predictor (TaskPredictors.step): rows r0, r1 of W, read for the outputs, then updated
+            x_cur = (c.q0, c.q1, dq0, dq1)
+            r0, r1 = jnp.where(is_kb, 0, k) * wl, jnp.where(is_kb, 1, k) * wl
+
+            single = predictor_features(kind, *x_cur) if n_chunks == 1 else None  # computed once
+
+            def features_now(off):
+                return single if single is not None else predictor_features(kind, *x_cur, offset=off)
+
+            def dots(off, acc):
+                fp = features_now(off)
+                return (acc[0] + jnp.sum(w_ref[pl.ds(r0 + off, chunk)] * fp),
+                        acc[1] + jnp.sum(w_ref[pl.ds(r1 + off, chunk)] * fp))
+
+            y0, y1 = over_chunks(dots, (jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)))
             ends = done.astype(jnp.float32)
             pred = jax.nn.sigmoid(y0)
             slot = lax.iota(jnp.int32, TRIAL_SLOTS)
-            x_new = _vector(c.q0, c.q1, dq0, dq1)
+            x_new = _vector(*x_cur)
             inp = jnp.where((slot == c.p_steps)[None, :], x_new[:, None], c.inp)
             prd = jnp.where(slot == c.p_steps, pred, c.prd)
             prev = (slot == jnp.maximum(c.p_steps - 1, 0))[None, :]
@@ -282,30 +306,38 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int):
             # predictors.predictor_td_error: δ_p = A + γ_p P_t - P_{t-1}, P_t = 0 when terminal (§1.4)
             delta_prev = jnp.where(c.p_steps > 0, p_gamma * pred - c.p_prev, 0.0)
             delta_end = ends * (outcome - pred)
-
-            def td_row():
-                fp = predictor_features(kind, *(_lane(x_prev, j) for j in range(4)))
-                return delta_prev * fp + delta_end * feat_p
-
-            def delta_rule_row():  # Σ_t (outcome - P_t) a_t over the trial (§1.4 [D])
-                def add(j, acc):
-                    xj = jnp.sum(jnp.where((slot == j)[None, :], inp, 0.0), axis=1)
-                    return acc + (outcome - _lane(prd, j)) * predictor_features(kind, *(_lane(xj, d) for d in range(4)))
-                return lax.fori_loop(0, c.p_steps + 1, add, jnp.zeros((wl,), jnp.float32))
-
-            zero_row = jnp.zeros((wl,), jnp.float32)
-            row_td = lax.cond(uses_td_rule, td_row, lambda: zero_row)
-            row_delta = lax.cond(uses_delta_rule & done, delta_rule_row, lambda: zero_row)
-            stepwise_row = jnp.where(uses_td_rule, row_td, ends * row_delta)
-            tp_row = ends * (outcome - y0) * feat_p
             target0, target1 = qn0 / arm2d.JOINT_HI, qn1 / arm2d.JOINT_HI
             kb_error = (jnp.abs(y0 - target0) + jnp.abs(y1 - target1)) / 2.0
-            first = jnp.where(is_tp, tp_row, jnp.where(stepwise, stepwise_row,
-                                                       jnp.where(is_kb, (target0 - y0) * feat_p, zero_row)))
-            w0_new = w0 + p_lr * first
-            w1_new = jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new)
-            w_ref[pl.ds(r0 * wl, wl)] = w0_new
-            w_ref[pl.ds(r1 * wl, wl)] = w1_new
+
+            def update(off, carry):
+                feat_p = features_now(off)
+                zero_row = jnp.zeros((chunk,), jnp.float32)
+
+                def td_row():
+                    fp = predictor_features(kind, *(_lane(x_prev, j) for j in range(4)), offset=off)
+                    return delta_prev * fp + delta_end * feat_p
+
+                def delta_rule_row():  # Σ_t (outcome - P_t) a_t over the trial (§1.4 [D])
+                    def add(j, acc):
+                        xj = jnp.sum(jnp.where((slot == j)[None, :], inp, 0.0), axis=1)
+                        fj = predictor_features(kind, *(_lane(xj, d) for d in range(4)), offset=off)
+                        return acc + (outcome - _lane(prd, j)) * fj
+                    return lax.fori_loop(0, c.p_steps + 1, add, zero_row)
+
+                row_td = lax.cond(uses_td_rule, td_row, lambda: zero_row)
+                row_delta = lax.cond(uses_delta_rule & done, delta_rule_row, lambda: zero_row)
+                stepwise_row = jnp.where(uses_td_rule, row_td, ends * row_delta)
+                tp_row = ends * (outcome - y0) * feat_p
+                first = jnp.where(is_tp, tp_row, jnp.where(stepwise, stepwise_row,
+                                                           jnp.where(is_kb, (target0 - y0) * feat_p, zero_row)))
+                w0 = w_ref[pl.ds(r0 + off, chunk)]
+                w1 = w_ref[pl.ds(r1 + off, chunk)]
+                w0_new = w0 + p_lr * first
+                w_ref[pl.ds(r0 + off, chunk)] = w0_new
+                w_ref[pl.ds(r1 + off, chunk)] = jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new)
+                return carry
+
+            over_chunks(update, jnp.zeros((), jnp.int32))
             p_steps = c.p_steps + 1
             kb_sum = c.kb_sum + kb_error
 
@@ -332,7 +364,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int):
             task_new = selector.draw_from_uniform(u2, sq, tau, sig == SIGNAL_RND)
             qa, qb = lanes.start_from_uniform(ua, ub, _lane(cx, task_new), _lane(cy, task_new), radius)
             # W[task_new, 0] after this step's writes (TP's P of the next trial), read only when a trial ends
-            p_start_new = lax.cond(done, lambda: _lane(w_ref[pl.ds(task_new * wl, wl)], 0), lambda: c.p_start)
+            p_start_new = lax.cond(done, lambda: _lane(w_ref[pl.ds(task_new * wl, chunk)], 0), lambda: c.p_start)
             z = jnp.zeros((), jnp.float32)
             pick = lambda a, b_: jnp.where(done, a, b_)  # noqa: E731
             return _Carry(
@@ -376,12 +408,12 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int):
 
 
 def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: bool = False,
-                 num_warps: int | None = None):
+                 num_warps: int | None = None, chunk: int | None = None):
     """(KernelState, KernelParams) -> KernelState after the segment's training (one pallas_call)."""
     check_supported(system)
     if num_warps is None:
         num_warps = NUM_WARPS["wide" if system.predictors.wide else "narrow"]
-    kernel = make_kernel(system, trials_per_segment)
+    kernel = make_kernel(system, trials_per_segment, chunk)
 
     def spec(a):
         return pl.BlockSpec((None, a.shape[1]), lambda i: (i, 0))

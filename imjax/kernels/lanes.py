@@ -20,15 +20,16 @@ def padded(n: int) -> int:
     return 1 << max(0, math.ceil(math.log2(n)))
 
 
-def grid_features(grid: rbf.RBFGrid, xs, lanes: int | None = None) -> jnp.ndarray:
+def grid_features(grid: rbf.RBFGrid, xs, lanes: int | None = None, offset=0) -> jnp.ndarray:
     """[lanes] activations of the grid's units (§1.1) in the reference order (row-major unit index =
-    lane), 0 on lanes ≥ n_units. xs: the input's coordinates as scalars (one per dimension).
+    offset + lane), 0 on units ≥ n_units. xs: the input's coordinates as scalars (one per dimension);
+    offset (int, may be traced) selects a chunk of the units.
 
     Each lane's unit index is split into per-dimension indices by // and %, and its activation is the
     product of the per-dimension Gaussians, as rbf.activations' outer product gives it.
     """
     lanes = padded(grid.n_units) if lanes is None else lanes
-    unit = jax.lax.iota(jnp.int32, lanes)
+    unit = jax.lax.iota(jnp.int32, lanes) + offset
     act = (unit < grid.n_units).astype(jnp.float32)
     stride = grid.n_units
     for x, a, b, k, s in zip(xs, grid.lo, grid.hi, grid.sizes, grid.widths()):
