@@ -283,19 +283,20 @@ def test_segment_kernel_equals_the_xla_engine():
     assert m_x[1]["train_selections"].sum() == 14 * 8  # every replication did its 8 trials
 
 
-def test_segment_kernel_in_row_chunks_equals_the_xla_engine(monkeypatch):
-    """The wide predictors' rows processed 512 lanes at a time (5 chunks of the 2,500 units): the same."""
+def test_segment_kernel_variants_equal_the_xla_engine(monkeypatch):
+    """The kernel's layout options: wide rows 512 lanes at a time (5 chunks of the 2,500 units) and the
+    experts in global memory instead of registers — the same trajectories."""
     from imjax.kernels import ch4_segment
 
     monkeypatch.setattr(ch4_segment, "ROW_CHUNK", 512)
-    wide = ("PE-KB", "PE-SAP", "PE-SAP-TD", "PEI-KB", "PEI-SAP", "PEI-SAP-TD")
-    m_x = _assert_same_runs(_run_both(_kernel_plans(6, 1, 0, wide), 1))
-    assert m_x[0]["train_selections"].sum() == 6 * 6
+    monkeypatch.setattr(ch4_segment, "EXPERTS_IN_MEMORY", True)
+    m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0), 1))
+    assert m_x[0]["train_selections"].sum() == 14 * 5
 
 
 def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
-    """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend, the wide one
-    also in row chunks."""
+    """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend, also with the
+    layout options (row chunks, experts in memory)."""
     from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
     from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
@@ -304,8 +305,9 @@ def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
     state = plan.init_fn(*plan.init_args)
     for g, idx in plan.groups.items():
         system = CoupledArmSystem(ArmTaskSpec(), tuple({ch4.CONDITIONS[plan.table[i]["condition"]].family for i in idx}))
-        for chunk in (4096, 512) if system.predictors.wide else (4096,):
+        for chunk, in_memory in ((4096, False), (512, True)):
             monkeypatch.setattr(ch4_segment, "ROW_CHUNK", chunk)
+            monkeypatch.setattr(ch4_segment, "EXPERTS_IN_MEMORY", in_memory)
             fn = jax.jit(lambda s, inp, system=system: ch4_segment.train_segment(system, s, inp, 500, interpret=False))
             assert "triton" in fn.trace(state[g], plan.inputs[g]).lower(lowering_platforms=("cuda",)).as_text().lower()
 

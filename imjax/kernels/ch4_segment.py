@@ -36,6 +36,8 @@ N_FLOAT_PARAMS, N_INT_PARAMS, N_TRIAL = 16, 8, 8
 NUM_WARPS = {"narrow": 4, "wide": 8}
 # lanes of a W row handled at once (a 4,096-lane row in registers limits the programs an SM can hold)
 ROW_CHUNK = 4096
+# the experts' weights in global memory (row k read and written each step) rather than in registers
+EXPERTS_IN_MEMORY = False
 
 
 def check_supported(system: CoupledArmSystem) -> None:
@@ -198,7 +200,8 @@ class _Carry(NamedTuple):
     bp: jnp.ndarray
 
 
-def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | None = None):
+def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | None = None,
+                experts_in_memory: bool | None = None):
     """The kernel body for one replication (refs: KernelState, KernelParams, then KernelState out)."""
     s = system.spec
     fam = system.predictors
@@ -210,6 +213,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
     # W rows are processed in chunks of `chunk` lanes (fewer registers per program); chunks past the
     # last unit are skipped
     chunk = min(wl, ROW_CHUNK) if chunk is None else chunk
+    experts_in_memory = EXPERTS_IN_MEMORY if experts_in_memory is None else experts_in_memory
     if wl % chunk or chunk & (chunk - 1):
         raise ValueError(f"row chunk {chunk} must be a power of two dividing {wl}")
     n_chunks = -(-fam.width // chunk)
@@ -246,6 +250,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
         uses_td_rule = stepwise & (td_rule > 0)
         uses_delta_rule = stepwise & (td_rule == 0)
         w_ref = outs.weights  # aliased to ins.weights: rows read and written in place
+        aw_ref, cw_ref = outs.actor_w, outs.critic_w  # (with experts_in_memory)
+        placeholder = jnp.zeros((), jnp.float32)
 
         def step(c: _Carry) -> _Carry:
             (key1, key2), (s1, s2) = threefry.split2(c.k1, c.k2)
@@ -259,8 +265,14 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
             # expert acts; the arm moves (§1.2, §3.1)
             feat = lanes.grid_features(s.state_grid, (c.q0, c.q1), FEATURE_LANES)
-            expert = actor_critic.ExpertState(jnp.sum(m8[:, None, None] * c.aw, axis=0), jnp.sum(m8[:, None] * c.ab, axis=0),
-                                              jnp.sum(m8[:, None] * c.cw, axis=0))
+            if experts_in_memory:  # expert k's rows from global memory (as whole [128] rows, see KernelState)
+                out_row = lax.iota(jnp.int32, 2)[:, None]
+                actor_w = jnp.where(out_row == 0, aw_ref[pl.ds(k * 256, FEATURE_LANES)][None, :],
+                                    aw_ref[pl.ds(k * 256 + FEATURE_LANES, FEATURE_LANES)][None, :])
+                critic_w = cw_ref[pl.ds(k * FEATURE_LANES, FEATURE_LANES)]
+            else:
+                actor_w, critic_w = jnp.sum(m8[:, None, None] * c.aw, axis=0), jnp.sum(m8[:, None] * c.cw, axis=0)
+            expert = actor_critic.ExpertState(actor_w, jnp.sum(m8[:, None] * c.ab, axis=0), critic_w)
             o = lanes.actor_output(expert, feat)
             o_noisy = actor_critic.noisy_command(o, noise * (2.0 * _vector(u0, u1) - 1.0))
             dq = arm2d.command_to_delta(o_noisy, s.max_delta)
@@ -276,9 +288,17 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             feat_next = lanes.grid_features(s.state_grid, (qn0, qn1), FEATURE_LANES)
             delta = actor_critic.td_error(outcome, lanes.value(expert, feat), lanes.value(expert, feat_next), reached, gamma)
             new = actor_critic.update(expert, feat, o, o_noisy, delta, expert_params, 1.0)
-            aw = c.aw * (1.0 - m8[:, None, None]) + m8[:, None, None] * new.actor_w[None]
             ab = c.ab * (1.0 - m8[:, None]) + m8[:, None] * new.actor_b[None]
-            cw = c.cw * (1.0 - m8[:, None]) + m8[:, None] * new.critic_w[None]
+            if experts_in_memory:
+                aw, cw = c.aw, c.cw
+                out_row = lax.iota(jnp.int32, 2)[:, None]
+                aw_ref[pl.ds(k * 256, FEATURE_LANES)] = jnp.sum(jnp.where(out_row == 0, new.actor_w, 0.0), axis=0)
+                aw_ref[pl.ds(k * 256 + FEATURE_LANES, FEATURE_LANES)] = jnp.sum(jnp.where(out_row == 1, new.actor_w, 0.0),
+                                                                                axis=0)
+                cw_ref[pl.ds(k * FEATURE_LANES, FEATURE_LANES)] = new.critic_w
+            else:
+                aw = c.aw * (1.0 - m8[:, None, None]) + m8[:, None, None] * new.actor_w[None]
+                cw = c.cw * (1.0 - m8[:, None]) + m8[:, None] * new.critic_w[None]
 
             # predictor (TaskPredictors.step): rows r0, r1 of W, read for the outputs, then updated
             x_cur = (c.q0, c.q1, dq0, dq1)
@@ -378,17 +398,20 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
         tf, ti = ins.trial_f, ins.trial_i
         c0 = _Carry(
-            aw=ins.actor_w[...].reshape(8, 2, FEATURE_LANES), ab=ins.actor_b[...].reshape(8, 2),
-            cw=ins.critic_w[...].reshape(8, FEATURE_LANES), he=ins.history[...].reshape(8, HISTORY_LANES),
+            aw=placeholder if experts_in_memory else ins.actor_w[...].reshape(8, 2, FEATURE_LANES),
+            ab=ins.actor_b[...].reshape(8, 2),
+            cw=placeholder if experts_in_memory else ins.critic_w[...].reshape(8, FEATURE_LANES),
+            he=ins.history[...].reshape(8, HISTORY_LANES),
             hc=ins.history_count[...], sq=ins.selector_q[...], q0=tf[0], q1=tf[1], td_sum=tf[2], p_prev=tf[3],
             p_last=tf[4], p_start=tf[5], kb_sum=tf[6], task=ti[0], t=ti[1], p_steps=ti[2], done_trials=ti[3],
             b_steps=ti[4], k1=ins.key[0], k2=ins.key[1], inp=ins.inputs[...].reshape(4, TRIAL_SLOTS),
             prd=ins.preds[...], bs=ins.selections[...], bk=ins.successes[...], bg=ins.signal_sum[...],
             bp=ins.prediction_sum[...])
         c = lax.while_loop(lambda c: c.done_trials < trials_per_segment, step, c0)
-        outs.actor_w[...] = c.aw.reshape(-1)
+        if not experts_in_memory:
+            outs.actor_w[...] = c.aw.reshape(-1)
+            outs.critic_w[...] = c.cw.reshape(-1)
         outs.actor_b[...] = c.ab.reshape(-1)
-        outs.critic_w[...] = c.cw.reshape(-1)
         outs.history[...] = c.he.reshape(-1)
         outs.history_count[...] = c.hc
         outs.selector_q[...] = c.sq
