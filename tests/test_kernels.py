@@ -230,7 +230,7 @@ def test_padded_expert_step_lowers_for_the_gpu():
     assert "triton" in jax.jit(f).trace(*args).lower(lowering_platforms=("cuda",)).as_text().lower()
 
 
-def _kernel_plans(trials_per_segment, segments, test_trials=2, conditions=None):
+def _kernel_plans(trials_per_segment, segments, test_trials=2, conditions=None, grouping="width"):
     """One replication of each of the 14 conditions (learning rate 0.1) as an XLA and a Pallas plan."""
     from imjax.experiments import ch4
 
@@ -240,7 +240,7 @@ def _kernel_plans(trials_per_segment, segments, test_trials=2, conditions=None):
         return ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=trials_per_segment * segments,
                                                          trials_per_segment=trials_per_segment,
                                                          test_trials_per_task=test_trials),
-                             engine=ch4.EngineConfig(grouping="width", step_kernel=kernel))
+                             engine=ch4.EngineConfig(grouping=grouping, step_kernel=kernel))
 
     table = ch4.replication_table(cfg("xla"))
     rows = [next(r for r in table if r.condition == c and r.lr_index in (-1, 6)) for c in conditions]
@@ -284,13 +284,14 @@ def test_segment_kernel_equals_the_xla_engine():
 
 
 def test_segment_kernel_variants_equal_the_xla_engine(monkeypatch):
-    """The kernel's layout options: wide rows 512 lanes at a time (5 chunks of the 2,500 units) and the
-    experts in global memory instead of registers — the same trajectories."""
+    """The kernel's layout options: wide rows 512 lanes at a time (7 chunks of 16 tile rows) and the
+    experts in global memory instead of registers, all conditions in one group (TP and SP rows in the
+    wide tiles' column 0) — the same trajectories."""
     from imjax.kernels import ch4_segment
 
     monkeypatch.setattr(ch4_segment, "ROW_CHUNK", 512)
     monkeypatch.setattr(ch4_segment, "EXPERTS_IN_MEMORY", True)
-    m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0), 1))
+    m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0, grouping="single"), 1))
     assert m_x[0]["train_selections"].sum() == 14 * 5
 
 

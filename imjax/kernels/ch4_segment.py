@@ -22,7 +22,7 @@ from jax import lax
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
-from imjax.core import actor_critic, selector, signals
+from imjax.core import actor_critic, rbf, selector, signals
 from imjax.envs import arm2d
 from imjax.kernels import lanes, threefry
 from imjax.systems.coupled_arm import SIGNAL_PE, SIGNAL_PEI, SIGNAL_RND, SIGNAL_TD, CoupledArmSystem
@@ -36,6 +36,7 @@ N_FLOAT_PARAMS, N_INT_PARAMS, N_TRIAL = 16, 8, 8
 NUM_WARPS = {"narrow": 4, "wide": 8}
 # lanes of a W row handled at once (a 4,096-lane row in registers limits the programs an SM can hold)
 ROW_CHUNK = 4096
+ACTION_LANES = 32  # the 5×5 command factor of the state-action grid
 # the experts' weights in global memory (row k read and written each step) rather than in registers
 EXPERTS_IN_MEMORY = False
 
@@ -64,9 +65,47 @@ def unsupported(system: CoupledArmSystem) -> list[str]:
     return problems
 
 
-def predictor_lanes(system: CoupledArmSystem) -> int:
-    """Lanes of a W row: 4,096 with the state-action grid (SAP, KB), else 128."""
-    return lanes.padded(system.predictors.width) if system.predictors.wide else FEATURE_LANES
+def weight_tile(system: CoupledArmSystem) -> tuple[int, int]:
+    """(R, C): each W row is an R × C tile in the kernel. Narrow groups (TP, SP): 1 × 128 lanes. With
+    the state-action grid (SAP, KB) its factors are the tile's axes, 128 (10 × 10 state units) × 32
+    (5 × 5 command units), so a row's activations are one outer product of two small activation
+    vectors (§1.1: the Gaussian of the 4-D input factorises); SP and TP rows of a wide group use
+    column 0."""
+    return (FEATURE_LANES, ACTION_LANES) if system.predictors.wide else (1, FEATURE_LANES)
+
+
+def _split_grid(grid: rbf.RBFGrid, ndim: int) -> tuple[rbf.RBFGrid, rbf.RBFGrid]:
+    """The grid's first ndim dimensions and the rest, as two grids (their units' product is the grid)."""
+    return (rbf.RBFGrid(grid.lo[:ndim], grid.hi[:ndim], grid.sizes[:ndim]),
+            rbf.RBFGrid(grid.lo[ndim:], grid.hi[ndim:], grid.sizes[ndim:]))
+
+
+def _weights_to_tiles(system: CoupledArmSystem, w, kind):
+    """W [B, n_tasks, width] (reference layout) -> [B, n_tasks · R, C] (kernel tiles)."""
+    b, n, width = w.shape
+    r, c = weight_tile(system)
+    if not system.predictors.wide:
+        return _pad_last(w, c)
+    ns, na = (g.n_units for g in _split_grid(system.spec.state_action_grid, 2))
+    sa = jnp.pad(w.reshape(b, n, ns, na), ((0, 0), (0, 0), (0, r - ns), (0, c - na)))
+    first = min(width, system.spec.state_grid.n_units)  # SP's units (TP: unit 0) in column 0
+    col0 = jnp.pad(w[..., :first, None], ((0, 0), (0, 0), (0, r - first), (0, c - 1)))
+    is_sa = ((kind == KIND_SAP) | (kind == KIND_KB))[:, None, None, None]
+    return jnp.where(is_sa, sa, col0).reshape(b, n * r, c)
+
+
+def _weights_from_tiles(system: CoupledArmSystem, tiles, kind, width: int):
+    """The inverse of _weights_to_tiles -> [B, n_tasks, width]."""
+    r, c = weight_tile(system)
+    b, n = tiles.shape[0], tiles.shape[1] // r
+    if not system.predictors.wide:
+        return tiles[..., :width]
+    ns, na = (g.n_units for g in _split_grid(system.spec.state_action_grid, 2))
+    t = tiles.reshape(b, n, r, c)
+    first = min(width, system.spec.state_grid.n_units)
+    col0 = _pad_last(t[:, :, :first, 0], width)
+    is_sa = ((kind == KIND_SAP) | (kind == KIND_KB))[:, None, None]
+    return jnp.where(is_sa, t[:, :, :ns, :na].reshape(b, n, ns * na), col0)
 
 
 class KernelState(NamedTuple):
@@ -75,7 +114,7 @@ class KernelState(NamedTuple):
     actor_w: jnp.ndarray  # [B, 8 * 2 * 128] (task, output, lane)
     actor_b: jnp.ndarray  # [B, 16] (task, output)
     critic_w: jnp.ndarray  # [B, 8 * 128]
-    weights: jnp.ndarray  # [B, 8 * lanes] predictor W
+    weights: jnp.ndarray  # [B, 8 · R, C] predictor W, one R × C tile per row (weight_tile)
     history: jnp.ndarray  # [B, 8 * 128] PEI errors
     history_count: jnp.ndarray  # [B, 8] int32
     selector_q: jnp.ndarray  # [B, 8]
@@ -109,12 +148,12 @@ def _columns(*cols, n):
 def to_kernel(system: CoupledArmSystem, st, inputs) -> tuple[KernelState, KernelParams]:
     """Batched ReplicationState + GroupInputs -> the kernel's padded arrays."""
     b = st.trials_done.shape[0]
-    wl = predictor_lanes(system)
     e, tr, pt = st.experts, st.trial, st.trial.pred
     f32 = jnp.float32
     state = KernelState(
         actor_w=_pad_last(e.actor_w, FEATURE_LANES).reshape(b, -1), actor_b=e.actor_b.reshape(b, -1),
-        critic_w=_pad_last(e.critic_w, FEATURE_LANES).reshape(b, -1), weights=_pad_last(st.predictor, wl).reshape(b, -1),
+        critic_w=_pad_last(e.critic_w, FEATURE_LANES).reshape(b, -1),
+        weights=_weights_to_tiles(system, st.predictor, inputs.params.predictor.kind),
         history=_pad_last(st.history.errors, HISTORY_LANES).reshape(b, -1), history_count=st.history.count,
         selector_q=st.selector_q,
         trial_f=_columns(tr.q[:, 0], tr.q[:, 1], tr.td_sum, pt.p_prev, pt.p_last, pt.p_start, pt.kb_error_sum, n=N_TRIAL),
@@ -132,12 +171,12 @@ def to_kernel(system: CoupledArmSystem, st, inputs) -> tuple[KernelState, Kernel
     return state, params
 
 
-def from_kernel(system: CoupledArmSystem, ks: KernelState, st):
-    """The kernel's arrays -> the batched ReplicationState (st gives the shapes and test keys)."""
+def from_kernel(system: CoupledArmSystem, ks: KernelState, st, kind):
+    """The kernel's arrays -> the batched ReplicationState (st gives the shapes and test keys; kind [B]
+    the predictor kinds)."""
     s = system.spec
     b, n, t = st.trials_done.shape[0], s.n_tasks, s.max_steps
     nf, width, hist = s.state_grid.n_units, st.predictor.shape[-1], st.history.errors.shape[-1]
-    wl = predictor_lanes(system)
     experts = actor_critic.ExpertState(ks.actor_w.reshape(b, n, 2, FEATURE_LANES)[..., :nf], ks.actor_b.reshape(b, n, 2),
                                        ks.critic_w.reshape(b, n, FEATURE_LANES)[..., :nf])
     f, i = ks.trial_f, ks.trial_i
@@ -148,7 +187,8 @@ def from_kernel(system: CoupledArmSystem, ks: KernelState, st):
     block = st.block._replace(selections=ks.selections, successes=ks.successes, signal_sum=ks.signal_sum,
                               prediction_sum=ks.prediction_sum, steps=i[:, 4])
     return st._replace(
-        key=ks.key, experts=experts, selector_q=ks.selector_q, predictor=ks.weights.reshape(b, n, wl)[..., :width],
+        key=ks.key, experts=experts, selector_q=ks.selector_q,
+        predictor=_weights_from_tiles(system, ks.weights, kind, width),
         history=signals.ErrorHistory(ks.history.reshape(b, n, HISTORY_LANES)[..., :hist], ks.history_count),
         trial=trial, trials_done=i[:, 3], block=block)
 
@@ -206,35 +246,49 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
     s = system.spec
     fam = system.predictors
     kinds = set(fam.kinds)
-    wl = predictor_lanes(system)
     n_state = len(KernelState._fields)
     ring = 2 * s.pei_window
 
-    # W rows are processed in chunks of `chunk` lanes (fewer registers per program); chunks past the
-    # last unit are skipped
-    chunk = min(wl, ROW_CHUNK) if chunk is None else chunk
+    # W rows (R × C tiles) are processed in chunks of `rows` tile rows (fewer registers per program);
+    # tile rows past the last unit are skipped
+    tile_r, tile_c = weight_tile(system)
+    chunk = min(tile_r * tile_c, ROW_CHUNK) if chunk is None else chunk
+    rows = max(1, chunk // tile_c)
     experts_in_memory = EXPERTS_IN_MEMORY if experts_in_memory is None else experts_in_memory
-    if wl % chunk or chunk & (chunk - 1):
-        raise ValueError(f"row chunk {chunk} must be a power of two dividing {wl}")
-    n_chunks = -(-fam.width // chunk)
+    if rows & (rows - 1) or rows > tile_r:
+        raise ValueError(f"row chunk {chunk}: {rows} tile rows must be a power of two <= {tile_r}")
+    used_rows = 1
+    if fam.wide:
+        sa_state, sa_command = _split_grid(s.state_action_grid, 2)
+        used_rows = max(sa_state.n_units, s.state_grid.n_units if "sp" in kinds else 1)
+    n_chunks = -(-used_rows // rows)
 
     def predictor_features(kind, x0, x1, x2, x3, offset=0):
-        """TaskPredictors.features, the chunk of lanes [offset, offset + chunk)."""
-        feat = jnp.zeros((chunk,), jnp.float32)
+        """TaskPredictors.features as the [rows, C] chunk of tile rows [offset, offset + rows)."""
+        row = lax.iota(jnp.int32, rows)[:, None] + offset
+        col = lax.iota(jnp.int32, tile_c)[None, :]
+        feat = jnp.zeros((rows, tile_c), jnp.float32)
+        if not fam.wide:  # one row of C lanes
+            if "tp" in kinds:
+                feat = jnp.where(kind == KIND_TP, (col == 0).astype(jnp.float32), feat)
+            if "sp" in kinds:
+                feat = jnp.where(kind == KIND_SP, lanes.grid_features(s.state_grid, (x0, x1), tile_c)[None, :], feat)
+            return feat
+        first = (col == 0).astype(jnp.float32)
         if "tp" in kinds:
-            feat = jnp.where(kind == KIND_TP, (lax.iota(jnp.int32, chunk) + offset == 0).astype(jnp.float32), feat)
+            feat = jnp.where(kind == KIND_TP, (row == 0).astype(jnp.float32) * first, feat)
         if "sp" in kinds:
-            feat = jnp.where(kind == KIND_SP, lanes.grid_features(s.state_grid, (x0, x1), chunk, offset), feat)
-        if fam.wide:
-            feat = jnp.where((kind == KIND_SAP) | (kind == KIND_KB),
-                             lanes.grid_features(s.state_action_grid, (x0, x1, x2, x3), chunk, offset), feat)
-        return feat
+            feat = jnp.where(kind == KIND_SP, lanes.grid_features(s.state_grid, (x0, x1), rows, offset)[:, None] * first,
+                             feat)
+        sa = (lanes.grid_features(sa_state, (x0, x1), rows, offset)[:, None]
+              * lanes.grid_features(sa_command, (x2, x3), tile_c)[None, :])
+        return jnp.where((kind == KIND_SAP) | (kind == KIND_KB), sa, feat)
 
     def over_chunks(body, init):
-        """body(offset, carry) -> carry over the row's chunks (unrolled when there is one)."""
+        """body(offset, carry) -> carry over the tile's row chunks (unrolled when there is one)."""
         if n_chunks == 1:
             return body(0, init)
-        return lax.fori_loop(0, n_chunks, lambda i, c: body(i * chunk, c), init)
+        return lax.fori_loop(0, n_chunks, lambda i, c: body(i * rows, c), init)
 
     def kernel(*refs):
         ins = KernelState(*refs[:n_state])
@@ -302,7 +356,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
             # predictor (TaskPredictors.step): rows r0, r1 of W, read for the outputs, then updated
             x_cur = (c.q0, c.q1, dq0, dq1)
-            r0, r1 = jnp.where(is_kb, 0, k) * wl, jnp.where(is_kb, 1, k) * wl
+            r0, r1 = jnp.where(is_kb, 0, k) * tile_r, jnp.where(is_kb, 1, k) * tile_r
 
             single = predictor_features(kind, *x_cur) if n_chunks == 1 else None  # computed once
 
@@ -311,8 +365,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
             def dots(off, acc):
                 fp = features_now(off)
-                return (acc[0] + jnp.sum(w_ref[pl.ds(r0 + off, chunk)] * fp),
-                        acc[1] + jnp.sum(w_ref[pl.ds(r1 + off, chunk)] * fp))
+                return (acc[0] + jnp.sum(w_ref[pl.ds(r0 + off, rows), :] * fp),
+                        acc[1] + jnp.sum(w_ref[pl.ds(r1 + off, rows), :] * fp))
 
             y0, y1 = over_chunks(dots, (jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)))
             ends = done.astype(jnp.float32)
@@ -331,7 +385,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
             def update(off, carry):
                 feat_p = features_now(off)
-                zero_row = jnp.zeros((chunk,), jnp.float32)
+                zero_row = jnp.zeros((rows, tile_c), jnp.float32)
 
                 def td_row():
                     fp = predictor_features(kind, *(_lane(x_prev, j) for j in range(4)), offset=off)
@@ -350,11 +404,11 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 tp_row = ends * (outcome - y0) * feat_p
                 first = jnp.where(is_tp, tp_row, jnp.where(stepwise, stepwise_row,
                                                            jnp.where(is_kb, (target0 - y0) * feat_p, zero_row)))
-                w0 = w_ref[pl.ds(r0 + off, chunk)]
-                w1 = w_ref[pl.ds(r1 + off, chunk)]
+                w0 = w_ref[pl.ds(r0 + off, rows), :]
+                w1 = w_ref[pl.ds(r1 + off, rows), :]
                 w0_new = w0 + p_lr * first
-                w_ref[pl.ds(r0 + off, chunk)] = w0_new
-                w_ref[pl.ds(r1 + off, chunk)] = jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new)
+                w_ref[pl.ds(r0 + off, rows), :] = w0_new
+                w_ref[pl.ds(r1 + off, rows), :] = jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new)
                 return carry
 
             over_chunks(update, jnp.zeros((), jnp.int32))
@@ -384,7 +438,10 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             task_new = selector.draw_from_uniform(u2, sq, tau, sig == SIGNAL_RND)
             qa, qb = lanes.start_from_uniform(ua, ub, _lane(cx, task_new), _lane(cy, task_new), radius)
             # W[task_new, 0] after this step's writes (TP's P of the next trial), read only when a trial ends
-            p_start_new = lax.cond(done, lambda: _lane(w_ref[pl.ds(task_new * wl, chunk)], 0), lambda: c.p_start)
+            first_unit = (lax.iota(jnp.int32, rows)[:, None] == 0) & (lax.iota(jnp.int32, tile_c)[None, :] == 0)
+            p_start_new = lax.cond(done, lambda: jnp.sum(jnp.where(first_unit,
+                                                                    w_ref[pl.ds(task_new * tile_r, rows), :], 0.0)),
+                                   lambda: c.p_start)
             z = jnp.zeros((), jnp.float32)
             pick = lambda a, b_: jnp.where(done, a, b_)  # noqa: E731
             return _Carry(
@@ -438,8 +495,8 @@ def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: b
         num_warps = NUM_WARPS["wide" if system.predictors.wide else "narrow"]
     kernel = make_kernel(system, trials_per_segment, chunk)
 
-    def spec(a):
-        return pl.BlockSpec((None, a.shape[1]), lambda i: (i, 0))
+    def spec(a):  # one replication's row (its W: a stack of tiles) per program
+        return pl.BlockSpec((None, *a.shape[1:]), lambda i: (i,) + (0,) * (a.ndim - 1))
 
     def call(ks: KernelState, kp: KernelParams) -> KernelState:
         b = ks.key.shape[0]
@@ -460,4 +517,4 @@ def train_segment(system: CoupledArmSystem, states, inputs, trials_per_segment: 
         interpret = jax.default_backend() != "gpu"
     ks, kp = to_kernel(system, states, inputs)
     ks = segment_call(system, trials_per_segment, interpret)(ks, kp)
-    return from_kernel(system, ks, states)
+    return from_kernel(system, ks, states, inputs.params.predictor.kind)
