@@ -311,9 +311,6 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             (key1, key2), (s1, s2) = threefry.split2(c.k1, c.k2)
             u0 = threefry.uniform_at(s1, s2, jnp.uint32(0))
             u1 = threefry.uniform_at(s1, s2, jnp.uint32(1))
-            u2 = threefry.uniform_at(s1, s2, jnp.uint32(2))
-            cand = 3 + 2 * lax.iota(jnp.uint32, 16)
-            ua, ub = threefry.uniform_at(s1, s2, cand), threefry.uniform_at(s1, s2, cand + 1)
             k = c.task
             m8 = _row_mask(k, 8)
 
@@ -435,19 +432,25 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             one_k = (lax.iota(jnp.int32, 8) == k).astype(jnp.int32) * done.astype(jnp.int32)
 
             # the next trial (auto-reset) or the same one a step on
-            task_new = selector.draw_from_uniform(u2, sq, tau, sig == SIGNAL_RND)
-            qa, qb = lanes.start_from_uniform(ua, ub, _lane(cx, task_new), _lane(cy, task_new), radius)
-            # W[task_new, 0] after this step's writes (TP's P of the next trial), read only when a trial ends
-            first_unit = (lax.iota(jnp.int32, rows)[:, None] == 0) & (lax.iota(jnp.int32, tile_c)[None, :] == 0)
-            p_start_new = lax.cond(done, lambda: jnp.sum(jnp.where(first_unit,
-                                                                    w_ref[pl.ds(task_new * tile_r, rows), :], 0.0)),
-                                   lambda: c.p_start)
+            def next_trial():
+                """The next task and start (§1.3, §3.1 [D]) from uniforms 2-34, and W[task, 0] after this
+                step's writes (TP's P of the next trial): only when a trial ends."""
+                u2 = threefry.uniform_at(s1, s2, jnp.uint32(2))
+                cand = 3 + 2 * lax.iota(jnp.uint32, 16)
+                ua, ub = threefry.uniform_at(s1, s2, cand), threefry.uniform_at(s1, s2, cand + 1)
+                task_new = selector.draw_from_uniform(u2, sq, tau, sig == SIGNAL_RND)
+                qa, qb = lanes.start_from_uniform(ua, ub, _lane(cx, task_new), _lane(cy, task_new), radius)
+                first_unit = (lax.iota(jnp.int32, rows)[:, None] == 0) & (lax.iota(jnp.int32, tile_c)[None, :] == 0)
+                p0 = jnp.sum(jnp.where(first_unit, w_ref[pl.ds(task_new * tile_r, rows), :], 0.0))
+                return task_new, qa, qb, p0
+
+            task_new, qa, qb, p_start_new = lax.cond(done, next_trial, lambda: (k, qn0, qn1, c.p_start))
             z = jnp.zeros((), jnp.float32)
             pick = lambda a, b_: jnp.where(done, a, b_)  # noqa: E731
             return _Carry(
-                aw=aw, ab=ab, cw=cw, he=he, hc=hc, sq=sq, q0=pick(qa, qn0), q1=pick(qb, qn1), td_sum=pick(z, td_sum),
-                p_prev=pick(z, pred), p_last=pick(z, pred), p_start=pick(p_start_new, c.p_start), kb_sum=pick(z, kb_sum),
-                task=pick(task_new, k), t=pick(0, t), p_steps=pick(0, p_steps),
+                aw=aw, ab=ab, cw=cw, he=he, hc=hc, sq=sq, q0=qa, q1=qb, td_sum=pick(z, td_sum),
+                p_prev=pick(z, pred), p_last=pick(z, pred), p_start=p_start_new, kb_sum=pick(z, kb_sum),
+                task=task_new, t=pick(0, t), p_steps=pick(0, p_steps),
                 done_trials=c.done_trials + done.astype(jnp.int32), b_steps=c.b_steps + 1, k1=key1, k2=key2,
                 inp=jnp.where(done, 0.0, inp), prd=jnp.where(done, 0.0, prd), bs=c.bs + one_k,
                 bk=c.bk + one_k * reached.astype(jnp.int32), bg=c.bg + one_k.astype(jnp.float32) * signal,
