@@ -234,6 +234,7 @@ class _Carry(NamedTuple):
     k2: jnp.ndarray
     inp: jnp.ndarray  # [4, 32]
     prd: jnp.ndarray  # [32]
+    feat: jnp.ndarray  # [128] state features of (q0, q1): the last step's next-state features
     bs: jnp.ndarray  # [8]
     bk: jnp.ndarray
     bg: jnp.ndarray
@@ -263,7 +264,10 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
         used_rows = max(sa_state.n_units, s.state_grid.n_units if "sp" in kinds else 1)
     n_chunks = -(-used_rows // rows)
 
-    def predictor_features(kind, x0, x1, x2, x3, offset=0):
+    # the state-action grid's state factor is the state grid itself: its features are reused
+    reuse_state = fam.wide and rows == FEATURE_LANES and sa_state == s.state_grid
+
+    def predictor_features(kind, x0, x1, x2, x3, offset=0, state_feat=None):
         """TaskPredictors.features as the [rows, C] chunk of tile rows [offset, offset + rows)."""
         row = lax.iota(jnp.int32, rows)[:, None] + offset
         col = lax.iota(jnp.int32, tile_c)[None, :]
@@ -280,7 +284,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
         if "sp" in kinds:
             feat = jnp.where(kind == KIND_SP, lanes.grid_features(s.state_grid, (x0, x1), rows, offset)[:, None] * first,
                              feat)
-        sa = (lanes.grid_features(sa_state, (x0, x1), rows, offset)[:, None]
+        a_state = state_feat if state_feat is not None else lanes.grid_features(sa_state, (x0, x1), rows, offset)
+        sa = (a_state[:, None]
               * lanes.grid_features(sa_command, (x2, x3), tile_c)[None, :])
         return jnp.where((kind == KIND_SAP) | (kind == KIND_KB), sa, feat)
 
@@ -315,7 +320,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             m8 = _row_mask(k, 8)
 
             # expert acts; the arm moves (§1.2, §3.1)
-            feat = lanes.grid_features(s.state_grid, (c.q0, c.q1), FEATURE_LANES)
+            feat = c.feat
             if experts_in_memory:  # expert k's rows from global memory (as whole [128] rows, see KernelState)
                 out_row = lax.iota(jnp.int32, 2)[:, None]
                 actor_w = jnp.where(out_row == 0, aw_ref[pl.ds(k * 256, FEATURE_LANES)][None, :],
@@ -355,7 +360,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             x_cur = (c.q0, c.q1, dq0, dq1)
             r0, r1 = jnp.where(is_kb, 0, k) * tile_r, jnp.where(is_kb, 1, k) * tile_r
 
-            single = predictor_features(kind, *x_cur) if n_chunks == 1 else None  # computed once
+            single = (predictor_features(kind, *x_cur, state_feat=feat if reuse_state else None)
+                      if n_chunks == 1 else None)  # computed once
 
             def features_now(off):
                 return single if single is not None else predictor_features(kind, *x_cur, offset=off)
@@ -442,9 +448,10 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 qa, qb = lanes.start_from_uniform(ua, ub, _lane(cx, task_new), _lane(cy, task_new), radius)
                 first_unit = (lax.iota(jnp.int32, rows)[:, None] == 0) & (lax.iota(jnp.int32, tile_c)[None, :] == 0)
                 p0 = jnp.sum(jnp.where(first_unit, w_ref[pl.ds(task_new * tile_r, rows), :], 0.0))
-                return task_new, qa, qb, p0
+                return task_new, qa, qb, p0, lanes.grid_features(s.state_grid, (qa, qb), FEATURE_LANES)
 
-            task_new, qa, qb, p_start_new = lax.cond(done, next_trial, lambda: (k, qn0, qn1, c.p_start))
+            task_new, qa, qb, p_start_new, feat_new = lax.cond(done, next_trial,
+                                                               lambda: (k, qn0, qn1, c.p_start, feat_next))
             z = jnp.zeros((), jnp.float32)
             pick = lambda a, b_: jnp.where(done, a, b_)  # noqa: E731
             return _Carry(
@@ -452,7 +459,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 p_prev=pick(z, pred), p_last=pick(z, pred), p_start=p_start_new, kb_sum=pick(z, kb_sum),
                 task=task_new, t=pick(0, t), p_steps=pick(0, p_steps),
                 done_trials=c.done_trials + done.astype(jnp.int32), b_steps=c.b_steps + 1, k1=key1, k2=key2,
-                inp=jnp.where(done, 0.0, inp), prd=jnp.where(done, 0.0, prd), bs=c.bs + one_k,
+                inp=jnp.where(done, 0.0, inp), prd=jnp.where(done, 0.0, prd), feat=feat_new, bs=c.bs + one_k,
                 bk=c.bk + one_k * reached.astype(jnp.int32), bg=c.bg + one_k.astype(jnp.float32) * signal,
                 bp=c.bp + one_k.astype(jnp.float32) * prediction)
 
@@ -465,7 +472,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             hc=ins.history_count[...], sq=ins.selector_q[...], q0=tf[0], q1=tf[1], td_sum=tf[2], p_prev=tf[3],
             p_last=tf[4], p_start=tf[5], kb_sum=tf[6], task=ti[0], t=ti[1], p_steps=ti[2], done_trials=ti[3],
             b_steps=ti[4], k1=ins.key[0], k2=ins.key[1], inp=ins.inputs[...].reshape(4, TRIAL_SLOTS),
-            prd=ins.preds[...], bs=ins.selections[...], bk=ins.successes[...], bg=ins.signal_sum[...],
+            prd=ins.preds[...], feat=lanes.grid_features(s.state_grid, (tf[0], tf[1]), FEATURE_LANES),
+            bs=ins.selections[...], bk=ins.successes[...], bg=ins.signal_sum[...],
             bp=ins.prediction_sum[...])
         c = lax.while_loop(lambda c: c.done_trials < trials_per_segment, step, c0)
         if not experts_in_memory:
