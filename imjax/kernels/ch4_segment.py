@@ -235,6 +235,8 @@ class _Carry(NamedTuple):
     inp: jnp.ndarray  # [4, 32]
     prd: jnp.ndarray  # [32]
     feat: jnp.ndarray  # [128] state features of (q0, q1): the last step's next-state features
+    x_prev: tuple  # the previous step's predictor input (α, β, Δα, Δβ) as scalars (TD rule)
+    centre: tuple  # the current task's object centre (x, y)
     bs: jnp.ndarray  # [8]
     bk: jnp.ndarray
     bg: jnp.ndarray
@@ -335,7 +337,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             dq0, dq1 = _lane(dq, 0), _lane(dq, 1)
             qn0 = jnp.clip(c.q0 + dq0, arm2d.JOINT_LO, arm2d.JOINT_HI)
             qn1 = jnp.clip(c.q1 + dq1, arm2d.JOINT_LO, arm2d.JOINT_HI)
-            reached = lanes.hand_touches(qn0, qn1, _lane(cx, k), _lane(cy, k), radius)
+            reached = lanes.hand_touches(qn0, qn1, *c.centre, radius)
             t = c.t + 1
             timeout = (~reached) & (t >= s.max_steps)
             done = reached | timeout
@@ -378,8 +380,6 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             x_new = _vector(*x_cur)
             inp = jnp.where((slot == c.p_steps)[None, :], x_new[:, None], c.inp)
             prd = jnp.where(slot == c.p_steps, pred, c.prd)
-            prev = (slot == jnp.maximum(c.p_steps - 1, 0))[None, :]
-            x_prev = jnp.sum(jnp.where(prev, c.inp, 0.0), axis=1)
             # predictors.predictor_td_error: δ_p = A + γ_p P_t - P_{t-1}, P_t = 0 when terminal (§1.4)
             delta_prev = jnp.where(c.p_steps > 0, p_gamma * pred - c.p_prev, 0.0)
             delta_end = ends * (outcome - pred)
@@ -391,7 +391,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 zero_row = jnp.zeros((rows, tile_c), jnp.float32)
 
                 def td_row():
-                    fp = predictor_features(kind, *(_lane(x_prev, j) for j in range(4)), offset=off)
+                    fp = predictor_features(kind, *c.x_prev, offset=off)
                     return delta_prev * fp + delta_end * feat_p
 
                 def delta_rule_row():  # Σ_t (outcome - P_t) a_t over the trial (§1.4 [D])
@@ -445,13 +445,14 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 cand = 3 + 2 * lax.iota(jnp.uint32, 16)
                 ua, ub = threefry.uniform_at(s1, s2, cand), threefry.uniform_at(s1, s2, cand + 1)
                 task_new = selector.draw_from_uniform(u2, sq, tau, sig == SIGNAL_RND)
-                qa, qb = lanes.start_from_uniform(ua, ub, _lane(cx, task_new), _lane(cy, task_new), radius)
+                centre = (_lane(cx, task_new), _lane(cy, task_new))
+                qa, qb = lanes.start_from_uniform(ua, ub, *centre, radius)
                 first_unit = (lax.iota(jnp.int32, rows)[:, None] == 0) & (lax.iota(jnp.int32, tile_c)[None, :] == 0)
                 p0 = jnp.sum(jnp.where(first_unit, w_ref[pl.ds(task_new * tile_r, rows), :], 0.0))
-                return task_new, qa, qb, p0, lanes.grid_features(s.state_grid, (qa, qb), FEATURE_LANES)
+                return task_new, qa, qb, p0, lanes.grid_features(s.state_grid, (qa, qb), FEATURE_LANES), centre
 
-            task_new, qa, qb, p_start_new, feat_new = lax.cond(done, next_trial,
-                                                               lambda: (k, qn0, qn1, c.p_start, feat_next))
+            task_new, qa, qb, p_start_new, feat_new, centre = lax.cond(
+                done, next_trial, lambda: (k, qn0, qn1, c.p_start, feat_next, c.centre))
             z = jnp.zeros((), jnp.float32)
             pick = lambda a, b_: jnp.where(done, a, b_)  # noqa: E731
             return _Carry(
@@ -459,11 +460,15 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 p_prev=pick(z, pred), p_last=pick(z, pred), p_start=p_start_new, kb_sum=pick(z, kb_sum),
                 task=task_new, t=pick(0, t), p_steps=pick(0, p_steps),
                 done_trials=c.done_trials + done.astype(jnp.int32), b_steps=c.b_steps + 1, k1=key1, k2=key2,
-                inp=jnp.where(done, 0.0, inp), prd=jnp.where(done, 0.0, prd), feat=feat_new, bs=c.bs + one_k,
+                inp=jnp.where(done, 0.0, inp), prd=jnp.where(done, 0.0, prd), feat=feat_new, x_prev=x_cur,
+                centre=centre, bs=c.bs + one_k,
                 bk=c.bk + one_k * reached.astype(jnp.int32), bg=c.bg + one_k.astype(jnp.float32) * signal,
                 bp=c.bp + one_k.astype(jnp.float32) * prediction)
 
         tf, ti = ins.trial_f, ins.trial_i
+        inp0 = ins.inputs[...].reshape(4, TRIAL_SLOTS)
+        last = (lax.iota(jnp.int32, TRIAL_SLOTS) == jnp.maximum(ti[2] - 1, 0))[None, :]
+        x_last = jnp.sum(jnp.where(last, inp0, 0.0), axis=1)
         c0 = _Carry(
             aw=placeholder if experts_in_memory else ins.actor_w[...].reshape(8, 2, FEATURE_LANES),
             ab=ins.actor_b[...].reshape(8, 2),
@@ -473,6 +478,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             p_last=tf[4], p_start=tf[5], kb_sum=tf[6], task=ti[0], t=ti[1], p_steps=ti[2], done_trials=ti[3],
             b_steps=ti[4], k1=ins.key[0], k2=ins.key[1], inp=ins.inputs[...].reshape(4, TRIAL_SLOTS),
             prd=ins.preds[...], feat=lanes.grid_features(s.state_grid, (tf[0], tf[1]), FEATURE_LANES),
+            x_prev=tuple(_lane(x_last, j) for j in range(4)), centre=(_lane(cx, ti[0]), _lane(cy, ti[0])),
             bs=ins.selections[...], bk=ins.successes[...], bg=ins.signal_sum[...],
             bp=ins.prediction_sum[...])
         c = lax.while_loop(lambda c: c.done_trials < trials_per_segment, step, c0)
