@@ -323,6 +323,12 @@ def test_segment_kernel_rejects_what_it_cannot_run():
         ch4_segment.check_supported(CoupledArmSystem(ArmTaskSpec(max_steps=40), ("tp",)))
     with pytest.raises(ValueError, match="pei_window = 80"):
         ch4_segment.check_supported(CoupledArmSystem(ArmTaskSpec(pei_window=80), ("tp",)))
+    from imjax.core import rbf
+
+    wider = ArmTaskSpec(state_action_grid=rbf.RBFGrid((0, 0, -25, -25), (180, 180, 25, 25), (10, 10, 7, 7)))
+    with pytest.raises(ValueError, match="100 × 49 units"):
+        ch4_segment.check_supported(CoupledArmSystem(wider, ("sap",)))
+    ch4_segment.check_supported(CoupledArmSystem(wider, ("tp",)))  # the grid is used only by SAP and KB
 
 
 def test_auto_engine_settings_by_backend():

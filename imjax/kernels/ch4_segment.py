@@ -3,9 +3,10 @@ while_loop over arm steps until it has done the segment's trials (SPEC.md §3, �
 docs/fused_segment_kernel.md).
 
 The step is the reference's (`CoupledArmSystem.train_step`) written in padded per-lane form
-(`imjax.kernels.lanes`): features on 128 / 4,096 lanes, the 8 experts, the PEI history and the trial
-record in registers, the predictor weights W [8, lanes] in global memory (one or two rows read and
-written per step). Random numbers are the reference's stream (`imjax.kernels.threefry`), so a kernel
+(`imjax.kernels.lanes`): state features on 128 lanes, the 8 experts, the PEI history and the trial
+record in registers, the predictor weights W in global memory, each row a tile (1 × 128 lanes, or
+128 × 32 for the state-action grid's two factors: `weight_tile`), one or two rows read and written
+per step. Random numbers are the reference's stream (`imjax.kernels.threefry`), so a kernel
 trajectory equals the reference's until float rounding (exp, the order of sums) tips a discrete event.
 
 `train_segment(system, states, inputs, trials)` converts a group's batched `ReplicationState` to the
@@ -62,6 +63,15 @@ def unsupported(system: CoupledArmSystem) -> list[str]:
         problems.append(f"start_candidates = {s.start_candidates} (the kernel draws 16)")
     if s.state_grid.n_units > FEATURE_LANES:
         problems.append(f"state grid of {s.state_grid.n_units} units > {FEATURE_LANES}")
+    if system.predictors.wide:
+        grid = s.state_action_grid
+        if grid.ndim != 4:
+            problems.append(f"a {grid.ndim}-D state-action grid (the kernel factors a 4-D one as 2 + 2)")
+        else:
+            units = [g.n_units for g in _split_grid(grid, 2)]
+            if units[0] > FEATURE_LANES or units[1] > ACTION_LANES:
+                problems.append(f"state-action grid factors of {units[0]} × {units[1]} units "
+                                f"> {FEATURE_LANES} × {ACTION_LANES}")
     return problems
 
 
