@@ -255,7 +255,12 @@ class _Carry(NamedTuple):
 
 def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | None = None,
                 experts_in_memory: bool | None = None):
-    """The kernel body for one replication (refs: KernelState, KernelParams, then KernelState out)."""
+    """The kernel body for one replication (refs: KernelState, KernelParams, then KernelState out).
+
+    chunk: lanes of a W row handled at once (default ROW_CHUNK); experts_in_memory: expert k's rows
+    read and written in global memory each step (default EXPERTS_IN_MEMORY) instead of all 8 experts
+    in registers. Both change speed only.
+    """
     s = system.spec
     fam = system.predictors
     kinds = set(fam.kinds)
