@@ -2,8 +2,9 @@
 (warps per narrow / wide program, W row chunk, experts in registers or memory), one timed 50-trial segment of
 the narrow replications alone (TP, SP, TD, RND: 1,440 of the sweep), the wide ones alone (SAP, KB: 1,080) and
 the whole sweep's 2,520, after a warm-up segment (imjax.bench.segment_timing).
-Usage: python scripts/bench_kernel_variants.py [TRIALS] [VARIANT ...], VARIANT = NARROW_WARPS,WIDE_WARPS,CHUNK,MEMORY
-(e.g. 4,8,4096,0 = the defaults). Prints µs per sequential step and replication-steps/s; --out FILE for JSON."""
+Usage: python scripts/bench_kernel_variants.py [TRIALS] [VARIANT ...], VARIANT = NARROW_WARPS,WIDE_WARPS,CHUNK,MEMORY[,REPS]
+(e.g. 4,8,4096,0 = the defaults; REPS: replications per program, default 1). Prints µs per sequential step
+and replication-steps/s; --out FILE for JSON."""
 
 import json
 import sys
@@ -18,7 +19,7 @@ from imjax.kernels import ch4_segment
 args = [a for a in sys.argv[1:] if not a.startswith("--out=")]
 out = next((a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("--out=")), None)
 trials = int(args[0]) if args else 50
-variants = args[1:] or ["4,8,4096,0", "4,4,512,0", "4,4,512,1", "2,4,512,1", "4,8,512,1"]
+variants = args[1:] or ["4,8,4096,0", "4,4,512,0", "4,4,512,1", "4,8,4096,0,4", "4,8,4096,0,16"]
 cfg = bench.bench_config(trials, "width", 1, "pallas")
 table = ch4.replication_table(cfg)
 subsets = {"narrow": [r for r in table if ch4.CONDITIONS[r.condition].family not in ch4.WIDE_FAMILIES],
@@ -26,9 +27,10 @@ subsets = {"narrow": [r for r in table if ch4.CONDITIONS[r.condition].family not
 print(f"device: {jax.devices()[0].device_kind}, {trials} trials per segment", flush=True)
 results = []
 for v in variants:
-    nw, ww, chunk, memory = (int(x) for x in v.split(","))
+    nw, ww, chunk, memory, *reps = (int(x) for x in v.split(","))
     ch4_segment.NUM_WARPS.update(narrow=nw, wide=ww)
     ch4_segment.ROW_CHUNK, ch4_segment.EXPERTS_IN_MEMORY = chunk, bool(memory)
+    ch4_segment.REPS_PER_PROGRAM = reps[0] if reps else 1
     for name, rows in subsets.items():
         fig, _ = time_training_segment(ch4.build_plan(cfg, rows))
         results.append({"variant": v, "rows": name, **fig})

@@ -1,5 +1,7 @@
 """Kernel vs reference: WARM trials of the reference, then TRIALS more both ways; prints the state leaves that differ
-(> 1e-4 or any integer) per condition. Usage: python scripts/kernel_check.py WARM TRIALS"""
+(> 1e-4 or any integer) per condition. Usage: [REPS=R] python scripts/kernel_check.py WARM TRIALS
+(REPS: replications per kernel program, ch4_segment.REPS_PER_PROGRAM)."""
+import os
 import sys
 import time
 
@@ -11,6 +13,8 @@ from imjax.engine.segment import train_until_done
 from imjax.experiments import ch4
 from imjax.kernels import ch4_segment as K
 from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
+
+K.REPS_PER_PROGRAM = int(os.environ.get("REPS", "1"))
 
 warm, trials = int(sys.argv[1]), int(sys.argv[2])
 cfg = ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=1000, trials_per_segment=500, test_trials_per_task=0),

@@ -343,3 +343,20 @@ def test_auto_engine_settings_by_backend():
     assert resolve_engine(EngineConfig(), ArmTaskSpec(max_steps=40), "gpu") == ("xla", "single")
     assert resolve_engine(EngineConfig(step_kernel="xla", grouping="single"), spec, "gpu") == ("xla", "single")
     assert resolve_engine(EngineConfig(step_kernel="pallas"), spec, "cpu") == ("pallas", "family")
+
+
+def test_segment_kernel_with_several_replications_per_program_lowers(monkeypatch):
+    """4 replications per program (the per-replication body vmapped inside the kernel) lower for the GPU.
+    Pallas' interpret mode cannot run a vmapped while_loop with ref effects (discharge is not
+    implemented), so its values are checked on the GPU: REPS=4 python scripts/kernel_check.py 20 5."""
+    from imjax.experiments import ch4
+    from imjax.kernels import ch4_segment
+    from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
+
+    monkeypatch.setattr(ch4_segment, "REPS_PER_PROGRAM", 4)
+    plan = _kernel_plans(500, 1)[1]
+    state = plan.init_fn(*plan.init_args)
+    for g, idx in plan.groups.items():
+        system = CoupledArmSystem(ArmTaskSpec(), tuple({ch4.CONDITIONS[plan.table[i]["condition"]].family for i in idx}))
+        fn = jax.jit(lambda s, inp, system=system: ch4_segment.train_segment(system, s, inp, 500, interpret=False))
+        assert "triton" in fn.trace(state[g], plan.inputs[g]).lower(lowering_platforms=("cuda",)).as_text().lower()

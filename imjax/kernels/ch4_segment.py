@@ -40,6 +40,8 @@ ROW_CHUNK = 4096
 ACTION_LANES = 32  # the 5×5 command factor of the state-action grid
 # the experts' weights in global memory (row k read and written each step) rather than in registers
 EXPERTS_IN_MEMORY = False
+# replications per program (a power of two; > 1 keeps the experts in memory)
+REPS_PER_PROGRAM = 1
 
 
 def check_supported(system: CoupledArmSystem) -> None:
@@ -217,6 +219,11 @@ def _vector(*xs):
     return out
 
 
+def _index(i):
+    """An int32 array index (a Python int as a ref index does not vmap)."""
+    return jnp.asarray(i, jnp.int32)
+
+
 def _row_mask(k, n):
     return (lax.iota(jnp.int32, n) == k).astype(jnp.float32)
 
@@ -253,8 +260,18 @@ class _Carry(NamedTuple):
     bp: jnp.ndarray
 
 
+def chunk_rows(system: CoupledArmSystem, chunk: int | None = None) -> int:
+    """Tile rows of W handled at once for a chunk of `chunk` lanes (default ROW_CHUNK)."""
+    tile_r, tile_c = weight_tile(system)
+    chunk = min(tile_r * tile_c, ROW_CHUNK) if chunk is None else chunk
+    rows = max(1, chunk // tile_c)
+    if rows & (rows - 1) or rows > tile_r:
+        raise ValueError(f"row chunk {chunk}: {rows} tile rows must be a power of two <= {tile_r}")
+    return rows
+
+
 def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | None = None,
-                experts_in_memory: bool | None = None):
+                experts_in_memory: bool | None = None, reps_per_program: int = 1):
     """The kernel body for one replication (refs: KernelState, KernelParams, then KernelState out).
 
     chunk: lanes of a W row handled at once (default ROW_CHUNK); experts_in_memory: expert k's rows
@@ -270,11 +287,9 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
     # W rows (R × C tiles) are processed in chunks of `rows` tile rows (fewer registers per program);
     # tile rows past the last unit are skipped
     tile_r, tile_c = weight_tile(system)
-    chunk = min(tile_r * tile_c, ROW_CHUNK) if chunk is None else chunk
-    rows = max(1, chunk // tile_c)
+    rows = chunk_rows(system, chunk)
     experts_in_memory = EXPERTS_IN_MEMORY if experts_in_memory is None else experts_in_memory
-    if rows & (rows - 1) or rows > tile_r:
-        raise ValueError(f"row chunk {chunk}: {rows} tile rows must be a power of two <= {tile_r}")
+    experts_in_memory = experts_in_memory or reps_per_program > 1  # 8 experts × R do not fit in registers
     used_rows = 1
     if fam.wide:
         sa_state, sa_command = _split_grid(s.state_action_grid, 2)
@@ -313,6 +328,11 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
         return lax.fori_loop(0, n_chunks, lambda i, c: body(i * rows, c), init)
 
     def kernel(*refs):
+        if reps_per_program == 1:
+            return one_replication(*refs)
+        jax.vmap(one_replication)(*refs)  # the program's replications, refs batched on their first axis
+
+    def one_replication(*refs):
         ins = KernelState(*refs[:n_state])
         par = KernelParams(*refs[n_state:n_state + 4])
         outs = KernelState(*refs[n_state + 4:])
@@ -340,9 +360,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             feat = c.feat
             if experts_in_memory:  # expert k's rows from global memory (as whole [128] rows, see KernelState)
                 out_row = lax.iota(jnp.int32, 2)[:, None]
-                actor_w = jnp.where(out_row == 0, aw_ref[pl.ds(k * 256, FEATURE_LANES)][None, :],
-                                    aw_ref[pl.ds(k * 256 + FEATURE_LANES, FEATURE_LANES)][None, :])
-                critic_w = cw_ref[pl.ds(k * FEATURE_LANES, FEATURE_LANES)]
+                actor_w = jnp.where(out_row == 0, aw_ref[k, _index(0)][None, :], aw_ref[k, _index(1)][None, :])
+                critic_w = cw_ref[k]
             else:
                 actor_w, critic_w = jnp.sum(m8[:, None, None] * c.aw, axis=0), jnp.sum(m8[:, None] * c.cw, axis=0)
             expert = actor_critic.ExpertState(actor_w, jnp.sum(m8[:, None] * c.ab, axis=0), critic_w)
@@ -365,17 +384,16 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             if experts_in_memory:
                 aw, cw = c.aw, c.cw
                 out_row = lax.iota(jnp.int32, 2)[:, None]
-                aw_ref[pl.ds(k * 256, FEATURE_LANES)] = jnp.sum(jnp.where(out_row == 0, new.actor_w, 0.0), axis=0)
-                aw_ref[pl.ds(k * 256 + FEATURE_LANES, FEATURE_LANES)] = jnp.sum(jnp.where(out_row == 1, new.actor_w, 0.0),
-                                                                                axis=0)
-                cw_ref[pl.ds(k * FEATURE_LANES, FEATURE_LANES)] = new.critic_w
+                aw_ref[k, _index(0)] = jnp.sum(jnp.where(out_row == 0, new.actor_w, 0.0), axis=0)
+                aw_ref[k, _index(1)] = jnp.sum(jnp.where(out_row == 1, new.actor_w, 0.0), axis=0)
+                cw_ref[k] = new.critic_w
             else:
                 aw = c.aw * (1.0 - m8[:, None, None]) + m8[:, None, None] * new.actor_w[None]
                 cw = c.cw * (1.0 - m8[:, None]) + m8[:, None] * new.critic_w[None]
 
             # predictor (TaskPredictors.step): rows r0, r1 of W, read for the outputs, then updated
             x_cur = (c.q0, c.q1, dq0, dq1)
-            r0, r1 = jnp.where(is_kb, 0, k) * tile_r, jnp.where(is_kb, 1, k) * tile_r
+            r0, r1 = jnp.where(is_kb, 0, k), jnp.where(is_kb, 1, k)
 
             single = (predictor_features(kind, *x_cur, state_feat=feat if reuse_state else None)
                       if n_chunks == 1 else None)  # computed once
@@ -385,8 +403,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
             def dots(off, acc):
                 fp = features_now(off)
-                return (acc[0] + jnp.sum(w_ref[pl.ds(r0 + off, rows), :] * fp),
-                        acc[1] + jnp.sum(w_ref[pl.ds(r1 + off, rows), :] * fp))
+                i = _index(off // rows)
+                return acc[0] + jnp.sum(w_ref[r0, i] * fp), acc[1] + jnp.sum(w_ref[r1, i] * fp)
 
             y0, y1 = over_chunks(dots, (jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)))
             ends = done.astype(jnp.float32)
@@ -422,11 +440,11 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 tp_row = ends * (outcome - y0) * feat_p
                 first = jnp.where(is_tp, tp_row, jnp.where(stepwise, stepwise_row,
                                                            jnp.where(is_kb, (target0 - y0) * feat_p, zero_row)))
-                w0 = w_ref[pl.ds(r0 + off, rows), :]
-                w1 = w_ref[pl.ds(r1 + off, rows), :]
+                w0 = w_ref[r0, _index(off // rows)]
+                w1 = w_ref[r1, _index(off // rows)]
                 w0_new = w0 + p_lr * first
-                w_ref[pl.ds(r0 + off, rows), :] = w0_new
-                w_ref[pl.ds(r1 + off, rows), :] = jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new)
+                w_ref[r0, _index(off // rows)] = w0_new
+                w_ref[r1, _index(off // rows)] = jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new)
                 return carry
 
             over_chunks(update, jnp.zeros((), jnp.int32))
@@ -463,11 +481,17 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 centre = (_lane(cx, task_new), _lane(cy, task_new))
                 qa, qb = lanes.start_from_uniform(ua, ub, *centre, radius)
                 first_unit = (lax.iota(jnp.int32, rows)[:, None] == 0) & (lax.iota(jnp.int32, tile_c)[None, :] == 0)
-                p0 = jnp.sum(jnp.where(first_unit, w_ref[pl.ds(task_new * tile_r, rows), :], 0.0))
+                p0 = jnp.sum(jnp.where(first_unit, w_ref[task_new, _index(0)], 0.0))
                 return task_new, qa, qb, p0, lanes.grid_features(s.state_grid, (qa, qb), FEATURE_LANES), centre
 
-            task_new, qa, qb, p_start_new, feat_new, centre = lax.cond(
-                done, next_trial, lambda: (k, qn0, qn1, c.p_start, feat_next, c.centre))
+            def same_trial():
+                return k, qn0, qn1, c.p_start, feat_next, c.centre
+
+            if reps_per_program == 1:
+                task_new, qa, qb, p_start_new, feat_new, centre = lax.cond(done, next_trial, same_trial)
+            else:  # vmap does not take a cond that reads refs: both, then a select
+                task_new, qa, qb, p_start_new, feat_new, centre = jax.tree.map(
+                    lambda a, b_: jnp.where(done, a, b_), next_trial(), same_trial())
             z = jnp.zeros((), jnp.float32)
             pick = lambda a, b_: jnp.where(done, a, b_)  # noqa: E731
             return _Carry(
@@ -485,9 +509,9 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
         last = (lax.iota(jnp.int32, TRIAL_SLOTS) == jnp.maximum(ti[2] - 1, 0))[None, :]
         x_last = jnp.sum(jnp.where(last, inp0, 0.0), axis=1)
         c0 = _Carry(
-            aw=placeholder if experts_in_memory else ins.actor_w[...].reshape(8, 2, FEATURE_LANES),
+            aw=placeholder if experts_in_memory else ins.actor_w[...],
             ab=ins.actor_b[...].reshape(8, 2),
-            cw=placeholder if experts_in_memory else ins.critic_w[...].reshape(8, FEATURE_LANES),
+            cw=placeholder if experts_in_memory else ins.critic_w[...],
             he=ins.history[...].reshape(8, HISTORY_LANES),
             hc=ins.history_count[...], sq=ins.selector_q[...], q0=tf[0], q1=tf[1], td_sum=tf[2], p_prev=tf[3],
             p_last=tf[4], p_start=tf[5], kb_sum=tf[6], task=ti[0], t=ti[1], p_steps=ti[2], done_trials=ti[3],
@@ -498,8 +522,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             bp=ins.prediction_sum[...])
         c = lax.while_loop(lambda c: c.done_trials < trials_per_segment, step, c0)
         if not experts_in_memory:
-            outs.actor_w[...] = c.aw.reshape(-1)
-            outs.critic_w[...] = c.cw.reshape(-1)
+            outs.actor_w[...] = c.aw
+            outs.critic_w[...] = c.cw
         outs.actor_b[...] = c.ab.reshape(-1)
         outs.history[...] = c.he.reshape(-1)
         outs.history_count[...] = c.hc
@@ -520,25 +544,41 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
 
 def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: bool = False,
-                 num_warps: int | None = None, chunk: int | None = None):
-    """(KernelState, KernelParams) -> KernelState after the segment's training (one pallas_call)."""
+                 num_warps: int | None = None, chunk: int | None = None, reps_per_program: int | None = None):
+    """(KernelState, KernelParams) -> KernelState after the segment's training (one pallas_call).
+
+    reps_per_program (default REPS_PER_PROGRAM): replications stepped by one program, the per-replication
+    body vmapped over them (they advance in lock-step, each frozen once done); 1: one program each.
+    """
     check_supported(system)
     if num_warps is None:
         num_warps = NUM_WARPS["wide" if system.predictors.wide else "narrow"]
-    kernel = make_kernel(system, trials_per_segment, chunk)
+    reps = REPS_PER_PROGRAM if reps_per_program is None else reps_per_program
+    if reps < 1 or reps & (reps - 1):
+        raise ValueError(f"reps_per_program = {reps} must be a power of two")
+    kernel = make_kernel(system, trials_per_segment, chunk, reps_per_program=reps)
+    n = system.spec.n_tasks
+    tile_r, tile_c = weight_tile(system)
+    rows = chunk_rows(system, chunk)
+    # the kernel's view of the arrays: expert and W rows addressed by integer indices (vmappable)
+    views = {"actor_w": (n, 2, FEATURE_LANES), "critic_w": (n, FEATURE_LANES),
+             "weights": (n, tile_r // rows, rows, tile_c)}
 
-    def spec(a):  # one replication's row (its W: a stack of tiles) per program
-        return pl.BlockSpec((None, *a.shape[1:]), lambda i: (i,) + (0,) * (a.ndim - 1))
+    def spec(a):  # a program's replications (one: its first axis squeezed)
+        return pl.BlockSpec((None if reps == 1 else reps, *a.shape[1:]), lambda i: (i,) + (0,) * (a.ndim - 1))
 
     def call(ks: KernelState, kp: KernelParams) -> KernelState:
         b = ks.key.shape[0]
-        n_state = len(ks)
+        padded = -(-b // reps) * reps  # pad with copies of the first replication, dropped after
+        pad = lambda a: jnp.concatenate([a, jnp.broadcast_to(a[:1], (padded - b, *a.shape[1:]))]) if padded > b else a  # noqa: E731
+        ks_in = [pad(a.reshape(b, *views[f]) if f in views else a) for f, a in zip(ks._fields, ks)]
+        kp_in = [pad(a) for a in kp]
         out = pl.pallas_call(
-            kernel, grid=(b,), in_specs=[spec(a) for a in (*ks, *kp)], out_specs=[spec(a) for a in ks],
-            out_shape=[jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ks],
-            input_output_aliases={i: i for i in range(n_state)}, interpret=interpret,
-            compiler_params=pltriton.CompilerParams(num_warps=num_warps))(*ks, *kp)
-        return KernelState(*out)
+            kernel, grid=(padded // reps,), in_specs=[spec(a) for a in (*ks_in, *kp_in)],
+            out_specs=[spec(a) for a in ks_in], out_shape=[jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ks_in],
+            input_output_aliases={i: i for i in range(len(ks_in))}, interpret=interpret,
+            compiler_params=pltriton.CompilerParams(num_warps=num_warps))(*ks_in, *kp_in)
+        return KernelState(*(o[:b].reshape(a.shape) for o, a in zip(out, ks)))
 
     return call
 
