@@ -346,9 +346,10 @@ def test_auto_engine_settings_by_backend():
 
 
 def test_segment_kernel_with_several_replications_per_program_lowers(monkeypatch):
-    """4 replications per program (the per-replication body vmapped inside the kernel) lower for the GPU.
-    Pallas' interpret mode cannot run a vmapped while_loop with ref effects (discharge is not
-    implemented), so its values are checked on the GPU: REPS=4 python scripts/kernel_check.py 20 5."""
+    """4 replications per program (the per-replication step vmapped inside the kernel, in lock-step, a finished
+    replication left as it was) lower for the GPU. Its values cannot be checked here: Pallas' interpret mode
+    fails in jax's discharge of the while_loop (NotImplementedError: the discharged vmapped body has
+    constants), so they are checked on the GPU: REPS=4 python scripts/kernel_check.py 20 5."""
     from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
     from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem

@@ -327,12 +327,31 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             return body(0, init)
         return lax.fori_loop(0, n_chunks, lambda i, c: body(i * rows, c), init)
 
+    def running(c):
+        return c.done_trials < trials_per_segment
+
     def kernel(*refs):
         if reps_per_program == 1:
-            return one_replication(*refs)
-        jax.vmap(one_replication)(*refs)  # the program's replications, refs batched on their first axis
+            init, step, finish = replication(*refs)
+            finish(lax.while_loop(running, step, init()))
+            return
+        # R replications in lock-step: the loop runs while any has trials left; each step is vmapped over
+        # the replications (refs batched on their first axis) and leaves a finished one as it was
+        n = len(refs)
 
-    def one_replication(*refs):
+        def masked_step(*args):
+            c = args[n]
+            new = replication(*args[:n])[1](c, running(c))
+            return jax.tree.map(lambda a, b_: jnp.where(running(c), a, b_), new, c)
+
+        c0 = jax.vmap(lambda *r: replication(*r)[0]())(*refs)
+        c = lax.while_loop(lambda c: jnp.max(running(c).astype(jnp.int32)) > 0,  # (no reduce_or in Triton)
+                           lambda c: jax.vmap(masked_step)(*refs, c), c0)
+        jax.vmap(lambda *args: replication(*args[:n])[2](args[n]))(*refs, c)
+
+    def replication(*refs):
+        """(init() -> carry, step(carry, active=None) -> carry, finish(carry)) of one replication's refs;
+        active (R > 1): whether this replication still steps (its ref writes are kept only then)."""
         ins = KernelState(*refs[:n_state])
         par = KernelParams(*refs[n_state:n_state + 4])
         outs = KernelState(*refs[n_state + 4:])
@@ -349,7 +368,10 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
         aw_ref, cw_ref = outs.actor_w, outs.critic_w  # (with experts_in_memory)
         placeholder = jnp.zeros((), jnp.float32)
 
-        def step(c: _Carry) -> _Carry:
+        def step(c: _Carry, active=None) -> _Carry:
+            def keep(new, old):  # a ref write of a replication that has finished leaves the old value
+                return new if active is None else jnp.where(active, new, old)
+
             (key1, key2), (s1, s2) = threefry.split2(c.k1, c.k2)
             u0 = threefry.uniform_at(s1, s2, jnp.uint32(0))
             u1 = threefry.uniform_at(s1, s2, jnp.uint32(1))
@@ -384,9 +406,10 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             if experts_in_memory:
                 aw, cw = c.aw, c.cw
                 out_row = lax.iota(jnp.int32, 2)[:, None]
-                aw_ref[k, _index(0)] = jnp.sum(jnp.where(out_row == 0, new.actor_w, 0.0), axis=0)
-                aw_ref[k, _index(1)] = jnp.sum(jnp.where(out_row == 1, new.actor_w, 0.0), axis=0)
-                cw_ref[k] = new.critic_w
+                for j in range(2):
+                    aw_ref[k, _index(j)] = keep(jnp.sum(jnp.where(out_row == j, new.actor_w, 0.0), axis=0),
+                                                jnp.sum(jnp.where(out_row == j, actor_w, 0.0), axis=0))
+                cw_ref[k] = keep(new.critic_w, critic_w)
             else:
                 aw = c.aw * (1.0 - m8[:, None, None]) + m8[:, None, None] * new.actor_w[None]
                 cw = c.cw * (1.0 - m8[:, None]) + m8[:, None] * new.critic_w[None]
@@ -443,8 +466,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 w0 = w_ref[r0, _index(off // rows)]
                 w1 = w_ref[r1, _index(off // rows)]
                 w0_new = w0 + p_lr * first
-                w_ref[r0, _index(off // rows)] = w0_new
-                w_ref[r1, _index(off // rows)] = jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new)
+                w_ref[r0, _index(off // rows)] = keep(w0_new, w0)
+                w_ref[r1, _index(off // rows)] = keep(jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new), w1)
                 return carry
 
             over_chunks(update, jnp.zeros((), jnp.int32))
@@ -504,41 +527,45 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 bk=c.bk + one_k * reached.astype(jnp.int32), bg=c.bg + one_k.astype(jnp.float32) * signal,
                 bp=c.bp + one_k.astype(jnp.float32) * prediction)
 
-        tf, ti = ins.trial_f, ins.trial_i
-        inp0 = ins.inputs[...].reshape(4, TRIAL_SLOTS)
-        last = (lax.iota(jnp.int32, TRIAL_SLOTS) == jnp.maximum(ti[2] - 1, 0))[None, :]
-        x_last = jnp.sum(jnp.where(last, inp0, 0.0), axis=1)
-        c0 = _Carry(
-            aw=placeholder if experts_in_memory else ins.actor_w[...],
-            ab=ins.actor_b[...].reshape(8, 2),
-            cw=placeholder if experts_in_memory else ins.critic_w[...],
-            he=ins.history[...].reshape(8, HISTORY_LANES),
-            hc=ins.history_count[...], sq=ins.selector_q[...], q0=tf[0], q1=tf[1], td_sum=tf[2], p_prev=tf[3],
-            p_last=tf[4], p_start=tf[5], kb_sum=tf[6], task=ti[0], t=ti[1], p_steps=ti[2], done_trials=ti[3],
-            b_steps=ti[4], k1=ins.key[0], k2=ins.key[1], inp=ins.inputs[...].reshape(4, TRIAL_SLOTS),
-            prd=ins.preds[...], feat=lanes.grid_features(s.state_grid, (tf[0], tf[1]), FEATURE_LANES),
-            x_prev=tuple(_lane(x_last, j) for j in range(4)), centre=(_lane(cx, ti[0]), _lane(cy, ti[0])),
-            bs=ins.selections[...], bk=ins.successes[...], bg=ins.signal_sum[...],
-            bp=ins.prediction_sum[...])
-        c = lax.while_loop(lambda c: c.done_trials < trials_per_segment, step, c0)
-        if not experts_in_memory:
-            outs.actor_w[...] = c.aw
-            outs.critic_w[...] = c.cw
-        outs.actor_b[...] = c.ab.reshape(-1)
-        outs.history[...] = c.he.reshape(-1)
-        outs.history_count[...] = c.hc
-        outs.selector_q[...] = c.sq
-        z = jnp.zeros((), jnp.float32)
-        outs.trial_f[...] = _vector(c.q0, c.q1, c.td_sum, c.p_prev, c.p_last, c.p_start, c.kb_sum, z)
-        zi = jnp.zeros((), jnp.int32)
-        outs.trial_i[...] = _vector(c.task, c.t, c.p_steps, c.done_trials, c.b_steps, zi, zi, zi)
-        outs.key[...] = _vector(c.k1, c.k2)
-        outs.inputs[...] = c.inp.reshape(-1)
-        outs.preds[...] = c.prd
-        outs.selections[...] = c.bs
-        outs.successes[...] = c.bk
-        outs.signal_sum[...] = c.bg
-        outs.prediction_sum[...] = c.bp
+        def init() -> _Carry:
+            tf, ti = ins.trial_f, ins.trial_i
+            inp0 = ins.inputs[...].reshape(4, TRIAL_SLOTS)
+            last = (lax.iota(jnp.int32, TRIAL_SLOTS) == jnp.maximum(ti[2] - 1, 0))[None, :]
+            x_last = jnp.sum(jnp.where(last, inp0, 0.0), axis=1)
+            return _Carry(
+                aw=placeholder if experts_in_memory else ins.actor_w[...],
+                ab=ins.actor_b[...].reshape(8, 2),
+                cw=placeholder if experts_in_memory else ins.critic_w[...],
+                he=ins.history[...].reshape(8, HISTORY_LANES),
+                hc=ins.history_count[...], sq=ins.selector_q[...], q0=tf[0], q1=tf[1], td_sum=tf[2], p_prev=tf[3],
+                p_last=tf[4], p_start=tf[5], kb_sum=tf[6], task=ti[0], t=ti[1], p_steps=ti[2], done_trials=ti[3],
+                b_steps=ti[4], k1=ins.key[0], k2=ins.key[1], inp=ins.inputs[...].reshape(4, TRIAL_SLOTS),
+                prd=ins.preds[...], feat=lanes.grid_features(s.state_grid, (tf[0], tf[1]), FEATURE_LANES),
+                x_prev=tuple(_lane(x_last, j) for j in range(4)), centre=(_lane(cx, ti[0]), _lane(cy, ti[0])),
+                bs=ins.selections[...], bk=ins.successes[...], bg=ins.signal_sum[...],
+                bp=ins.prediction_sum[...])
+
+        def finish(c: _Carry):
+            if not experts_in_memory:
+                outs.actor_w[...] = c.aw
+                outs.critic_w[...] = c.cw
+            outs.actor_b[...] = c.ab.reshape(-1)
+            outs.history[...] = c.he.reshape(-1)
+            outs.history_count[...] = c.hc
+            outs.selector_q[...] = c.sq
+            z = jnp.zeros((), jnp.float32)
+            outs.trial_f[...] = _vector(c.q0, c.q1, c.td_sum, c.p_prev, c.p_last, c.p_start, c.kb_sum, z)
+            zi = jnp.zeros((), jnp.int32)
+            outs.trial_i[...] = _vector(c.task, c.t, c.p_steps, c.done_trials, c.b_steps, zi, zi, zi)
+            outs.key[...] = _vector(c.k1, c.k2)
+            outs.inputs[...] = c.inp.reshape(-1)
+            outs.preds[...] = c.prd
+            outs.selections[...] = c.bs
+            outs.successes[...] = c.bk
+            outs.signal_sum[...] = c.bg
+            outs.prediction_sum[...] = c.bp
+
+        return init, step, finish
 
     return kernel
 
