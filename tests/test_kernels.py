@@ -345,16 +345,17 @@ def test_auto_engine_settings_by_backend():
     assert resolve_engine(EngineConfig(step_kernel="pallas"), spec, "cpu") == ("pallas", "family")
 
 
-def test_segment_kernel_with_several_replications_per_program_lowers(monkeypatch):
+def test_segment_kernel_with_several_replications_per_program(monkeypatch):
     """4 replications per program (the per-replication step vmapped inside the kernel, in lock-step, a finished
-    replication left as it was) lower for the GPU. Its values cannot be checked here: Pallas' interpret mode
-    fails in jax's discharge of the while_loop (NotImplementedError: the discharged vmapped body has
-    constants), so they are checked on the GPU: REPS=4 python scripts/kernel_check.py 20 5."""
+    replication left as it was; 14 rows padded to 16; all kinds in the wide tiles): the same trajectories as
+    the XLA engine, and both groups of a width plan lower for the GPU."""
     from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
     from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
 
     monkeypatch.setattr(ch4_segment, "REPS_PER_PROGRAM", 4)
+    m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0, grouping="single"), 1))
+    assert m_x[0]["train_selections"].sum() == 14 * 5
     plan = _kernel_plans(500, 1)[1]
     state = plan.init_fn(*plan.init_args)
     for g, idx in plan.groups.items():

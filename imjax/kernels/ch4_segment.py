@@ -219,9 +219,10 @@ def _vector(*xs):
     return out
 
 
-def _index(i):
-    """An int32 array index (a Python int as a ref index does not vmap)."""
-    return jnp.asarray(i, jnp.int32)
+def _traced_index(zero):
+    """idx(i): i as an int32 index derived from a traced zero (a Python int as a ref index does not vmap,
+    and a constant one leaves constants in the vmapped loop body, which jax's while discharge refuses)."""
+    return lambda i: zero + i
 
 
 def _row_mask(k, n):
@@ -369,6 +370,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
         placeholder = jnp.zeros((), jnp.float32)
 
         def step(c: _Carry, active=None) -> _Carry:
+            idx = _traced_index(c.t * 0)
+
             def keep(new, old):  # a ref write of a replication that has finished leaves the old value
                 return new if active is None else jnp.where(active, new, old)
 
@@ -382,7 +385,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
             feat = c.feat
             if experts_in_memory:  # expert k's rows from global memory (as whole [128] rows, see KernelState)
                 out_row = lax.iota(jnp.int32, 2)[:, None]
-                actor_w = jnp.where(out_row == 0, aw_ref[k, _index(0)][None, :], aw_ref[k, _index(1)][None, :])
+                actor_w = jnp.where(out_row == 0, aw_ref[k, idx(0)][None, :], aw_ref[k, idx(1)][None, :])
                 critic_w = cw_ref[k]
             else:
                 actor_w, critic_w = jnp.sum(m8[:, None, None] * c.aw, axis=0), jnp.sum(m8[:, None] * c.cw, axis=0)
@@ -407,7 +410,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 aw, cw = c.aw, c.cw
                 out_row = lax.iota(jnp.int32, 2)[:, None]
                 for j in range(2):
-                    aw_ref[k, _index(j)] = keep(jnp.sum(jnp.where(out_row == j, new.actor_w, 0.0), axis=0),
+                    aw_ref[k, idx(j)] = keep(jnp.sum(jnp.where(out_row == j, new.actor_w, 0.0), axis=0),
                                                 jnp.sum(jnp.where(out_row == j, actor_w, 0.0), axis=0))
                 cw_ref[k] = keep(new.critic_w, critic_w)
             else:
@@ -426,7 +429,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
             def dots(off, acc):
                 fp = features_now(off)
-                i = _index(off // rows)
+                i = idx(off // rows)
                 return acc[0] + jnp.sum(w_ref[r0, i] * fp), acc[1] + jnp.sum(w_ref[r1, i] * fp)
 
             y0, y1 = over_chunks(dots, (jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)))
@@ -463,11 +466,11 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 tp_row = ends * (outcome - y0) * feat_p
                 first = jnp.where(is_tp, tp_row, jnp.where(stepwise, stepwise_row,
                                                            jnp.where(is_kb, (target0 - y0) * feat_p, zero_row)))
-                w0 = w_ref[r0, _index(off // rows)]
-                w1 = w_ref[r1, _index(off // rows)]
+                w0 = w_ref[r0, idx(off // rows)]
+                w1 = w_ref[r1, idx(off // rows)]
                 w0_new = w0 + p_lr * first
-                w_ref[r0, _index(off // rows)] = keep(w0_new, w0)
-                w_ref[r1, _index(off // rows)] = keep(jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new), w1)
+                w_ref[r0, idx(off // rows)] = keep(w0_new, w0)
+                w_ref[r1, idx(off // rows)] = keep(jnp.where(is_kb, w1 + p_lr * ((target1 - y1) * feat_p), w0_new), w1)
                 return carry
 
             over_chunks(update, jnp.zeros((), jnp.int32))
@@ -504,7 +507,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
                 centre = (_lane(cx, task_new), _lane(cy, task_new))
                 qa, qb = lanes.start_from_uniform(ua, ub, *centre, radius)
                 first_unit = (lax.iota(jnp.int32, rows)[:, None] == 0) & (lax.iota(jnp.int32, tile_c)[None, :] == 0)
-                p0 = jnp.sum(jnp.where(first_unit, w_ref[task_new, _index(0)], 0.0))
+                p0 = jnp.sum(jnp.where(first_unit, w_ref[task_new, idx(0)], 0.0))
                 return task_new, qa, qb, p0, lanes.grid_features(s.state_grid, (qa, qb), FEATURE_LANES), centre
 
             def same_trial():
