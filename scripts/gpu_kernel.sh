@@ -25,6 +25,8 @@ main(sys.argv[2:])" "$warps" bench ch4 "$@" --out "$OUT/bench_$name.json" 2>&1 |
   echo "$(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_kernel.txt"
 }
 if [ -n "${VARIANTS:-}" ]; then  # VARIANTS=1: the layout options, narrow / wide / all apart (bench_kernel_variants.py)
+  REPS=4 timeout 150 python3 "$HERE/scripts/kernel_check.py" 20 5 2>&1 | grep -v -i warn | tail -6 | sed 's/^/reps 4: /' \
+    | tee -a "$OUT/log_kernel.txt"
   timeout 330 python3 "$HERE/scripts/bench_kernel_variants.py" 50 --out="$OUT/kernel_variants.json" 2>&1 | grep -v -i warn \
     | tee -a "$OUT/log_kernel.txt"
   echo "$(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_kernel.txt"
