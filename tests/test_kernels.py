@@ -295,9 +295,8 @@ def test_segment_kernel_variants_equal_the_xla_engine(monkeypatch):
     assert m_x[0]["train_selections"].sum() == 14 * 5
 
 
-def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
-    """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend, also with the
-    layout options (row chunks, experts in memory)."""
+def _assert_width_plan_lowers():
+    """Both groups of a width plan (all five predictor families) lower with Pallas' Triton backend."""
     from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
     from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
@@ -306,11 +305,19 @@ def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
     state = plan.init_fn(*plan.init_args)
     for g, idx in plan.groups.items():
         system = CoupledArmSystem(ArmTaskSpec(), tuple({ch4.CONDITIONS[plan.table[i]["condition"]].family for i in idx}))
-        for chunk, in_memory in ((4096, False), (512, True)):
-            monkeypatch.setattr(ch4_segment, "ROW_CHUNK", chunk)
-            monkeypatch.setattr(ch4_segment, "EXPERTS_IN_MEMORY", in_memory)
-            fn = jax.jit(lambda s, inp, system=system: ch4_segment.train_segment(system, s, inp, 500, interpret=False))
-            assert "triton" in fn.trace(state[g], plan.inputs[g]).lower(lowering_platforms=("cuda",)).as_text().lower()
+        fn = jax.jit(lambda s, inp, system=system: ch4_segment.train_segment(system, s, inp, 500, interpret=False))
+        assert "triton" in fn.trace(state[g], plan.inputs[g]).lower(lowering_platforms=("cuda",)).as_text().lower()
+
+
+def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
+    """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend, also with the
+    layout options (row chunks, experts in memory)."""
+    from imjax.kernels import ch4_segment
+
+    for chunk, in_memory in ((4096, False), (512, True)):
+        monkeypatch.setattr(ch4_segment, "ROW_CHUNK", chunk)
+        monkeypatch.setattr(ch4_segment, "EXPERTS_IN_MEMORY", in_memory)
+        _assert_width_plan_lowers()
 
 
 def test_segment_kernel_rejects_what_it_cannot_run():
@@ -349,16 +356,9 @@ def test_segment_kernel_with_several_replications_per_program(monkeypatch):
     """4 replications per program (the per-replication step vmapped inside the kernel, in lock-step, a finished
     replication left as it was; 14 rows padded to 16; all kinds in the wide tiles): the same trajectories as
     the XLA engine, and both groups of a width plan lower for the GPU."""
-    from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
-    from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
 
     monkeypatch.setattr(ch4_segment, "REPS_PER_PROGRAM", 4)
     m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0, grouping="single"), 1))
     assert m_x[0]["train_selections"].sum() == 14 * 5
-    plan = _kernel_plans(500, 1)[1]
-    state = plan.init_fn(*plan.init_args)
-    for g, idx in plan.groups.items():
-        system = CoupledArmSystem(ArmTaskSpec(), tuple({ch4.CONDITIONS[plan.table[i]["condition"]].family for i in idx}))
-        fn = jax.jit(lambda s, inp, system=system: ch4_segment.train_segment(system, s, inp, 500, interpret=False))
-        assert "triton" in fn.trace(state[g], plan.inputs[g]).lower(lowering_platforms=("cuda",)).as_text().lower()
+    _assert_width_plan_lowers()

@@ -26,6 +26,7 @@ from jax.sharding import PartitionSpec as P
 from imjax.engine import io
 from imjax.engine.plan import Plan
 from imjax.engine.progress import Progress
+from imjax.engine.segment import pad_rows
 
 CHECKPOINT = "checkpoint.npz"
 AXIS = "rep"
@@ -40,13 +41,6 @@ class RunResult:
     metrics: dict[str, np.ndarray]  # name -> [n_rows, n_segments_done, ...]
     segments_done: int
     manifest: dict
-
-
-def _pad_rows(tree, n_rows: int, multiple: int):
-    pad = (-n_rows) % multiple
-    if pad == 0:
-        return tree
-    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)]), tree)
 
 
 def git_commit() -> str:
@@ -91,10 +85,10 @@ class SegmentRunner:
         n = len(self.devices)
         self.mesh = Mesh(np.array(self.devices), (AXIS,))
         self.sizes = {g: len(idx) for g, idx in plan.groups.items()}
-        self.inputs = {g: _pad_rows(plan.inputs[g], self.sizes[g], n) for g in plan.groups}
+        self.inputs = {g: pad_rows(plan.inputs[g], self.sizes[g], n) for g in plan.groups}
         init_inputs, keys = plan.init_args
-        self.init_args = ({g: _pad_rows(init_inputs[g], self.sizes[g], n) for g in plan.groups},
-                          {g: _pad_rows(keys[g], self.sizes[g], n) for g in plan.groups})
+        self.init_args = ({g: pad_rows(init_inputs[g], self.sizes[g], n) for g in plan.groups},
+                          {g: pad_rows(keys[g], self.sizes[g], n) for g in plan.groups})
         shard = NamedSharding(self.mesh, P(AXIS))
         self.inputs = jax.device_put(self.inputs, shard)
         self.init_args = jax.device_put(self.init_args, shard)

@@ -6,6 +6,15 @@ import jax
 import jax.numpy as jnp
 
 
+def pad_rows(tree, n_rows: int, multiple: int):
+    """Every array of tree (leading axis n_rows) padded to a multiple of `multiple` rows with copies of
+    row 0 (the caller drops them from the outputs)."""
+    pad = (-n_rows) % multiple
+    if pad == 0:
+        return tree
+    return jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)]), tree)
+
+
 def train_until_done(states: dict, step, trials_per_segment: int, steps_per_iteration: int = 1) -> dict:
     """One while_loop over all groups: step(states) -> states until every replication of every group
     has finished trials_per_segment trials (a finished replication idles, unchanged, inside step).

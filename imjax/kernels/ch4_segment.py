@@ -24,6 +24,7 @@ from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
 from imjax.core import actor_critic, rbf, selector, signals
+from imjax.engine.segment import pad_rows
 from imjax.envs import arm2d
 from imjax.kernels import lanes, threefry
 from imjax.systems.coupled_arm import SIGNAL_PE, SIGNAL_PEI, SIGNAL_RND, SIGNAL_TD, CoupledArmSystem
@@ -342,8 +343,9 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
         def masked_step(*args):
             c = args[n]
-            new = replication(*args[:n])[1](c, running(c))
-            return jax.tree.map(lambda a, b_: jnp.where(running(c), a, b_), new, c)
+            active = running(c)
+            new = replication(*args[:n])[1](c, active)
+            return jax.tree.map(lambda a, b_: jnp.where(active, a, b_), new, c)
 
         c0 = jax.vmap(lambda *r: replication(*r)[0]())(*refs)
         c = lax.while_loop(lambda c: jnp.max(running(c).astype(jnp.int32)) > 0,  # (no reduce_or in Triton)
@@ -599,12 +601,10 @@ def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: b
 
     def call(ks: KernelState, kp: KernelParams) -> KernelState:
         b = ks.key.shape[0]
-        padded = -(-b // reps) * reps  # pad with copies of the first replication, dropped after
-        pad = lambda a: jnp.concatenate([a, jnp.broadcast_to(a[:1], (padded - b, *a.shape[1:]))]) if padded > b else a  # noqa: E731
-        ks_in = [pad(a.reshape(b, *views[f]) if f in views else a) for f, a in zip(ks._fields, ks)]
-        kp_in = [pad(a) for a in kp]
+        ks_in = pad_rows([a.reshape(b, *views[f]) if f in views else a for f, a in zip(ks._fields, ks)], b, reps)
+        kp_in = pad_rows(list(kp), b, reps)  # rows padded to whole programs, dropped after
         out = pl.pallas_call(
-            kernel, grid=(padded // reps,), in_specs=[spec(a) for a in (*ks_in, *kp_in)],
+            kernel, grid=(ks_in[0].shape[0] // reps,), in_specs=[spec(a) for a in (*ks_in, *kp_in)],
             out_specs=[spec(a) for a in ks_in], out_shape=[jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ks_in],
             input_output_aliases={i: i for i in range(len(ks_in))}, interpret=interpret,
             compiler_params=pltriton.CompilerParams(num_warps=num_warps))(*ks_in, *kp_in)
