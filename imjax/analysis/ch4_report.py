@@ -12,11 +12,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 from imjax.analysis.scores import trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.experiments.ch4 import ALL_CONDITION_NAMES  # noqa: E402
+
+# trial counts on curve axes in thousands (400,000 trials in full digits crowd a narrow panel)
+_THOUSANDS = FuncFormatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
 
 
 def _lr_key(row) -> str:
@@ -151,6 +155,7 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
         ax.set_ylim(-0.02, 1.02)
         ax.set_title(f"{c} (η={best[c]})", fontsize=9)
         ax.legend(fontsize=7)
+        ax.xaxis.set_major_formatter(_THOUSANDS)
     for ax in list(axes.flat)[len(conditions):]:
         ax.axis("off")
     fig.supxlabel("trials")
@@ -183,6 +188,8 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
         ax_s.set_ylabel(c, fontsize=8)
         ax_s.set_ylim(-0.02, 1.02)
         ax_p.set_ylim(-0.02, 1.02)
+        for ax in (ax_s, ax_p):
+            ax.xaxis.set_major_formatter(_THOUSANDS)
     axes[0, 0].set_title("test success per learnable task (best η, mean over replications)")
     axes[0, 1].set_title("selection frequency per 500-trial block")
     axes[0, 0].legend(fontsize=7)
@@ -207,6 +214,7 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
         axes[0].legend(fontsize=7, ncol=2)
         for ax in axes:
             ax.set_xlabel("trials")
+            ax.xaxis.set_major_formatter(_THOUSANDS)
         fig.tight_layout()
         fig.savefig(fig_dir / "td_condition.png", dpi=120)
         plt.close(fig)
