@@ -10,6 +10,23 @@ from jax.experimental.pallas import triton as pltriton
 from imjax.kernels import threefry
 
 
+# Newer jax (0.11+) lowers Triton kernels without a GPU only for a named abstract GPU; 0.10 lowers them as is
+# (and would route an abstract GPU mesh to Mosaic GPU instead).
+_H100_MESH = jax.sharding.AbstractMesh(
+    (1,), ("gpu",), axis_types=(jax.sharding.AxisType.Auto,), abstract_device=jax.sharding.AbstractDevice("NVIDIA H100 80GB HBM3", 132, "gpu"))
+
+
+def _gpu_module_text(fn, *args):
+    """The lowered module text of jit(fn)(*args) for an NVIDIA GPU, made on this CPU."""
+    try:
+        return jax.jit(fn).trace(*args).lower(lowering_platforms=("cuda",)).as_text()
+    except RuntimeError as err:
+        if "AbstractDevice" not in str(err):
+            raise
+    with jax.sharding.use_abstract_mesh(_H100_MESH):
+        return jax.jit(fn).trace(*args).lower(lowering_platforms=("cuda",)).as_text()
+
+
 def _keys(n):
     return [jax.random.key(s) for s in range(n)] + [jax.random.split(jax.random.key(7), n)[i] for i in range(n)]
 
@@ -50,7 +67,7 @@ def test_threefry_inside_a_pallas_kernel():
 
 def test_threefry_kernel_lowers_for_the_gpu():
     raw = jax.random.key_data(jax.random.key(11))
-    text = jax.jit(lambda r: _chain(r, interpret=False)).trace(raw).lower(lowering_platforms=("cuda",)).as_text()
+    text = _gpu_module_text(lambda r: _chain(r, interpret=False), raw)
     assert "triton" in text.lower()
 
 
@@ -87,7 +104,7 @@ def test_grid_features_lower_for_the_gpu():
                               compiler_params=pltriton.CompilerParams(num_warps=4))(x, w)
 
     x, w = jnp.ones((4,), jnp.float32), jnp.ones((4096,), jnp.float32)
-    assert "triton" in jax.jit(f).trace(x, w).lower(lowering_platforms=("cuda",)).as_text().lower()
+    assert "triton" in _gpu_module_text(f, x, w).lower()
 
 
 def test_uniform_at_chosen_counters():
@@ -131,7 +148,7 @@ def test_arm_parts_lower_for_the_gpu():
                               compiler_params=pltriton.CompilerParams(num_warps=4))(key, c)
 
     raw, c = jax.random.key_data(jax.random.key(0)), jnp.ones((2,), jnp.float32)
-    assert "triton" in jax.jit(f).trace(raw, c).lower(lowering_platforms=("cuda",)).as_text().lower()
+    assert "triton" in _gpu_module_text(f, raw, c).lower()
 
 
 def test_padded_history_and_pei_equal_the_reference():
@@ -168,7 +185,7 @@ def test_padded_history_lowers_for_the_gpu():
                               compiler_params=pltriton.CompilerParams(num_warps=4))(e, c)
 
     e, c = jnp.zeros((8, 128), jnp.float32), jnp.zeros((8,), jnp.int32)
-    assert "triton" in jax.jit(f).trace(e, c).lower(lowering_platforms=("cuda",)).as_text().lower()
+    assert "triton" in _gpu_module_text(f, e, c).lower()
 
 
 def _expert_step(select, put, output, value, stack, k, feat, feat_next, noise, reached):
@@ -227,7 +244,7 @@ def test_padded_expert_step_lowers_for_the_gpu():
                               compiler_params=pltriton.CompilerParams(num_warps=4))(*xs)
 
     args = (jnp.zeros((8, 2, 128)), jnp.zeros((8, 2)), jnp.zeros((8, 128)), jnp.ones((2,)))
-    assert "triton" in jax.jit(f).trace(*args).lower(lowering_platforms=("cuda",)).as_text().lower()
+    assert "triton" in _gpu_module_text(f, *args).lower()
 
 
 def _kernel_plans(trials_per_segment, segments, test_trials=2, conditions=None, grouping="width"):
@@ -305,8 +322,10 @@ def _assert_width_plan_lowers():
     state = plan.init_fn(*plan.init_args)
     for g, idx in plan.groups.items():
         system = CoupledArmSystem(ArmTaskSpec(), tuple({ch4.CONDITIONS[plan.table[i]["condition"]].family for i in idx}))
-        fn = jax.jit(lambda s, inp, system=system: ch4_segment.train_segment(system, s, inp, 500, interpret=False))
-        assert "triton" in fn.trace(state[g], plan.inputs[g]).lower(lowering_platforms=("cuda",)).as_text().lower()
+        def fn(s, inp, system=system):
+            return ch4_segment.train_segment(system, s, inp, 500, interpret=False)
+
+        assert "triton" in _gpu_module_text(fn, state[g], plan.inputs[g]).lower()
 
 
 def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
