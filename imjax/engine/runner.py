@@ -178,9 +178,9 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     """Run (or resume) a plan segment by segment.
 
     run_dir None: nothing is written (tests, benchmarks). max_segments: stop after this many
-    segments in this call; max_seconds: stop after the first segment that ends more than this many
-    seconds after the call began (either way a checkpoint is written and the run stays
-    resumable). should_stop(metrics_so_far): early stop.
+    segments in this call; max_seconds: stop once another segment as long as the longest so far
+    would end more than this many seconds after the call began (either way a checkpoint is written
+    and the run stays resumable). should_stop(metrics_so_far): early stop.
     """
     t_start = time.perf_counter()
     fingerprint = _fingerprint(plan, config_text)
@@ -204,11 +204,15 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     end = plan.n_segments if max_segments is None else min(plan.n_segments, start + max_segments)
     seg = start
     t_loop = time.perf_counter()
+    longest = 0.0
     for seg in range(start, end):
+        t_seg = time.perf_counter()
         state, m = runner.segment(state, seg)
         metrics_list.append(runner.rows_of(m))
         done = seg + 1
-        out_of_time = max_seconds is not None and time.perf_counter() - t_start > max_seconds
+        now = time.perf_counter()
+        longest = max(longest, now - t_seg)
+        out_of_time = max_seconds is not None and now - t_start + longest > max_seconds
         bar.update(done, force=done == end or out_of_time)
         if ckpt is not None and (done % checkpoint_every == 0 or done == end or out_of_time):
             save_checkpoint(ckpt, state, metrics_list, done, fingerprint)
