@@ -9,7 +9,6 @@ from jax.experimental.pallas import triton as pltriton
 
 from imjax.kernels import threefry
 
-
 # Newer jax (0.11+) lowers Triton kernels without a GPU only for a named abstract GPU; 0.10 lowers them as is
 # (and would route an abstract GPU mesh to Mosaic GPU instead).
 _H100_MESH = jax.sharding.AbstractMesh(
