@@ -12,7 +12,8 @@ from imjax.kernels import threefry
 # Newer jax (0.11+) lowers Triton kernels without a GPU only for a named abstract GPU; 0.10 lowers them as is
 # (and would route an abstract GPU mesh to Mosaic GPU instead).
 _H100_MESH = jax.sharding.AbstractMesh(
-    (1,), ("gpu",), axis_types=(jax.sharding.AxisType.Auto,), abstract_device=jax.sharding.AbstractDevice("NVIDIA H100 80GB HBM3", 132, "gpu"))
+    (1,), ("gpu",), axis_types=(jax.sharding.AxisType.Auto,),
+    abstract_device=jax.sharding.AbstractDevice("NVIDIA H100 80GB HBM3", 132, "gpu"))
 
 
 def _gpu_module_text(fn, *args):
