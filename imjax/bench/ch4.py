@@ -47,7 +47,9 @@ def bench_config(trials: int, grouping: str = "auto", steps_per_iteration: int =
 def time_segment(cfg: ch4.Ch4Config, rows: list[ch4.Replication]) -> dict:
     """Compile, run one warm-up segment, then time one training segment of these replications."""
     figures, _ = time_training_segment(ch4.build_plan(cfg, rows))
-    return {**figures, "steps_per_iteration": cfg.engine.steps_per_iteration, "step_kernel": cfg.engine.step_kernel}
+    step_kernel, grouping = ch4.resolve_engine(cfg.engine, ch4.task_spec(cfg), jax.default_backend())
+    return {**figures, "steps_per_iteration": cfg.engine.steps_per_iteration, "step_kernel": step_kernel,
+            "grouping": grouping}
 
 
 def bench_batch(batch: int, trials: int, grouping: str = "auto", steps_per_iteration: int = 1,

@@ -274,6 +274,11 @@ def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: in
 WIDE_FAMILIES = ("sap", "kb")  # predictors over the 10×10×5×5 state-action grid
 
 
+def task_spec(cfg: Ch4Config) -> ArmTaskSpec:
+    """The coupled system's static shapes of a chapter-4 config (§3)."""
+    return ArmTaskSpec(n_tasks=N_TASKS, max_steps=cfg.protocol.max_steps, pei_window=cfg.predictor.pei_window)
+
+
 def resolve_engine(engine: EngineConfig, spec: ArmTaskSpec, backend: str) -> tuple[str, str]:
     """(step kernel, grouping) that "auto" stands for on this backend: on a GPU the Pallas kernel
     where it supports the shapes, with width groups; on a CPU the XLA loop, one group per family."""
@@ -292,7 +297,7 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
 
     rows: the replications to run (default: the config's whole table).
     """
-    spec = ArmTaskSpec(n_tasks=N_TASKS, max_steps=cfg.protocol.max_steps, pei_window=cfg.predictor.pei_window)
+    spec = task_spec(cfg)
     rows = replication_table(cfg) if rows is None else rows
     layout = layout_of(cfg)
     step_kernel, grouping = resolve_engine(cfg.engine, spec, jax.default_backend())
