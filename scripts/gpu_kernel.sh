@@ -32,7 +32,7 @@ if [ -n "${VARIANTS:-}" ]; then  # VARIANTS=1: the layout options, narrow / wide
   echo "$(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_kernel.txt"
 fi
 bench pallas_4_8 4,8 --grouping width --step-kernel pallas --batches 64,2520 --trials 50 --numpy-steps 2000
-bench xla_width 4,8 --grouping width --batches ${XLA_BATCHES:-64,2520} --trials 50 --numpy-steps 2000
+bench xla_width 4,8 --grouping width --step-kernel xla --batches ${XLA_BATCHES:-64,2520} --trials 50 --numpy-steps 2000
 [ -z "${WARPS:-}" ] && exit 0  # WARPS=1: also other warps per program
 bench pallas_4_4 4,4 --grouping width --step-kernel pallas --batches 2520 --trials 50 --numpy-steps 500
 bench pallas_2_8 2,8 --grouping width --step-kernel pallas --batches 2520 --trials 50 --numpy-steps 500

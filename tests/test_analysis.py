@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from imjax.analysis.scores import trials_to_criterion
+from imjax.analysis.scores import reached_criterion, trials_to_criterion
 from imjax.analysis.stats import kruskal_dunn
 from imjax.experiments import ch4_calibration as cal
 
@@ -15,6 +15,9 @@ def test_trials_to_criterion_by_hand():
     score, final = trials_to_criterion(ts, (0, 1, 2, 3), 500, 2000)
     assert score.tolist() == [1500, 2000]
     np.testing.assert_allclose(final, [1.0, 0.5])
+    ts[1, 3, :4] = 1.0  # met first at the last test: scored as the cap, but reached
+    score, final = trials_to_criterion(ts, (0, 1, 2, 3), 500, 2000)
+    assert score.tolist() == [1500, 2000] and reached_criterion(score, final, 2000).tolist() == [True, True]
 
 
 def test_calibration_trials_to_threshold():
@@ -32,3 +35,41 @@ def test_kruskal_dunn_detects_a_shift_and_not_noise():
     assert d["a"]["c"] < 1e-4 and d["b"]["c"] < 1e-4 and d["a"]["b"] > 0.05
     assert d["a"]["c"] == pytest.approx(d["c"]["a"])
     assert kruskal_dunn({"a": np.ones(3)})["kruskal"] is None
+
+
+def test_run_info_texts():
+    from imjax.analysis.run_info import device_text, wall_time_text
+
+    m = {"device": {"count": 1, "kinds": ["NVIDIA H100 80GB HBM3"], "platform": "gpu"}, "calls": [220.6, 347.5],
+         "wall_seconds_total": 568.1, "compile_seconds": 20.0}
+    assert device_text(m) == "1 × NVIDIA H100 80GB HBM3 (gpu)"
+    assert wall_time_text(m) == "Wall time: 568.1 s over 2 calls (220.6 + 347.5 s); compile 20.0 s (last call)."
+    assert wall_time_text({"wall_seconds_this_call": 3.0}) == "Wall time: 3.0 s; compile 0.0 s (last call)."
+
+
+def test_ch5_report_from_known_metrics(tmp_path):
+    """Scores, Kruskal-Wallis, the arm table and its per-goal counts, figures embedded in report.md."""
+    from imjax.analysis.ch5_report import write_report
+    from imjax.experiments import ch5
+
+    cfg = ch5.Ch5Config(replications=3, protocol=ch5.Ch5Protocol(trials=40, trials_per_segment=10,
+                                                                 test_trials_per_goal=2, max_steps=20))
+    table = [{"system": s, "rep": r} for s in ("DS", "CS") for r in range(3)]
+    ts = np.zeros((6, 4, 4))
+    for i, first in enumerate([1, 1, 2, 3, 3, 9]):  # test index at which mean success reaches 1 (9: never)
+        ts[i, first:] = 1.0
+    expert_q = np.zeros((6, 4, 4, 8))
+    expert_q[:3, -1, :, 6] = 1.0  # DS: expert 7 (left arm) for every goal
+    steps = np.full((6, 4, 10), 5)
+    metrics = {"test_success": ts, "expert_q": expert_q, "trial_steps": steps,
+               "trial_goal": np.zeros((6, 4, 10), int), "trial_expert": np.full((6, 4, 10), 6)}
+    manifest = {"device": {"count": 1, "kinds": ["cpu"], "platform": "cpu"}, "calls": [1.0, 2.0], "wall_seconds_total": 3.0}
+    text = write_report(tmp_path, cfg, metrics, table, manifest)
+    # scores (first test index + 1) × 10: DS 20, 20, 30; CS 40, 40 (met at the last test) and 40 (never; cap 40)
+    assert "| DS | 3 | 23 | 20 | 100% | 1.00 | 5.0 |" in text and "| CS | 3 | 40 | 40 | 67% | 0.67 | 5.0 |" in text
+    assert "over 2 calls (1.0 + 2.0 s)" in text and "Kruskal-Wallis DS vs CS: H = " in text
+    assert "| DS | 0 | left | left | left | left |" in text and "| CS | 2 | right | right | left | left |" in text
+    assert "DS goal 1 0/3, goal 2 0/3, goal 3 0/3, goal 4 0/3; CS goal 1 3/0, goal 2 3/0, goal 3 0/3, goal 4 0/3." in text
+    for name in ("test_success.png", "score_boxplot.png", "expert_selection_goal1.png", "steps_per_trial.png"):
+        assert (tmp_path / "figures" / name).exists() and f"![{name}](figures/{name})" in text
+    assert "scene_eye" not in text  # renders are listed only where they were made

@@ -14,7 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-from imjax.analysis.scores import trials_covered, trials_to_criterion  # noqa: E402
+from imjax.analysis.run_info import device_text, wall_time_text  # noqa: E402
+from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.experiments.ch4 import ALL_CONDITION_NAMES  # noqa: E402
@@ -54,7 +55,7 @@ def _summary(rs, cap):
     s = np.array([r["score"] for r in rs])
     f = np.array([r["final_success"] for r in rs])
     return {"n": len(rs), "mean_score": float(s.mean()), "sd_score": float(s.std(ddof=1)) if len(s) > 1 else 0.0,
-            "median_score": float(np.median(s)), "reached_fraction": float(np.mean(s < cap)),
+            "median_score": float(np.median(s)), "reached_fraction": float(np.mean(reached_criterion(s, f, cap))),
             "mean_final_success": float(f.mean())}
 
 
@@ -237,9 +238,8 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     L = [f"# Chapter 4: which IM signal drives the learning of many skills ({manifest.get('experiment', 'ch4')})", "",
          f"{len(table)} replications, {cap:,} trials each, test every {tps} trials "
          f"({cfg.protocol.test_trials_per_task} test trials per task, learning off, noise on). "
-         f"PEI mode: `{cfg.predictor.pei_mode}`. Device: {manifest.get('device')}. "
-         f"Wall time: {manifest.get('wall_seconds_total', manifest.get('wall_seconds_this_call', 0)):.1f} s "
-         f"(compile {manifest.get('compile_seconds') or 0:.1f} s). Git commit {manifest.get('git_commit')}.", ""]
+         f"PEI mode: `{cfg.predictor.pei_mode}`. Device: {device_text(manifest)}. {wall_time_text(manifest)} "
+         f"Git commit {manifest.get('git_commit')}.", ""]
     if cap < cfg.protocol.trials:
         L += [f"**Partial run: {cap:,} of {cfg.protocol.trials:,} trials per replication** "
               f"({cap // tps} of {cfg.protocol.trials // tps} segments); scores are capped at {cap:,}.", ""]

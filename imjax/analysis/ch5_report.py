@@ -12,7 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imjax.analysis.scores import trials_covered, trials_to_criterion  # noqa: E402
+from imjax.analysis.run_info import device_text, wall_time_text  # noqa: E402
+from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.envs.icub_reach import N_ARM_JOINTS  # noqa: E402
@@ -49,8 +50,9 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     io.write_text(run_dir / "scores.csv", buf.getvalue())
 
     steps = metrics["trial_steps"]
+    reached = reached_criterion(score, final, cap)
     summary = {s: {"n": len(idx[s]), "mean_score": float(score[idx[s]].mean()),
-                   "median_score": float(np.median(score[idx[s]])), "reached_fraction": float(np.mean(score[idx[s]] < cap)),
+                   "median_score": float(np.median(score[idx[s]])), "reached_fraction": float(reached[idx[s]].mean()),
                    "mean_final_success": float(final[idx[s]].mean()),
                    "mean_steps_per_trial": float(steps[idx[s]].mean())} for s in systems}
     test = kruskal_dunn({s: score[idx[s]] for s in systems})
@@ -77,9 +79,14 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
 
     # 2. box plots of the score
     fig, ax = plt.subplots(figsize=(5, 4.2))
-    ax.boxplot([score[idx[s]] for s in systems], tick_labels=systems)
-    ax.axhline(cap, color="gray", ls=":")
-    ax.set_ylabel("trials to 95% (cap = never)")
+    ax.boxplot([score[idx[s]] for s in systems], tick_labels=systems, showfliers=False)
+    jitter = np.random.default_rng(0)
+    for k, s in enumerate(systems):  # every replication's score, jittered sideways
+        ax.scatter(k + 1 + jitter.uniform(-0.12, 0.12, len(idx[s])), score[idx[s]], s=10, alpha=0.6, zorder=3)
+    if (score >= cap).any():
+        ax.axhline(cap, color="gray", ls=":")
+    ax.set_ylim(0, None)
+    ax.set_ylabel(f"trials to 95% (never: {cap:,})")
     p = test["kruskal"]["p"] if test.get("kruskal") else float("nan")
     ax.set_title(f"score; Kruskal-Wallis p = {p:.3g}")
     fig.tight_layout()
@@ -120,9 +127,7 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     L = ["# Chapter 5: decoupled (DS) vs coupled (CS) goal and expert selection on the iCub", "",
          f"{len(table)} replications, {cap:,} trials each (of {cfg.protocol.trials:,}), test every {tps} trials "
          f"({cfg.protocol.test_trials_per_goal} test trials per goal, learning off). Backend: `{cfg.world.backend}`. "
-         f"Device: {manifest.get('device')}. Wall time: "
-         f"{manifest.get('wall_seconds_total', manifest.get('wall_seconds_this_call', 0)):.1f} s "
-         f"(compile {manifest.get('compile_seconds') or 0:.1f} s). Git commit {manifest.get('git_commit')}.", ""]
+         f"Device: {device_text(manifest)}. {wall_time_text(manifest)} Git commit {manifest.get('git_commit')}.", ""]
     if cap < cfg.protocol.trials:
         L += [f"**Partial run: {cap:,} of {cfg.protocol.trials:,} trials.**", ""]
     L += ["## Scores (first test with mean success over the 4 goals ≥ 95%)", "",
@@ -137,13 +142,20 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
           "| system | rep | goal 1 | goal 2 | goal 3 | goal 4 |", "|---|---|---|---|---|---|"]
     for r in rows:
         L.append(f"| {r['system']} | {r['rep']} | " + " | ".join(r[f"arm_goal{g + 1}"] for g in range(4)) + " |")
-    L += ["", "## Figures", "", "- `figures/test_success.png`: test success per goal and mean vs trials.",
-          "- `figures/score_boxplot.png`: the scores above.",
-          f"- `figures/expert_selection_goal1.png`: {history_note}.",
-          "- `figures/steps_per_trial.png`: mean steps per training trial (numbers: stats.json)."]
-    for name in ("scene_eye.png", "scene_outside.png"):
+    L += ["", "Right arm / left arm per goal: " + "; ".join(
+        f"{s} " + ", ".join(f"goal {g + 1} {sum(r[f'arm_goal{g + 1}'] == 'right' for r in rows if r['system'] == s)}/"
+                            f"{sum(r[f'arm_goal{g + 1}'] == 'left' for r in rows if r['system'] == s)}" for g in range(4))
+        for s in systems) + ".", "", "## Figures", ""]
+    captions = [("test_success.png", "Test success per goal and its mean over the goals vs trials (mean over replications)."),
+                ("score_boxplot.png", "Scores per system (the table above)."),
+                ("expert_selection_goal1.png", f"Expert selected for goal 1 over training: {history_note}."),
+                ("steps_per_trial.png", "Mean steps per training trial (numbers: stats.json)."),
+                ("scene_eye.png", "The scene from the right-eye camera (neck at zero, 57° vertical field of view: the two "
+                                  "upper spheres are in view, the two lower ones below it)."),
+                ("scene_outside.png", "The scene from outside, both arms at mid-range: the four spheres (radius 4 cm).")]
+    for name, caption in captions:
         if (fig_dir / name).exists():
-            L.append(f"- `figures/{name}`: render of the scene.")
+            L += [f"![{name}](figures/{name})", "", f"*{caption}* (`figures/{name}`)", ""]
     text = "\n".join(L) + "\n"
     io.write_text(run_dir / "report.md", text)
     return text

@@ -19,6 +19,12 @@ def trials_to_criterion(test_success: np.ndarray, tasks, trials_per_segment: int
     return score.astype(np.int64), mean[:, -1]
 
 
+def reached_criterion(score: np.ndarray, final: np.ndarray, cap: int, threshold: float = 0.95) -> np.ndarray:
+    """Which replications met the criterion at some test (from trials_to_criterion's outputs): a score
+    under the cap, or a final mean success at the threshold (met first at the last test, scored `cap`)."""
+    return (score < cap) | (final >= threshold - 1e-9)
+
+
 def trials_covered(test_success: np.ndarray, trials_per_segment: int) -> int:
     """Trials per replication that metrics with a test after each segment cover ([reps, tests, ...]):
     the config's total once a run is complete, less for a partial run."""

@@ -1,0 +1,20 @@
+"""How a run ran, in words for its report.md: the device and the wall time from its manifest."""
+
+from __future__ import annotations
+
+
+def device_text(manifest: dict) -> str:
+    """'1 × NVIDIA H100 80GB HBM3 (gpu)' from a manifest's device record."""
+    dev = manifest.get("device") or {}
+    if not isinstance(dev, dict):
+        return str(dev)
+    kinds = ", ".join(dev.get("kinds", [])) or "unknown"
+    return f"{dev.get('count', '?')} × {kinds} ({dev.get('platform', '?')})"
+
+
+def wall_time_text(manifest: dict) -> str:
+    """'Wall time: T s over N calls (t1 + t2 s); compile C s (last call).' from a manifest."""
+    calls = [c for c in manifest.get("calls", [manifest.get("wall_seconds_this_call")]) if c is not None]
+    total = manifest.get("wall_seconds_total", sum(calls))
+    parts = f" over {len(calls)} calls ({' + '.join(f'{c:.1f}' for c in calls)} s)" if len(calls) > 1 else ""
+    return f"Wall time: {total:.1f} s{parts}; compile {manifest.get('compile_seconds') or 0:.1f} s (last call)."
