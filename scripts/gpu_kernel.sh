@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One device call: the chapter-4 Pallas segment kernel on the GPU — correctness against the XLA reference
 # (scripts/kernel_check.py), then bench ch4 with the kernel (batches 64, 2,520; warps per program varied) and the
-# XLA loop as the same-call baseline; VARIANTS=1 first times the kernel's layout options (scripts/bench_kernel_variants.py).
+# XLA loop as the same-call baseline (the layout variants: VARIANTS=1 scripts/gpu_session.sh).
 # Run from the repository root.
 set -u -o pipefail
 T0=$(date +%s)
@@ -24,13 +24,6 @@ main(sys.argv[2:])" "$warps" bench ch4 "$@" --out "$OUT/bench_$name.json" 2>&1 |
     | sed "s/^/$name: /" | tee -a "$OUT/log_kernel.txt"
   echo "$(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_kernel.txt"
 }
-if [ -n "${VARIANTS:-}" ]; then  # VARIANTS=1: the layout options, narrow / wide / all apart (bench_kernel_variants.py)
-  REPS=4 timeout 150 python3 "$HERE/scripts/kernel_check.py" 20 5 2>&1 | grep -v -i warn | tail -6 | sed 's/^/reps 4: /' \
-    | tee -a "$OUT/log_kernel.txt"
-  timeout 330 python3 "$HERE/scripts/bench_kernel_variants.py" 50 --out="$OUT/kernel_variants.json" 2>&1 | grep -v -i warn \
-    | tee -a "$OUT/log_kernel.txt"
-  echo "$(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_kernel.txt"
-fi
 bench pallas_4_8 4,8 --grouping width --step-kernel pallas --batches 64,2520 --trials 50 --numpy-steps 2000
 bench xla_width 4,8 --grouping width --step-kernel xla --batches ${XLA_BATCHES:-64,2520} --trials 50 --numpy-steps 2000
 [ -z "${WARPS:-}" ] && exit 0  # WARPS=1: also other warps per program
