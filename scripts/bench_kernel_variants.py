@@ -19,8 +19,9 @@ from imjax.kernels import ch4_segment
 args = [a for a in sys.argv[1:] if not a.startswith("--out=")]
 out = next((a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("--out=")), None)
 trials = int(args[0]) if args else 50
-variants = args[1:] or ["4,8,4096,0", "2,8,4096,0", "1,8,4096,0", "4,4,4096,0", "4,16,4096,0", "4,4,512,0", "4,4,512,1",
-                        "4,8,4096,0,4", "2,4,4096,0,4", "4,8,4096,0,16"]
+# the current layout, then the layouts that scripts/kernel_registers.py counts as holding 2-8× more programs per SM
+variants = args[1:] or ["4,8,4096,0", "2,4,512,1", "1,2,512,1", "2,2,512,1", "1,4,512,1", "4,4,512,0", "2,8,4096,0",
+                        "4,8,4096,0,4"]
 cfg = bench.bench_config(trials, "width", 1, "pallas")
 table = ch4.replication_table(cfg)
 subsets = {"narrow": [r for r in table if ch4.CONDITIONS[r.condition].family not in ch4.WIDE_FAMILIES],
