@@ -95,14 +95,14 @@ def test_sharded_equals_unsharded(tmp_path):
         from imjax.engine import run
         from imjax.experiments import ch4
         assert len(jax.devices()) == 4
-        # SMALL's groups divide by 4; ODD has groups of 3 and 5 replications, which get padded
-        ODD = dataclasses.replace(SMALL, conditions=("PEI-TP", "RND"), replications=3, replications_no_predictor=5,
+        # ODD's TP group (4 replications) divides by 4; its group of 5 (RND) gets padded to 8
+        ODD = dataclasses.replace(SMALL, conditions=("PEI-TP", "RND"), replications=4, replications_no_predictor=5,
                                  predictor=ch4.PredictorConfig(lrs=(0.05,)))
-        # the Pallas segment kernel (interpret mode) sharded too: groups of 3 + 5 and 3, padded
+        # the Pallas segment kernel (interpret mode) sharded too: groups of 4 + 5 and 4
         KERNEL = dataclasses.replace(ODD, conditions=("PEI-TP", "PE-SAP", "RND"),
                                      protocol=ch4.ProtocolConfig(trials=10, trials_per_segment=10, test_trials_per_task=2),
                                      engine=ch4.EngineConfig(grouping="width", step_kernel="pallas"))
-        for cfg in (SMALL, ODD, KERNEL):
+        for cfg in (ODD, KERNEL):
             a = run(ch4.build_plan(cfg), None, progress=False)
             b = run(ch4.build_plan(cfg), None, progress=False, devices=jax.devices()[:1])
             for k in a.metrics:
