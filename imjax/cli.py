@@ -53,6 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     p_bench.add_argument("--steps-per-iteration", type=int, default=1, help="arm steps per while_loop iteration")
     p_bench.add_argument("--world-steps", type=int, default=2000, help="ch5: control steps of the world-only loops")
     p_bench.add_argument("--max-steps", type=int, default=800, help="ch5: time-out of the timed training trials")
+    p_bench.add_argument("--dynamic-batches", default=None,
+                         help="ch5: batch sizes of the dynamic-backend world (default: --batches; on a 2-core CPU the "
+                              "dynamic world at 2,048 takes over 10 minutes)")
     p_bench.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = parser.parse_args(argv)
     try:

@@ -129,8 +129,11 @@ def main(args) -> dict:
         out["mujoco_rollout"].append(r)
         print(f"MuJoCo C, dynamic, mujoco.rollout batch {b:5d} ({r['threads']} threads): "
               f"{r['control_steps_per_second']:,.0f} control steps/s", flush=True)
+    dynamic_batches = batches if args.dynamic_batches is None else [int(b) for b in args.dynamic_batches.split(",")]
     for b in batches:
         for name, world in (("kinematic", kin), ("dynamic", dyn)):
+            if name == "dynamic" and b not in dynamic_batches:
+                continue
             r = world_steps_per_second(world, b, args.world_steps if name == "kinematic" else max(1, args.world_steps // 10))
             r["backend"] = name
             r["ratio_vs_mujoco_kinematic_loop"] = r["control_steps_per_second"] / ref_kin["control_steps_per_second"]
