@@ -1,8 +1,11 @@
 """End to end through the command line: run, report, sweep, resume, refusal to overwrite."""
 
 import json
+import shutil
 import subprocess
 import sys
+
+from imjax.cli import main
 
 TINY = """experiment = "ch4"
 seed = 3
@@ -57,13 +60,12 @@ def test_run_report_sweep(tmp_path):
     assert r.returncode == 2 and "no metrics.npz" in r.stderr
 
 
-def test_merge_of_parts_equals_the_whole_run(tmp_path):
+def test_merge_of_parts_equals_the_whole_run(tmp_path, monkeypatch, capsys):
     import numpy as np
 
     whole = TINY.replace('conditions = ["PEI-TP", "RND"]', 'conditions = ["PEI-TP", "PE-SP", "RND"]')
     parts = {"whole": whole, "a": TINY.replace('["PEI-TP", "RND"]', '["PEI-TP"]'),
-             "b": TINY.replace('["PEI-TP", "RND"]', '["PE-SP", "RND"]'),
-             "c": TINY.replace('["PEI-TP", "RND"]', '["RND"]').replace("seed = 3", "seed = 4")}
+             "b": TINY.replace('["PEI-TP", "RND"]', '["PE-SP", "RND"]')}
     for name, text in parts.items():
         (tmp_path / f"{name}.toml").write_text(text)
         r = imjax("run", f"{name}.toml", "--out", name, "--no-report", "--no-progress", cwd=tmp_path)
@@ -78,9 +80,14 @@ def test_merge_of_parts_equals_the_whole_run(tmp_path):
             == json.loads((tmp_path / "whole" / "replications.json").read_text()))
     r = imjax("report", "merged", cwd=tmp_path)
     assert r.returncode == 0 and "| rank | condition" in r.stdout, r.stderr
+    # a run of RND under another seed: run b's directory with its config changed (merge reads the configs first)
+    shutil.copytree(tmp_path / "b", tmp_path / "c")
+    config = tmp_path / "c" / "config.toml"
+    config.write_text(config.read_text().replace("seed = 3", "seed = 4"))
+    monkeypatch.chdir(tmp_path)
     for args, message in ((("a", "b", "--out", "merged"), "already exists"),
                           (("a", "whole", "--out", "m2"), "condition PEI-TP is already in another run"),
                           (("a", "c", "--out", "m3"), "differs from"),
                           (("a", "nowhere", "--out", "m4"), "no config.toml")):
-        r = imjax("merge", *args, cwd=tmp_path)
-        assert r.returncode == 2 and message in r.stderr, (args, r.stderr)
+        assert main(["merge", *args]) == 2, args  # in this process: the refusals come before any compute
+        assert message in capsys.readouterr().err, args
