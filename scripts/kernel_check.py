@@ -12,7 +12,6 @@ import numpy as np
 from imjax.engine.segment import train_until_done
 from imjax.experiments import ch4
 from imjax.kernels import ch4_segment as K
-from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
 
 K.REPS_PER_PROGRAM = int(os.environ.get("REPS", "1"))
 
@@ -27,10 +26,9 @@ for r in full:
         seen.add(r.condition)
         rows.append(r)
 plan = ch4.build_plan(cfg, rows)
-spec = ArmTaskSpec(n_tasks=8, max_steps=cfg.protocol.max_steps, pei_window=cfg.predictor.pei_window)
 state = plan.init_fn(*plan.init_args)
-for g, idx in plan.groups.items():
-    system = CoupledArmSystem(spec, tuple({ch4.CONDITIONS[rows[i].condition].family for i in idx}))
+systems = ch4.group_systems(ch4.task_spec(cfg), [r.condition for r in rows], plan.groups)
+for g, system in systems.items():
     st, inp = state[g], plan.inputs[g]
     def ref_train(st, n):
         st = st._replace(trials_done=jnp.zeros_like(st.trials_done))
@@ -45,7 +43,7 @@ for g, idx in plan.groups.items():
     got = jax.jit(lambda s: K.train_segment(system, s, inp, trials))(st)
     jax.block_until_ready(got)
     print(g, "kernel (interpret) s", time.time() - t0)
-    names = [r.condition for r in (rows[i] for i in idx)]
+    names = [rows[i].condition for i in plan.groups[g]]
     lr, lg = jax.tree_util.tree_leaves_with_path(ref), jax.tree.leaves(got)
     for (path, a), b in zip(lr, lg):
         a, b = np.asarray(a), np.asarray(b)

@@ -46,7 +46,6 @@ def capture(group: str, chunk: int, memory: bool, out: Path) -> Path:
 
     from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
-    from imjax.systems.coupled_arm import CoupledArmSystem
 
     ch4_segment.ROW_CHUNK, ch4_segment.EXPERTS_IN_MEMORY = chunk, memory
     modules = []
@@ -64,8 +63,7 @@ def capture(group: str, chunk: int, memory: bool, out: Path) -> Path:
         rows = list({r.condition: r for r in ch4.replication_table(cfg)}.values())
         plan = ch4.build_plan(cfg, rows)
         state = plan.init_fn(*plan.init_args)
-        families = tuple({ch4.CONDITIONS[plan.table[i]["condition"]].family for i in plan.groups[group]})
-        system = CoupledArmSystem(ch4.task_spec(cfg), families)
+        system = ch4.group_systems(ch4.task_spec(cfg), [r.condition for r in rows], plan.groups)[group]
 
         def segment(s, inp):
             return ch4_segment.train_segment(system, s, inp, 500, interpret=False)

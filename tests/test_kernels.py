@@ -316,12 +316,11 @@ def _assert_width_plan_lowers():
     """Both groups of a width plan (all five predictor families) lower with Pallas' Triton backend."""
     from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
-    from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
+    from imjax.systems.coupled_arm import ArmTaskSpec
 
     plan = _kernel_plans(500, 1)[1]
     state = plan.init_fn(*plan.init_args)
-    for g, idx in plan.groups.items():
-        system = CoupledArmSystem(ArmTaskSpec(), tuple({ch4.CONDITIONS[plan.table[i]["condition"]].family for i in idx}))
+    for g, system in ch4.group_systems(ArmTaskSpec(), [r["condition"] for r in plan.table], plan.groups).items():
         def fn(s, inp, system=system):
             return ch4_segment.train_segment(system, s, inp, 500, interpret=False)
 

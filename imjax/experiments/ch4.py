@@ -279,6 +279,12 @@ def task_spec(cfg: Ch4Config) -> ArmTaskSpec:
     return ArmTaskSpec(n_tasks=N_TASKS, max_steps=cfg.protocol.max_steps, pei_window=cfg.predictor.pei_window)
 
 
+def group_systems(spec: ArmTaskSpec, conditions: list[str], groups: dict[str, list[int]]) -> dict[str, CoupledArmSystem]:
+    """Group name -> the coupled system its replications share: the predictor families of the group's
+    conditions (conditions: each table row's condition name)."""
+    return {g: CoupledArmSystem(spec, tuple({CONDITIONS[conditions[i]].family for i in idx})) for g, idx in groups.items()}
+
+
 def resolve_engine(engine: EngineConfig, spec: ArmTaskSpec, backend: str) -> tuple[str, str]:
     """(step kernel, grouping) that "auto" stands for on this backend: on a GPU the Pallas kernel
     where it supports the shapes, with width groups; on a CPU the XLA loop, one group per family."""
@@ -306,8 +312,7 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
         family = CONDITIONS[row.condition].family
         name = {"single": "all", "width": "wide" if family in WIDE_FAMILIES else "narrow"}.get(grouping, family)
         groups.setdefault(name, []).append(i)
-    systems = {g: CoupledArmSystem(spec, tuple({CONDITIONS[rows[i].condition].family for i in idx}))
-               for g, idx in groups.items()}
+    systems = group_systems(spec, [r.condition for r in rows], groups)
     if step_kernel == "pallas":
         for system in systems.values():
             ch4_segment.check_supported(system)
