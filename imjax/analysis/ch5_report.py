@@ -142,10 +142,12 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
           "| system | rep | goal 1 | goal 2 | goal 3 | goal 4 |", "|---|---|---|---|---|---|"]
     for r in rows:
         L.append(f"| {r['system']} | {r['rep']} | " + " | ".join(r[f"arm_goal{g + 1}"] for g in range(4)) + " |")
-    L += ["", "Right arm / left arm per goal: " + "; ".join(
-        f"{s} " + ", ".join(f"goal {g + 1} {sum(r[f'arm_goal{g + 1}'] == 'right' for r in rows if r['system'] == s)}/"
-                            f"{sum(r[f'arm_goal{g + 1}'] == 'left' for r in rows if r['system'] == s)}" for g in range(4))
-        for s in systems) + ".", "", "## Figures", ""]
+    def arm_counts(system):  # "goal 1 16/4, ..." (right/left) over the system's replications
+        arms = [[r[f"arm_goal{g + 1}"] for r in rows if r["system"] == system] for g in range(4)]
+        return ", ".join(f"goal {g + 1} " + "/".join(str(a.count(name)) for name in ARM_NAMES) for g, a in enumerate(arms))
+
+    L += ["", "Right arm / left arm per goal: " + "; ".join(f"{s} {arm_counts(s)}" for s in systems) + ".", "",
+          "## Figures", ""]
     captions = [("test_success.png", "Test success per goal and its mean over the goals vs trials (mean over replications)."),
                 ("score_boxplot.png", "Scores per system (the table above)."),
                 ("expert_selection_goal1.png", f"Expert selected for goal 1 over training: {history_note}."),
