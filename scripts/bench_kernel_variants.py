@@ -1,10 +1,10 @@
-"""A/B of the chapter-4 Pallas kernel's layout options on the current device, one process: for each variant
-(warps per narrow / wide program, W row chunk, experts in registers or memory), one timed 50-trial segment of
-the narrow replications alone (TP, SP, TD, RND: 1,440 of the sweep), the wide ones alone (SAP, KB: 1,080) and
-the whole sweep's 2,520 (the first variant only), after a warm-up segment (imjax.bench.segment_timing).
-Usage: python scripts/bench_kernel_variants.py [TRIALS] [VARIANT ...], VARIANT = NARROW_WARPS,WIDE_WARPS,CHUNK,MEMORY[,REPS]
-(e.g. 4,8,4096,0 = the defaults; REPS: replications per program, default 1). Prints µs per sequential step
-and replication-steps/s; --out FILE for JSON."""
+"""A/B of the chapter-4 Pallas kernel's layouts on the current device, one process: each VARIANT
+(GROUP=WARPS,CHUNK,MEMORY[,REPS], ch4_segment.KernelLayout.parse) times one training segment of TRIALS
+trials of that width group's replications of the sweep (narrow: TP, SP, TD, RND, 1,440; wide: SAP, KB,
+1,080) after a warm-up segment (imjax.bench.segment_timing); then the whole sweep's 2,520 with the layouts in
+force and with the fastest layout of each group. Prints µs per sequential step and replication-steps/s and
+the fastest layouts as `best: narrow=...;wide=...` (the form of IMJAX_CH4_KERNEL_LAYOUT).
+Usage: python scripts/bench_kernel_variants.py [TRIALS] [VARIANT ...] [--out=FILE (JSON)] [--best=FILE (text)]"""
 
 import json
 import sys
@@ -14,33 +14,58 @@ import jax
 from imjax.bench import ch4 as bench
 from imjax.bench.segment_timing import time_training_segment
 from imjax.experiments import ch4
-from imjax.kernels import ch4_segment
+from imjax.kernels import ch4_segment as K
 
-args = [a for a in sys.argv[1:] if not a.startswith("--out=")]
-out = next((a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("--out=")), None)
+args = [a for a in sys.argv[1:] if not a.startswith("--")]
+opts = dict(a[2:].split("=", 1) for a in sys.argv[1:] if a.startswith("--"))
 trials = int(args[0]) if args else 50
-# the current layout, then the layouts that scripts/kernel_registers.py counts as holding 2-8× more programs per SM
-variants = args[1:] or ["4,8,4096,0", "2,4,512,1", "1,2,512,1", "2,2,512,1", "1,4,512,1", "4,4,512,0", "2,8,4096,0",
-                        "4,8,4096,0,4"]
+# the layouts in force, then those that scripts/kernel_registers.py counts as holding 1.5-8× more programs per SM
+variants = args[1:] or [
+    f"narrow={K.LAYOUT['narrow'].text()}", "narrow=4,4096,1", "narrow=2,4096,0", "narrow=2,4096,1", "narrow=1,4096,1",
+    "narrow=4,4096,0,4", f"wide={K.LAYOUT['wide'].text()}", "wide=8,512,1", "wide=4,512,0", "wide=4,512,1",
+    "wide=2,512,1"]
+parsed = [K.parse_layouts(v) for v in variants]  # bad input fails here, before any compute
 cfg = bench.bench_config(trials, "width", 1, "pallas")
 table = ch4.replication_table(cfg)
-subsets = {"narrow": [r for r in table if ch4.CONDITIONS[r.condition].family not in ch4.WIDE_FAMILIES],
-           "wide": [r for r in table if ch4.CONDITIONS[r.condition].family in ch4.WIDE_FAMILIES], "all": table}
-print(f"device: {jax.devices()[0].device_kind}, {trials} trials per segment", flush=True)
+rows_of = {"narrow": [r for r in table if ch4.CONDITIONS[r.condition].family not in ch4.WIDE_FAMILIES],
+           "wide": [r for r in table if ch4.CONDITIONS[r.condition].family in ch4.WIDE_FAMILIES]}
+defaults = dict(K.LAYOUT)
+print(f"device: {jax.devices()[0].device_kind}, {trials} trials per segment; in force: {K.layouts_text()}", flush=True)
 results = []
-for v in variants:
-    nw, ww, chunk, memory, *reps = (int(x) for x in v.split(","))
-    ch4_segment.NUM_WARPS.update(narrow=nw, wide=ww)
-    ch4_segment.ROW_CHUNK, ch4_segment.EXPERTS_IN_MEMORY = chunk, bool(memory)
-    ch4_segment.REPS_PER_PROGRAM = reps[0] if reps else 1
-    for name, rows in subsets.items():
-        if name == "all" and v != variants[0]:
-            continue
+
+
+def timed(name, rows, layouts):
+    K.LAYOUT.update(layouts)
+    try:
         fig, _ = time_training_segment(ch4.build_plan(cfg, rows))
-        results.append({"variant": v, "rows": name, **fig})
-        print(f"{v:>12} {name:>6} ({len(rows):4d}): {fig['sequential_step_seconds'] * 1e6:7.1f} µs/step, "
-              f"{fig['replication_steps_per_second']:>13,.0f} replication-steps/s, compile {fig['compile_seconds']:.1f} s",
-              flush=True)
-if out:
-    with open(out, "w") as f:
-        json.dump({"device": jax.devices()[0].device_kind, "trials": trials, "results": results}, f, indent=2)
+    except Exception as e:  # a layout the GPU's compiler refuses (e.g. out of shared memory) is reported, not fatal
+        print(f"{name}: failed: {type(e).__name__}: {str(e)[:300]}", flush=True)
+        return None
+    finally:
+        K.LAYOUT.update(defaults)
+    print(f"{name:>24} ({len(rows):4d}): {fig['sequential_step_seconds'] * 1e6:7.1f} µs/step, "
+          f"{fig['replication_steps_per_second']:>13,.0f} replication-steps/s, compile {fig['compile_seconds']:.1f} s",
+          flush=True)
+    results.append({"variant": name, "layouts": {g: v.text() for g, v in layouts.items()}, "batch": len(rows), **fig})
+    return fig
+
+
+best = {}
+for v, layouts in zip(variants, parsed):
+    (group, layout), = layouts.items()
+    fig = timed(v, rows_of[group], layouts)
+    if fig and (group not in best or fig["segment_seconds"] < best[group][1]):
+        best[group] = (layout, fig["segment_seconds"])
+timed("all, in force", table, {})
+best_layouts = {g: lay for g, (lay, _) in best.items()}
+best_text = ";".join(f"{g}={lay.text()}" for g, lay in best_layouts.items())
+if best_layouts and best_layouts != {g: defaults[g] for g in best_layouts}:
+    timed(f"all, {best_text}", table, best_layouts)
+print(f"best: {best_text}", flush=True)
+if "out" in opts:
+    with open(opts["out"], "w") as f:
+        json.dump({"device": jax.devices()[0].device_kind, "jax": jax.__version__, "trials": trials,
+                   "in_force": K.layouts_text(), "best": best_text, "results": results}, f, indent=2)
+if "best" in opts:
+    with open(opts["best"], "w") as f:
+        f.write(best_text + "\n")

@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
 # One device call that spends its time in order of need (run from the repository root; carry .whl, and for the chapter-5
 # parts .whl_ch5, .gl and, to continue a chapter-5 run, .carry). Each part is asked for by its variable:
+#   VARIANTS=1  the kernel's layout variants, narrow / wide groups apart (scripts/bench_kernel_variants.py); the
+#               fastest of each group is then checked against the XLA loop and kept in force (IMJAX_CH4_KERNEL_LAYOUT)
+#               for the parts below
 #   KERNEL=1    the chapter-4 kernel against the XLA loop on this GPU, then bench ch4, kernel and XLA (scripts/gpu_kernel.sh)
-#   VARIANTS=1  4 replications per kernel program checked against the XLA loop, then the kernel's layout variants,
-#               narrow / wide groups apart (scripts/bench_kernel_variants.py)
+#   SWEEP=1     the full chapter-4 sweep, started or continued (scripts/gpu_ch4_kernel.sh), in the call's time left
 #   BENCH5=1    bench ch5 at batches 1, 64, 512, 2,048 (scripts/gpu_ch5.sh bench)
 #   RUN5=1      the full chapter-5 DS/CS run, started or continued, until the call's time is nearly spent
 # TOTAL: the seconds this call may take (default 585).
@@ -12,14 +14,23 @@ T0=$(date +%s)
 TOTAL=${TOTAL:-585}
 left() { echo $(( TOTAL - ($(date +%s) - T0) )); }
 mkdir -p "${OUT:=/tmp/out}"; export OUT
-if [ -n "${KERNEL:-}" ]; then bash scripts/gpu_kernel.sh; echo "kernel part done at $(( $(date +%s) - T0 )) s"; fi
 if [ -n "${VARIANTS:-}" ]; then
   python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl 2>&1 | tail -1
-  REPS=4 PYTHONPATH=$PWD:/tmp/site timeout 150 python3 scripts/kernel_check.py 20 5 2>&1 | grep -v -i warn | tail -6 \
-    | sed 's/^/reps 4: /' | tee -a "$OUT/log_variants.txt"
-  PYTHONPATH=$PWD:/tmp/site timeout $(( $(left) - ${RESERVE:-0} - 10 )) python3 scripts/bench_kernel_variants.py 50 \
-    --out="$OUT/kernel_variants.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log_variants.txt"
+  PYTHONPATH=$PWD:/tmp/site timeout $(( $(left) - ${RESERVE:-0} - 160 )) python3 scripts/bench_kernel_variants.py \
+    ${VARIANT_TRIALS:-100} --out="$OUT/kernel_variants.json" --best="$OUT/best_layout.txt" 2>&1 | grep -v -i warn \
+    | tee -a "$OUT/log_variants.txt"
+  if [ -s "$OUT/best_layout.txt" ]; then
+    export IMJAX_CH4_KERNEL_LAYOUT=$(cat "$OUT/best_layout.txt")  # in force for the parts below
+    PYTHONPATH=$PWD:/tmp/site timeout 150 python3 scripts/kernel_check.py 20 5 2>&1 | grep -v -i warn | tail -8 \
+      | sed 's/^/best layout: /' | tee -a "$OUT/log_variants.txt"
+    export KERNEL_CHECKED=1  # gpu_kernel.sh need not check the same layouts again
+  fi
   echo "variants done at $(( $(date +%s) - T0 )) s"
+fi
+if [ -n "${KERNEL:-}" ]; then bash scripts/gpu_kernel.sh; echo "kernel part done at $(( $(date +%s) - T0 )) s"; fi
+if [ -n "${SWEEP:-}" ]; then
+  BUDGET=$(( $(left) - ${RESERVE:-0} )) bash scripts/gpu_ch4_kernel.sh
+  echo "sweep part done at $(( $(date +%s) - T0 )) s"
 fi
 if [ -n "${BENCH5:-}" ]; then
   BUDGET=${BENCH5_BUDGET:-240} BATCHES=1,64,512,2048 bash scripts/gpu_ch5.sh bench

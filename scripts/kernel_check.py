@@ -1,7 +1,6 @@
 """Kernel vs reference: WARM trials of the reference, then TRIALS more both ways; prints the state leaves that differ
-(> 1e-4 or any integer) per condition. Usage: [REPS=R] python scripts/kernel_check.py WARM TRIALS
-(REPS: replications per kernel program, ch4_segment.REPS_PER_PROGRAM)."""
-import os
+(> 1e-4 or any integer) per condition. Usage: [IMJAX_CH4_KERNEL_LAYOUT=...] python scripts/kernel_check.py WARM TRIALS
+(the kernel layouts: ch4_segment.parse_layouts, e.g. "narrow=4,4096,0,4;wide=8,4096,0,4")."""
 import sys
 import time
 
@@ -13,7 +12,7 @@ from imjax.engine.segment import train_until_done
 from imjax.experiments import ch4
 from imjax.kernels import ch4_segment as K
 
-K.REPS_PER_PROGRAM = int(os.environ.get("REPS", "1"))
+print("kernel layouts", K.layouts_text())
 
 warm, trials = int(sys.argv[1]), int(sys.argv[2])
 cfg = ch4.Ch4Config(protocol=ch4.ProtocolConfig(trials=1000, trials_per_segment=500, test_trials_per_task=0),

@@ -6,7 +6,7 @@ which layouts to time, not a measurement of speed.
 
 Usage: python scripts/kernel_registers.py --triton-python PY [VARIANT ...]
   PY: a Python with `triton` installed (e.g. a venv: pip install triton);
-  VARIANT = GROUP,WARPS,CHUNK,MEMORY (GROUP narrow|wide; CHUNK: ch4_segment.ROW_CHUNK; MEMORY: EXPERTS_IN_MEMORY 0|1);
+  VARIANT = GROUP,WARPS,CHUNK,MEMORY (GROUP narrow|wide; CHUNK, MEMORY 0|1: KernelLayout's row_chunk, experts_in_memory);
   default: the current layout and its options.
 Internal: python scripts/kernel_registers.py --compile WARPS FILE.ttir (run by PY)."""
 
@@ -47,7 +47,8 @@ def capture(group: str, chunk: int, memory: bool, out: Path) -> Path:
     from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
 
-    ch4_segment.ROW_CHUNK, ch4_segment.EXPERTS_IN_MEMORY = chunk, memory
+    # warps do not change the Triton module (they are a compile option: compile_ttir)
+    ch4_segment.LAYOUT[group] = ch4_segment.KernelLayout(ch4_segment.LAYOUT[group].num_warps, chunk, memory)
     modules = []
     lower = registration.lowering.lower_jaxpr_to_triton_module
 

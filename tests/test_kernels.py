@@ -306,8 +306,7 @@ def test_segment_kernel_variants_equal_the_xla_engine(monkeypatch):
     wide tiles' column 0) — the same trajectories."""
     from imjax.kernels import ch4_segment
 
-    monkeypatch.setattr(ch4_segment, "ROW_CHUNK", 512)
-    monkeypatch.setattr(ch4_segment, "EXPERTS_IN_MEMORY", True)
+    monkeypatch.setitem(ch4_segment.LAYOUT, "wide", ch4_segment.KernelLayout.parse("8,512,1"))
     m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0, grouping="single"), 1))
     assert m_x[0]["train_selections"].sum() == 14 * 5
 
@@ -333,8 +332,8 @@ def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
     from imjax.kernels import ch4_segment
 
     for chunk, in_memory in ((4096, False), (512, True)):
-        monkeypatch.setattr(ch4_segment, "ROW_CHUNK", chunk)
-        monkeypatch.setattr(ch4_segment, "EXPERTS_IN_MEMORY", in_memory)
+        for group, warps in (("narrow", 4), ("wide", 8)):
+            monkeypatch.setitem(ch4_segment.LAYOUT, group, ch4_segment.KernelLayout(warps, chunk, in_memory))
         _assert_width_plan_lowers()
 
 
@@ -376,7 +375,8 @@ def test_segment_kernel_with_several_replications_per_program(monkeypatch):
     the XLA engine, and both groups of a width plan lower for the GPU."""
     from imjax.kernels import ch4_segment
 
-    monkeypatch.setattr(ch4_segment, "REPS_PER_PROGRAM", 4)
+    for group, warps in (("narrow", 4), ("wide", 8)):
+        monkeypatch.setitem(ch4_segment.LAYOUT, group, ch4_segment.KernelLayout(warps, reps_per_program=4))
     m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0, grouping="single"), 1))
     assert m_x[0]["train_selections"].sum() == 14 * 5
     _assert_width_plan_lowers()

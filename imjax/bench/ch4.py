@@ -21,6 +21,7 @@ from imjax.bench.numpy_reference import run_tp_pei
 from imjax.bench.segment_timing import time_training_segment
 from imjax.engine.runner import device_description
 from imjax.experiments import ch4
+from imjax.kernels import ch4_segment
 
 
 def empty_loop_seconds(n: int = 20000) -> float:
@@ -49,7 +50,7 @@ def time_segment(cfg: ch4.Ch4Config, rows: list[ch4.Replication]) -> dict:
     figures, _ = time_training_segment(ch4.build_plan(cfg, rows))
     step_kernel, grouping = ch4.resolve_engine(cfg.engine, ch4.task_spec(cfg), jax.default_backend())
     return {**figures, "steps_per_iteration": cfg.engine.steps_per_iteration, "step_kernel": step_kernel,
-            "grouping": grouping}
+            "grouping": grouping, **({"kernel_layouts": ch4_segment.layouts_text()} if step_kernel == "pallas" else {})}
 
 
 def bench_batch(batch: int, trials: int, grouping: str = "auto", steps_per_iteration: int = 1,
@@ -77,7 +78,8 @@ def main(args) -> dict:
         results.append(r)
         print(f"batch {r['batch']:5d}: {r['replication_steps_per_second']:>14,.0f} replication-steps/s | "
               f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs ({r['step_over_empty_loop']:.1f}× empty loop) | "
-              f"compile {r['compile_seconds']:.1f} s | {r['ratio_vs_numpy']:,.1f}× NumPy", flush=True)
+              f"compile {r['compile_seconds']:.1f} s | {r['ratio_vs_numpy']:,.1f}× NumPy"
+              + (f" | kernel layouts {r['kernel_layouts']}" if "kernel_layouts" in r else ""), flush=True)
     out = {"device": dev, "jax": jax.__version__, "grouping": args.grouping, "step_kernel": args.step_kernel,
            "steps_per_iteration": args.steps_per_iteration, "xla_flags": os.environ.get("XLA_FLAGS", ""),
            "empty_loop_seconds": empty,

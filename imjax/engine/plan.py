@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 
@@ -15,6 +15,7 @@ class Plan:
     state, inputs and metrics has that group's replication axis first.
     init_fn(*init_args) -> state; segment_fn(state, inputs, segment_index) -> (state, metrics),
     both pure; state, inputs, metrics are dicts group -> pytree.
+    engine: how the segments run (e.g. step kernel, grouping), recorded in the run's manifest.
     """
 
     name: str
@@ -27,3 +28,4 @@ class Plan:
     inputs: Any
     segment_fn: Callable[..., Any]
     table: list[dict]
+    engine: dict = field(default_factory=dict)

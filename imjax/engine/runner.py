@@ -229,7 +229,7 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         "segments_done": segments_done, "n_segments": plan.n_segments,
         "trials_per_segment": plan.trials_per_segment, "compile_seconds": runner.compile_seconds,
         "segment_loop_seconds_this_call": loop_seconds, "wall_seconds_this_call": time.perf_counter() - t_start,
-        "complete": segments_done == plan.n_segments, "config_fingerprint": fingerprint,
+        "complete": segments_done == plan.n_segments, "config_fingerprint": fingerprint, "engine": plan.engine,
     }
     if run_dir is not None:
         previous = run_dir / "manifest.json"

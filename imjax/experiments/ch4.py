@@ -336,4 +336,6 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
         init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
         segment_fn=make_segment_fn(systems, cfg.protocol.trials_per_segment, cfg.protocol.test_trials_per_task,
                                    cfg.engine.steps_per_iteration, step_kernel),
-        table=[r._asdict() for r in rows])
+        table=[r._asdict() for r in rows],
+        engine={"step_kernel": step_kernel, "grouping": grouping,
+                **({"kernel_layouts": ch4_segment.layouts_text()} if step_kernel == "pallas" else {})})

@@ -15,6 +15,7 @@ kernel's padded arrays, runs the kernel (interpret mode on a CPU) and converts b
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import jax
@@ -34,15 +35,80 @@ FEATURE_LANES = 128  # the 10×10 state grid
 TRIAL_SLOTS = 32  # steps of a trial kept for the predictors (max_steps ≤ 32)
 HISTORY_LANES = 128  # the PEI ring of 2T attempts (2T ≤ 128)
 N_FLOAT_PARAMS, N_INT_PARAMS, N_TRIAL = 16, 8, 8
-# warps per program (replication), by predictor width: a wide program's 4,096-lane rows want more threads
-NUM_WARPS = {"narrow": 4, "wide": 8}
-# lanes of a W row handled at once (a 4,096-lane row in registers limits the programs an SM can hold)
-ROW_CHUNK = 4096
 ACTION_LANES = 32  # the 5×5 command factor of the state-action grid
-# the experts' weights in global memory (row k read and written each step) rather than in registers
-EXPERTS_IN_MEMORY = False
-# replications per program (a power of two; > 1 keeps the experts in memory)
-REPS_PER_PROGRAM = 1
+
+
+class KernelLayout(NamedTuple):
+    """How one group's kernel maps onto the GPU. Speed only: every layout gives the same arrays (tested).
+
+    num_warps: warps per program; row_chunk: lanes of a W row handled at once (fewer registers per
+    program); experts_in_memory: expert k's rows read and written in global memory each step instead of
+    all 8 experts in registers; reps_per_program: replications stepped by one program, in lock-step
+    (a power of two; > 1 keeps the experts in memory).
+    """
+
+    num_warps: int
+    row_chunk: int = 4096
+    experts_in_memory: bool = False
+    reps_per_program: int = 1
+
+    @classmethod
+    def parse(cls, text: str) -> KernelLayout:
+        """'WARPS[,CHUNK[,MEMORY[,REPS]]]' (MEMORY 0 or 1), e.g. '2,512,1'."""
+        try:
+            values = [int(v) for v in text.split(",")]
+            if not 1 <= len(values) <= 4 or (len(values) > 2 and values[2] not in (0, 1)):
+                raise ValueError
+        except ValueError:
+            raise ValueError(f"kernel layout {text!r}: expected WARPS[,CHUNK[,MEMORY 0|1[,REPS]]]") from None
+        layout = cls(*values[:2], *(bool(v) for v in values[2:3]), *values[3:])
+        for name in ("num_warps", "reps_per_program"):
+            v = getattr(layout, name)
+            if v < 1 or v & (v - 1):
+                raise ValueError(f"kernel layout {text!r}: {name} = {v} must be a power of two")
+        return layout
+
+    def text(self) -> str:
+        return f"{self.num_warps},{self.row_chunk},{int(self.experts_in_memory)},{self.reps_per_program}"
+
+
+# the layout of each width group's kernel: a wide program's 4,096-lane rows want more threads
+LAYOUT = {"narrow": KernelLayout(4), "wide": KernelLayout(8)}
+LAYOUT_ENV = "IMJAX_CH4_KERNEL_LAYOUT"
+
+
+def parse_layouts(text: str) -> dict[str, KernelLayout]:
+    """'narrow=WARPS,...;wide=WARPS,...' (either part may be left out) -> {group: layout}."""
+    layouts = {}
+    for part in filter(None, (p.strip() for p in text.split(";"))):
+        group, _, value = part.partition("=")
+        if group.strip() not in LAYOUT:
+            raise ValueError(f"kernel layout {part!r}: the group must be one of {sorted(LAYOUT)} (GROUP=WARPS,...)")
+        layouts[group.strip()] = KernelLayout.parse(value.strip())
+    return layouts
+
+
+def set_layouts(text: str) -> dict[str, KernelLayout]:
+    """Replace LAYOUT's entries named in `text` (parse_layouts' form); returns the layouts now in force."""
+    LAYOUT.update(parse_layouts(text))
+    return dict(LAYOUT)
+
+
+def layout_of(system: CoupledArmSystem) -> KernelLayout:
+    """The layout in force for a group of this system (by predictor width)."""
+    return LAYOUT["wide" if system.predictors.wide else "narrow"]
+
+
+def layouts_text() -> str:
+    """LAYOUT in parse_layouts' form (recorded with benchmarks)."""
+    return ";".join(f"{g}={layout.text()}" for g, layout in LAYOUT.items())
+
+
+if os.environ.get(LAYOUT_ENV):  # a layout chosen without editing the code (scripts/gpu_session.sh)
+    try:
+        set_layouts(os.environ[LAYOUT_ENV])
+    except ValueError as e:
+        raise ValueError(f"{LAYOUT_ENV}: {e}") from None
 
 
 def check_supported(system: CoupledArmSystem) -> None:
@@ -262,24 +328,18 @@ class _Carry(NamedTuple):
     bp: jnp.ndarray
 
 
-def chunk_rows(system: CoupledArmSystem, chunk: int | None = None) -> int:
-    """Tile rows of W handled at once for a chunk of `chunk` lanes (default ROW_CHUNK)."""
+def chunk_rows(system: CoupledArmSystem, chunk: int) -> int:
+    """Tile rows of W handled at once for a chunk of `chunk` lanes (KernelLayout.row_chunk)."""
     tile_r, tile_c = weight_tile(system)
-    chunk = min(tile_r * tile_c, ROW_CHUNK) if chunk is None else chunk
+    chunk = min(tile_r * tile_c, chunk)
     rows = max(1, chunk // tile_c)
     if rows & (rows - 1) or rows > tile_r:
         raise ValueError(f"row chunk {chunk}: {rows} tile rows must be a power of two <= {tile_r}")
     return rows
 
 
-def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | None = None,
-                experts_in_memory: bool | None = None, reps_per_program: int = 1):
-    """The kernel body for one replication (refs: KernelState, KernelParams, then KernelState out).
-
-    chunk: lanes of a W row handled at once (default ROW_CHUNK); experts_in_memory: expert k's rows
-    read and written in global memory each step (default EXPERTS_IN_MEMORY) instead of all 8 experts
-    in registers. Both change speed only.
-    """
+def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: KernelLayout):
+    """The kernel body for one program (refs: KernelState, KernelParams, then KernelState out)."""
     s = system.spec
     fam = system.predictors
     kinds = set(fam.kinds)
@@ -289,9 +349,10 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
     # W rows (R × C tiles) are processed in chunks of `rows` tile rows (fewer registers per program);
     # tile rows past the last unit are skipped
     tile_r, tile_c = weight_tile(system)
-    rows = chunk_rows(system, chunk)
-    experts_in_memory = EXPERTS_IN_MEMORY if experts_in_memory is None else experts_in_memory
-    experts_in_memory = experts_in_memory or reps_per_program > 1  # 8 experts × R do not fit in registers
+    rows = chunk_rows(system, layout.row_chunk)
+    reps_per_program = layout.reps_per_program
+    # 8 experts × R do not fit in registers
+    experts_in_memory = layout.experts_in_memory or reps_per_program > 1
     used_rows = 1
     if fam.wide:
         sa_state, sa_command = _split_grid(s.state_action_grid, 2)
@@ -576,22 +637,21 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, chunk: int | 
 
 
 def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: bool = False,
-                 num_warps: int | None = None, chunk: int | None = None, reps_per_program: int | None = None):
+                 layout: KernelLayout | None = None):
     """(KernelState, KernelParams) -> KernelState after the segment's training (one pallas_call).
 
-    reps_per_program (default REPS_PER_PROGRAM): replications stepped by one program, the per-replication
-    body vmapped over them (they advance in lock-step, each frozen once done); 1: one program each.
+    layout: default layout_of(system). With reps_per_program > 1 the per-replication body is vmapped
+    over a program's replications (they advance in lock-step, each frozen once done).
     """
     check_supported(system)
-    if num_warps is None:
-        num_warps = NUM_WARPS["wide" if system.predictors.wide else "narrow"]
-    reps = REPS_PER_PROGRAM if reps_per_program is None else reps_per_program
+    layout = layout_of(system) if layout is None else layout
+    reps = layout.reps_per_program
     if reps < 1 or reps & (reps - 1):
         raise ValueError(f"reps_per_program = {reps} must be a power of two")
-    kernel = make_kernel(system, trials_per_segment, chunk, reps_per_program=reps)
+    kernel = make_kernel(system, trials_per_segment, layout)
     n = system.spec.n_tasks
     tile_r, tile_c = weight_tile(system)
-    rows = chunk_rows(system, chunk)
+    rows = chunk_rows(system, layout.row_chunk)
     # the kernel's view of the arrays: expert and W rows addressed by integer indices (vmappable)
     views = {"actor_w": (n, 2, FEATURE_LANES), "critic_w": (n, FEATURE_LANES),
              "weights": (n, tile_r // rows, rows, tile_c)}
@@ -607,7 +667,7 @@ def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: b
             kernel, grid=(ks_in[0].shape[0] // reps,), in_specs=[spec(a) for a in (*ks_in, *kp_in)],
             out_specs=[spec(a) for a in ks_in], out_shape=[jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ks_in],
             input_output_aliases={i: i for i in range(len(ks_in))}, interpret=interpret,
-            compiler_params=pltriton.CompilerParams(num_warps=num_warps))(*ks_in, *kp_in)
+            compiler_params=pltriton.CompilerParams(num_warps=layout.num_warps))(*ks_in, *kp_in)
         return KernelState(*(o[:b].reshape(a.shape) for o, a in zip(out, ks)))
 
     return call
