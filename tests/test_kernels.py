@@ -380,3 +380,28 @@ def test_segment_kernel_with_several_replications_per_program(monkeypatch):
     m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0, grouping="single"), 1))
     assert m_x[0]["train_selections"].sum() == 14 * 5
     _assert_width_plan_lowers()
+
+
+def test_kernel_layout_text_and_refusals():
+    """Kernel layouts from text (the form of IMJAX_CH4_KERNEL_LAYOUT): defaults filled, round trip, and bad
+    values refused naming the problem — at import too, naming the variable, before any compute."""
+    import os
+    import re
+    import subprocess
+    import sys
+
+    import pytest
+
+    from imjax.kernels.ch4_segment import KernelLayout, parse_layouts
+
+    assert KernelLayout.parse("2") == KernelLayout(2, 4096, False, 1)
+    assert parse_layouts("narrow=1,4096,1 ; wide=2,512,1,1") == {"narrow": KernelLayout(1, 4096, True),
+                                                                  "wide": KernelLayout(2, 512, True, 1)}
+    assert KernelLayout.parse(KernelLayout(2, 512, True, 4).text()) == KernelLayout(2, 512, True, 4)
+    for text, message in (("narrow=3", "num_warps = 3 must be a power of two"), ("middle=4", "must be one of"),
+                          ("wide=4,512,2", "MEMORY 0|1"), ("wide=4,512,1,3", "reps_per_program = 3")):
+        with pytest.raises(ValueError, match=re.escape(message)):
+            parse_layouts(text)
+    env = {**os.environ, "IMJAX_CH4_KERNEL_LAYOUT": "wide=six"}
+    r = subprocess.run([sys.executable, "-c", "import imjax.kernels.ch4_segment"], env=env, capture_output=True, text=True)
+    assert r.returncode != 0 and "IMJAX_CH4_KERNEL_LAYOUT: kernel layout 'six'" in r.stderr
