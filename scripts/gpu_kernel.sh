@@ -20,4 +20,6 @@ bench() {  # name, bench args... (kernel layouts: IMJAX_CH4_KERNEL_LAYOUT, else 
   echo "$(( $(date +%s) - T0 )) s" | tee -a "$OUT/log_kernel.txt"
 }
 bench pallas --grouping width --step-kernel pallas --batches 64,2520 --trials 50 --numpy-steps 2000
-bench xla_width --grouping width --step-kernel xla --batches ${XLA_BATCHES:-64,2520} --trials 50 --numpy-steps 2000
+# XLA_BATCHES= (empty): no XLA baseline
+[ -n "${XLA_BATCHES-64,2520}" ] && bench xla_width --grouping width --step-kernel xla --batches "${XLA_BATCHES-64,2520}" \
+  --trials 50 --numpy-steps 2000
