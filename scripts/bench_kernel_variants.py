@@ -1,9 +1,10 @@
 """A/B of the chapter-4 Pallas kernel's layouts on the current device, one process: each VARIANT
 (GROUP=WARPS,CHUNK,MEMORY[,REPS], ch4_segment.KernelLayout.parse) times one training segment of TRIALS
 trials of that width group's replications of the sweep (narrow: TP, SP, TD, RND, 1,440; wide: SAP, KB,
-1,080) after a warm-up segment (imjax.bench.segment_timing); then the whole sweep's 2,520 with the layouts in
-force and with the fastest layout of each group. Prints µs per sequential step and replication-steps/s and
-the fastest layouts as `best: narrow=...;wide=...` (the form of IMJAX_CH4_KERNEL_LAYOUT).
+1,080) after a warm-up segment (imjax.bench.segment_timing); then the whole sweep's 2,520 with the fastest
+layout of each group and with the layouts in force. Prints µs per sequential step and replication-steps/s and
+writes the JSON and the fastest layouts as it goes (printed as `best: narrow=...;wide=...`, the form of
+IMJAX_CH4_KERNEL_LAYOUT).
 Usage: python scripts/bench_kernel_variants.py [TRIALS] [VARIANT ...] [--out=FILE (JSON)] [--best=FILE (text)]"""
 
 import json
@@ -19,11 +20,10 @@ from imjax.kernels import ch4_segment as K
 args = [a for a in sys.argv[1:] if not a.startswith("--")]
 opts = dict(a[2:].split("=", 1) for a in sys.argv[1:] if a.startswith("--"))
 trials = int(args[0]) if args else 50
-# the layouts in force, then those that scripts/kernel_registers.py counts as holding 1.5-8× more programs per SM
+# the layouts in force, the first measured (4 / 8 warps, experts in registers) and their neighbours
 variants = args[1:] or [
-    f"narrow={K.LAYOUT['narrow'].text()}", "narrow=4,4096,1", "narrow=2,4096,0", "narrow=2,4096,1", "narrow=1,4096,1",
-    "narrow=4,4096,0,4", f"wide={K.LAYOUT['wide'].text()}", "wide=8,512,1", "wide=4,512,0", "wide=4,512,1",
-    "wide=2,512,1"]
+    f"narrow={K.LAYOUT['narrow'].text()}", "narrow=4,4096,0", "narrow=2,4096,1", f"wide={K.LAYOUT['wide'].text()}",
+    "wide=8,4096,0", "wide=4,512,1", "wide=1,512,1", "wide=2,256,1"]
 parsed = [K.parse_layouts(v) for v in variants]  # bad input fails here, before any compute
 cfg = bench.bench_config(trials, "width", 1, "pallas")
 table = ch4.replication_table(cfg)
@@ -50,22 +50,30 @@ def timed(name, rows, layouts):
     return fig
 
 
+def save(best_text=""):
+    """Written after every timing, so a call cut off keeps what it measured."""
+    if "out" in opts:
+        with open(opts["out"], "w") as f:
+            json.dump({"device": jax.devices()[0].device_kind, "jax": jax.__version__, "trials": trials,
+                       "in_force": K.layouts_text(), "best": best_text, "results": results}, f, indent=2)
+    if "best" in opts and best_text:
+        with open(opts["best"], "w") as f:
+            f.write(best_text + "\n")
+
+
 best = {}
 for v, layouts in zip(variants, parsed):
     (group, layout), = layouts.items()
     fig = timed(v, rows_of[group], layouts)
     if fig and (group not in best or fig["segment_seconds"] < best[group][1]):
         best[group] = (layout, fig["segment_seconds"])
-timed("all, in force", table, {})
+    save()
 best_layouts = {g: lay for g, (lay, _) in best.items()}
 best_text = ";".join(f"{g}={lay.text()}" for g, lay in best_layouts.items())
+print(f"best: {best_text}", flush=True)
+save(best_text)
 if best_layouts and best_layouts != {g: defaults[g] for g in best_layouts}:
     timed(f"all, {best_text}", table, best_layouts)
-print(f"best: {best_text}", flush=True)
-if "out" in opts:
-    with open(opts["out"], "w") as f:
-        json.dump({"device": jax.devices()[0].device_kind, "jax": jax.__version__, "trials": trials,
-                   "in_force": K.layouts_text(), "best": best_text, "results": results}, f, indent=2)
-if "best" in opts:
-    with open(opts["best"], "w") as f:
-        f.write(best_text + "\n")
+    save(best_text)
+timed("all, in force", table, {})
+save(best_text)

@@ -41,7 +41,7 @@ for g, system in systems.items():
     ref = jax.jit(ref_train, static_argnums=1)(st, trials)
     got = jax.jit(lambda s: K.train_segment(system, s, inp, trials))(st)
     jax.block_until_ready(got)
-    print(g, "kernel (interpret) s", time.time() - t0)
+    print(g, "reference + kernel s", round(time.time() - t0, 1))
     names = [rows[i].condition for i in plan.groups[g]]
     lr, lg = jax.tree_util.tree_leaves_with_path(ref), jax.tree.leaves(got)
     for (path, a), b in zip(lr, lg):

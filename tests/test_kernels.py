@@ -301,12 +301,12 @@ def test_segment_kernel_equals_the_xla_engine():
 
 
 def test_segment_kernel_variants_equal_the_xla_engine(monkeypatch):
-    """The kernel's layout options: wide rows 512 lanes at a time (7 chunks of 16 tile rows) and the
-    experts in global memory instead of registers, all conditions in one group (TP and SP rows in the
-    wide tiles' column 0) — the same trajectories."""
+    """The kernel's other layout: wide rows 4,096 lanes at once and the 8 experts in registers (the defaults:
+    512-lane chunks, experts in global memory), all conditions in one group (TP and SP rows in the wide tiles'
+    column 0) — the same trajectories."""
     from imjax.kernels import ch4_segment
 
-    monkeypatch.setitem(ch4_segment.LAYOUT, "wide", ch4_segment.KernelLayout.parse("8,512,1"))
+    monkeypatch.setitem(ch4_segment.LAYOUT, "wide", ch4_segment.KernelLayout.parse("8,4096,0"))
     m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0, grouping="single"), 1))
     assert m_x[0]["train_selections"].sum() == 14 * 5
 
@@ -372,14 +372,17 @@ def test_auto_engine_settings_by_backend():
 def test_segment_kernel_with_several_replications_per_program(monkeypatch):
     """4 replications per program (the per-replication step vmapped inside the kernel, in lock-step, a finished
     replication left as it was; 14 rows padded to 16; all kinds in the wide tiles): the same trajectories as
-    the XLA engine, and both groups of a width plan lower for the GPU."""
+    the XLA engine in interpret mode; off interpret mode it is refused by name (the GPU's Triton rejects it)."""
+    import pytest
+
     from imjax.kernels import ch4_segment
 
     for group, warps in (("narrow", 4), ("wide", 8)):
         monkeypatch.setitem(ch4_segment.LAYOUT, group, ch4_segment.KernelLayout(warps, reps_per_program=4))
     m_x = _assert_same_runs(_run_both(_kernel_plans(5, 1, 0, grouping="single"), 1))
     assert m_x[0]["train_selections"].sum() == 14 * 5
-    _assert_width_plan_lowers()
+    with pytest.raises(ValueError, match="reps_per_program = 4 runs in interpret mode only"):
+        _assert_width_plan_lowers()
 
 
 def test_kernel_layout_text_and_refusals():

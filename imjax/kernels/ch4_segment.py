@@ -72,8 +72,9 @@ class KernelLayout(NamedTuple):
         return f"{self.num_warps},{self.row_chunk},{int(self.experts_in_memory)},{self.reps_per_program}"
 
 
-# the layout of each width group's kernel: a wide program's 4,096-lane rows want more threads
-LAYOUT = {"narrow": KernelLayout(4), "wide": KernelLayout(8)}
+# the layout of each width group's kernel: the fastest measured at the sweep's 2,520 replications (H100,
+# docs/performance.md): few warps and the experts in memory, so that an SM holds more programs at once
+LAYOUT = {"narrow": KernelLayout(1, 4096, True), "wide": KernelLayout(2, 512, True)}
 LAYOUT_ENV = "IMJAX_CH4_KERNEL_LAYOUT"
 
 
@@ -648,6 +649,9 @@ def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: b
     reps = layout.reps_per_program
     if reps < 1 or reps & (reps - 1):
         raise ValueError(f"reps_per_program = {reps} must be a power of two")
+    if reps > 1 and not interpret:  # measured with jax 0.11.2 on an H100 (docs/fused_segment_kernel.md)
+        raise ValueError(f"reps_per_program = {reps} runs in interpret mode only: the GPU's Triton refuses the "
+                         "vmapped lax.cond's integer select ('arith.select' operand #0 must be bool-like)")
     kernel = make_kernel(system, trials_per_segment, layout)
     n = system.spec.n_tasks
     tile_r, tile_c = weight_tile(system)
