@@ -23,7 +23,7 @@ trials = int(args[0]) if args else 50
 # the layouts in force, the first measured (4 / 8 warps, experts in registers) and their neighbours
 variants = args[1:] or [
     f"narrow={K.LAYOUT['narrow'].text()}", "narrow=4,4096,0", "narrow=2,4096,1", f"wide={K.LAYOUT['wide'].text()}",
-    "wide=8,4096,0", "wide=4,512,1", "wide=1,512,1", "wide=2,256,1"]
+    "wide=1,256,1", "wide=8,4096,0", "wide=4,512,1", "wide=2,256,1"]
 parsed = [K.parse_layouts(v) for v in variants]  # bad input fails here, before any compute
 cfg = bench.bench_config(trials, "width", 1, "pallas")
 table = ch4.replication_table(cfg)
