@@ -16,7 +16,9 @@ left() { echo $(( TOTAL - ($(date +%s) - T0) )); }
 mkdir -p "${OUT:=/tmp/out}"; export OUT
 if [ -n "${VARIANTS:-}" ]; then
   python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl 2>&1 | tail -1
-  PYTHONPATH=$PWD:/tmp/site timeout $(( $(left) - ${RESERVE:-0} - 160 )) python3 scripts/bench_kernel_variants.py \
+  after=160  # seconds left for the check of the fastest layouts below, and for a KERNEL part
+  [ -n "${KERNEL:-}" ] && after=250
+  PYTHONPATH=$PWD:/tmp/site timeout $(( $(left) - ${RESERVE:-0} - after )) python3 scripts/bench_kernel_variants.py \
     ${VARIANT_TRIALS:-100} --out="$OUT/kernel_variants.json" --best="$OUT/best_layout.txt" 2>&1 | grep -v -i warn \
     | tee -a "$OUT/log_variants.txt"
   if [ -s "$OUT/best_layout.txt" ]; then
