@@ -21,7 +21,6 @@ from imjax.bench.numpy_reference import run_tp_pei
 from imjax.bench.segment_timing import time_training_segment
 from imjax.engine.runner import device_description
 from imjax.experiments import ch4
-from imjax.kernels import ch4_segment
 
 
 def empty_loop_seconds(n: int = 20000) -> float:
@@ -47,10 +46,10 @@ def bench_config(trials: int, grouping: str = "auto", steps_per_iteration: int =
 
 def time_segment(cfg: ch4.Ch4Config, rows: list[ch4.Replication]) -> dict:
     """Compile, run one warm-up segment, then time one training segment of these replications."""
-    figures, _ = time_training_segment(ch4.build_plan(cfg, rows))
-    step_kernel, grouping = ch4.resolve_engine(cfg.engine, ch4.task_spec(cfg), jax.default_backend())
-    return {**figures, "steps_per_iteration": cfg.engine.steps_per_iteration, "step_kernel": step_kernel,
-            "grouping": grouping, **({"kernel_layouts": ch4_segment.layouts_text()} if step_kernel == "pallas" else {})}
+    plan = ch4.build_plan(cfg, rows)
+    figures, _ = time_training_segment(plan)
+    # plan.engine: the resolved step kernel and grouping (and the kernel layouts), as in a run's manifest
+    return {**figures, "steps_per_iteration": cfg.engine.steps_per_iteration, **plan.engine}
 
 
 def bench_batch(batch: int, trials: int, grouping: str = "auto", steps_per_iteration: int = 1,
