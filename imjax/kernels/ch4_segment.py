@@ -61,12 +61,15 @@ class KernelLayout(NamedTuple):
                 raise ValueError
         except ValueError:
             raise ValueError(f"kernel layout {text!r}: expected WARPS[,CHUNK[,MEMORY 0|1[,REPS]]]") from None
-        layout = cls(*values[:2], *(bool(v) for v in values[2:3]), *values[3:])
+        return cls(*values[:2], *(bool(v) for v in values[2:3]), *values[3:]).checked(f"kernel layout {text!r}: ")
+
+    def checked(self, context: str = "") -> KernelLayout:
+        """self, if its warps and replications per program are powers of two; else a ValueError naming them."""
         for name in ("num_warps", "reps_per_program"):
-            v = getattr(layout, name)
+            v = getattr(self, name)
             if v < 1 or v & (v - 1):
-                raise ValueError(f"kernel layout {text!r}: {name} = {v} must be a power of two")
-        return layout
+                raise ValueError(f"{context}{name} = {v} must be a power of two")
+        return self
 
     def text(self) -> str:
         return f"{self.num_warps},{self.row_chunk},{int(self.experts_in_memory)},{self.reps_per_program}"
@@ -89,12 +92,6 @@ def parse_layouts(text: str) -> dict[str, KernelLayout]:
     return layouts
 
 
-def set_layouts(text: str) -> dict[str, KernelLayout]:
-    """Replace LAYOUT's entries named in `text` (parse_layouts' form); returns the layouts now in force."""
-    LAYOUT.update(parse_layouts(text))
-    return dict(LAYOUT)
-
-
 def layout_of(system: CoupledArmSystem) -> KernelLayout:
     """The layout in force for a group of this system (by predictor width)."""
     return LAYOUT["wide" if system.predictors.wide else "narrow"]
@@ -107,7 +104,7 @@ def layouts_text() -> str:
 
 if os.environ.get(LAYOUT_ENV):  # a layout chosen without editing the code (scripts/gpu_session.sh)
     try:
-        set_layouts(os.environ[LAYOUT_ENV])
+        LAYOUT.update(parse_layouts(os.environ[LAYOUT_ENV]))
     except ValueError as e:
         raise ValueError(f"{LAYOUT_ENV}: {e}") from None
 
@@ -645,10 +642,8 @@ def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: b
     over a program's replications (they advance in lock-step, each frozen once done).
     """
     check_supported(system)
-    layout = layout_of(system) if layout is None else layout
+    layout = (layout_of(system) if layout is None else layout).checked()
     reps = layout.reps_per_program
-    if reps < 1 or reps & (reps - 1):
-        raise ValueError(f"reps_per_program = {reps} must be a power of two")
     if reps > 1 and not interpret:  # measured with jax 0.11.2 on an H100 (docs/fused_segment_kernel.md)
         raise ValueError(f"reps_per_program = {reps} runs in interpret mode only: the GPU's Triton refuses the "
                          "vmapped lax.cond's integer select ('arith.select' operand #0 must be bool-like)")
