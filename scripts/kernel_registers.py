@@ -6,7 +6,8 @@ which layouts to time, not a measurement of speed.
 
 Usage: python scripts/kernel_registers.py --triton-python PY [VARIANT ...]
   PY: a Python with `triton` installed (e.g. a venv: pip install triton);
-  VARIANT = GROUP,WARPS,CHUNK,MEMORY (GROUP narrow|wide; CHUNK, MEMORY 0|1: KernelLayout's row_chunk, experts_in_memory);
+  VARIANT = GROUP,WARPS,CHUNK,MEMORY[,HISTORY] (GROUP narrow|wide; CHUNK, MEMORY 0|1, HISTORY 0|1: KernelLayout's
+  row_chunk, experts_in_memory, history_in_memory);
   default: the current layout and its options.
 Internal: python scripts/kernel_registers.py --compile WARPS FILE.ttir (run by PY)."""
 
@@ -39,7 +40,7 @@ def compile_ttir(warps: int, path: str) -> dict:
     return {"registers": int(fields["REG"]), "stack_bytes": int(fields["STACK"]), "shared_bytes": int(fields["SHARED"])}
 
 
-def capture(group: str, chunk: int, memory: bool, out: Path) -> Path:
+def capture(group: str, chunk: int, memory: bool, history: bool, out: Path) -> Path:
     """Lower the group's segment kernel (one replication of each of its conditions) and keep its Triton module."""
     import jax
     import jax._src.pallas.triton.pallas_call_registration as registration
@@ -48,7 +49,8 @@ def capture(group: str, chunk: int, memory: bool, out: Path) -> Path:
     from imjax.kernels import ch4_segment
 
     # warps do not change the Triton module (they are a compile option: compile_ttir)
-    ch4_segment.LAYOUT[group] = ch4_segment.KernelLayout(ch4_segment.LAYOUT[group].num_warps, chunk, memory)
+    ch4_segment.LAYOUT[group] = ch4_segment.KernelLayout(ch4_segment.LAYOUT[group].num_warps, chunk, memory,
+                                                         history_in_memory=history)
     modules = []
     lower = registration.lowering.lower_jaxpr_to_triton_module
 
@@ -72,7 +74,7 @@ def capture(group: str, chunk: int, memory: bool, out: Path) -> Path:
         jax.jit(segment).trace(state[group], plan.inputs[group]).lower(lowering_platforms=("cuda",))
     finally:
         registration.lowering.lower_jaxpr_to_triton_module = lower
-    path = out / f"{group}_c{chunk}_m{int(memory)}.ttir"
+    path = out / f"{group}_c{chunk}_m{int(memory)}_h{int(history)}.ttir"
     path.write_text(modules[-1])
     return path
 
@@ -89,8 +91,8 @@ def main(argv):
     captured = {}
     print(f"{'variant':>18} | registers | stack B | programs/SM | resident on {SMS} SMs")
     for v in variants:
-        group, warps, chunk, memory = v.split(",")
-        key = (group, int(chunk), bool(int(memory)))
+        group, warps, chunk, memory, *history = v.split(",")
+        key = (group, int(chunk), bool(int(memory)), bool(int(history[0])) if history else False)
         if key not in captured:
             captured[key] = capture(*key, out)
         r = subprocess.run([python, __file__, "--compile", warps, str(captured[key])], capture_output=True, text=True)

@@ -24,7 +24,7 @@ from jax import lax
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
-from imjax.core import actor_critic, rbf, selector, signals
+from imjax.core import actor_critic, indexing, rbf, selector, signals
 from imjax.engine.segment import pad_rows
 from imjax.envs import arm2d
 from imjax.kernels import lanes, threefry
@@ -44,24 +44,29 @@ class KernelLayout(NamedTuple):
     num_warps: warps per program; row_chunk: lanes of a W row handled at once (fewer registers per
     program); experts_in_memory: expert k's rows read and written in global memory each step instead of
     all 8 experts in registers; reps_per_program: replications stepped by one program, in lock-step
-    (a power of two; > 1 keeps the experts in memory).
+    (a power of two; > 1 keeps the experts in memory); history_in_memory: expert k's row of PEI errors
+    read and written in global memory each step instead of all 8 rows in registers.
     """
 
     num_warps: int
     row_chunk: int = 4096
     experts_in_memory: bool = False
     reps_per_program: int = 1
+    history_in_memory: bool = False
 
     @classmethod
     def parse(cls, text: str) -> KernelLayout:
-        """'WARPS[,CHUNK[,MEMORY[,REPS]]]' (MEMORY 0 or 1), e.g. '2,512,1'."""
+        """'WARPS[,CHUNK[,MEMORY[,REPS[,HISTORY]]]]' (MEMORY, HISTORY 0 or 1: experts_in_memory,
+        history_in_memory), e.g. '2,512,1'."""
         try:
             values = [int(v) for v in text.split(",")]
-            if not 1 <= len(values) <= 4 or (len(values) > 2 and values[2] not in (0, 1)):
+            if not 1 <= len(values) <= 5 or any(values[j] not in (0, 1) for j in (2, 4) if j < len(values)):
                 raise ValueError
         except ValueError:
-            raise ValueError(f"kernel layout {text!r}: expected WARPS[,CHUNK[,MEMORY 0|1[,REPS]]]") from None
-        return cls(*values[:2], *(bool(v) for v in values[2:3]), *values[3:]).checked(f"kernel layout {text!r}: ")
+            raise ValueError(f"kernel layout {text!r}: expected WARPS[,CHUNK[,MEMORY 0|1[,REPS[,HISTORY 0|1]]]]") \
+                from None
+        flags = [bool(v) if j in (2, 4) else v for j, v in enumerate(values)]
+        return cls(*flags).checked(f"kernel layout {text!r}: ")
 
     def checked(self, context: str = "") -> KernelLayout:
         """self, if its warps and replications per program are powers of two; else a ValueError naming them."""
@@ -72,7 +77,8 @@ class KernelLayout(NamedTuple):
         return self
 
     def text(self) -> str:
-        return f"{self.num_warps},{self.row_chunk},{int(self.experts_in_memory)},{self.reps_per_program}"
+        return (f"{self.num_warps},{self.row_chunk},{int(self.experts_in_memory)},{self.reps_per_program},"
+                f"{int(self.history_in_memory)}")
 
 
 # the layout of each width group's kernel: the fastest measured at the sweep's 2,520 replications (H100,
@@ -351,6 +357,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
     reps_per_program = layout.reps_per_program
     # 8 experts × R do not fit in registers
     experts_in_memory = layout.experts_in_memory or reps_per_program > 1
+    history_in_memory = layout.history_in_memory
     used_rows = 1
     if fam.wide:
         sa_state, sa_command = _split_grid(s.state_action_grid, 2)
@@ -428,6 +435,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
         uses_delta_rule = stepwise & (td_rule == 0)
         w_ref = outs.weights  # aliased to ins.weights: rows read and written in place
         aw_ref, cw_ref = outs.actor_w, outs.critic_w  # (with experts_in_memory)
+        he_ref = outs.history  # (with history_in_memory)
         placeholder = jnp.zeros((), jnp.float32)
 
         def step(c: _Carry, active=None) -> _Carry:
@@ -488,12 +496,13 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
             def features_now(off):
                 return single if single is not None else predictor_features(kind, *x_cur, offset=off)
 
-            def dots(off, acc):
+            def dots(off, acc):  # per-lane partial sums over the chunks, reduced once after them
                 fp = features_now(off)
                 i = idx(off // rows)
-                return acc[0] + jnp.sum(w_ref[r0, i] * fp), acc[1] + jnp.sum(w_ref[r1, i] * fp)
+                return acc[0] + w_ref[r0, i] * fp, acc[1] + w_ref[r1, i] * fp
 
-            y0, y1 = over_chunks(dots, (jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)))
+            zero_chunk = jnp.zeros((rows, tile_c), jnp.float32)
+            y0, y1 = (jnp.sum(a) for a in over_chunks(dots, (zero_chunk, zero_chunk)))
             ends = done.astype(jnp.float32)
             pred = jax.nn.sigmoid(y0)
             slot = lax.iota(jnp.int32, TRIAL_SLOTS)
@@ -548,9 +557,16 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
             error, pe, prediction = (jnp.where(is_tp, a, jnp.where(stepwise, b_, jnp.where(is_kb, kb_mean, 0.0)))
                                      for a, b_ in zip(tp, sw))
             uses_history = (sig == SIGNAL_PE) | (sig == SIGNAL_PEI)
-            he, hc = lanes.history_push(c.he, c.hc, k, error, done & uses_history, ring)
+            if history_in_memory:  # expert k's row of errors from global memory
+                he, row = c.he, he_ref[k]
+                row_new, hc = lanes.history_push_row(row, c.hc, k, error, done & uses_history, ring)
+                he_ref[k] = keep(row_new, row)
+                pei = lanes.pei_row(row_new, indexing.take(hc, k), pei_mode, ring)
+            else:
+                he, hc = lanes.history_push(c.he, c.hc, k, error, done & uses_history, ring)
+                pei = lanes.pei(he, hc, k, pei_mode, ring)
             td_sum = c.td_sum + delta
-            signal = jnp.where(sig == SIGNAL_PEI, lanes.pei(he, hc, k, pei_mode, ring),
+            signal = jnp.where(sig == SIGNAL_PEI, pei,
                                jnp.where(sig == SIGNAL_TD, td_sum / t.astype(jnp.float32),
                                          jnp.where(sig == SIGNAL_RND, 0.0, pe)))
             learns = (sig != SIGNAL_RND).astype(jnp.float32)
@@ -600,7 +616,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
                 aw=placeholder if experts_in_memory else ins.actor_w[...],
                 ab=ins.actor_b[...].reshape(8, 2),
                 cw=placeholder if experts_in_memory else ins.critic_w[...],
-                he=ins.history[...].reshape(8, HISTORY_LANES),
+                he=placeholder if history_in_memory else ins.history[...],
                 hc=ins.history_count[...], sq=ins.selector_q[...], q0=tf[0], q1=tf[1], td_sum=tf[2], p_prev=tf[3],
                 p_last=tf[4], p_start=tf[5], kb_sum=tf[6], task=ti[0], t=ti[1], p_steps=ti[2], done_trials=ti[3],
                 b_steps=ti[4], k1=ins.key[0], k2=ins.key[1], inp=ins.inputs[...].reshape(4, TRIAL_SLOTS),
@@ -614,7 +630,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
                 outs.actor_w[...] = c.aw
                 outs.critic_w[...] = c.cw
             outs.actor_b[...] = c.ab.reshape(-1)
-            outs.history[...] = c.he.reshape(-1)
+            if not history_in_memory:
+                outs.history[...] = c.he
             outs.history_count[...] = c.hc
             outs.selector_q[...] = c.sq
             z = jnp.zeros((), jnp.float32)
@@ -653,7 +670,7 @@ def segment_call(system: CoupledArmSystem, trials_per_segment: int, interpret: b
     rows = chunk_rows(system, layout.row_chunk)
     # the kernel's view of the arrays: expert and W rows addressed by integer indices (vmappable)
     views = {"actor_w": (n, 2, FEATURE_LANES), "critic_w": (n, FEATURE_LANES),
-             "weights": (n, tile_r // rows, rows, tile_c)}
+             "history": (n, HISTORY_LANES), "weights": (n, tile_r // rows, rows, tile_c)}
 
     def spec(a):  # a program's replications (one: its first axis squeezed)
         return pl.BlockSpec((None if reps == 1 else reps, *a.shape[1:]), lambda i: (i,) + (0,) * (a.ndim - 1))

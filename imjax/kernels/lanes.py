@@ -67,28 +67,37 @@ def start_from_uniform(ua, ub, cx, cy, radius):
     return jnp.sum(jnp.where(lane == pick, ca, 0.0)), jnp.sum(jnp.where(lane == pick, cb, 0.0))
 
 
+def history_push_row(row, count, k, error, gate, size: int):
+    """history_push on expert k's row alone ([lanes]) -> (the row, count [n_tasks])."""
+    lane = jax.lax.iota(jnp.int32, row.shape[0])
+    slot = (lane == indexing.take(count, k) % size) & gate
+    return jnp.where(slot, error, row), indexing.add_at(count, k, jnp.max(slot.astype(jnp.int32)))
+
+
 def history_push(errors, count, k, error, gate, size: int):
     """signals.history_push on a history padded to a power-of-two lane count: errors [n_tasks, lanes],
     the ring's live slots are lanes < size (= 2T); no reduce_or (§1.4)."""
-    lane = jax.lax.iota(jnp.int32, errors.shape[1])
-    slot = (lane == indexing.take(count, k) % size) & gate
-    row = jnp.where(slot, error, indexing.take(errors, k))
-    return indexing.set_at(errors, k, row), indexing.add_at(count, k, jnp.max(slot.astype(jnp.int32)))
+    row, count = history_push_row(indexing.take(errors, k), count, k, error, gate, size)
+    return indexing.set_at(errors, k, row), count
 
 
-def pei(errors, count, k, mode, size: int):
-    """signals.pei on the padded history (lanes ≥ size are never read)."""
+def pei_row(row, c, mode, size: int):
+    """pei from expert k's row ([lanes]) and its count c."""
     window = size // 2
-    c = indexing.take(count, k)
-    lane = jax.lax.iota(jnp.int32, errors.shape[1])
+    lane = jax.lax.iota(jnp.int32, row.shape[0])
     ages = (c - 1 - lane) % size  # 0 = newest
     live = lane < size
-    row = jnp.abs(indexing.take(errors, k))
+    row = jnp.abs(row)
     mean_new = jnp.sum(jnp.where(live & (ages < window), row, 0.0)) / window
     mean_old = jnp.sum(jnp.where(live & (ages >= window), row, 0.0)) / window
     signed = mean_old - mean_new
     value = jnp.where(mode == 0, jnp.abs(signed), jnp.where(mode == 1, signed, jnp.maximum(signed, 0.0)))
     return jnp.where(c >= size, value, 0.0)
+
+
+def pei(errors, count, k, mode, size: int):
+    """signals.pei on the padded history (lanes ≥ size are never read)."""
+    return pei_row(indexing.take(errors, k), indexing.take(count, k), mode, size)
 
 
 def expert_select(stack: actor_critic.ExpertState, k) -> actor_critic.ExpertState:
