@@ -301,9 +301,9 @@ def test_segment_kernel_equals_the_xla_engine():
 
 
 def test_segment_kernel_variants_equal_the_xla_engine(monkeypatch):
-    """The kernel's other layout: wide rows 4,096 lanes at once and the 8 experts in registers (the defaults:
-    512-lane chunks, experts in global memory), all conditions in one group (TP and SP rows in the wide tiles'
-    column 0) — the same trajectories."""
+    """The kernel's other layout: wide rows 4,096 lanes at once, the 8 experts and the PEI history in registers
+    (the defaults: 256-lane chunks, experts and history in global memory), all conditions in one group (TP and
+    SP rows in the wide tiles' column 0) — the same trajectories."""
     from imjax.kernels import ch4_segment
 
     monkeypatch.setitem(ch4_segment.LAYOUT, "wide", ch4_segment.KernelLayout.parse("8,4096,0"))
@@ -328,12 +328,13 @@ def _assert_width_plan_lowers():
 
 def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
     """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend, also with the
-    layout options (row chunks, experts in memory)."""
+    layout options (row chunks, experts and PEI history in memory or in registers)."""
     from imjax.kernels import ch4_segment
 
-    for chunk, in_memory in ((4096, False), (512, True)):
+    for chunk, in_memory in ((4096, False), (256, True)):
         for group, warps in (("narrow", 4), ("wide", 8)):
-            monkeypatch.setitem(ch4_segment.LAYOUT, group, ch4_segment.KernelLayout(warps, chunk, in_memory))
+            monkeypatch.setitem(ch4_segment.LAYOUT, group,
+                                ch4_segment.KernelLayout(warps, chunk, in_memory, history_in_memory=in_memory))
         _assert_width_plan_lowers()
 
 
@@ -398,11 +399,13 @@ def test_kernel_layout_text_and_refusals():
     from imjax.kernels.ch4_segment import KernelLayout, parse_layouts
 
     assert KernelLayout.parse("2") == KernelLayout(2, 4096, False, 1)
-    assert parse_layouts("narrow=1,4096,1 ; wide=2,512,1,1") == {"narrow": KernelLayout(1, 4096, True),
-                                                                  "wide": KernelLayout(2, 512, True, 1)}
-    assert KernelLayout.parse(KernelLayout(2, 512, True, 4).text()) == KernelLayout(2, 512, True, 4)
+    assert parse_layouts("narrow=1,4096,1 ; wide=2,512,1,1,1") == {
+        "narrow": KernelLayout(1, 4096, True), "wide": KernelLayout(2, 512, True, 1, history_in_memory=True)}
+    for layout in (KernelLayout(2, 512, True, 4), KernelLayout(1, 256, True, 1, True)):
+        assert KernelLayout.parse(layout.text()) == layout
     for text, message in (("narrow=3", "num_warps = 3 must be a power of two"), ("middle=4", "must be one of"),
-                          ("wide=4,512,2", "MEMORY 0|1"), ("wide=4,512,1,3", "reps_per_program = 3")):
+                          ("wide=4,512,2", "MEMORY 0|1"), ("wide=4,512,1,3", "reps_per_program = 3"),
+                          ("wide=4,512,1,1,2", "HISTORY 0|1"), ("wide=1,2,3,4,5,6", "expected WARPS")):
         with pytest.raises(ValueError, match=re.escape(message)):
             parse_layouts(text)
     env = {**os.environ, "IMJAX_CH4_KERNEL_LAYOUT": "wide=six"}

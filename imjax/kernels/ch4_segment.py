@@ -81,9 +81,11 @@ class KernelLayout(NamedTuple):
                 f"{int(self.history_in_memory)}")
 
 
-# the layout of each width group's kernel: the fastest measured at the sweep's 2,520 replications (H100,
-# docs/performance.md): few warps and the experts in memory, so that an SM holds more programs at once
-LAYOUT = {"narrow": KernelLayout(1, 4096, True), "wide": KernelLayout(2, 512, True)}
+# the layout of each width group's kernel: the fastest measured at the sweep's 2,520 replications (H100 and
+# H200, docs/performance.md): one warp per program, the experts and the PEI history in memory, so that an SM
+# holds more programs at once (narrow: all 1,440 in one wave)
+LAYOUT = {"narrow": KernelLayout(1, 4096, True, history_in_memory=True),
+          "wide": KernelLayout(1, 256, True, history_in_memory=True)}
 LAYOUT_ENV = "IMJAX_CH4_KERNEL_LAYOUT"
 
 
