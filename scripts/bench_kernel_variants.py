@@ -1,5 +1,5 @@
 """A/B of the chapter-4 Pallas kernel's layouts on the current device, one process: each VARIANT
-(GROUP=WARPS,CHUNK,MEMORY[,REPS], ch4_segment.KernelLayout.parse) times one training segment of TRIALS
+(GROUP=WARPS,CHUNK,MEMORY[,REPS[,HISTORY]], ch4_segment.KernelLayout.parse) times one training segment of TRIALS
 trials of that width group's replications of the sweep (narrow: TP, SP, TD, RND, 1,440; wide: SAP, KB,
 1,080) after a warm-up segment (imjax.bench.segment_timing); then the whole sweep's 2,520 with the fastest
 layout of each group and with the layouts in force. Prints µs per sequential step and replication-steps/s and
@@ -20,10 +20,10 @@ from imjax.kernels import ch4_segment as K
 args = [a for a in sys.argv[1:] if not a.startswith("--")]
 opts = dict(a[2:].split("=", 1) for a in sys.argv[1:] if a.startswith("--"))
 trials = int(args[0]) if args else 50
-# the layouts in force, the first measured (4 / 8 warps, experts in registers) and their neighbours
+# the layouts in force, the same with the PEI history in registers, and the next fastest measured (H100, H200)
 variants = args[1:] or [
-    f"narrow={K.LAYOUT['narrow'].text()}", "narrow=4,4096,0", "narrow=2,4096,1", f"wide={K.LAYOUT['wide'].text()}",
-    "wide=1,256,1", "wide=8,4096,0", "wide=4,512,1", "wide=2,256,1"]
+    f"narrow={K.LAYOUT['narrow'].text()}", "narrow=1,4096,1,1,0", "narrow=2,4096,1,1,1",
+    f"wide={K.LAYOUT['wide'].text()}", "wide=1,256,1,1,0", "wide=1,512,1,1,1", "wide=2,512,1,1,1"]
 parsed = [K.parse_layouts(v) for v in variants]  # bad input fails here, before any compute
 cfg = bench.bench_config(trials, "width", 1, "pallas")
 table = ch4.replication_table(cfg)
