@@ -156,6 +156,7 @@ def test_scaling_bench_one_device_equals_all(tmp_path):
         out = scaling.scaling(cfg)
         assert out["runs"]["one_device"]["devices"]["count"] == 1 and out["runs"]["all_devices"]["devices"]["count"] == 4
         assert out["segments"] == 2 and out["speedup"] > 0
+        assert out["engine"]["grouping"] == "single" and out["engine"]["step_kernel"] == "xla"  # auto on a CPU
         print("SCALING-OK", out["identical"], max(out["max_abs_difference"].values()))
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)

@@ -22,10 +22,13 @@ from imjax.engine.runner import device_description
 from imjax.experiments import ch4
 
 
-def sweep_slice_config(trials: int, grouping: str = "auto", base: ch4.Ch4Config | None = None) -> ch4.Ch4Config:
-    """The full sweep's table (or `base`'s) for `trials` trials, segments and tests as in the protocol."""
+def sweep_slice_config(trials: int, grouping: str = "auto", base: ch4.Ch4Config | None = None,
+                       step_kernel: str = "auto") -> ch4.Ch4Config:
+    """The full sweep's table (or `base`'s) for `trials` trials, segments and tests as in the protocol;
+    the engine's grouping and step kernel as given (auto: the Pallas kernel with width groups on a GPU)."""
     cfg = cfgmod.override(base if base is not None else ch4.Ch4Config(), "protocol.trials", trials)
-    return cfgmod.override(cfg, "engine.grouping", grouping)
+    cfg = cfgmod.override(cfg, "engine.grouping", grouping)
+    return cfgmod.override(cfg, "engine.step_kernel", step_kernel)
 
 
 def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict:
@@ -52,7 +55,7 @@ def scaling(cfg: ch4.Ch4Config, devices=None) -> dict:
               f"compile {runs[name]['compile_seconds']:.1f} s, wall {wall:.1f} s", flush=True)
     speedup = runs["one_device"]["loop_seconds"] / runs["all_devices"]["loop_seconds"]
     out = {"replications": plan.n_rows, "trials": cfg.protocol.trials, "segments": plan.n_segments,
-           "grouping": cfg.engine.grouping, "runs": runs, "speedup": speedup,
+           "engine": plan.engine, "runs": runs, "speedup": speedup,
            "efficiency": speedup / len(devices), **compare(metrics["one_device"], metrics["all_devices"])}
     print(f"speed-up {speedup:.2f}× on {len(devices)} devices (efficiency {out['efficiency']:.0%}); "
           f"arrays identical: {out['identical']}", flush=True)
@@ -64,7 +67,7 @@ def main(args) -> dict:
     devices = jax.local_devices()
     print(f"devices: {device_description(devices)}", flush=True)
     out = {"jax": jax.__version__, "xla_flags": os.environ.get("XLA_FLAGS", ""),
-           **scaling(sweep_slice_config(args.trials, args.grouping), devices)}
+           **scaling(sweep_slice_config(args.trials, args.grouping, step_kernel=args.step_kernel), devices)}
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(out, indent=2))
