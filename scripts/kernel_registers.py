@@ -6,9 +6,9 @@ which layouts to time, not a measurement of speed.
 
 Usage: python scripts/kernel_registers.py --triton-python PY [VARIANT ...]
   PY: a Python with `triton` installed (e.g. a venv: pip install triton);
-  VARIANT = GROUP,WARPS,CHUNK,MEMORY[,HISTORY] (GROUP narrow|wide; CHUNK, MEMORY 0|1, HISTORY 0|1: KernelLayout's
-  row_chunk, experts_in_memory, history_in_memory);
-  default: the current layout and its options.
+  VARIANT = GROUP=WARPS,CHUNK,MEMORY[,REPS[,HISTORY]] (GROUP narrow|wide; the layout text of
+  ch4_segment.KernelLayout.parse, as scripts/bench_kernel_variants.py takes it; REPS must be 1);
+  default: the current layouts and their neighbours.
 Internal: python scripts/kernel_registers.py --compile WARPS FILE.ttir (run by PY)."""
 
 import json
@@ -40,17 +40,16 @@ def compile_ttir(warps: int, path: str) -> dict:
     return {"registers": int(fields["REG"]), "stack_bytes": int(fields["STACK"]), "shared_bytes": int(fields["SHARED"])}
 
 
-def capture(group: str, chunk: int, memory: bool, history: bool, out: Path) -> Path:
-    """Lower the group's segment kernel (one replication of each of its conditions) and keep its Triton module."""
+def capture(group: str, layout, out: Path) -> Path:
+    """Lower the group's segment kernel with this KernelLayout (one replication of each of its conditions) and keep
+    its Triton module."""
     import jax
     import jax._src.pallas.triton.pallas_call_registration as registration
 
     from imjax.experiments import ch4
     from imjax.kernels import ch4_segment
 
-    # warps do not change the Triton module (they are a compile option: compile_ttir)
-    ch4_segment.LAYOUT[group] = ch4_segment.KernelLayout(ch4_segment.LAYOUT[group].num_warps, chunk, memory,
-                                                         history_in_memory=history)
+    ch4_segment.LAYOUT[group] = layout
     modules = []
     lower = registration.lowering.lower_jaxpr_to_triton_module
 
@@ -74,7 +73,7 @@ def capture(group: str, chunk: int, memory: bool, history: bool, out: Path) -> P
         jax.jit(segment).trace(state[group], plan.inputs[group]).lower(lowering_platforms=("cuda",))
     finally:
         registration.lowering.lower_jaxpr_to_triton_module = lower
-    path = out / f"{group}_c{chunk}_m{int(memory)}_h{int(history)}.ttir"
+    path = out / f"{group}_{layout.text().replace(',', '_')}.ttir"
     path.write_text(modules[-1])
     return path
 
@@ -85,23 +84,29 @@ def main(argv):
         return
     if argv[:1] != ["--triton-python"] or len(argv) < 2:
         sys.exit(__doc__)
-    python, variants = argv[1], argv[2:] or ["narrow,4,4096,0", "narrow,2,4096,0", "narrow,4,4096,1", "narrow,2,4096,1",
-                                             "wide,8,4096,0", "wide,4,4096,0", "wide,4,512,0", "wide,4,512,1"]
+    from imjax.kernels import ch4_segment
+
+    python = argv[1]
+    variants = argv[2:] or [f"{g}={layout.text()}" for g, layout in ch4_segment.LAYOUT.items()] + [
+        "narrow=1,4096,1,1,0", "narrow=2,4096,1,1,1", "wide=1,256,1,1,0", "wide=1,128,1,1,1", "wide=1,64,1,1,1"]
+    parsed = [ch4_segment.parse_layouts(v) for v in variants]  # bad input fails here, before any compile
     out = Path(tempfile.mkdtemp(prefix="kernel_registers_"))
     captured = {}
-    print(f"{'variant':>18} | registers | stack B | programs/SM | resident on {SMS} SMs")
-    for v in variants:
-        group, warps, chunk, memory, *history = v.split(",")
-        key = (group, int(chunk), bool(int(memory)), bool(int(history[0])) if history else False)
+    print(f"{'variant':>22} | registers | stack B | programs/SM | resident on {SMS} SMs")
+    for v, layouts in zip(variants, parsed):
+        (group, layout), = layouts.items()
+        warps = layout.num_warps
+        key = (group, layout._replace(num_warps=1))  # warps do not change the Triton module (a compile option)
         if key not in captured:
-            captured[key] = capture(*key, out)
-        r = subprocess.run([python, __file__, "--compile", warps, str(captured[key])], capture_output=True, text=True)
+            captured[key] = capture(group, layout, out)
+        r = subprocess.run([python, __file__, "--compile", str(warps), str(captured[key])], capture_output=True,
+                           text=True)
         if r.returncode != 0:
-            print(f"{v:>18} | compile failed: {r.stderr.strip().splitlines()[-1:]}")
+            print(f"{v:>22} | compile failed: {r.stderr.strip().splitlines()[-1:]}")
             continue
         usage = json.loads(r.stdout.strip().splitlines()[-1])
-        per_sm = resident_programs_per_sm(usage["registers"], int(warps))
-        print(f"{v:>18} | {usage['registers']:9d} | {usage['stack_bytes']:7d} | {per_sm:11d} | {per_sm * SMS}", flush=True)
+        per_sm = resident_programs_per_sm(usage["registers"], warps)
+        print(f"{v:>22} | {usage['registers']:9d} | {usage['stack_bytes']:7d} | {per_sm:11d} | {per_sm * SMS}", flush=True)
 
 
 if __name__ == "__main__":

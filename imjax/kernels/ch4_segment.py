@@ -60,13 +60,13 @@ class KernelLayout(NamedTuple):
         history_in_memory), e.g. '2,512,1'."""
         try:
             values = [int(v) for v in text.split(",")]
-            if not 1 <= len(values) <= 5 or any(values[j] not in (0, 1) for j in (2, 4) if j < len(values)):
+            if not 1 <= len(values) <= 5 or any(values[j] not in (0, 1) for j in _FLAG_FIELDS if j < len(values)):
                 raise ValueError
         except ValueError:
             raise ValueError(f"kernel layout {text!r}: expected WARPS[,CHUNK[,MEMORY 0|1[,REPS[,HISTORY 0|1]]]]") \
                 from None
-        flags = [bool(v) if j in (2, 4) else v for j, v in enumerate(values)]
-        return cls(*flags).checked(f"kernel layout {text!r}: ")
+        fields = [bool(v) if j in _FLAG_FIELDS else v for j, v in enumerate(values)]
+        return cls(*fields).checked(f"kernel layout {text!r}: ")
 
     def checked(self, context: str = "") -> KernelLayout:
         """self, if its warps and replications per program are powers of two; else a ValueError naming them."""
@@ -80,6 +80,8 @@ class KernelLayout(NamedTuple):
         return (f"{self.num_warps},{self.row_chunk},{int(self.experts_in_memory)},{self.reps_per_program},"
                 f"{int(self.history_in_memory)}")
 
+
+_FLAG_FIELDS = (2, 4)  # KernelLayout's fields written 0|1 in its text: experts_in_memory, history_in_memory
 
 # the layout of each width group's kernel: the fastest measured at the sweep's 2,520 replications (H100 and
 # H200, docs/performance.md): one warp per program, the experts and the PEI history in memory, so that an SM
