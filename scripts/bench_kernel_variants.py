@@ -16,6 +16,7 @@ from imjax.bench import ch4 as bench
 from imjax.bench.segment_timing import time_training_segment
 from imjax.experiments import ch4
 from imjax.kernels import ch4_segment as K
+from imjax.kernels import dispatch
 
 args = [a for a in sys.argv[1:] if not a.startswith("--")]
 opts = dict(a[2:].split("=", 1) for a in sys.argv[1:] if a.startswith("--"))
@@ -27,8 +28,8 @@ variants = args[1:] or [
 parsed = [K.parse_layouts(v) for v in variants]  # bad input fails here, before any compute
 cfg = bench.bench_config(trials, "width", 1, "pallas")
 table = ch4.replication_table(cfg)
-rows_of = {"narrow": [r for r in table if ch4.CONDITIONS[r.condition].family not in ch4.WIDE_FAMILIES],
-           "wide": [r for r in table if ch4.CONDITIONS[r.condition].family in ch4.WIDE_FAMILIES]}
+rows_of = {"narrow": [r for r in table if ch4.CONDITIONS[r.condition].family not in dispatch.WIDE_FAMILIES],
+           "wide": [r for r in table if ch4.CONDITIONS[r.condition].family in dispatch.WIDE_FAMILIES]}
 defaults = dict(K.LAYOUT)
 print(f"device: {jax.devices()[0].device_kind}, {trials} trials per segment; in force: {K.layouts_text()}", flush=True)
 results = []

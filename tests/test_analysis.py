@@ -1,9 +1,8 @@
 import numpy as np
 import pytest
 
-from imjax.analysis.scores import reached_criterion, trials_to_criterion
+from imjax.analysis.scores import reached_criterion, trials_to_criterion, trials_to_threshold
 from imjax.analysis.stats import kruskal_dunn
-from imjax.experiments import ch4_calibration as cal
 
 
 def test_trials_to_criterion_by_hand():
@@ -22,7 +21,7 @@ def test_trials_to_criterion_by_hand():
 
 def test_calibration_trials_to_threshold():
     s = np.array([[50, 96, 99], [10, 20, 30]])
-    assert cal.trials_to_threshold(s, 100, 0.95, 999).tolist() == [200, 999]
+    assert trials_to_threshold(s, 100, 0.95, 999).tolist() == [200, 999]
 
 
 def test_kruskal_dunn_detects_a_shift_and_not_noise():
@@ -50,6 +49,7 @@ def test_run_info_texts():
 def test_ch5_report_from_known_metrics(tmp_path):
     """Scores, Kruskal-Wallis, the arm table and its per-goal counts, figures embedded in report.md."""
     from imjax.analysis.ch5_report import write_report
+    from imjax.engine.store import SavedRun
     from imjax.experiments import ch5
 
     cfg = ch5.Ch5Config(replications=3, protocol=ch5.Ch5Protocol(trials=40, trials_per_segment=10,
@@ -64,7 +64,7 @@ def test_ch5_report_from_known_metrics(tmp_path):
     metrics = {"test_success": ts, "expert_q": expert_q, "trial_steps": steps,
                "trial_goal": np.zeros((6, 4, 10), int), "trial_expert": np.full((6, 4, 10), 6)}
     manifest = {"device": {"count": 1, "kinds": ["cpu"], "platform": "cpu"}, "calls": [1.0, 2.0], "wall_seconds_total": 3.0}
-    text = write_report(tmp_path, cfg, metrics, table, manifest)
+    text = write_report(SavedRun(tmp_path, cfg, metrics, table, manifest))
     # scores (first test index + 1) × 10: DS 20, 20, 30; CS 40, 40 (met at the last test) and 40 (never; cap 40)
     assert "| DS | 3 | 23 | 20 | 100% | 1.00 | 5.0 |" in text and "| CS | 3 | 40 | 40 | 67% | 0.67 | 5.0 |" in text
     assert "over 2 calls (1.0 + 2.0 s)" in text and "Kruskal-Wallis DS vs CS: H = " in text

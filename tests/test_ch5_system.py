@@ -8,26 +8,36 @@ import pytest
 from imjax.engine.runner import SegmentRunner
 from imjax.envs import icub_reach
 from imjax.experiments import ch5
-from imjax.systems import icub_goal_expert as ge
+
+CFG = ch5.Ch5Config(protocol=ch5.Ch5Protocol(trials=10, trials_per_segment=10))
 
 
 @pytest.fixture(scope="module")
 def world():
-    return icub_reach.ICubReach()
+    return ch5.world_of(CFG)
 
 
 @pytest.fixture(scope="module")
-def ds(world):
-    return ge.GoalExpertSystem(ge.GoalExpertSpec(decoupled=True), world, trials_per_segment=10)
+def systems(world):
+    return ch5.build_systems(CFG, world)
 
 
 @pytest.fixture(scope="module")
-def cs(world):
-    return ge.GoalExpertSystem(ge.GoalExpertSpec(decoupled=False), world, trials_per_segment=10)
+def ds(systems):
+    return systems["DS"]
+
+
+@pytest.fixture(scope="module")
+def cs(systems):
+    return systems["CS"]
+
+
+def params(**changes):
+    return ch5.params_of(CFG)._replace(**changes)
 
 
 def test_noise_ema_by_hand(ds):
-    p = ge.default_params()
+    p = params()
     key = jax.random.key(3)
     n = jnp.asarray([0.1, -0.2, 0.3, 0.0])
     competence = jnp.zeros(8).at[5].set(0.25)
@@ -45,7 +55,7 @@ def _touching_configuration(world, goal, arm, n=20000):
 
 
 def test_a_reaching_trial_updates_every_level_by_hand(ds, world):
-    p = ge.default_params()
+    p = params()
     st = ds.init(jax.random.key(0), p)
     goal, expert = 1, 6  # expert 6 moves the left arm
     q = _touching_configuration(world, goal, icub_reach.LEFT)
@@ -67,7 +77,7 @@ def test_a_reaching_trial_updates_every_level_by_hand(ds, world):
 
 
 def test_ds_draws_goal_then_that_goals_expert(ds):
-    p = ge.default_params()
+    p = params()
     st = ds.init(jax.random.key(1), p)
     goal_q = jnp.asarray([0.0, 0.0, 1.0, 0.0])  # τ = 0.008: goal 3 (index 2) always
     expert_q = jnp.zeros((4, 8)).at[2, 5].set(1.0)  # for that goal, expert 6 (index 5, left arm)
@@ -78,7 +88,7 @@ def test_ds_draws_goal_then_that_goals_expert(ds):
 
 
 def test_cs_map_is_fixed_by_side(cs):
-    p = ge.default_params()
+    p = params()
     st = cs.init(jax.random.key(2), p)
     assert cs.spec.n_experts == 4
     np.testing.assert_array_equal(cs.expert_arms, [icub_reach.RIGHT, icub_reach.RIGHT, icub_reach.LEFT, icub_reach.LEFT])

@@ -37,7 +37,7 @@ def test_committed_configs_and_sweep_load():
     ({"experiment": "ch5", "world": {"backend": "magic"}}, "world.backend"),
     ({"experiment": "ch5", "systems": ["DS", "XS"]}, "systems"),
     ({"experiment": "ch5", "learning": {"alpha_goal": 2.0}}, "learning.alpha_goal: 2.0 is out of range"),
-    ({"experiment": "ch5", "world": {"sphere_centres": [[0, 0, 0]]}}, "need 4 spheres"),
+    ({"experiment": "ch5", "world": {"sphere_centres": []}}, "need at least one sphere"),
 ])
 def test_bad_config_names_the_key(data, message):
     with pytest.raises(ConfigError, match=message):

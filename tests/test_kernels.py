@@ -359,15 +359,15 @@ def test_segment_kernel_rejects_what_it_cannot_run():
 def test_auto_engine_settings_by_backend():
     """auto = the Pallas kernel with width groups on a GPU (XLA if the kernel cannot run the shapes), the XLA
     loop with one group per family on a CPU; explicit settings are kept."""
-    from imjax.experiments.ch4 import EngineConfig, resolve_engine
+    from imjax.kernels.dispatch import resolve_engine
     from imjax.systems.coupled_arm import ArmTaskSpec
 
     spec = ArmTaskSpec()
-    assert resolve_engine(EngineConfig(), spec, "gpu") == ("pallas", "width")
-    assert resolve_engine(EngineConfig(), spec, "cpu") == ("xla", "family")
-    assert resolve_engine(EngineConfig(), ArmTaskSpec(max_steps=40), "gpu") == ("xla", "single")
-    assert resolve_engine(EngineConfig(step_kernel="xla", grouping="single"), spec, "gpu") == ("xla", "single")
-    assert resolve_engine(EngineConfig(step_kernel="pallas"), spec, "cpu") == ("pallas", "family")
+    assert resolve_engine("auto", "auto", spec, "gpu") == ("pallas", "width")
+    assert resolve_engine("auto", "auto", spec, "cpu") == ("xla", "family")
+    assert resolve_engine("auto", "auto", ArmTaskSpec(max_steps=40), "gpu") == ("xla", "single")
+    assert resolve_engine("xla", "single", spec, "gpu") == ("xla", "single")
+    assert resolve_engine("pallas", "auto", spec, "cpu") == ("pallas", "family")
 
 
 def test_segment_kernel_with_several_replications_per_program(monkeypatch):

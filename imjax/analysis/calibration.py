@@ -12,13 +12,20 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from imjax.analysis.scores import trials_to_threshold  # noqa: E402
 from imjax.engine import io  # noqa: E402
-from imjax.experiments import ch4_calibration as cal  # noqa: E402
+from imjax.engine.store import SavedRun  # noqa: E402
 
 
-def summarise(cfg: cal.CalibrationConfig, cands, successes: np.ndarray) -> list[dict]:
+def candidates_of(table: list[dict]) -> list[tuple[float, float]]:
+    """The candidate centres (x, y) in candidate order, from the replication table."""
+    by_index = {r["candidate"]: (r["x"], r["y"]) for r in table}
+    return [by_index[i] for i in sorted(by_index)]
+
+
+def summarise(cfg, cands, successes: np.ndarray) -> list[dict]:
     """successes [rows, blocks] -> one dict per candidate with trials-to-95% statistics."""
-    tt = cal.trials_to_threshold(successes, cfg.block_trials, cfg.threshold, cfg.max_trials)
+    tt = trials_to_threshold(successes, cfg.block_trials, cfg.threshold, cfg.max_trials)
     out = []
     r = cfg.replications
     for i, (x, y) in enumerate(cands):
@@ -49,9 +56,11 @@ def suggest_layout(rows: list[dict], easy_max=2000, difficult_min=20000, difficu
     return easy, hard
 
 
-def write_outputs(out_dir: Path, cfg: cal.CalibrationConfig, cands, successes: np.ndarray) -> str:
-    out_dir = Path(out_dir)
-    rows = summarise(cfg, cands, successes)
+def write_report(run: SavedRun) -> str:
+    """calibration.csv, layout.json, figures/calibration.png and report.md of a calibration run."""
+    out_dir, cfg = Path(run.run_dir), run.cfg
+    successes = run.metrics["train_successes"][..., 0]
+    rows = summarise(cfg, candidates_of(run.table), successes)
     buf = _io.StringIO()
     w = csv.DictWriter(buf, fieldnames=list(rows[0]))
     w.writeheader()

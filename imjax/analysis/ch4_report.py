@@ -1,4 +1,9 @@
-"""Chapter-4 outputs (SPEC.md §3.5): scores.csv, stats.json, figures/*.png and report.md."""
+"""Chapter-4 outputs (SPEC.md §3.5): scores.csv, stats.json, figures/*.png and report.md.
+
+``write_report`` computes the scores and statistics once (``Analysis``), then each figure is one
+function of it and ``markdown`` builds report.md. Conditions appear in the order of the run's
+replication table; learning rates are joined by their index in the config's ``predictor.lrs``.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +11,7 @@ import csv
 import io as _io
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import matplotlib
 
@@ -18,40 +24,43 @@ from imjax.analysis.run_info import device_text, wall_time_text  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
-from imjax.experiments.ch4 import ALL_CONDITION_NAMES  # noqa: E402
+from imjax.engine.store import SavedRun  # noqa: E402
 
 # trial counts on curve axes in thousands (400,000 trials in full digits crowd a narrow panel)
 _THOUSANDS = FuncFormatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
+NO_PREDICTOR = ("TD", "RND")  # conditions without a learning-rate axis
+NO_LR = -1  # their lr_index in the replication table
 
 
-def _lr_key(row) -> str:
-    lr = row["lr"]
-    return "-" if lr is None or (isinstance(lr, float) and math.isnan(lr)) else f"{lr:g}"
+def lr_label(lrs, lr_index: int) -> str:
+    """The learning rate of an index into predictor.lrs as written in the outputs ("-": no predictor)."""
+    return "-" if lr_index == NO_LR else f"{lrs[lr_index]:g}"
 
 
-def score_table(cfg, metrics, table):
-    """Per replication: condition, lr, rep, score (capped at the trials run), final success."""
+def score_table(cfg, metrics, table) -> list[dict]:
+    """Per replication: condition, lr index, rep, score (capped at the trials run), final success."""
     tps = cfg.protocol.trials_per_segment
     score, final = trials_to_criterion(metrics["test_success"], cfg.world.learnable_tasks, tps,
                                        trials_covered(metrics["test_success"], tps))
-    return [{"condition": r["condition"], "lr": _lr_key(r), "rep": r["rep"], "score": int(s), "final_success": float(f)}
-            for r, s, f in zip(table, score, final)]
+    return [{"condition": r["condition"], "lr_index": r["lr_index"], "rep": r["rep"], "score": int(s),
+             "final_success": float(f)} for r, s, f in zip(table, score, final)]
 
 
-def best_lrs(rows, conditions):
-    """For each condition, the learning rate with the lowest mean score (ties: higher final success)."""
+def best_lrs(rows, conditions) -> dict[str, int]:
+    """For each condition, the index of the learning rate with the lowest mean score (ties: higher final
+    success; the first such index)."""
     best = {}
     for c in conditions:
-        by_lr = {}
+        by_lr: dict[int, list] = {}
         for r in rows:
             if r["condition"] == c:
-                by_lr.setdefault(r["lr"], []).append(r)
-        best[c] = min(by_lr, key=lambda lr: (np.mean([x["score"] for x in by_lr[lr]]),
-                                             -np.mean([x["final_success"] for x in by_lr[lr]])))
+                by_lr.setdefault(r["lr_index"], []).append(r)
+        best[c] = min(by_lr, key=lambda i: (np.mean([x["score"] for x in by_lr[i]]),
+                                            -np.mean([x["final_success"] for x in by_lr[i]])))
     return best
 
 
-def _summary(rs, cap):
+def _summary(rs, cap) -> dict:
     s = np.array([r["score"] for r in rs])
     f = np.array([r["final_success"] for r in rs])
     return {"n": len(rs), "mean_score": float(s.mean()), "sd_score": float(s.std(ddof=1)) if len(s) > 1 else 0.0,
@@ -59,133 +68,187 @@ def _summary(rs, cap):
             "mean_final_success": float(f.mean())}
 
 
-def _curve_index(table, cond, lr):
-    return [i for i, r in enumerate(table) if r["condition"] == cond and _lr_key(r) == lr]
+class Analysis(NamedTuple):
+    """Scores and statistics of a chapter-4 run, shared by every figure and the markdown."""
+
+    run: SavedRun
+    cap: int
+    rows: list[dict]  # score_table
+    conditions: list[str]  # in table order
+    best: dict[str, int]  # condition -> best lr index
+    summary: dict[str, dict]  # condition -> _summary at its best lr
+    per_lr: dict[tuple[str, int], dict]  # (condition, lr index) -> _summary
+    reaching: list[str]  # conditions reaching 95% in at least half of their best-lr replications
+    groups: dict[str, np.ndarray]  # reaching condition -> its best-lr scores
+    test: dict  # kruskal_dunn over groups
+    ranking: list[str]
+    x_trials: np.ndarray  # trial count at each test
+
+    @property
+    def lrs(self):
+        return self.run.cfg.predictor.lrs
+
+    def label(self, c: str) -> str:
+        return lr_label(self.lrs, self.best[c])
+
+    def rows_of(self, c: str, lr_index: int) -> list[int]:
+        """Table indices of a condition's replications at one learning rate."""
+        return [i for i, r in enumerate(self.run.table) if r["condition"] == c and r["lr_index"] == lr_index]
+
+    @property
+    def predictor_conditions(self) -> list[str]:
+        return [c for c in self.conditions if c not in NO_PREDICTOR]
 
 
-def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest: dict) -> str:
-    run_dir = Path(run_dir)
-    fig_dir = run_dir / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    cap = trials_covered(metrics["test_success"], cfg.protocol.trials_per_segment)
+def analyse(run: SavedRun) -> Analysis:
+    cfg, metrics, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
+    cap = trials_covered(metrics["test_success"], tps)
     rows = score_table(cfg, metrics, table)
-    conditions = [c for c in ALL_CONDITION_NAMES if any(r["condition"] == c for r in rows)]
+    conditions = list(dict.fromkeys(r["condition"] for r in table))
     best = best_lrs(rows, conditions)
-    summary = {c: _summary([r for r in rows if r["condition"] == c and r["lr"] == best[c]], cap) for c in conditions}
-    per_lr = {}
+    summary = {c: _summary([r for r in rows if r["condition"] == c and r["lr_index"] == best[c]], cap) for c in conditions}
+    per_lr: dict[tuple[str, int], list] = {}
     for r in rows:
-        per_lr.setdefault((r["condition"], r["lr"]), []).append(r)
-    per_lr_summary = {f"{c}|{lr}": _summary(v, cap) for (c, lr), v in per_lr.items()}
+        per_lr.setdefault((r["condition"], r["lr_index"]), []).append(r)
+    reaching = [c for c in conditions if summary[c]["reached_fraction"] >= 0.5]
+    groups = {c: np.array([r["score"] for r in rows if r["condition"] == c and r["lr_index"] == best[c]]) for c in reaching}
+    ranking = sorted(conditions, key=lambda c: (summary[c]["mean_score"], -summary[c]["mean_final_success"]))
+    return Analysis(run, cap, rows, conditions, best, summary, {k: _summary(v, cap) for k, v in per_lr.items()}, reaching,
+                    groups, kruskal_dunn(groups), ranking, (np.arange(metrics["test_success"].shape[1]) + 1) * tps)
 
+
+# -- numbers -------------------------------------------------------------------------------------
+
+
+def write_scores(a: Analysis, run_dir: Path) -> None:
     buf = _io.StringIO()
     w = csv.DictWriter(buf, fieldnames=["condition", "lr", "rep", "score", "final_success"])
     w.writeheader()
-    w.writerows(rows)
+    w.writerows({"condition": r["condition"], "lr": lr_label(a.lrs, r["lr_index"]), "rep": r["rep"],
+                 "score": r["score"], "final_success": r["final_success"]} for r in a.rows)
     io.write_text(run_dir / "scores.csv", buf.getvalue())
 
-    reaching = [c for c in conditions if summary[c]["reached_fraction"] >= 0.5]
-    groups = {c: np.array([r["score"] for r in rows if r["condition"] == c and r["lr"] == best[c]]) for c in reaching}
-    test = kruskal_dunn(groups)
+
+def write_stats(a: Analysis, run_dir: Path) -> None:
     stats = {"criterion": "first test with mean success over the learnable tasks >= 0.95",
-             "cap": cap, "best_lr": best, "summary_best_lr": summary, "summary_per_lr": per_lr_summary,
-             "conditions_reaching_95": reaching, "kruskal_wallis_dunn": test,
-             "pei_mode": cfg.predictor.pei_mode}
+             "cap": a.cap, "best_lr": {c: a.label(c) for c in a.conditions}, "summary_best_lr": a.summary,
+             "summary_per_lr": {f"{c}|{lr_label(a.lrs, i)}": s for (c, i), s in a.per_lr.items()},
+             "conditions_reaching_95": a.reaching, "kruskal_wallis_dunn": a.test,
+             "pei_mode": a.run.cfg.predictor.pei_mode}
     io.write_json(run_dir / "stats.json", stats)
 
-    x_trials = (np.arange(metrics["test_success"].shape[1]) + 1) * tps
-    learnable = list(cfg.world.learnable_tasks)
 
-    # 1. mean trials to 95% per condition (best lr), PE and PEI panels (+ TD, RND)
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
-    for ax, sig in zip(axes, ("PE", "PEI")):
-        cs = [c for c in conditions if c.startswith(sig + "-")] + [c for c in ("TD", "RND") if c in conditions]
-        means = [summary[c]["mean_score"] for c in cs]
-        sds = [summary[c]["sd_score"] for c in cs]
-        bars = ax.bar(range(len(cs)), means, yerr=sds, capsize=3, color="tab:blue")
-        for b, c in zip(bars, cs):
-            if summary[c]["reached_fraction"] < 1.0:
-                ax.text(b.get_x() + b.get_width() / 2, 0.97 * b.get_height(), f"final {summary[c]['mean_final_success']:.0%}",
-                        ha="center", va="top", fontsize=7, rotation=90, color="white")
-        ax.set_xticks(range(len(cs)))
-        ax.set_xticklabels([f"{c}\n(η={best[c]})" for c in cs], fontsize=7)
-        ax.set_title(f"{sig} signals: mean trials to 95% (best η)")
-        ax.axhline(cap, color="gray", ls=":")
-        ax.set_ylim(0, 1.1 * cap)
-    axes[0].set_ylabel("trials")
+# -- figures (each: fig_dir -> the file written) ---------------------------------------------------
+
+
+def _save(fig, path: Path, dpi: int) -> None:
     fig.tight_layout()
-    fig.savefig(fig_dir / "trials_to_95_by_condition.png", dpi=120)
+    fig.savefig(path, dpi=dpi)
     plt.close(fig)
 
-    # 2. the same per learning rate
-    pred_conds = [c for c in conditions if c not in ("TD", "RND")]
-    if pred_conds:
-        lrs = [f"{lr:g}" for lr in cfg.predictor.lrs]
-        fig, ax = plt.subplots(figsize=(14, 5))
-        width = 0.8 / max(len(lrs), 1)
-        for j, lr in enumerate(lrs):
-            vals = [per_lr_summary.get(f"{c}|{lr}", {"mean_score": np.nan})["mean_score"] for c in pred_conds]
-            ax.bar(np.arange(len(pred_conds)) + j * width, vals, width, label=f"η={lr}",
-                   color=plt.cm.viridis(j / max(len(lrs) - 1, 1)))
-        ax.set_xticks(np.arange(len(pred_conds)) + 0.4 - width / 2)
-        ax.set_xticklabels(pred_conds, fontsize=8)
-        ax.set_ylabel("mean trials to 95%")
-        ax.axhline(cap, color="gray", ls=":")
-        ax.legend(fontsize=7, ncol=3)
-        ax.set_title("Trials to 95% per predictor learning rate")
-        fig.tight_layout()
-        fig.savefig(fig_dir / "trials_to_95_by_lr.png", dpi=120)
-        plt.close(fig)
 
-    # 3. best and worst replication per condition, 4. box plots, 5. curves of the best lr
-    mean_learn = metrics["test_success"][:, :, learnable].mean(axis=2)
+def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
+    """Mean trials to 95% per condition at its best η, PE and PEI panels (+ TD, RND)."""
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
+    for ax, sig in zip(axes, ("PE", "PEI")):
+        cs = [c for c in a.conditions if c.startswith(sig + "-")] + [c for c in NO_PREDICTOR if c in a.conditions]
+        bars = ax.bar(range(len(cs)), [a.summary[c]["mean_score"] for c in cs],
+                      yerr=[a.summary[c]["sd_score"] for c in cs], capsize=3, color="tab:blue")
+        for b, c in zip(bars, cs):
+            if a.summary[c]["reached_fraction"] < 1.0:
+                ax.text(b.get_x() + b.get_width() / 2, 0.97 * b.get_height(),
+                        f"final {a.summary[c]['mean_final_success']:.0%}", ha="center", va="top", fontsize=7,
+                        rotation=90, color="white")
+        ax.set_xticks(range(len(cs)))
+        ax.set_xticklabels([f"{c}\n(η={a.label(c)})" for c in cs], fontsize=7)
+        ax.set_title(f"{sig} signals: mean trials to 95% (best η)")
+        ax.axhline(a.cap, color="gray", ls=":")
+        ax.set_ylim(0, 1.1 * a.cap)
+    axes[0].set_ylabel("trials")
+    _save(fig, fig_dir / "trials_to_95_by_condition.png", 120)
+
+
+def figure_trials_to_95_by_lr(a: Analysis, fig_dir: Path) -> None:
+    """Mean trials to 95% per predictor learning rate."""
+    conds = a.predictor_conditions
+    fig, ax = plt.subplots(figsize=(14, 5))
+    width = 0.8 / max(len(a.lrs), 1)
+    for j, lr in enumerate(a.lrs):
+        vals = [a.per_lr.get((c, j), {"mean_score": np.nan})["mean_score"] for c in conds]
+        ax.bar(np.arange(len(conds)) + j * width, vals, width, label=f"η={lr:g}",
+               color=plt.cm.viridis(j / max(len(a.lrs) - 1, 1)))
+    ax.set_xticks(np.arange(len(conds)) + 0.4 - width / 2)
+    ax.set_xticklabels(conds, fontsize=8)
+    ax.set_ylabel("mean trials to 95%")
+    ax.axhline(a.cap, color="gray", ls=":")
+    ax.legend(fontsize=7, ncol=3)
+    ax.set_title("Trials to 95% per predictor learning rate")
+    _save(fig, fig_dir / "trials_to_95_by_lr.png", 120)
+
+
+def best_and_worst(a: Analysis) -> dict[str, dict]:
+    """Per condition, the best and worst replication at its best η (score, then higher final success)."""
+    out = {}
+    for c in a.conditions:
+        idx = a.rows_of(c, a.best[c])
+        order = np.lexsort((-np.array([a.rows[i]["final_success"] for i in idx]), np.array([a.rows[i]["score"] for i in idx])))
+        out[c] = {"best": idx[order[0]], "worst": idx[order[-1]]}
+    return out
+
+
+def figure_best_worst(a: Analysis, fig_dir: Path, picks: dict[str, dict]) -> None:
+    """Mean test success on the learnable tasks of each condition's best and worst replication."""
+    mean_learn = a.run.metrics["test_success"][:, :, list(a.run.cfg.world.learnable_tasks)].mean(axis=2)
     ncol = 4
-    nrow = math.ceil(len(conditions) / ncol)
+    nrow = math.ceil(len(a.conditions) / ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(16, 3 * nrow), squeeze=False)
-    best_worst = {}
-    for ax, c in zip(axes.flat, conditions):
-        idx = _curve_index(table, c, best[c])
-        sc = np.array([rows[i]["score"] for i in idx])
-        fs = np.array([rows[i]["final_success"] for i in idx])
-        order = np.lexsort((-fs, sc))
-        b_i, w_i = idx[order[0]], idx[order[-1]]
-        best_worst[c] = {"best": rows[b_i], "worst": rows[w_i]}
-        ax.plot(x_trials, mean_learn[b_i], label=f"best ({rows[b_i]['score']:,})", color="tab:green")
-        ax.plot(x_trials, mean_learn[w_i], label=f"worst ({rows[w_i]['score']:,})", color="tab:red")
+    for ax, c in zip(axes.flat, a.conditions):
+        b_i, w_i = picks[c]["best"], picks[c]["worst"]
+        ax.plot(a.x_trials, mean_learn[b_i], label=f"best ({a.rows[b_i]['score']:,})", color="tab:green")
+        ax.plot(a.x_trials, mean_learn[w_i], label=f"worst ({a.rows[w_i]['score']:,})", color="tab:red")
         ax.axhline(0.95, color="k", ls=":", lw=0.8)
         ax.set_ylim(-0.02, 1.02)
-        ax.set_title(f"{c} (η={best[c]})", fontsize=9)
+        ax.set_title(f"{c} (η={a.label(c)})", fontsize=9)
         ax.legend(fontsize=7)
         ax.xaxis.set_major_formatter(_THOUSANDS)
-    for ax in list(axes.flat)[len(conditions):]:
+    for ax in list(axes.flat)[len(a.conditions):]:
         ax.axis("off")
     fig.supxlabel("trials")
     fig.supylabel("mean test success, learnable tasks")
-    fig.tight_layout()
-    fig.savefig(fig_dir / "best_worst_replication.png", dpi=110)
-    plt.close(fig)
+    _save(fig, fig_dir / "best_worst_replication.png", 110)
 
-    if reaching:
-        fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(reaching)), 4.5))
-        ax.boxplot([groups[c] for c in reaching], tick_labels=reaching)
-        ax.set_ylabel("trials to 95%")
-        ax.set_title("Conditions that reach 95% (best η)")
-        plt.setp(ax.get_xticklabels(), rotation=30, fontsize=8)
-        fig.tight_layout()
-        fig.savefig(fig_dir / "boxplot_reaching.png", dpi=120)
-        plt.close(fig)
 
+def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
+    """Box plots of the scores of the conditions that reach 95% (best η)."""
+    fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(a.reaching)), 4.5))
+    ax.boxplot([a.groups[c] for c in a.reaching], tick_labels=a.reaching)
+    ax.set_ylabel("trials to 95%")
+    ax.set_title("Conditions that reach 95% (best η)")
+    plt.setp(ax.get_xticklabels(), rotation=30, fontsize=8)
+    _save(fig, fig_dir / "boxplot_reaching.png", 120)
+
+
+def _selection_fractions(metrics) -> np.ndarray:
     sel = metrics["train_selections"].astype(float)
-    sel_frac = sel / np.maximum(sel.sum(axis=2, keepdims=True), 1)
-    fig, axes = plt.subplots(len(conditions), 2, figsize=(12, 2.4 * len(conditions)), squeeze=False)
-    for (ax_s, ax_p), c in zip(axes, conditions):
-        idx = _curve_index(table, c, best[c])
+    return sel / np.maximum(sel.sum(axis=2, keepdims=True), 1)
+
+
+def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
+    """Test success and selection frequency of each learnable task per condition (best η)."""
+    metrics, learnable = a.run.metrics, list(a.run.cfg.world.learnable_tasks)
+    n_tasks = metrics["test_success"].shape[2]
+    sel_frac = _selection_fractions(metrics)
+    fig, axes = plt.subplots(len(a.conditions), 2, figsize=(12, 2.4 * len(a.conditions)), squeeze=False)
+    for (ax_s, ax_p), c in zip(axes, a.conditions):
+        idx = a.rows_of(c, a.best[c])
         for j, task in enumerate(learnable):
             color = plt.cm.tab10(j)
-            ax_s.plot(x_trials, metrics["test_success"][idx][:, :, task].mean(axis=0), color=color, label=f"task {task}")
-            ax_p.plot(x_trials, sel_frac[idx][:, :, task].mean(axis=0), color=color)
-        ax_p.plot(x_trials, sel_frac[idx][:, :, [t for t in range(8) if t not in learnable]].sum(axis=2).mean(axis=0),
-                  color="gray", ls="--", label="impossible (sum)")
+            ax_s.plot(a.x_trials, metrics["test_success"][idx][:, :, task].mean(axis=0), color=color, label=f"task {task}")
+            ax_p.plot(a.x_trials, sel_frac[idx][:, :, task].mean(axis=0), color=color)
+        impossible = [t for t in range(n_tasks) if t not in learnable]
+        ax_p.plot(a.x_trials, sel_frac[idx][:, :, impossible].sum(axis=2).mean(axis=0), color="gray", ls="--",
+                  label="impossible (sum)")
         ax_s.set_ylabel(c, fontsize=8)
         ax_s.set_ylim(-0.02, 1.02)
         ax_p.set_ylim(-0.02, 1.02)
@@ -196,96 +259,120 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     axes[0, 0].legend(fontsize=7)
     axes[0, 1].legend(fontsize=7)
     fig.supxlabel("trials")
-    fig.tight_layout()
-    fig.savefig(fig_dir / "curves_best_lr.png", dpi=100)
-    plt.close(fig)
+    _save(fig, fig_dir / "curves_best_lr.png", 100)
 
-    # 6. TD condition curves
-    if "TD" in conditions:
-        idx = _curve_index(table, "TD", "-")
-        fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-        for task in range(8):
-            ls = "-" if task in learnable else "--"
-            axes[0].plot(x_trials, metrics["test_success"][idx][:, :, task].mean(axis=0), ls=ls, label=f"task {task}")
-            axes[1].plot(x_trials, sel_frac[idx][:, :, task].mean(axis=0), ls=ls)
-            axes[2].plot(x_trials, metrics["signal_mean"][idx][:, :, task].mean(axis=0), ls=ls)
-        axes[0].set_title("TD: test success")
-        axes[1].set_title("TD: selection frequency")
-        axes[2].set_title("TD: mean TD signal per trial")
-        axes[0].legend(fontsize=7, ncol=2)
-        for ax in axes:
-            ax.set_xlabel("trials")
-            ax.xaxis.set_major_formatter(_THOUSANDS)
-        fig.tight_layout()
-        fig.savefig(fig_dir / "td_condition.png", dpi=120)
-        plt.close(fig)
 
-    # 7. overall ranking
-    ranking = sorted(conditions, key=lambda c: (summary[c]["mean_score"], -summary[c]["mean_final_success"]))
-    fig, ax = plt.subplots(figsize=(8, 0.4 * len(ranking) + 1.5))
-    ax.barh(range(len(ranking)), [summary[c]["mean_score"] for c in ranking], color="tab:purple")
-    ax.set_yticks(range(len(ranking)))
-    ax.set_yticklabels([f"{c} (η={best[c]})" for c in ranking], fontsize=8)
+def figure_td_condition(a: Analysis, fig_dir: Path) -> None:
+    """The TD condition: test success, selection frequency and mean TD signal of every task."""
+    metrics, learnable = a.run.metrics, list(a.run.cfg.world.learnable_tasks)
+    sel_frac = _selection_fractions(metrics)
+    idx = a.rows_of("TD", NO_LR)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for task in range(metrics["test_success"].shape[2]):
+        ls = "-" if task in learnable else "--"
+        axes[0].plot(a.x_trials, metrics["test_success"][idx][:, :, task].mean(axis=0), ls=ls, label=f"task {task}")
+        axes[1].plot(a.x_trials, sel_frac[idx][:, :, task].mean(axis=0), ls=ls)
+        axes[2].plot(a.x_trials, metrics["signal_mean"][idx][:, :, task].mean(axis=0), ls=ls)
+    axes[0].set_title("TD: test success")
+    axes[1].set_title("TD: selection frequency")
+    axes[2].set_title("TD: mean TD signal per trial")
+    axes[0].legend(fontsize=7, ncol=2)
+    for ax in axes:
+        ax.set_xlabel("trials")
+        ax.xaxis.set_major_formatter(_THOUSANDS)
+    _save(fig, fig_dir / "td_condition.png", 120)
+
+
+def figure_ranking(a: Analysis, fig_dir: Path) -> None:
+    """Every condition ranked by its mean score at its best η."""
+    fig, ax = plt.subplots(figsize=(8, 0.4 * len(a.ranking) + 1.5))
+    ax.barh(range(len(a.ranking)), [a.summary[c]["mean_score"] for c in a.ranking], color="tab:purple")
+    ax.set_yticks(range(len(a.ranking)))
+    ax.set_yticklabels([f"{c} (η={a.label(c)})" for c in a.ranking], fontsize=8)
     ax.invert_yaxis()
     ax.set_xlabel("mean trials to 95% (cap = never)")
-    ax.axvline(cap, color="gray", ls=":")
+    ax.axvline(a.cap, color="gray", ls=":")
     ax.set_title("Overall ranking (best η per condition)")
-    fig.tight_layout()
-    fig.savefig(fig_dir / "ranking.png", dpi=120)
-    plt.close(fig)
+    _save(fig, fig_dir / "ranking.png", 120)
 
-    # report.md
+
+# -- report.md ------------------------------------------------------------------------------------
+
+
+def markdown(a: Analysis, picks: dict[str, dict]) -> str:
+    cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
+    learnable = list(cfg.world.learnable_tasks)
     L = [f"# Chapter 4: which IM signal drives the learning of many skills ({manifest.get('experiment', 'ch4')})", "",
-         f"{len(table)} replications, {cap:,} trials each, test every {tps} trials "
+         f"{len(a.run.table)} replications, {a.cap:,} trials each, test every {tps} trials "
          f"({cfg.protocol.test_trials_per_task} test trials per task, learning off, noise on). "
          f"PEI mode: `{cfg.predictor.pei_mode}`. Device: {device_text(manifest)}. {wall_time_text(manifest)} "
          f"Git commit {manifest.get('git_commit')}.", ""]
-    if cap < cfg.protocol.trials:
-        L += [f"**Partial run: {cap:,} of {cfg.protocol.trials:,} trials per replication** "
-              f"({cap // tps} of {cfg.protocol.trials // tps} segments); scores are capped at {cap:,}.", ""]
+    if a.cap < cfg.protocol.trials:
+        L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials per replication** "
+              f"({a.cap // tps} of {cfg.protocol.trials // tps} segments); scores are capped at {a.cap:,}.", ""]
     L += ["Score = first test at which the mean success over the learnable tasks "
-         f"{learnable} is ≥ 95%; {cap:,} if never (final success reported).", "",
-         "## Scores at the best learning rate of each condition", "",
-         "| rank | condition | best η | n | mean score | sd | median | reached 95% | final success |",
-         "|---|---|---|---|---|---|---|---|---|"]
-    for i, c in enumerate(ranking, 1):
-        s = summary[c]
-        L.append(f"| {i} | {c} | {best[c]} | {s['n']} | {s['mean_score']:,.0f} | {s['sd_score']:,.0f} | "
+          f"{learnable} is ≥ 95%; {a.cap:,} if never (final success reported).", "",
+          "## Scores at the best learning rate of each condition", "",
+          "| rank | condition | best η | n | mean score | sd | median | reached 95% | final success |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for i, c in enumerate(a.ranking, 1):
+        s = a.summary[c]
+        L.append(f"| {i} | {c} | {a.label(c)} | {s['n']} | {s['mean_score']:,.0f} | {s['sd_score']:,.0f} | "
                  f"{s['median_score']:,.0f} | {s['reached_fraction']:.0%} | {s['mean_final_success']:.3f} |")
     L += ["", "![ranking](figures/ranking.png)", "", "![by condition](figures/trials_to_95_by_condition.png)", ""]
-    if pred_conds:
+    if a.predictor_conditions:
         L += ["## Per learning rate (mean trials to 95% / fraction reaching)", "",
-              "| condition | " + " | ".join(f"η={lr:g}" for lr in cfg.predictor.lrs) + " |",
-              "|---|" + "---|" * len(cfg.predictor.lrs)]
-        for c in pred_conds:
-            cells = []
-            for lr in cfg.predictor.lrs:
-                s = per_lr_summary.get(f"{c}|{lr:g}")
-                cells.append("" if s is None else f"{s['mean_score']:,.0f} / {s['reached_fraction']:.0%}")
+              "| condition | " + " | ".join(f"η={lr:g}" for lr in a.lrs) + " |", "|---|" + "---|" * len(a.lrs)]
+        for c in a.predictor_conditions:
+            cells = [("" if (c, j) not in a.per_lr else
+                      f"{a.per_lr[(c, j)]['mean_score']:,.0f} / {a.per_lr[(c, j)]['reached_fraction']:.0%}")
+                     for j in range(len(a.lrs))]
             L.append(f"| {c} | " + " | ".join(cells) + " |")
         L += ["", "![by lr](figures/trials_to_95_by_lr.png)", ""]
     L += ["## Statistics", ""]
-    if test.get("kruskal"):
-        k = test["kruskal"]
-        L += [f"Kruskal-Wallis over the {len(reaching)} conditions reaching 95% in at least half of their "
+    if a.test.get("kruskal"):
+        k = a.test["kruskal"]
+        L += [f"Kruskal-Wallis over the {len(a.reaching)} conditions reaching 95% in at least half of their "
               f"replications (best η): H = {k['H']:.2f}, df = {k['df']}, p = {k['p']:.3g}.", "",
               "Dunn post-hoc, Bonferroni-adjusted p-values:", "",
-              "| | " + " | ".join(reaching) + " |", "|---|" + "---|" * len(reaching)]
-        for a in reaching:
-            L.append(f"| {a} | " + " | ".join(f"{test['dunn_bonferroni'][a][b]:.3g}" for b in reaching) + " |")
+              "| | " + " | ".join(a.reaching) + " |", "|---|" + "---|" * len(a.reaching)]
+        for x in a.reaching:
+            L.append(f"| {x} | " + " | ".join(f"{a.test['dunn_bonferroni'][x][y]:.3g}" for y in a.reaching) + " |")
         L += ["", "![box plots](figures/boxplot_reaching.png)", ""]
     else:
-        L += [f"No Kruskal-Wallis test: {test.get('note')} (conditions reaching 95%: {reaching}).", ""]
+        L += [f"No Kruskal-Wallis test: {a.test.get('note')} (conditions reaching 95%: {a.reaching}).", ""]
     L += ["## Best and worst replication per condition", "", "| condition | best (score, final) | worst (score, final) |",
           "|---|---|---|"]
-    for c in conditions:
-        b, wst = best_worst[c]["best"], best_worst[c]["worst"]
-        L.append(f"| {c} | {b['score']:,} ({b['final_success']:.2f}) | {wst['score']:,} ({wst['final_success']:.2f}) |")
+    for c in a.conditions:
+        b, w = a.rows[picks[c]["best"]], a.rows[picks[c]["worst"]]
+        L.append(f"| {c} | {b['score']:,} ({b['final_success']:.2f}) | {w['score']:,} ({w['final_success']:.2f}) |")
     L += ["", "![best/worst](figures/best_worst_replication.png)", "",
           "## Learning and selection curves (best η)", "", "![curves](figures/curves_best_lr.png)", ""]
-    if "TD" in conditions:
+    if "TD" in a.conditions:
         L += ["## TD condition", "", "![td](figures/td_condition.png)", ""]
     L += ["Numbers behind every figure: `scores.csv` (one row per replication) and `stats.json`."]
-    text = "\n".join(L) + "\n"
+    return "\n".join(L) + "\n"
+
+
+def write_report(run: SavedRun) -> str:
+    """Every output of a chapter-4 run directory; returns report.md's text."""
+    run_dir = Path(run.run_dir)
+    fig_dir = run_dir / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    a = analyse(run)
+    write_scores(a, run_dir)
+    write_stats(a, run_dir)
+    picks = best_and_worst(a)
+    figure_trials_to_95_by_condition(a, fig_dir)
+    if a.predictor_conditions:
+        figure_trials_to_95_by_lr(a, fig_dir)
+    figure_best_worst(a, fig_dir, picks)
+    if a.reaching:
+        figure_boxplot_reaching(a, fig_dir)
+    figure_curves_best_lr(a, fig_dir)
+    if "TD" in a.conditions:
+        figure_td_condition(a, fig_dir)
+    figure_ranking(a, fig_dir)
+    text = markdown(a, picks)
     io.write_text(run_dir / "report.md", text)
     return text

@@ -1,10 +1,16 @@
-"""Chapter-5 outputs (SPEC.md §4.4): scores, Kruskal-Wallis DS vs CS, figures, arm table, report.md."""
+"""Chapter-5 outputs (SPEC.md §4.4): scores, Kruskal-Wallis DS vs CS, figures, arm table, report.md.
+
+``write_report`` computes the scores once (``Analysis``); each figure is one function of it and
+``markdown`` builds report.md. Goals and experts are counted from the metrics and the config
+(one goal per sphere; DS experts ``experts_per_arm`` per arm, right arm first).
+"""
 
 from __future__ import annotations
 
 import csv
 import io as _io
 from pathlib import Path
+from typing import NamedTuple
 
 import matplotlib
 
@@ -16,137 +22,165 @@ from imjax.analysis.run_info import device_text, wall_time_text  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
-from imjax.envs.icub_reach import N_ARM_JOINTS  # noqa: E402
+from imjax.engine.store import SavedRun  # noqa: E402
+from imjax.envs.icub_reach import ARM_NAMES, same_side_arm  # noqa: E402
 
-ARM_NAMES = ("right", "left")
 
-
-def learnt_arms(system: str, expert_q_final: np.ndarray, goal_arms=(0, 0, 1, 1)) -> list[str]:
-    """Arm used for each goal at the end: DS the expert its selector values most, CS the fixed map."""
+def learnt_arms(system: str, expert_q_final: np.ndarray, goal_arms, experts_per_arm: int) -> list[str]:
+    """Arm used for each goal at the end: DS the expert its selector values most (experts 0 … E-1 right,
+    E … 2E-1 left), CS the fixed map goal_arms."""
     if system == "CS":
         return [ARM_NAMES[a] for a in goal_arms]
-    return [ARM_NAMES[int(np.argmax(row)) // N_ARM_JOINTS] for row in expert_q_final]
+    return [ARM_NAMES[int(np.argmax(row)) // experts_per_arm] for row in expert_q_final]
 
 
-def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest: dict) -> str:
-    run_dir = Path(run_dir)
-    fig_dir = run_dir / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
+class Analysis(NamedTuple):
+    run: SavedRun
+    cap: int
+    n_goals: int
+    score: np.ndarray
+    final: np.ndarray
+    systems: list[str]
+    idx: dict[str, list[int]]  # system -> its table rows
+    rows: list[dict]  # scores.csv
+    summary: dict[str, dict]
+    test: dict
+    x_trials: np.ndarray
+
+
+def analyse(run: SavedRun) -> Analysis:
+    cfg, metrics, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
-    n_tests = metrics["test_success"].shape[1]
     cap = trials_covered(metrics["test_success"], tps)
-    score, final = trials_to_criterion(metrics["test_success"], range(4), tps, cap)
+    n_goals = metrics["test_success"].shape[2]
+    score, final = trials_to_criterion(metrics["test_success"], range(n_goals), tps, cap)
     systems = list(cfg.systems)
     idx = {s: [i for i, r in enumerate(table) if r["system"] == s] for s in systems}
+    goal_arms = [same_side_arm(c) for c in cfg.world.sphere_centres]
     rows = []
     for i, r in enumerate(table):
-        arms = learnt_arms(r["system"], metrics["expert_q"][i, -1])
+        arms = learnt_arms(r["system"], metrics["expert_q"][i, -1], goal_arms, cfg.experts_per_arm)
         rows.append({"system": r["system"], "rep": r["rep"], "score": int(score[i]), "final_success": float(final[i]),
-                     **{f"arm_goal{g + 1}": arms[g] for g in range(4)}})
-    buf = _io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    io.write_text(run_dir / "scores.csv", buf.getvalue())
-
+                     **{f"arm_goal{g + 1}": arms[g] for g in range(n_goals)}})
     steps = metrics["trial_steps"]
     reached = reached_criterion(score, final, cap)
     summary = {s: {"n": len(idx[s]), "mean_score": float(score[idx[s]].mean()),
                    "median_score": float(np.median(score[idx[s]])), "reached_fraction": float(reached[idx[s]].mean()),
                    "mean_final_success": float(final[idx[s]].mean()),
                    "mean_steps_per_trial": float(steps[idx[s]].mean())} for s in systems}
-    test = kruskal_dunn({s: score[idx[s]] for s in systems})
-    stats = {"criterion": "first test with mean success over the 4 goals >= 0.95", "cap": cap, "summary": summary,
-             "kruskal_wallis": test}
-    io.write_json(run_dir / "stats.json", stats)
+    return Analysis(run, cap, n_goals, score, final, systems, idx, rows, summary,
+                    kruskal_dunn({s: score[idx[s]] for s in systems}), (np.arange(metrics["test_success"].shape[1]) + 1) * tps)
 
-    x = (np.arange(n_tests) + 1) * tps
-    # 1. test success per goal and mean vs trials
-    fig, axes = plt.subplots(1, len(systems), figsize=(6 * len(systems), 4.2), sharey=True, squeeze=False)
-    for ax, s in zip(axes[0], systems):
-        ts = metrics["test_success"][idx[s]]
-        for g in range(4):
-            ax.plot(x, ts[:, :, g].mean(axis=0), label=f"goal {g + 1}")
-        ax.plot(x, ts.mean(axis=(0, 2)), color="k", lw=2, label="mean")
-        ax.set_title(f"{s}: test success ({len(idx[s])} replications)")
+
+def write_scores(a: Analysis, run_dir: Path) -> None:
+    buf = _io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(a.rows[0]))
+    w.writeheader()
+    w.writerows(a.rows)
+    io.write_text(run_dir / "scores.csv", buf.getvalue())
+
+
+def write_stats(a: Analysis, run_dir: Path) -> None:
+    io.write_json(run_dir / "stats.json", {"criterion": f"first test with mean success over the {a.n_goals} goals >= 0.95",
+                                           "cap": a.cap, "summary": a.summary, "kruskal_wallis": a.test})
+
+
+def _save(fig, path: Path) -> None:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def figure_test_success(a: Analysis, fig_dir: Path) -> None:
+    """Test success per goal and its mean over the goals vs trials, one panel per system."""
+    fig, axes = plt.subplots(1, len(a.systems), figsize=(6 * len(a.systems), 4.2), sharey=True, squeeze=False)
+    for ax, s in zip(axes[0], a.systems):
+        ts = a.run.metrics["test_success"][a.idx[s]]
+        for g in range(a.n_goals):
+            ax.plot(a.x_trials, ts[:, :, g].mean(axis=0), label=f"goal {g + 1}")
+        ax.plot(a.x_trials, ts.mean(axis=(0, 2)), color="k", lw=2, label="mean")
+        ax.set_title(f"{s}: test success ({len(a.idx[s])} replications)")
         ax.set_xlabel("trials")
         ax.set_ylim(-0.02, 1.02)
     axes[0][0].set_ylabel("success")
     axes[0][0].legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(fig_dir / "test_success.png", dpi=120)
-    plt.close(fig)
+    _save(fig, fig_dir / "test_success.png")
 
-    # 2. box plots of the score
+
+def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
+    """Box plots of the scores with every replication's score jittered sideways."""
     fig, ax = plt.subplots(figsize=(5, 4.2))
-    ax.boxplot([score[idx[s]] for s in systems], tick_labels=systems, showfliers=False)
+    ax.boxplot([a.score[a.idx[s]] for s in a.systems], tick_labels=a.systems, showfliers=False)
     jitter = np.random.default_rng(0)
-    for k, s in enumerate(systems):  # every replication's score, jittered sideways
-        ax.scatter(k + 1 + jitter.uniform(-0.12, 0.12, len(idx[s])), score[idx[s]], s=10, alpha=0.6, zorder=3)
-    if (score >= cap).any():
-        ax.axhline(cap, color="gray", ls=":")
+    for k, s in enumerate(a.systems):
+        ax.scatter(k + 1 + jitter.uniform(-0.12, 0.12, len(a.idx[s])), a.score[a.idx[s]], s=10, alpha=0.6, zorder=3)
+    if (a.score >= a.cap).any():
+        ax.axhline(a.cap, color="gray", ls=":")
     ax.set_ylim(0, None)
-    ax.set_ylabel(f"trials to 95% (never: {cap:,})")
-    p = test["kruskal"]["p"] if test.get("kruskal") else float("nan")
+    ax.set_ylabel(f"trials to 95% (never: {a.cap:,})")
+    p = a.test["kruskal"]["p"] if a.test.get("kruskal") else float("nan")
     ax.set_title(f"score; Kruskal-Wallis p = {p:.3g}")
-    fig.tight_layout()
-    fig.savefig(fig_dir / "score_boxplot.png", dpi=120)
-    plt.close(fig)
+    _save(fig, fig_dir / "score_boxplot.png")
 
-    # 3. expert selections for goal 1 in the first DS replication (first 1,000 selections)
-    history_note = "no DS replication"
-    if "DS" in systems:
-        i = idx["DS"][0]
-        goals = metrics["trial_goal"][i].reshape(-1)
-        experts = metrics["trial_expert"][i].reshape(-1)
-        sel = experts[goals == 0][:1000]
-        fig, ax = plt.subplots(figsize=(8, 3))
-        ax.scatter(np.arange(len(sel)), sel + 1, s=4)
-        ax.set_yticks(range(1, 9))
-        ax.axhline(4.5, color="gray", ls=":")
-        ax.set_xlabel("selection of goal 1")
-        ax.set_ylabel("expert (1-4 right, 5-8 left)")
-        ax.set_title("DS replication 0: expert selected for goal 1")
-        fig.tight_layout()
-        fig.savefig(fig_dir / "expert_selection_goal1.png", dpi=120)
-        plt.close(fig)
-        history_note = f"{len(sel)} selections shown; last 100: expert counts " + str(
-            {int(e) + 1: int((sel[-100:] == e).sum()) for e in np.unique(sel[-100:])})
 
-    # 4. steps per trial over training
+def figure_expert_selection_goal1(a: Analysis, fig_dir: Path) -> str:
+    """The expert selected for goal 1 in the first DS replication (its first 1,000 selections); returns
+    the caption's numbers."""
+    per_arm = a.run.cfg.experts_per_arm
+    i = a.idx["DS"][0]
+    goals = a.run.metrics["trial_goal"][i].reshape(-1)
+    experts = a.run.metrics["trial_expert"][i].reshape(-1)
+    sel = experts[goals == 0][:1000]
+    fig, ax = plt.subplots(figsize=(8, 3))
+    ax.scatter(np.arange(len(sel)), sel + 1, s=4)
+    ax.set_yticks(range(1, 2 * per_arm + 1))
+    ax.axhline(per_arm + 0.5, color="gray", ls=":")
+    ax.set_xlabel("selection of goal 1")
+    ax.set_ylabel(f"expert (1-{per_arm} right, {per_arm + 1}-{2 * per_arm} left)")
+    ax.set_title("DS replication 0: expert selected for goal 1")
+    _save(fig, fig_dir / "expert_selection_goal1.png")
+    return f"{len(sel)} selections shown; last 100: expert counts " + str(
+        {int(e) + 1: int((sel[-100:] == e).sum()) for e in np.unique(sel[-100:])})
+
+
+def figure_steps_per_trial(a: Analysis, fig_dir: Path) -> None:
+    """Mean steps per training trial over training, per system."""
     fig, ax = plt.subplots(figsize=(6, 4))
-    for s in systems:
-        ax.plot(x, steps[idx[s]].mean(axis=(0, 2)), label=s)
+    for s in a.systems:
+        ax.plot(a.x_trials, a.run.metrics["trial_steps"][a.idx[s]].mean(axis=(0, 2)), label=s)
     ax.set_xlabel("trials")
     ax.set_ylabel("mean steps per training trial")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(fig_dir / "steps_per_trial.png", dpi=120)
-    plt.close(fig)
+    _save(fig, fig_dir / "steps_per_trial.png")
 
+
+def markdown(a: Analysis, fig_dir: Path, history_note: str) -> str:
+    cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
+    goals = range(1, a.n_goals + 1)
     L = ["# Chapter 5: decoupled (DS) vs coupled (CS) goal and expert selection on the iCub", "",
-         f"{len(table)} replications, {cap:,} trials each (of {cfg.protocol.trials:,}), test every {tps} trials "
+         f"{len(a.run.table)} replications, {a.cap:,} trials each (of {cfg.protocol.trials:,}), test every {tps} trials "
          f"({cfg.protocol.test_trials_per_goal} test trials per goal, learning off). Backend: `{cfg.world.backend}`. "
          f"Device: {device_text(manifest)}. {wall_time_text(manifest)} Git commit {manifest.get('git_commit')}.", ""]
-    if cap < cfg.protocol.trials:
-        L += [f"**Partial run: {cap:,} of {cfg.protocol.trials:,} trials.**", ""]
-    L += ["## Scores (first test with mean success over the 4 goals ≥ 95%)", "",
+    if a.cap < cfg.protocol.trials:
+        L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials.**", ""]
+    L += [f"## Scores (first test with mean success over the {a.n_goals} goals ≥ 95%)", "",
           "| system | n | mean score | median | reached 95% | final success | steps/trial |", "|---|---|---|---|---|---|---|"]
-    for s in systems:
-        m = summary[s]
+    for s in a.systems:
+        m = a.summary[s]
         L.append(f"| {s} | {m['n']} | {m['mean_score']:,.0f} | {m['median_score']:,.0f} | {m['reached_fraction']:.0%} | "
                  f"{m['mean_final_success']:.2f} | {m['mean_steps_per_trial']:.1f} |")
-    kw = test.get("kruskal")
-    L += ["", "Kruskal-Wallis DS vs CS: " + (f"H = {kw['H']:.3f}, p = {kw['p']:.4g}" if kw else test.get("note", "")), "",
+    kw = a.test.get("kruskal")
+    L += ["", "Kruskal-Wallis DS vs CS: " + (f"H = {kw['H']:.3f}, p = {kw['p']:.4g}" if kw else a.test.get("note", "")), "",
           "## Arm used for each sphere at the end (DS: the expert its selector values most)", "",
-          "| system | rep | goal 1 | goal 2 | goal 3 | goal 4 |", "|---|---|---|---|---|---|"]
-    for r in rows:
-        L.append(f"| {r['system']} | {r['rep']} | " + " | ".join(r[f"arm_goal{g + 1}"] for g in range(4)) + " |")
-    def arm_counts(system):  # "goal 1 16/4, ..." (right/left) over the system's replications
-        arms = [[r[f"arm_goal{g + 1}"] for r in rows if r["system"] == system] for g in range(4)]
-        return ", ".join(f"goal {g + 1} " + "/".join(str(a.count(name)) for name in ARM_NAMES) for g, a in enumerate(arms))
+          "| system | rep | " + " | ".join(f"goal {g}" for g in goals) + " |", "|---|---|" + "---|" * a.n_goals]
+    for r in a.rows:
+        L.append(f"| {r['system']} | {r['rep']} | " + " | ".join(r[f"arm_goal{g}"] for g in goals) + " |")
 
-    L += ["", "Right arm / left arm per goal: " + "; ".join(f"{s} {arm_counts(s)}" for s in systems) + ".", "",
+    def arm_counts(system):  # "goal 1 16/4, ..." (right/left) over the system's replications
+        arms = [[r[f"arm_goal{g}"] for r in a.rows if r["system"] == system] for g in goals]
+        return ", ".join(f"goal {g} " + "/".join(str(x.count(name)) for name in ARM_NAMES) for g, x in zip(goals, arms))
+
+    L += ["", "Right arm / left arm per goal: " + "; ".join(f"{s} {arm_counts(s)}" for s in a.systems) + ".", "",
           "## Figures", ""]
     captions = [("test_success.png", "Test success per goal and its mean over the goals vs trials (mean over replications)."),
                 ("score_boxplot.png", "Scores per system (the table above)."),
@@ -158,6 +192,21 @@ def write_report(run_dir: Path, cfg, metrics: dict, table: list[dict], manifest:
     for name, caption in captions:
         if (fig_dir / name).exists():
             L += [f"![{name}](figures/{name})", "", f"*{caption}* (`figures/{name}`)", ""]
-    text = "\n".join(L) + "\n"
+    return "\n".join(L) + "\n"
+
+
+def write_report(run: SavedRun) -> str:
+    """Every output of a chapter-5 run directory; returns report.md's text."""
+    run_dir = Path(run.run_dir)
+    fig_dir = run_dir / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    a = analyse(run)
+    write_scores(a, run_dir)
+    write_stats(a, run_dir)
+    figure_test_success(a, fig_dir)
+    figure_score_boxplot(a, fig_dir)
+    history_note = figure_expert_selection_goal1(a, fig_dir) if "DS" in a.systems else "no DS replication"
+    figure_steps_per_trial(a, fig_dir)
+    text = markdown(a, fig_dir, history_note)
     io.write_text(run_dir / "report.md", text)
     return text

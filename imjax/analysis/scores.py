@@ -29,3 +29,12 @@ def trials_covered(test_success: np.ndarray, trials_per_segment: int) -> int:
     """Trials per replication that metrics with a test after each segment cover ([reps, tests, ...]):
     the config's total once a run is complete, less for a partial run."""
     return test_success.shape[1] * trials_per_segment
+
+
+def trials_to_threshold(successes: np.ndarray, block_trials: int, threshold: float, cap: int) -> np.ndarray:
+    """successes [rows, blocks] (training successes per block of block_trials trials) -> trials at the end
+    of the first block whose success rate is ≥ threshold (cap if none): the calibration's score (§3.1)."""
+    rate = successes / block_trials
+    hit = rate >= threshold
+    first = np.where(hit.any(axis=1), hit.argmax(axis=1), -1)
+    return np.where(first >= 0, (first + 1) * block_trials, cap)

@@ -1,1 +1,35 @@
-"""Benchmarks (not tests): `imjax bench ch4`."""
+"""Benchmarks (not tests): `imjax bench ch4 | ch5 | scaling`.
+
+Each bench module defines ``add_arguments(parser)`` (its options) and ``main(args)``; the command
+line lists the benches of ``BENCHES`` and imports a bench's module only to run it or show its help.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+BENCHES = {  # name -> (module, one line for `imjax bench --help`)
+    "ch4": ("imjax.bench.ch4", "chapter 4: replication-steps/s of the training loop against a plain NumPy loop"),
+    "ch5": ("imjax.bench.ch5", "chapter 5: the MJX iCub world and the DS training loop against MuJoCo's C library"),
+    "scaling": ("imjax.bench.scaling", "chapter 4's sweep on one device, then sharded over all local devices"),
+}
+
+
+def add_common(p: argparse.ArgumentParser, batches: str | None, trials: int, trials_help: str) -> None:
+    """The options benches share: batch sizes (unless None), trials per measured segment, JSON output."""
+    if batches is not None:
+        p.add_argument("--batches", default=batches, help="comma-separated batch sizes (default: %(default)s)")
+    p.add_argument("--trials", type=int, default=trials, help=trials_help + " (default: %(default)s)")
+    p.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
+
+
+def batch_sizes(text: str) -> list[int]:
+    return [int(b) for b in text.split(",")]
+
+
+def write_json(out: Path | None, figures: dict) -> None:
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(figures, indent=2))

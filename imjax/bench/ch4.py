@@ -9,7 +9,6 @@ and a plain NumPy loop over one replication (TP-PEI) for the ratio.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
@@ -17,10 +16,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from imjax.bench import add_common, batch_sizes, write_json
 from imjax.bench.numpy_reference import run_tp_pei
 from imjax.bench.segment_timing import time_training_segment
 from imjax.engine.runner import device_description
 from imjax.experiments import ch4
+from imjax.kernels import dispatch
 
 
 def empty_loop_seconds(n: int = 20000) -> float:
@@ -61,8 +62,25 @@ def bench_batch(batch: int, trials: int, grouping: str = "auto", steps_per_itera
     return time_segment(cfg, [full[i] for i in idx])
 
 
+def add_arguments(p) -> None:
+    add_common(p, "1,64,512,2520", 100, "trials per measured segment")
+    add_engine_arguments(p)
+    p.add_argument("--numpy-steps", type=int, default=20000, help="steps of the NumPy reference loop (default: %(default)s)")
+    p.add_argument("--steps-per-iteration", type=int, default=1,
+                   help="arm steps per while_loop iteration (default: %(default)s)")
+
+
+def add_engine_arguments(p) -> None:
+    """--grouping and --step-kernel (chapter-4 benches)."""
+    p.add_argument("--grouping", choices=dispatch.GROUPINGS, default="auto",
+                   help="one vmapped group, SAP/KB apart (width), one group per predictor family, or auto "
+                        "(family on a CPU; width with the Pallas kernel, else single, on a GPU)")
+    p.add_argument("--step-kernel", choices=dispatch.STEP_KERNELS, default="auto",
+                   help="the training loop in XLA or as one Pallas kernel per group (auto: pallas on a GPU)")
+
+
 def main(args) -> dict:
-    batches = [int(b) for b in args.batches.split(",")]
+    batches = batch_sizes(args.batches)
     dev = device_description(jax.local_devices())
     print(f"device: {dev}", flush=True)
     empty = empty_loop_seconds()
@@ -83,7 +101,5 @@ def main(args) -> dict:
            "steps_per_iteration": args.steps_per_iteration, "xla_flags": os.environ.get("XLA_FLAGS", ""),
            "empty_loop_seconds": empty,
            "numpy_reference": ref, "trials_per_segment": args.trials, "batches": results}
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=2))
+    write_json(args.out, out)
     return out

@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
@@ -21,6 +20,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from imjax.bench import add_common, batch_sizes, write_json
 from imjax.bench.segment_timing import time_training_segment
 from imjax.engine.runner import device_description
 from imjax.envs import icub_reach
@@ -112,8 +112,18 @@ def training_loop(batch: int, trials: int, max_steps: int) -> dict:
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}
 
 
+def add_arguments(p) -> None:
+    add_common(p, "1,64,512,2048", 100, "trials of the timed DS training segment")
+    p.add_argument("--world-steps", type=int, default=2000,
+                   help="control steps of the world-only loops (default: %(default)s)")
+    p.add_argument("--max-steps", type=int, default=800, help="time-out of the timed training trials (default: %(default)s)")
+    p.add_argument("--dynamic-batches", default=None,
+                   help="batch sizes of the dynamic-backend world (default: --batches; on a 2-core CPU the dynamic world "
+                        "at 2,048 takes over 10 minutes)")
+
+
 def main(args) -> dict:
-    batches = [int(b) for b in args.batches.split(",")]
+    batches = batch_sizes(args.batches)
     dev = device_description(jax.local_devices())
     print(f"device: {dev}", flush=True)
     kin = icub_reach.ICubReach()
@@ -129,7 +139,7 @@ def main(args) -> dict:
         out["mujoco_rollout"].append(r)
         print(f"MuJoCo C, dynamic, mujoco.rollout batch {b:5d} ({r['threads']} threads): "
               f"{r['control_steps_per_second']:,.0f} control steps/s", flush=True)
-    dynamic_batches = batches if args.dynamic_batches is None else [int(b) for b in args.dynamic_batches.split(",")]
+    dynamic_batches = batches if args.dynamic_batches is None else batch_sizes(args.dynamic_batches)
     for b in batches:
         for name, world in (("kinematic", kin), ("dynamic", dyn)):
             if name == "dynamic" and b not in dynamic_batches:
@@ -151,7 +161,5 @@ def main(args) -> dict:
         print(f"DS training loop batch {b:5d}: {r['replication_steps_per_second']:>13,.0f} replication-steps/s | "
               f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs | compile {r['compile_seconds']:.1f} s | "
               f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=2))
+    write_json(args.out, out)
     return out

@@ -9,7 +9,6 @@ array of the two runs is identical (else the largest difference per metric).
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
@@ -17,6 +16,8 @@ import jax
 import numpy as np
 
 from imjax import config as cfgmod
+from imjax.bench import add_common, write_json
+from imjax.bench.ch4 import add_engine_arguments
 from imjax.engine import run
 from imjax.engine.runner import device_description
 from imjax.experiments import ch4
@@ -62,13 +63,16 @@ def scaling(cfg: ch4.Ch4Config, devices=None) -> dict:
     return out
 
 
+def add_arguments(p) -> None:
+    add_common(p, None, 100, "trials of the sweep slice (whole segments, each with its test)")
+    add_engine_arguments(p)
+
+
 def main(args) -> dict:
     os.environ["NCCL_NVLS_ENABLE"] = "0"  # never NVLink multicast on the shared hosts (before any NCCL init)
     devices = jax.local_devices()
     print(f"devices: {device_description(devices)}", flush=True)
     out = {"jax": jax.__version__, "xla_flags": os.environ.get("XLA_FLAGS", ""),
            **scaling(sweep_slice_config(args.trials, args.grouping, step_kernel=args.step_kernel), devices)}
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(out, indent=2))
+    write_json(args.out, out)
     return out

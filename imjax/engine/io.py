@@ -34,8 +34,8 @@ def write_json(path: Path, obj) -> None:
     write_text(path, json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
 
 
-def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    _atomic(path, lambda fh: np.savez(fh, **arrays))
+def write_npz(path: Path, arrays: dict[str, np.ndarray], compressed: bool = False) -> None:
+    _atomic(path, lambda fh: (np.savez_compressed if compressed else np.savez)(fh, **arrays))
 
 
 def _json_default(o):

@@ -42,6 +42,11 @@ class RunResult:
     segments_done: int
     manifest: dict
 
+    @property
+    def finished(self) -> bool:
+        """Every segment done, or stopped early by the run's criterion (should_stop)."""
+        return bool(self.manifest["complete"] or self.manifest.get("stopped_by_criterion"))
+
 
 def git_commit() -> str:
     """HEAD of the checkout, or $IMJAX_GIT_COMMIT (a copy without .git, e.g. on a device machine)."""
@@ -203,6 +208,7 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     bar = Progress(plan.name, plan.n_segments, plan.trials_per_segment, plan.n_rows, start, enabled=progress)
     end = plan.n_segments if max_segments is None else min(plan.n_segments, start + max_segments)
     seg = start
+    stopped_by_criterion = False
     t_loop = time.perf_counter()
     longest = 0.0
     for seg in range(start, end):
@@ -219,6 +225,7 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         if out_of_time:
             break
         if should_stop is not None and should_stop(stack_metrics(metrics_list)):
+            stopped_by_criterion = True
             break
     segments_done = len(metrics_list)
     loop_seconds = time.perf_counter() - t_loop
@@ -229,7 +236,8 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         "segments_done": segments_done, "n_segments": plan.n_segments,
         "trials_per_segment": plan.trials_per_segment, "compile_seconds": runner.compile_seconds,
         "segment_loop_seconds_this_call": loop_seconds, "wall_seconds_this_call": time.perf_counter() - t_start,
-        "complete": segments_done == plan.n_segments, "config_fingerprint": fingerprint, "engine": plan.engine,
+        "complete": segments_done == plan.n_segments, **({"stopped_by_criterion": True} if stopped_by_criterion else {}),
+        "config_fingerprint": fingerprint, "engine": plan.engine,
     }
     if run_dir is not None:
         previous = run_dir / "manifest.json"

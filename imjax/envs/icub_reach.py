@@ -1,6 +1,9 @@
-"""The chapter-5 world: the reduced iCub's two arms reaching 4 spheres, batched with MJX (SPEC.md §4.1).
+"""The chapter-5/6 world: the reduced iCub's two arms reaching spheres, batched with MJX (SPEC.md §4.1, §5.1).
 
 State per replication: the 8 arm joint angles q and velocities v (right arm 0-3, left arm 4-7).
+Spheres: any number (``WorldParams.sphere_centres``), each with a schedule (``SphereSchedule``: when it
+appears, from when a touch lights it, with what probability, for how many touches) and a state
+(``SphereState``: present, lit, times lit); chapter 5 uses touches only, chapter 6 the lighting.
 Kinematic backend (default): each 0.05 s control step the velocity follows the command,
 v ← v + (Δt/τ_v)(v_cmd − v), then q ← clip(q + v Δt, limits) with v = 0 at a limit, and
 ``mjx.kinematics`` gives the fingertips. Dynamic backend (option): ``mjx.step`` with the model's
@@ -25,6 +28,56 @@ N_ARM_JOINTS = 4
 SPHERE_CENTRES = ((-0.27, 0.05, 0.30), (-0.30, 0.05, 0.12), (-0.27, -0.05, 0.30), (-0.30, -0.05, 0.12))
 SPHERE_RADIUS = 0.04
 RIGHT, LEFT = 0, 1
+ARM_NAMES = ("right", "left")
+
+
+def same_side_arm(centre) -> int:
+    """The arm on a sphere's side of the sagittal plane y = 0 (y points to the robot's right): the CS's
+    fixed goal → arm map (§4.3)."""
+    return RIGHT if centre[1] >= 0 else LEFT
+
+
+@dataclass(frozen=True)
+class SphereSchedule:
+    """What each sphere does over a run (§5.5); one entry per sphere, default: always there, lit by every
+    touch. appears_at: the trial from which it is present (touchable, visible); active_from: the trial
+    from which a touch lights it; light_probability: a touch lights it with this probability;
+    light_limit: it lights only on its first K lightings (0: no limit)."""
+
+    appears_at: tuple[int, ...]
+    active_from: tuple[int, ...]
+    light_probability: tuple[float, ...]
+    light_limit: tuple[int, ...]
+
+    @classmethod
+    def always(cls, n: int) -> SphereSchedule:
+        return cls((0,) * n, (0,) * n, (1.0,) * n, (0,) * n)
+
+
+class SphereState(NamedTuple):
+    present: jnp.ndarray  # [n] bool: there at this trial (appears_at reached)
+    lit: jnp.ndarray  # [n] bool: lit by a touch at this step
+    lit_count: jnp.ndarray  # [n] int32: times lit so far
+
+
+def spheres_init(n: int) -> SphereState:
+    return SphereState(jnp.ones((n,), bool), jnp.zeros((n,), bool), jnp.zeros((n,), jnp.int32))
+
+
+def spheres_at_trial(state: SphereState, schedule: SphereSchedule, trial) -> SphereState:
+    """The spheres present at training trial `trial` (counted from the run's start), none lit."""
+    return state._replace(present=trial >= jnp.asarray(schedule.appears_at, jnp.int32),
+                          lit=jnp.zeros_like(state.lit))
+
+
+def light_spheres(state: SphereState, schedule: SphereSchedule, touched, u, trial) -> SphereState:
+    """The spheres a touch lights at this step: touched [n] (a fingertip inside it), present, active since
+    active_from, drawn with light_probability (u [n] uniform in [0, 1)), and under its light_limit."""
+    limit = jnp.asarray(schedule.light_limit, jnp.int32)
+    lit = (touched & state.present & (trial >= jnp.asarray(schedule.active_from, jnp.int32))
+           & (u < jnp.asarray(schedule.light_probability, jnp.float32))
+           & ((limit == 0) | (state.lit_count < limit)))
+    return state._replace(lit=lit, lit_count=state.lit_count + lit.astype(jnp.int32))
 
 
 @dataclass(frozen=True)
@@ -37,10 +90,23 @@ class WorldParams:
     backend: str = "kinematic"  # or "dynamic"
     sphere_centres: tuple = SPHERE_CENTRES
     sphere_radius: float = SPHERE_RADIUS
+    sphere_schedule: SphereSchedule | None = None  # None: SphereSchedule.always (every sphere, every touch)
 
     def __post_init__(self):
         if self.backend not in ("kinematic", "dynamic"):
             raise ValueError(f"backend must be 'kinematic' or 'dynamic', got {self.backend!r}")
+        if self.sphere_schedule is None:
+            object.__setattr__(self, "sphere_schedule", SphereSchedule.always(len(self.sphere_centres)))
+        if any(len(v) != len(self.sphere_centres) for v in vars(self.sphere_schedule).values()):
+            raise ValueError("sphere_schedule: one entry per sphere in each of its fields")
+
+    @property
+    def n_spheres(self) -> int:
+        return len(self.sphere_centres)
+
+    def same_side_arms(self) -> tuple[int, ...]:
+        """Each sphere's same-side arm (same_side_arm)."""
+        return tuple(same_side_arm(c) for c in self.sphere_centres)
 
 
 class ArmsState(NamedTuple):

@@ -21,10 +21,10 @@ import numpy as np
 
 from imjax.config import ConfigError, field, require_whole_segments
 from imjax.core import actor_critic, signals
-from imjax.engine.plan import Plan
-from imjax.engine.segment import segment_test_keys, train_until_done
+from imjax.engine import store
+from imjax.engine.plan import Plan, RunPolicy, grouped_plan
 from imjax.envs import arm2d
-from imjax.kernels import ch4_segment
+from imjax.kernels import ch4_segment, dispatch
 from imjax.systems.coupled_arm import (
     SIGNAL_PE,
     SIGNAL_PEI,
@@ -66,7 +66,6 @@ def _conditions() -> dict[str, Condition]:
 CONDITIONS: dict[str, Condition] = _conditions()
 ALL_CONDITION_NAMES = tuple(CONDITIONS)  # the index of a name here seeds its replications
 CONDITION_NAMES = ALL_CONDITION_NAMES[:14]  # the study's 14 conditions
-FAMILIES = ("none", "tp", "sp", "sap", "kb")
 N_TASKS = 8
 
 # Default object layout [D], chosen by the calibration experiment (results/ch4_calibration/,
@@ -132,12 +131,12 @@ class PredictorConfig:
 @dataclass(frozen=True)
 class EngineConfig:
     checkpoint_every: int = field(20, range=(1, None), doc="segments between checkpoints")
-    grouping: str = field("auto", choices=("auto", "single", "width", "family"),
+    grouping: str = field("auto", choices=dispatch.GROUPINGS,
                           doc="[D] single: all replications in one vmapped group (fewest kernels per step, "
                               "for GPUs); width: two groups, the 2,500-wide predictors (SAP, KB) and the rest; "
                               "family: one group per predictor family (narrowest state, 2× faster on a CPU); "
                               "auto: family on a CPU; on a GPU width with the Pallas step kernel, else single")
-    step_kernel: str = field("auto", choices=("auto", "xla", "pallas"),
+    step_kernel: str = field("auto", choices=dispatch.STEP_KERNELS,
                              doc="[D] xla: the training loop as one lax.while_loop of vmapped steps (XLA); pallas: "
                                  "each group's training segment as one Pallas kernel, one program per replication "
                                  "(imjax/kernels/ch4_segment.py; off the GPU in interpret mode, for tests); auto: "
@@ -217,61 +216,38 @@ def layout_of(cfg: Ch4Config) -> arm2d.ObjectLayout:
                               jnp.asarray(cfg.world.object_radius, jnp.float32))
 
 
-def _stack(trees):
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
-
-
 class GroupInputs(NamedTuple):
+    """The inputs of one replication: its traced numbers and its object layout."""
+
     params: SystemParams
     layout: arm2d.ObjectLayout
 
 
-def make_segment_fn(systems: dict[str, CoupledArmSystem], trials_per_segment: int, test_trials: int,
-                    steps_per_iteration: int = 1, step_kernel: str = "xla"):
-    """segment(states, inputs, segment_index) -> (states, metrics): train, then test (§3.5).
+@dataclass(frozen=True)
+class ArmGroup:
+    """A group's coupled system as the engine's GroupSystem (engine/segment.py): what a chapter-4
+    segment records (§3.5: per task selections, successes, mean IM signal and prediction per block)
+    and its test (test_trials trials per task)."""
 
-    states / inputs: dicts group -> batched pytrees (leading replication axis). All groups step
-    together in one while_loop until every replication has finished its trials; each iteration
-    does steps_per_iteration steps (a replication that has finished idles, unchanged). With
-    step_kernel "pallas" each group trains in one Pallas kernel instead (ch4_segment.train_segment).
-    """
+    system: CoupledArmSystem
 
-    n_tasks = next(iter(systems.values())).spec.n_tasks
+    def init(self, key, inputs: GroupInputs):
+        return self.system.init(key, inputs.layout, inputs.params)
 
-    def reset_block(st):
-        blk = jax.vmap(lambda _: block_init(n_tasks))(st.trials_done)
-        return st._replace(trials_done=jnp.zeros_like(st.trials_done), block=blk)
+    def block_init(self):
+        return block_init(self.system.spec.n_tasks)
 
-    def segment(states, inputs, segment_index):
-        states = {g: reset_block(s) for g, s in states.items()}
+    def train_step(self, state, inputs: GroupInputs, trials_per_segment):
+        return self.system.train_step(state, inputs.layout, inputs.params, trials_per_segment)
 
-        def step(c):
-            return {g: jax.vmap(systems[g].train_step, in_axes=(0, 0, 0, None))(
-                s, inputs[g].layout, inputs[g].params, trials_per_segment) for g, s in c.items()}
+    def segment_metrics(self, state) -> dict:
+        b = state.block
+        n_sel = jnp.maximum(b.selections, 1).astype(jnp.float32)
+        return {"train_selections": b.selections, "train_successes": b.successes,
+                "signal_mean": b.signal_sum / n_sel, "prediction_mean": b.prediction_sum / n_sel, "steps": b.steps}
 
-        if step_kernel == "pallas":
-            states = {g: ch4_segment.train_segment(systems[g], st, inputs[g], trials_per_segment)
-                      for g, st in states.items()}
-        else:
-            states = train_until_done(states, step, trials_per_segment, steps_per_iteration)
-        metrics = {}
-        for g, s in states.items():
-            b = s.block
-            n_sel = jnp.maximum(b.selections, 1).astype(jnp.float32)
-            m = {"train_selections": b.selections, "train_successes": b.successes,
-                 "signal_mean": b.signal_sum / n_sel, "prediction_mean": b.prediction_sum / n_sel,
-                 "steps": b.steps}
-            if test_trials > 0:
-                test_keys = segment_test_keys(s.test_key, segment_index)
-                m["test_success"] = jax.vmap(systems[g].test_success, in_axes=(0, 0, 0, 0, None))(
-                    s.experts, test_keys, inputs[g].layout, inputs[g].params, test_trials)
-            metrics[g] = m
-        return states, metrics
-
-    return segment
-
-
-WIDE_FAMILIES = ("sap", "kb")  # predictors over the 10×10×5×5 state-action grid
+    def test(self, state, key, inputs: GroupInputs, trials):
+        return self.system.test_success(state.experts, key, inputs.layout, inputs.params, trials)
 
 
 def task_spec(cfg: Ch4Config) -> ArmTaskSpec:
@@ -279,23 +255,14 @@ def task_spec(cfg: Ch4Config) -> ArmTaskSpec:
     return ArmTaskSpec(n_tasks=N_TASKS, max_steps=cfg.protocol.max_steps, pei_window=cfg.predictor.pei_window)
 
 
+def group_system(spec: ArmTaskSpec, conditions) -> CoupledArmSystem:
+    """The coupled system a group of replications shares: the predictor families of its conditions."""
+    return CoupledArmSystem(spec, tuple({CONDITIONS[c].family for c in conditions}))
+
+
 def group_systems(spec: ArmTaskSpec, conditions: list[str], groups: dict[str, list[int]]) -> dict[str, CoupledArmSystem]:
-    """Group name -> the coupled system its replications share: the predictor families of the group's
-    conditions (conditions: each table row's condition name)."""
-    return {g: CoupledArmSystem(spec, tuple({CONDITIONS[conditions[i]].family for i in idx})) for g, idx in groups.items()}
-
-
-def resolve_engine(engine: EngineConfig, spec: ArmTaskSpec, backend: str) -> tuple[str, str]:
-    """(step kernel, grouping) that "auto" stands for on this backend: on a GPU the Pallas kernel
-    where it supports the shapes, with width groups; on a CPU the XLA loop, one group per family."""
-    step_kernel = engine.step_kernel
-    if step_kernel == "auto":
-        supported = not ch4_segment.unsupported(CoupledArmSystem(spec, tuple(FAMILIES)))
-        step_kernel = "pallas" if backend == "gpu" and supported else "xla"
-    grouping = engine.grouping
-    if grouping == "auto":
-        grouping = "family" if backend == "cpu" else ("width" if step_kernel == "pallas" else "single")
-    return step_kernel, grouping
+    """Group name -> the coupled system its replications share (conditions: each table row's condition)."""
+    return {g: group_system(spec, [conditions[i] for i in idx]) for g, idx in groups.items()}
 
 
 def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
@@ -306,36 +273,40 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
     spec = task_spec(cfg)
     rows = replication_table(cfg) if rows is None else rows
     layout = layout_of(cfg)
-    step_kernel, grouping = resolve_engine(cfg.engine, spec, jax.default_backend())
-    groups: dict[str, list[int]] = {}
-    for i, row in enumerate(rows):
-        family = CONDITIONS[row.condition].family
-        name = {"single": "all", "width": "wide" if family in WIDE_FAMILIES else "narrow"}.get(grouping, family)
-        groups.setdefault(name, []).append(i)
-    systems = group_systems(spec, [r.condition for r in rows], groups)
+    step_kernel, grouping = dispatch.resolve_engine(cfg.engine.step_kernel, cfg.engine.grouping, spec,
+                                                    jax.default_backend())
+    p = cfg.protocol
+    trainer_of = None
     if step_kernel == "pallas":
-        for system in systems.values():
-            ch4_segment.check_supported(system)
-    inputs = {}
-    keys = {}
-    for g, idx in groups.items():
-        params = _stack([system_params(cfg, rows[i]) for i in idx])
-        inputs[g] = GroupInputs(params, jax.tree.map(lambda a: jnp.broadcast_to(a, (len(idx),) + a.shape), layout))
-        keys[g] = jnp.stack([jax.random.key_data(replication_key(cfg.seed, rows[i])) for i in idx])
-
-    def init_group(g, key_data, inp):
-        return jax.vmap(lambda kd, lay, p: systems[g].init(jax.random.wrap_key_data(kd), lay, p))(
-            key_data, inp.layout, inp.params)
-
-    def init_state(inputs_, keys_):
-        return {g: init_group(g, keys_[g], inputs_[g]) for g in inputs_}
-
-    return Plan(
-        name="ch4", n_segments=cfg.protocol.trials // cfg.protocol.trials_per_segment,
-        trials_per_segment=cfg.protocol.trials_per_segment, groups=groups, n_rows=len(rows),
-        init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
-        segment_fn=make_segment_fn(systems, cfg.protocol.trials_per_segment, cfg.protocol.test_trials_per_task,
-                                   cfg.engine.steps_per_iteration, step_kernel),
-        table=[r._asdict() for r in rows],
+        trainer_of = lambda groups: dispatch.pallas_trainer({g: s.system for g, s in groups.items()},  # noqa: E731
+                                                            p.trials_per_segment)
+    return grouped_plan(
+        "ch4", [r._asdict() for r in rows],
+        group_of=lambda row: dispatch.group_name(grouping, CONDITIONS[row["condition"]].family),
+        system_of=lambda _, group_rows: ArmGroup(group_system(spec, [r["condition"] for r in group_rows])),
+        inputs_of=lambda row: GroupInputs(system_params(cfg, Replication(**row)), layout),
+        key_of=lambda row: replication_key(cfg.seed, Replication(**row)),
+        n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
+        test_trials=p.test_trials_per_task, steps_per_iteration=cfg.engine.steps_per_iteration, trainer_of=trainer_of,
         engine={"step_kernel": step_kernel, "grouping": grouping,
                 **({"kernel_layouts": ch4_segment.layouts_text()} if step_kernel == "pallas" else {})})
+
+
+def describe(cfg: Ch4Config, plan: Plan) -> str:
+    """The line `imjax run` prints before the run."""
+    return (f"[ch4] {plan.n_rows} replications ({', '.join(f'{g}: {len(i)}' for g, i in plan.groups.items())}), "
+            f"{cfg.protocol.trials:,} trials each")
+
+
+def policy(cfg: Ch4Config) -> RunPolicy:
+    return RunPolicy(cfg.engine.checkpoint_every)
+
+
+def compact(cfg: Ch4Config, metrics: dict, table: list[dict]) -> dict:
+    """What the chapter-4 report reads, packed without loss (engine/store.py): every replication's test
+    success per task and training selections per task; the mean IM signal of the TD replications (the
+    TD figure; 0 in the other rows)."""
+    td = np.array([row["condition"] == "TD" for row in table])[:, None, None]
+    return {**store.pack("test_success", metrics["test_success"], cfg.protocol.test_trials_per_task),
+            **store.pack("train_selections", metrics["train_selections"]),
+            **store.pack("signal_mean", np.where(td, metrics["signal_mean"], 0.0).astype(np.float32))}

@@ -16,7 +16,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from imjax.config import field
-from imjax.engine.plan import Plan
+from imjax.engine import store
+from imjax.engine.plan import Plan, RunPolicy, grouped_plan
 from imjax.envs import arm2d
 from imjax.experiments import ch4
 from imjax.systems.coupled_arm import SIGNAL_RND, ArmTaskSpec, CoupledArmSystem
@@ -63,46 +64,37 @@ def candidates(cfg: CalibrationConfig) -> list[tuple[float, float]]:
     return out + [tuple(c) for c in cfg.extra_centres]
 
 
-def build_plan(cfg: CalibrationConfig) -> tuple[Plan, list[tuple[float, float]]]:
-    cands = candidates(cfg)
-    spec = ArmTaskSpec(n_tasks=1, max_steps=cfg.max_steps)
-    system = CoupledArmSystem(spec, ("none",))
-    rows = [{"candidate": i, "x": c[0], "y": c[1], "rep": r} for i, c in enumerate(cands)
+def build_plan(cfg: CalibrationConfig) -> Plan:
+    """One group: every candidate × replication, a single expert (the coupled system with one task and
+    no predictor) on its candidate object; training success per block, no tests."""
+    rows = [{"candidate": i, "x": c[0], "y": c[1], "rep": r} for i, c in enumerate(candidates(cfg))
             for r in range(cfg.replications)]
-    base = ch4.Ch4Config(expert=cfg.expert)
-    row0 = ch4.Replication("RND", -1, float("nan"), 0)
-    p = ch4.system_params(base, row0)
-    assert int(p.signal) == SIGNAL_RND
-    n = len(rows)
-    params = jax.tree.map(lambda a: jnp.broadcast_to(a, (n,) + a.shape), p)
-    layout = arm2d.ObjectLayout(jnp.asarray([[[r["x"], r["y"]]] for r in rows], jnp.float32),
-                                jnp.full((n,), cfg.radius, jnp.float32))
-    inputs = {"none": ch4.GroupInputs(params, layout)}
-    keys = {"none": jnp.stack([jax.random.key_data(jax.random.fold_in(jax.random.fold_in(
-        jax.random.key(cfg.seed), r["candidate"]), r["rep"])) for r in rows])}
-
-    def init_state(inputs_, keys_):
-        inp = inputs_["none"]
-        return {"none": jax.vmap(lambda kd, lay, pp: system.init(jax.random.wrap_key_data(kd), lay, pp))(
-            keys_["none"], inp.layout, inp.params)}
-
-    plan = Plan(name="ch4_calibration", n_segments=cfg.max_trials // cfg.block_trials,
-                trials_per_segment=cfg.block_trials, groups={"none": list(range(n))}, n_rows=n,
-                init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
-                segment_fn=ch4.make_segment_fn({"none": system}, cfg.block_trials, 0), table=rows)
-    return plan, cands
+    system = ch4.ArmGroup(CoupledArmSystem(ArmTaskSpec(n_tasks=1, max_steps=cfg.max_steps), ("none",)))
+    params = ch4.system_params(ch4.Ch4Config(expert=cfg.expert), ch4.Replication("RND", -1, float("nan"), 0))
+    assert int(params.signal) == SIGNAL_RND
+    return grouped_plan(
+        "ch4_calibration", rows, group_of=lambda _: "none", system_of=lambda *_: system,
+        inputs_of=lambda row: ch4.GroupInputs(params, arm2d.ObjectLayout(jnp.asarray([[row["x"], row["y"]]], jnp.float32),
+                                                                          jnp.asarray(cfg.radius, jnp.float32))),
+        key_of=lambda row: jax.random.fold_in(jax.random.fold_in(jax.random.key(cfg.seed), row["candidate"]), row["rep"]),
+        n_segments=cfg.max_trials // cfg.block_trials, trials_per_segment=cfg.block_trials, test_trials=0)
 
 
-def trials_to_threshold(successes: np.ndarray, block_trials: int, threshold: float, cap: int) -> np.ndarray:
-    """successes [rows, blocks] (successes per block) -> trials at the first block ≥ threshold (cap if none)."""
-    rate = successes / block_trials
-    hit = rate >= threshold
-    first = np.where(hit.any(axis=1), hit.argmax(axis=1), -1)
-    return np.where(first >= 0, (first + 1) * block_trials, cap)
+def describe(cfg: CalibrationConfig, plan: Plan) -> str:
+    """The line `imjax run` prints before the run."""
+    return f"[calibration] {plan.n_rows // cfg.replications} candidates × {cfg.replications} replications"
 
 
-def stop_when_all_reached(cfg: CalibrationConfig):
-    def should_stop(metrics) -> bool:
+def policy(cfg: CalibrationConfig) -> RunPolicy:
+    """A checkpoint every 50 blocks; the run stops once every replication has had a block ≥ threshold."""
+
+    def every_replication_reached(metrics) -> bool:
         s = metrics["train_successes"][..., 0]
         return bool(np.all((s / cfg.block_trials >= cfg.threshold).any(axis=1)))
-    return should_stop
+
+    return RunPolicy(50, every_replication_reached)
+
+
+def compact(cfg: CalibrationConfig, metrics: dict, table: list[dict]) -> dict:
+    """The calibration report reads the training successes per block (engine/store.py packs them)."""
+    return store.pack("train_successes", metrics["train_successes"])

@@ -14,8 +14,8 @@ import jax.numpy as jnp
 
 from imjax.config import ConfigError, field, require_whole_segments
 from imjax.core import actor_critic
-from imjax.engine.plan import Plan
-from imjax.engine.segment import segment_test_keys, train_until_done
+from imjax.engine import store
+from imjax.engine.plan import Plan, RunPolicy, grouped_plan
 from imjax.envs import icub_reach
 from imjax.systems import icub_goal_expert as ge
 
@@ -35,16 +35,18 @@ class Ch5Protocol:
 
 @dataclass(frozen=True)
 class Ch5World:
-    backend: str = field("kinematic", choices=("kinematic", "dynamic"), doc="§4.1: kinematic (default) or mjx.step")
+    backend: str = field(icub_reach.WorldParams.backend, choices=("kinematic", "dynamic"),
+                         doc="§4.1: kinematic (default) or mjx.step")
     sphere_centres: tuple[tuple[float, float, float], ...] = field(icub_reach.SPHERE_CENTRES,
-                                                                   doc="[D] 4 sphere centres (m, root frame)")
+                                                                   doc="[D] sphere centres (m, root frame), one goal each")
     sphere_radius: float = field(icub_reach.SPHERE_RADIUS, range=(0.005, 0.2))
-    tau_v: float = field(0.15, range=(1e-3, None), doc="[D] velocity response time constant (s)")
-    max_velocity: float = field(1.0, range=(1e-3, None), doc="[D] joint velocity range ± (rad/s)")
+    tau_v: float = field(icub_reach.WorldParams.tau_v, range=(1e-3, None), doc="[D] velocity response time constant (s)")
+    max_velocity: float = field(icub_reach.WorldParams.max_velocity, range=(1e-3, None),
+                                doc="[D] joint velocity range ± (rad/s)")
 
     def validate(self):
-        if len(self.sphere_centres) != 4:
-            raise ConfigError(f"world.sphere_centres: need 4 spheres, got {len(self.sphere_centres)}")
+        if not self.sphere_centres:
+            raise ConfigError("world.sphere_centres: need at least one sphere")
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,7 @@ class Ch5Config:
     seed: int = field(0, range=(0, 2**31 - 1))
     systems: tuple[str, ...] = field(SYSTEMS, choices=SYSTEMS)
     replications: int = field(20, range=(1, None), doc="replications per system (§4.4)")
+    experts_per_arm: int = field(4, range=(1, None), doc="DS experts per arm (§4.2: 4 + 4; CS: one per goal)")
     protocol: Ch5Protocol = field(Ch5Protocol())
     world: Ch5World = field(Ch5World())
     learning: Ch5Learning = field(Ch5Learning())
@@ -103,35 +106,38 @@ def world_of(cfg: Ch5Config) -> icub_reach.ICubReach:
 def build_systems(cfg: Ch5Config, world=None) -> dict[str, ge.GoalExpertSystem]:
     world = world if world is not None else world_of(cfg)
     p = cfg.protocol
-    return {name: ge.GoalExpertSystem(ge.GoalExpertSpec(decoupled=name == "DS", max_steps=p.max_steps,
+    return {name: ge.GoalExpertSystem(ge.GoalExpertSpec(goal_arms=world.params.same_side_arms(), decoupled=name == "DS",
+                                                        experts_per_arm=cfg.experts_per_arm, max_steps=p.max_steps,
                                                         pei_window=cfg.learning.pei_window), world, p.trials_per_segment)
             for name in cfg.systems}
 
 
-def make_segment_fn(systems: dict[str, ge.GoalExpertSystem], trials_per_segment: int, test_trials: int):
-    def segment(states, inputs, segment_index):
-        states = {g: s._replace(trials_done=jnp.zeros_like(s.trials_done),
-                                block=jax.vmap(lambda _: systems[g].block_init())(s.trials_done))
-                  for g, s in states.items()}
+@dataclass(frozen=True)
+class GoalExpertGroup:
+    """A DS or CS system as the engine's GroupSystem (engine/segment.py): what a chapter-5 segment
+    records (§4.4: each training trial's goal, expert, success, steps and IM signal; the selectors'
+    values at the segment's end) and its test (test_trials trials per goal)."""
 
-        def step(c):
-            return {g: jax.vmap(systems[g].train_step)(s, inputs[g]) for g, s in c.items()}
+    system: ge.GoalExpertSystem
+    expert_columns: int  # expert_q padded to this many columns, so that DS and CS rows share one array
 
-        states = train_until_done(states, step, trials_per_segment)
-        metrics = {}
-        for g, s in states.items():
-            b = s.block
-            m = {"trial_goal": b.goal, "trial_expert": b.expert, "trial_success": b.success, "trial_steps": b.steps,
-                 "trial_signal": b.signal, "steps": b.active_steps, "goal_q": s.goal_q,
-                 # CS has 4 experts and no expert selector: padded to DS's 8 columns (zeros)
-                 "expert_q": jnp.pad(s.expert_q, ((0, 0), (0, 0), (0, 2 * ge.N_JOINTS - s.expert_q.shape[-1])))}
-            if test_trials > 0:
-                m["test_success"] = jax.vmap(lambda st, k, p: systems[g].test_success(st, k, p, test_trials))(
-                    s, segment_test_keys(s.test_key, segment_index), inputs[g])
-            metrics[g] = m
-        return states, metrics
+    def init(self, key, params):
+        return self.system.init(key, params)
 
-    return segment
+    def block_init(self):
+        return self.system.block_init()
+
+    def train_step(self, state, params, trials_per_segment):
+        return self.system.train_step(state, params)
+
+    def segment_metrics(self, state) -> dict:
+        b = state.block
+        return {"trial_goal": b.goal, "trial_expert": b.expert, "trial_success": b.success, "trial_steps": b.steps,
+                "trial_signal": b.signal, "steps": b.active_steps, "goal_q": state.goal_q,
+                "expert_q": jnp.pad(state.expert_q, ((0, 0), (0, self.expert_columns - state.expert_q.shape[-1])))}
+
+    def test(self, state, key, params, trials):
+        return self.system.test_success(state, key, params, trials)
 
 
 def replication_key(seed: int, system: str, rep: int) -> jax.Array:
@@ -139,20 +145,33 @@ def replication_key(seed: int, system: str, rep: int) -> jax.Array:
 
 
 def build_plan(cfg: Ch5Config) -> Plan:
+    """One group per system (DS, CS), each of cfg.replications replications with the same numbers."""
     systems = build_systems(cfg)
-    table, groups, inputs, keys = [], {}, {}, {}
+    columns = max(s.spec.n_experts for s in systems.values())
     params = params_of(cfg)
-    for name in cfg.systems:
-        groups[name] = list(range(len(table), len(table) + cfg.replications))
-        table += [{"system": name, "rep": r} for r in range(cfg.replications)]
-        inputs[name] = jax.tree.map(lambda a: jnp.broadcast_to(a, (cfg.replications,) + a.shape), params)
-        keys[name] = jnp.stack([jax.random.key_data(replication_key(cfg.seed, name, r)) for r in range(cfg.replications)])
-
-    def init_state(inputs_, keys_):
-        return {g: jax.vmap(lambda kd, p: systems[g].init(jax.random.wrap_key_data(kd), p))(keys_[g], inputs_[g])
-                for g in inputs_}
-
     p = cfg.protocol
-    return Plan(name="ch5", n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
-                groups=groups, n_rows=len(table), init_fn=init_state, init_args=(inputs, keys), inputs=inputs,
-                segment_fn=make_segment_fn(systems, p.trials_per_segment, p.test_trials_per_goal), table=table)
+    return grouped_plan(
+        "ch5", [{"system": name, "rep": r} for name in cfg.systems for r in range(cfg.replications)],
+        group_of=lambda row: row["system"], system_of=lambda g, _: GoalExpertGroup(systems[g], columns),
+        inputs_of=lambda _: params, key_of=lambda row: replication_key(cfg.seed, row["system"], row["rep"]),
+        n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
+        test_trials=p.test_trials_per_goal)
+
+
+def describe(cfg: Ch5Config, plan: Plan) -> str:
+    """The line `imjax run` prints before the run."""
+    return (f"[ch5] {plan.n_rows} replications ({', '.join(cfg.systems)}), {cfg.protocol.trials:,} trials each, "
+            f"backend {cfg.world.backend}")
+
+
+def policy(cfg: Ch5Config) -> RunPolicy:
+    return RunPolicy(cfg.engine.checkpoint_every)
+
+
+def compact(cfg: Ch5Config, metrics: dict, table: list[dict]) -> dict:
+    """What the chapter-5 report reads, packed without loss (engine/store.py): test success per goal, each
+    training trial's goal, expert, success and steps, and the expert selectors' values."""
+    parts = store.pack("test_success", metrics["test_success"], cfg.protocol.test_trials_per_goal)
+    for name in ("trial_goal", "trial_expert", "trial_success", "trial_steps", "expert_q"):
+        parts.update(store.pack(name, metrics[name]))
+    return parts

@@ -1,22 +1,84 @@
-"""One registry: experiment name -> config class, plan builder and output writer."""
+"""The registry: the one place an experiment is declared.
+
+A record names, as ``"module:attribute"`` strings resolved on first use (so that listing the
+experiments or running chapter 4 imports neither MuJoCo nor the other chapters):
+
+- ``config``: the frozen config dataclass (``experiment = "<name>"`` in a TOML file picks it);
+- ``plan``: ``build_plan(cfg) -> engine.Plan``;
+- ``describe``: ``describe(cfg, plan) -> str``, the line ``imjax run`` prints before the run;
+- ``report``: ``write_report(run: engine.store.SavedRun) -> str``, the run directory's outputs;
+- ``policy``: ``policy(cfg) -> RunPolicy``, when to checkpoint and whether to stop early;
+- ``compact``: ``compact(cfg, metrics, table) -> dict``, the metrics its report needs, packed without
+  loss (engine/store.py) into the ``metrics_compact.npz`` committed beside a full run;
+- ``bench``: ``main(args)`` of ``imjax bench <name>``, or None.
+
+A new experiment is a module (its config, plan, describe, policy) plus one record here.
+"""
 
 from __future__ import annotations
 
+import importlib
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from imjax import config as cfgmod
 from imjax.config import ConfigError
 
-_CONFIG_CLASSES = {"ch4": ("ch4", "Ch4Config"), "ch4_calibration": ("ch4_calibration", "CalibrationConfig"),
-                   "ch5": ("ch5", "Ch5Config")}
+
+@dataclass(frozen=True)
+class Experiment:
+    """One experiment: its name, a one-line summary, and where its parts live ("module:attribute")."""
+
+    name: str
+    summary: str  # one line for `imjax list`
+    config: str  # the config dataclass
+    plan: str  # build_plan(cfg) -> Plan
+    describe: str  # describe(cfg, plan) -> str
+    policy: str  # policy(cfg) -> RunPolicy
+    compact: str  # compact(cfg, metrics, table) -> parts of engine.store.pack
+    report: str  # write_report(run: SavedRun) -> str
+    bench: str | None = None  # main(args) of `imjax bench <name>`
+    configs: tuple[str, ...] = ()  # its files under configs/, smallest first
+
+    def resolve(self, what: str) -> Any:
+        """The object a field names ("module:attribute"), imported on first use."""
+        module, attribute = getattr(self, what).split(":")
+        return getattr(importlib.import_module(module), attribute)
 
 
-def _config_class(name: str):
-    """The config dataclass of an experiment, importing only that experiment (ch4 needs no MuJoCo)."""
-    import importlib
+def _record(name: str, summary: str, module: str, config_class: str, report: str, bench: str | None = None,
+            configs: tuple[str, ...] = ()) -> Experiment:
+    """A record whose module defines build_plan, describe, policy and compact (the experiment contract)."""
+    m = f"imjax.experiments.{module}"
+    return Experiment(name, summary, config=f"{m}:{config_class}", plan=f"{m}:build_plan", describe=f"{m}:describe",
+                      policy=f"{m}:policy", compact=f"{m}:compact", report=report, bench=bench, configs=configs)
 
-    module, cls = _CONFIG_CLASSES[name]
-    return getattr(importlib.import_module(f"imjax.experiments.{module}"), cls)
+
+EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
+    _record("ch4", "chapter 4 (SPEC §3): 14 IM signals select among 8 actor-critic experts on a 2-D arm", "ch4",
+            "Ch4Config", "imjax.analysis.ch4_report:write_report", bench="imjax.bench.ch4:main",
+            configs=("configs/ch4_smoke.toml", "configs/ch4_full.toml")),
+    _record("ch4_calibration", "chapter 4's object layout (SPEC §3.1): trials to 95% of one expert per candidate",
+            "ch4_calibration", "CalibrationConfig", "imjax.analysis.calibration:write_report",
+            configs=("configs/ch4_calibration_smoke.toml", "configs/ch4_calibration.toml")),
+    _record("ch5", "chapter 5 (SPEC §4): decoupled (DS) vs coupled (CS) goal and expert selection on the iCub",
+            "ch5", "Ch5Config", "imjax.analysis.ch5_report:write_report", bench="imjax.bench.ch5:main",
+            configs=("configs/ch5_smoke.toml", "configs/ch5_full.toml")),
+)}
+
+
+def get(name: str) -> Experiment:
+    if name not in EXPERIMENTS:
+        raise ConfigError(f"unknown experiment {name!r}; known: {sorted(EXPERIMENTS)}")
+    return EXPERIMENTS[name]
+
+
+def listing() -> str:
+    """One line per experiment: name, summary, configs (for `imjax list` and `imjax run --help`)."""
+    width = max(map(len, EXPERIMENTS))
+    return "\n".join(f"{e.name:<{width}}  {e.summary}" + (f"\n{'':<{width}}  configs: {', '.join(e.configs)}"
+                                                          if e.configs else "") for e in EXPERIMENTS.values())
 
 
 def load_config(path: str | Path, overrides: dict | None = None):
@@ -27,9 +89,9 @@ def load_config(path: str | Path, overrides: dict | None = None):
 
 def config_from_dict(data: dict, overrides: dict | None = None, source: str = "config"):
     name = data.get("experiment")
-    if name not in _CONFIG_CLASSES:
-        raise ConfigError(f"{source}: key 'experiment' must be one of {sorted(_CONFIG_CLASSES)}, got {name!r}")
-    cfg = cfgmod.from_dict(_config_class(name), data)
+    if name not in EXPERIMENTS:
+        raise ConfigError(f"{source}: key 'experiment' must be one of {sorted(EXPERIMENTS)}, got {name!r}")
+    cfg = cfgmod.from_dict(get(name).resolve("config"), data)
     for key, value in (overrides or {}).items():
         cfg = cfgmod.override(cfg, key, value)
     return cfg

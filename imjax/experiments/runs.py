@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
-import json
+import tomllib
 from pathlib import Path
-from typing import NamedTuple
 
 import numpy as np
 
 from imjax import config as cfgmod
 from imjax.config import ConfigError
-from imjax.engine import run
+from imjax.engine import run, store
+from imjax.engine.store import SavedRun
+from imjax.experiments import registry
 from imjax.experiments.registry import config_from_dict, load_config
 
 REPO_RESULTS = Path("results")
@@ -20,46 +21,24 @@ def _default_out(cfg, name: str) -> Path:
     return REPO_RESULTS / cfg.experiment / name
 
 
-def _run(plan, out, args, cfg, text: str, **options):
-    """engine.run with the command line's options (resume, overwrite, stops, progress) and the config's seed."""
-    return run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=text,
-               progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
-               seed=cfg.seed, **options)
-
-
 def run_config(path: Path, args, cfg=None, name: str | None = None, command: str = "run") -> Path:
+    """`imjax run` / `imjax sweep`: the experiment's plan through the engine, then its compact metrics and
+    its report (unless --no-report), or the command that continues a run stopped early."""
     cfg = cfg if cfg is not None else load_config(path)
+    experiment = registry.get(cfg.experiment)
     out = args.out or _default_out(cfg, name or Path(path).stem)
-    text = cfgmod.dumps_toml(cfgmod.to_dict(cfg))
-    if cfg.experiment == "ch4_calibration":
-        from imjax.analysis.calibration import write_outputs
-        from imjax.experiments import ch4_calibration as cal
-
-        plan, cands = cal.build_plan(cfg)
-        print(f"[calibration] {len(cands)} candidates × {cfg.replications} replications", flush=True)
-        res = _run(plan, out, args, cfg, text, should_stop=cal.stop_when_all_reached(cfg), checkpoint_every=50)
-        print(write_outputs(out, cfg, cands, res.metrics["train_successes"][..., 0]))
-        return out
-    if cfg.experiment == "ch5":
-        from imjax.experiments import ch5
-
-        plan = ch5.build_plan(cfg)
-        print(f"[ch5] {plan.n_rows} replications ({', '.join(cfg.systems)}), {cfg.protocol.trials:,} trials each, "
-              f"backend {cfg.world.backend}", flush=True)
-        _run(plan, out, args, cfg, text, checkpoint_every=cfg.engine.checkpoint_every)
+    plan = experiment.resolve("plan")(cfg)
+    print(experiment.resolve("describe")(cfg, plan), flush=True)
+    policy = experiment.resolve("policy")(cfg)
+    res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=cfgmod.dumps_toml(cfgmod.to_dict(cfg)),
+              progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
+              seed=cfg.seed, checkpoint_every=policy.checkpoint_every, should_stop=policy.should_stop)
+    if res.finished:
+        store.write_compact(out, experiment.resolve("compact")(cfg, res.metrics, plan.table))
         if not args.no_report:
             print(report(out))
-        return out
-    from imjax.experiments import ch4
-
-    plan = ch4.build_plan(cfg)
-    print(f"[ch4] {plan.n_rows} replications ({', '.join(f'{g}: {len(i)}' for g, i in plan.groups.items())}), "
-          f"{cfg.protocol.trials:,} trials each", flush=True)
-    res = _run(plan, out, args, cfg, text, checkpoint_every=cfg.engine.checkpoint_every)
-    if res.manifest["complete"] and not args.no_report:
-        print(report(out))
-    elif not res.manifest["complete"]:
-        print(f"[ch4] stopped after {res.segments_done}/{plan.n_segments} segments; "
+    else:
+        print(f"[{cfg.experiment}] stopped after {res.segments_done}/{plan.n_segments} segments; "
               f"continue with: imjax {command} {path} --out {out} --resume")
     return out
 
@@ -91,43 +70,22 @@ def run_sweep(path: Path, args) -> Path:
     return run_config(path, args, cfg=cfg, name=Path(path).stem, command="sweep")
 
 
-class SavedRun(NamedTuple):
-    """What a run directory holds: its config, metrics by name, replication table and manifest."""
-
-    run_dir: Path
-    cfg: object
-    metrics: dict
-    table: list
-    manifest: dict
-
-
-def load_run(run_dir: Path) -> SavedRun:
-    """Read a run directory (any experiment); every missing file is named."""
-    run_dir = Path(run_dir)
-    missing = [n for n in ("metrics.npz", "config.toml", "replications.json", "manifest.json") if not (run_dir / n).exists()]
-    if missing:
-        raise FileNotFoundError(f"{run_dir}: {'; '.join(f'no {n}' for n in missing)} (is this a run directory?)")
-    with np.load(run_dir / "metrics.npz") as z:
-        metrics = {k: z[k] for k in z.files}
-    return SavedRun(run_dir, load_config(run_dir / "config.toml"), metrics,
-                    json.loads((run_dir / "replications.json").read_text()),
-                    json.loads((run_dir / "manifest.json").read_text()))
+def load_run(run_dir: Path, compact: bool = True) -> SavedRun:
+    """Read a run directory (any experiment). compact: its metrics as its report reads them, the compact
+    arrays (from metrics.npz, packed, or from the committed metrics_compact.npz), so that a report
+    written at the end of a run and one rebuilt from a fresh clone are the same bytes; else every
+    metric of metrics.npz."""
+    metrics, table, manifest, config_text = store.read_run(run_dir, full=not compact)
+    cfg = config_from_dict(tomllib.loads(config_text), source=str(Path(run_dir) / "config.toml"))
+    if compact and (Path(run_dir) / store.METRICS).exists():
+        metrics = store.unpack(registry.get(cfg.experiment).resolve("compact")(cfg, metrics, table))
+    return SavedRun(Path(run_dir), cfg, metrics, table, manifest)
 
 
 def report(run_dir: Path) -> str:
-    run_dir, cfg, metrics, table, manifest = load_run(run_dir)
-    if cfg.experiment == "ch4_calibration":
-        from imjax.analysis.calibration import write_outputs
-        from imjax.experiments import ch4_calibration as cal
-
-        return write_outputs(run_dir, cfg, cal.candidates(cfg), metrics["train_successes"][..., 0])
-    if cfg.experiment == "ch5":
-        from imjax.analysis.ch5_report import write_report as write_ch5
-
-        return write_ch5(run_dir, cfg, metrics, table, manifest)
-    from imjax.analysis.ch4_report import write_report
-
-    return write_report(run_dir, cfg, metrics, table, manifest)
+    """`imjax report`: the experiment's report writer over the run directory."""
+    saved = load_run(run_dir)
+    return registry.get(saved.cfg.experiment).resolve("report")(saved)
 
 
 def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False) -> Path:
@@ -141,7 +99,7 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False) -> Path
 
     if len(run_dirs) < 2:
         raise ConfigError("merge: give at least two run directories")
-    parts = [load_run(d) for d in run_dirs]
+    parts = [load_run(d, compact=False) for d in run_dirs]
     for p in parts:
         if p.cfg.experiment != "ch4":
             raise ConfigError(f"{p.run_dir}: merge takes chapter-4 runs, this one is {p.cfg.experiment!r}")

@@ -1,11 +1,14 @@
 """Chapter-5 systems on the iCub: decoupled goal and expert selection (SPEC.md §4.2-4.3).
 
-DS (3 levels): a goal selector driven by TP-PEI picks one of 4 goals (spheres); that goal's expert
-selector (8 units: experts 0-3 right arm, 4-7 left arm) picks the expert, reinforced by the trial's
-success; the expert moves its arm. CS (2 levels): the goal selector only; goal g owns expert g,
-whose arm is fixed by the sphere's side. Experts: 625-unit RBF of the arm's 4 joint angles, 4
-sigmoid outputs, the motor noise of §1.5. One ``train_step`` is one 0.05 s control step with
-auto-reset: a trial that ends does its updates, draws the next goal/expert and resets the arm.
+DS (3 levels): a goal selector driven by TP-PEI picks one of the goals (one per sphere); that goal's
+expert selector (2 × experts_per_arm units: the first half right-arm experts, the second left-arm)
+picks the expert, reinforced by the trial's success; the expert moves its arm. CS (2 levels): the
+goal selector only; goal g owns expert g, whose arm is fixed by the sphere's side. Experts: 625-unit
+RBF of the arm's 4 joint angles, 4 sigmoid outputs, the motor noise of §1.5. One ``train_step`` is
+one 0.05 s control step with auto-reset: a trial that ends does its updates, draws the next
+goal/expert and resets the arm. What counts as achieving the goal, and what ends a trial, is the
+system's ``outcome`` (default ``touch_outcome``: touching the selected sphere, §4.1; GRAIL's goal
+matching, §5.3, plugs in here).
 """
 
 from __future__ import annotations
@@ -27,23 +30,34 @@ N_JOINTS = icub_reach.N_ARM_JOINTS
 class GoalExpertSpec:
     """Static structure: which system, counts, grids, time-out."""
 
+    goal_arms: tuple[int, ...]  # each goal's sphere's same-side arm (WorldParams.same_side_arms): the CS map
+    max_steps: int  # time-out of a trial (§4.1)
+    pei_window: int  # T of TP-PEI (§1.4)
     decoupled: bool = True  # DS (True) or CS (False)
-    n_goals: int = 4
-    max_steps: int = 800
-    grid_size: int = 5
-    pei_window: int = 40
-    goal_arms: tuple[int, ...] = (icub_reach.RIGHT, icub_reach.RIGHT, icub_reach.LEFT, icub_reach.LEFT)  # CS map
+    experts_per_arm: int = 4  # DS: 4 (§4.2; GRAIL's 16 and 32 experts: 8 and 16)
+    grid_size: int = 5  # RBF units per joint (§4.2: 5 × 5 × 5 × 5)
     start_candidates: int = 4  # [D] rejection draws for a start touching no sphere (computed every step)
 
     @property
+    def n_goals(self) -> int:
+        return len(self.goal_arms)
+
+    @property
     def n_experts(self) -> int:
-        return 2 * N_JOINTS if self.decoupled else self.n_goals
+        return 2 * self.experts_per_arm if self.decoupled else self.n_goals
 
     def expert_arms(self) -> np.ndarray:
-        """Arm of each expert: DS 0-3 right, 4-7 left; CS the goal's side."""
+        """Arm of each expert: DS the first experts_per_arm right, the rest left; CS the goal's side."""
         if self.decoupled:
-            return np.repeat(np.arange(2), N_JOINTS).astype(np.int32)
+            return np.repeat(np.arange(2), self.experts_per_arm).astype(np.int32)
         return np.asarray(self.goal_arms, np.int32)
+
+
+def touch_outcome(touches, arm, goal):
+    """(achieved, trial ends) of a step for DS and CS (§4.1): the active arm's fingertip inside the
+    selected sphere; touches [2, n_spheres] of the step's new configuration."""
+    reached = touches[arm, goal]
+    return reached, reached
 
 
 class GoalExpertParams(NamedTuple):
@@ -58,15 +72,6 @@ class GoalExpertParams(NamedTuple):
     noise_scale: jnp.ndarray  # S
     noise_smoothing: jnp.ndarray  # 0.08
     competence_smoothing: jnp.ndarray  # 0.0005
-
-
-def default_params(**overrides) -> GoalExpertParams:
-    f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-    values = dict(expert=actor_critic.ExpertParams(f(0.99), f(0.02), f(0.4)), tau_goal=f(0.008), alpha_goal=f(0.35),
-                  tau_expert=f(0.05), alpha_expert=f(0.35), predictor_lr=f(0.05), noise_scale=f(2.0),
-                  noise_smoothing=f(0.08), competence_smoothing=f(0.0005))
-    values.update(overrides)
-    return GoalExpertParams(**values)
 
 
 class Trial(NamedTuple):
@@ -106,10 +111,14 @@ class GoalExpertState(NamedTuple):
 class GoalExpertSystem:
     """Builder of the pure functions of DS or CS on the iCub world."""
 
-    def __init__(self, spec: GoalExpertSpec, world: icub_reach.ICubReach, trials_per_segment: int):
+    def __init__(self, spec: GoalExpertSpec, world: icub_reach.ICubReach, trials_per_segment: int,
+                 outcome=touch_outcome):
+        if spec.n_goals != world.params.n_spheres:
+            raise ValueError(f"{spec.n_goals} goals for {world.params.n_spheres} spheres")
         self.spec = spec
         self.world = world
         self.tps = trials_per_segment
+        self.outcome = outcome
         lo, hi = np.asarray(world.lo[:N_JOINTS]), np.asarray(world.hi[:N_JOINTS])
         if not np.allclose(lo, np.asarray(world.lo[N_JOINTS:])) or not np.allclose(hi, np.asarray(world.hi[N_JOINTS:])):
             raise ValueError("the two arms' joint ranges differ: one RBF grid cannot serve both")
@@ -190,13 +199,13 @@ class GoalExpertSystem:
         # one kinematics call: this step's fingertips and the next trial's start candidates
         cands = self._start_candidates(k_next)
         touches = jax.vmap(self.world.touching)(jnp.concatenate([arms_next.q[None], cands]))
-        reached = touches[0][arm, tr.goal]
+        reached, ends = self.outcome(touches[0], arm, tr.goal)
         t = tr.t + 1
-        timeout = (~reached) & (t >= s.max_steps)
-        done = reached | timeout
+        timeout = (~ends) & (t >= s.max_steps)
+        done = ends | timeout
         feat_next = rbf.activations(self.grid, self.arm_angles(arms_next.q, arm))
         delta = actor_critic.td_error(reached.astype(jnp.float32), actor_critic.value(expert, feat),
-                                      actor_critic.value(expert, feat_next), reached, params.expert.gamma)
+                                      actor_critic.value(expert, feat_next), ends, params.expert.gamma)
         experts = actor_critic.put(st.experts, tr.expert,
                                    actor_critic.update(expert, feat, o, o_noisy, delta, params.expert, gate))
 

@@ -1,0 +1,98 @@
+"""A run directory's files, read back, and the compact form of its metrics.
+
+``metrics.npz`` holds every metric array of a run as the segments returned it (large for a full
+run, not committed). ``metrics_compact.npz`` holds the arrays a report needs, packed without loss:
+integer arrays in the smallest unsigned type that holds them, test success (a mean of n test
+trials) as counts of successes, the rest as float32. A report is always written from the
+expanded compact arrays, so ``imjax report`` on a fresh clone rebuilds a committed run byte for byte.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from imjax.engine import io
+
+METRICS = "metrics.npz"
+COMPACT = "metrics_compact.npz"
+RUN_FILES = ("config.toml", "replications.json", "manifest.json")
+
+
+class SavedRun(NamedTuple):
+    """What a report reads: the run directory, its config, metrics by name, replication table, manifest."""
+
+    run_dir: Path
+    cfg: Any
+    metrics: dict
+    table: list
+    manifest: dict
+
+
+def _fraction_rules(trials: int):
+    """How a mean of `trials` 0/1 outcomes may have been computed in float32: XLA multiplies the sum by
+    the reciprocal of the count (jnp.mean), NumPy divides."""
+    return {"mul": lambda k: k.astype(np.float32) * np.float32(1.0 / trials),
+            "div": lambda k: k.astype(np.float32) / np.float32(trials)}
+
+
+def _smallest_uint(values: np.ndarray):
+    top = int(values.max(initial=0))
+    return next(t for t in (np.uint8, np.uint16, np.uint32) if top <= np.iinfo(t).max)
+
+
+def pack(name: str, x: np.ndarray, trials: int | None = None) -> dict[str, np.ndarray]:
+    """The compact parts of one metric array (lossless: unpack gives the same array, bit for bit).
+
+    trials: x is a mean of this many 0/1 outcomes (test success): stored as counts when that is exact.
+    """
+    x = np.asarray(x)
+    if x.dtype.kind in "iu" and x.size and x.min() >= 0:
+        return {name: x.astype(_smallest_uint(x)), f"{name}.dtype": np.asarray(x.dtype.str)}
+    if trials is not None and x.dtype == np.float32:
+        counts = np.rint(x.astype(np.float64) * trials)
+        for rule, decode in _fraction_rules(trials).items():
+            k = counts.astype(_smallest_uint(counts))
+            if np.array_equal(decode(k), x):
+                return {name: k, f"{name}.trials": np.asarray(trials), f"{name}.rule": np.asarray(rule)}
+    return {name: x}
+
+
+def unpack(parts) -> dict[str, np.ndarray]:
+    """The metric arrays of compact parts (an npz file or a dict made by pack)."""
+    out = {}
+    for name in (k for k in parts if "." not in k):
+        x = np.asarray(parts[name])
+        if f"{name}.dtype" in parts:
+            x = x.astype(np.dtype(str(parts[f"{name}.dtype"])))
+        elif f"{name}.trials" in parts:
+            x = _fraction_rules(int(parts[f"{name}.trials"]))[str(parts[f"{name}.rule"])](x)
+        out[name] = x
+    return out
+
+
+def read_run(run_dir: Path, full: bool = False) -> tuple[dict, list, dict, str]:
+    """(metrics, table, manifest, config text) of a run directory: metrics from metrics.npz, or from the
+    committed metrics_compact.npz when the full file is absent (full: metrics.npz only). Every missing
+    file is named."""
+    run_dir = Path(run_dir)
+    missing = [n for n in RUN_FILES if not (run_dir / n).exists()]
+    if full and not (run_dir / METRICS).exists():
+        missing.insert(0, METRICS)
+    elif not (run_dir / METRICS).exists() and not (run_dir / COMPACT).exists():
+        missing.insert(0, f"{METRICS} (or {COMPACT})")
+    if missing:
+        raise FileNotFoundError(f"{run_dir}: {'; '.join(f'no {n}' for n in missing)} (is this a run directory?)")
+    source = run_dir / (METRICS if (run_dir / METRICS).exists() else COMPACT)
+    with np.load(source) as z:
+        metrics = unpack(z) if source.name == COMPACT else {k: z[k] for k in z.files}
+    return (metrics, json.loads((run_dir / "replications.json").read_text()),
+            json.loads((run_dir / "manifest.json").read_text()), (run_dir / "config.toml").read_text())
+
+
+def write_compact(run_dir: Path, parts: dict[str, np.ndarray]) -> None:
+    """metrics_compact.npz (compressed) from the parts of pack."""
+    io.write_npz(Path(run_dir) / COMPACT, parts, compressed=True)
