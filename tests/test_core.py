@@ -103,7 +103,7 @@ def test_batched_delta_rule_equals_per_step_sum():
     rng = np.random.default_rng(0)
     xs = np.concatenate([rng.uniform(0, 180, (5, 2)), rng.uniform(-25, 25, (5, 2))], axis=1).astype(np.float32)
     w = jnp.asarray(rng.normal(size=(3, grid.n_units)).astype(np.float32) * 0.01)
-    preds = np.array([float(predictors.stepwise_predict(w, 1, rbf.activations(grid, jnp.asarray(x)))) for x in xs])
+    preds = np.array([float(jax.nn.sigmoid(w[1] @ rbf.activations(grid, jnp.asarray(x)))) for x in xs])  # P_t = σ(w_k · a_t)
     steps = 4  # the 5th row is past the trial's end and must be ignored
     row = predictors.delta_rule_row(grid, jnp.asarray(xs), jnp.asarray(preds, jnp.float32), steps, 1.0)
     expect = sum((1.0 - p) * np.asarray(rbf.activations(grid, jnp.asarray(x))) for x, p in zip(xs[:steps], preds))
@@ -117,10 +117,9 @@ def test_batched_delta_rule_equals_per_step_sum():
 def test_predictor_td_error_and_kb():
     np.testing.assert_allclose(predictors.predictor_td_error(0.0, 0.5, 0.2, False, 0.99), 0.99 * 0.5 - 0.2, rtol=1e-6)
     np.testing.assert_allclose(predictors.predictor_td_error(1.0, 0.5, 0.2, True, 0.99), 0.8, rtol=1e-6)
-    w = predictors.kb_init(2, 3)
+    w = jnp.zeros((2, 3))  # KB: two linear outputs, weights 0 at start
     f = jnp.array([1.0, 0.5, 0.0])
-    y = predictors.kb_predict(w, f)
-    w = predictors.kb_update(w, f, jnp.array([0.2, 0.4]), y, 0.1)
+    w = w + 0.1 * predictors.delta_rule_increment(jnp.array([0.2, 0.4]), w @ f, f)  # Δw = η (target - y) a
     np.testing.assert_allclose(w, [[0.02, 0.01, 0.0], [0.04, 0.02, 0.0]], rtol=1e-6)
 
 

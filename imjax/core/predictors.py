@@ -2,12 +2,12 @@
 
 Competence-based predictors (TP, SP, SAP and their TD forms) output P ∈ [0, 1], the expectation
 that the selected task is achieved before the trial's time-out; each task has its own weights.
-KB predicts the next state and is shared by all tasks.
+KB predicts the next state and is shared by all tasks. The chapter-4 predictors behind one interface
+(systems/predictor_families.py) and the Pallas kernel are built from these pieces; TP serves chapter 5.
 """
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 from imjax.core import indexing, rbf
@@ -38,17 +38,7 @@ def tp_update(w: jnp.ndarray, k, outcome, lr, gate=1.0) -> jnp.ndarray:
     return indexing.add_at(w, k, gate * lr * (outcome - indexing.take(w, k)))
 
 
-# --- SP / SAP: one sigmoid unit per task over RBF features -------------------------------------
-
-
-def stepwise_init(n_tasks: int, n_feat: int) -> jnp.ndarray:
-    """Per-task weights of SP/SAP, start at 0 -> [n_tasks, n_feat]."""
-    return jnp.zeros((n_tasks, n_feat), jnp.float32)
-
-
-def stepwise_predict(w: jnp.ndarray, k, feat: jnp.ndarray) -> jnp.ndarray:
-    """P_t = σ(w_k · a_t)."""
-    return jax.nn.sigmoid(w[k] @ feat)
+# --- SP / SAP: one sigmoid unit per task over RBF features (P_t = σ(w_k · a_t)) ------------------
 
 
 def delta_rule_row(grid: rbf.RBFGrid, inputs: jnp.ndarray, preds: jnp.ndarray, steps, outcome) -> jnp.ndarray:
@@ -71,21 +61,3 @@ def trial_mean_error(preds: jnp.ndarray, steps, outcome) -> jnp.ndarray:
     """Mean over the trial's steps of |outcome - P_t|, preds [T] with rows ≥ steps ignored (§1.4)."""
     used = jnp.arange(preds.shape[0]) < steps
     return jnp.sum(jnp.where(used, jnp.abs(outcome - preds), 0.0)) / jnp.maximum(steps, 1)
-
-
-# --- KB: forward model, two linear outputs, shared by all tasks --------------------------------
-
-
-def kb_init(n_out: int, n_feat: int) -> jnp.ndarray:
-    """KB weights, start at 0 -> [n_out, n_feat]."""
-    return jnp.zeros((n_out, n_feat), jnp.float32)
-
-
-def kb_predict(w: jnp.ndarray, feat: jnp.ndarray) -> jnp.ndarray:
-    """Predicted next state (each joint scaled to [0, 1]) -> [n_out]."""
-    return w @ feat
-
-
-def kb_update(w: jnp.ndarray, feat, target, prediction, lr, gate=1.0) -> jnp.ndarray:
-    """Delta rule each step: Δw = η (target - prediction) a."""
-    return w + gate * lr * delta_rule_increment(target, prediction, feat)

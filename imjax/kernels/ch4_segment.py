@@ -28,7 +28,17 @@ from imjax.core import actor_critic, indexing, rbf, selector, signals
 from imjax.engine.segment import pad_rows
 from imjax.envs import arm2d
 from imjax.kernels import lanes, threefry
-from imjax.systems.coupled_arm import SIGNAL_PE, SIGNAL_PEI, SIGNAL_RND, SIGNAL_TD, CoupledArmSystem
+from imjax.systems.coupled_arm import (
+    SIGNAL_PE,
+    SIGNAL_PEI,
+    SIGNAL_RND,
+    SIGNAL_TD,
+    STEP_NOISE,
+    STEP_TRIAL,
+    TRIAL_START,
+    TRIAL_TASK,
+    CoupledArmSystem,
+)
 from imjax.systems.predictor_families import KIND_KB, KIND_SAP, KIND_SP, KIND_TP, PredictorTrial
 
 FEATURE_LANES = 128  # the 10×10 state grid
@@ -449,8 +459,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
                 return new if active is None else jnp.where(active, new, old)
 
             (key1, key2), (s1, s2) = threefry.split2(c.k1, c.k2)
-            u0 = threefry.uniform_at(s1, s2, jnp.uint32(0))
-            u1 = threefry.uniform_at(s1, s2, jnp.uint32(1))
+            u0 = threefry.uniform_at(s1, s2, jnp.uint32(STEP_NOISE))
+            u1 = threefry.uniform_at(s1, s2, jnp.uint32(STEP_NOISE + 1))
             k = c.task
             m8 = _row_mask(k, 8)
 
@@ -579,10 +589,10 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
 
             # the next trial (auto-reset) or the same one a step on
             def next_trial():
-                """The next task and start (§1.3, §3.1 [D]) from uniforms 2-34, and W[task, 0] after this
-                step's writes (TP's P of the next trial): only when a trial ends."""
-                u2 = threefry.uniform_at(s1, s2, jnp.uint32(2))
-                cand = 3 + 2 * lax.iota(jnp.uint32, 16)
+                """The next task and start (§1.3, §3.1 [D]) from the trial's uniforms (coupled_arm's slots), and
+                W[task, 0] after this step's writes (TP's P of the next trial): only when a trial ends."""
+                u2 = threefry.uniform_at(s1, s2, jnp.uint32(STEP_TRIAL + TRIAL_TASK))
+                cand = STEP_TRIAL + TRIAL_START + 2 * lax.iota(jnp.uint32, 16)
                 ua, ub = threefry.uniform_at(s1, s2, cand), threefry.uniform_at(s1, s2, cand + 1)
                 task_new = selector.draw_from_uniform(u2, sq, tau, sig == SIGNAL_RND)
                 centre = (_lane(cx, task_new), _lane(cy, task_new))

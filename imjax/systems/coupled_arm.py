@@ -20,6 +20,14 @@ from imjax.systems.predictor_families import PredictorParams, TaskPredictors
 
 SIGNAL_PE, SIGNAL_PEI, SIGNAL_TD, SIGNAL_RND = 0, 1, 2, 3
 
+# Every step draws all its random numbers at once, U[0, 1) uniforms in these slots (the Pallas kernel
+# draws the same slots one by one from the same Threefry stream): the motor noise of the two joints,
+# then the next trial's own uniforms (its task, then its start candidates: α, β of candidate i).
+STEP_NOISE = 0  # slots 0, 1
+STEP_TRIAL = 2  # the trial's uniforms start here
+TRIAL_TASK = 0  # within a trial's uniforms
+TRIAL_START = 1  # candidate i: TRIAL_START + 2 i (α), TRIAL_START + 2 i + 1 (β)
+
 
 @dataclass(frozen=True)
 class ArmTaskSpec:
@@ -98,14 +106,14 @@ class CoupledArmSystem:
     # -- trials ------------------------------------------------------------------------------
     def _new_trial(self, u, layout: arm2d.ObjectLayout, selector_q, predictor, params: SystemParams):
         """Draw the next task and reset the arm from U[0, 1) samples u [1 + 2 * start_candidates]."""
-        task = selector.draw_from_uniform(u[0], selector_q, params.tau, params.signal == SIGNAL_RND)
-        q = arm2d.start_from_uniform(u[1:].reshape(-1, 2), indexing.take(layout.centres, task), layout.radius)
+        task = selector.draw_from_uniform(u[TRIAL_TASK], selector_q, params.tau, params.signal == SIGNAL_RND)
+        q = arm2d.start_from_uniform(u[TRIAL_START:].reshape(-1, 2), indexing.take(layout.centres, task), layout.radius)
         return TrialState(q, task, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.float32),
                           self.predictors.trial_init(predictor, task))
 
     @property
     def _n_trial_uniforms(self) -> int:
-        return 1 + 2 * self.spec.start_candidates
+        return TRIAL_START + 2 * self.spec.start_candidates
 
     def init(self, key: jax.Array, layout: arm2d.ObjectLayout, params: SystemParams) -> ReplicationState:
         """A fresh replication: all weights and values 0, the first trial drawn."""
@@ -129,7 +137,7 @@ class CoupledArmSystem:
         gate = active.astype(jnp.float32)
         # all of this step's random numbers in one draw: motor noise, next task, start candidates
         key, k_step = jax.random.split(jax.random.wrap_key_data(st.key))
-        u = jax.random.uniform(k_step, (2 + self._n_trial_uniforms,))
+        u = jax.random.uniform(k_step, (STEP_TRIAL + self._n_trial_uniforms,))
         tr = st.trial
         k = tr.task
 
@@ -137,7 +145,7 @@ class CoupledArmSystem:
         feat = rbf.activations(s.state_grid, tr.q)
         expert = actor_critic.select(st.experts, k)
         o = actor_critic.actor_output(expert, feat)
-        o_noisy = actor_critic.noisy_command(o, params.noise * (2.0 * u[:2] - 1.0))
+        o_noisy = actor_critic.noisy_command(o, params.noise * (2.0 * u[STEP_NOISE:STEP_NOISE + 2] - 1.0))
         dq = arm2d.command_to_delta(o_noisy, s.max_delta)
         q_next = arm2d.move(tr.q, dq)
         reached = arm2d.touches(q_next, indexing.take(layout.centres, k), layout.radius)
@@ -180,7 +188,7 @@ class CoupledArmSystem:
 
         # next trial (auto-reset), or the same trial one step on; an idle replication stays as it was
         cont = TrialState(q_next, k, t, td_sum, pred_trial)
-        fresh = self._new_trial(u[2:], layout, q_sel, predictor, params)
+        fresh = self._new_trial(u[STEP_TRIAL:], layout, q_sel, predictor, params)
         trial = jax.tree.map(lambda a, b_: jnp.where(done, a, b_), fresh, cont)
         trial = jax.tree.map(lambda a, b_: jnp.where(active, a, b_), trial, tr)
         new_key = jnp.where(active, jax.random.key_data(key), st.key)
