@@ -122,7 +122,7 @@ def layouts_text() -> str:
     return ";".join(f"{g}={layout.text()}" for g, layout in LAYOUT.items())
 
 
-if os.environ.get(LAYOUT_ENV):  # a layout chosen without editing the code (scripts/gpu_session.sh)
+if os.environ.get(LAYOUT_ENV):  # a layout chosen without editing the code (scripts/device/gpu_session.sh)
     try:
         LAYOUT.update(parse_layouts(os.environ[LAYOUT_ENV]))
     except ValueError as e:

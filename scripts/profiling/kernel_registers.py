@@ -4,12 +4,12 @@ text), then compiled for sm_90 by a separately installed Triton (pip `triton`, w
 its cuobjdump. The GPU's own compile (XLA's bundled Triton) may allocate a little differently; this is a guide for
 which layouts to time, not a measurement of speed.
 
-Usage: python scripts/kernel_registers.py --triton-python PY [VARIANT ...]
+Usage: python scripts/profiling/kernel_registers.py --triton-python PY [VARIANT ...]
   PY: a Python with `triton` installed (e.g. a venv: pip install triton);
   VARIANT = GROUP=WARPS,CHUNK,MEMORY[,REPS[,HISTORY]] (GROUP narrow|wide; the layout text of
-  ch4_segment.KernelLayout.parse, as scripts/bench_kernel_variants.py takes it; REPS must be 1);
+  ch4_segment.KernelLayout.parse, as scripts/profiling/bench_kernel_variants.py takes it; REPS must be 1);
   default: the current layouts and their neighbours.
-Internal: python scripts/kernel_registers.py --compile WARPS FILE.ttir (run by PY)."""
+Internal: python scripts/profiling/kernel_registers.py --compile WARPS FILE.ttir (run by PY)."""
 
 import json
 import subprocess

@@ -1,5 +1,5 @@
 """Run a short chapter-4 bench segment for Nsight Compute (`ncu`): one batch, few trials, no NumPy
-reference. Usage: ncu --csv ... python scripts/ncu_ch4.py BATCH TRIALS [GROUPING]"""
+reference. Usage: ncu --csv ... python scripts/profiling/ncu_ch4.py BATCH TRIALS [GROUPING]"""
 
 import sys
 

@@ -3,7 +3,7 @@ dram__bytes_write.sum`) by kernel name: launches, mean time and DRAM bytes per l
 total. Kernels launched fewer than --min-launches times (compile-time, set-up) are left out, so what
 remains is the training loop's body.
 
-Usage: python scripts/ncu_summary.py NCU.csv [--min-launches 30]
+Usage: python scripts/profiling/ncu_summary.py NCU.csv [--min-launches 30]
 """
 
 import csv

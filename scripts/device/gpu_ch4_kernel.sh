@@ -9,11 +9,11 @@ T0=$(date +%s)
 BUDGET=${BUDGET:-570}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" runs
 export PYTHONUNBUFFERED=1
-HERE=$(cd "$(dirname "$0")/.." && pwd)
+HERE=$(cd "$(dirname "$0")/../.." && pwd)
 export PYTHONPATH=$HERE:/tmp/site
 python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl 2>&1 | tail -1
 sed -e 's/^checkpoint_every = 20/checkpoint_every = 100\ngrouping = "width"\nstep_kernel = "pallas"/' \
-  -e 's|^# Chapter 4 at|# (scripts/gpu_ch4_kernel.sh: configs/ch4_full.toml with the Pallas kernel) Chapter 4 at|' \
+  -e 's|^# Chapter 4 at|# (scripts/device/gpu_ch4_kernel.sh: configs/ch4_full.toml with the Pallas kernel) Chapter 4 at|' \
   configs/ch4_full.toml > runs/ch4_full_kernel.toml
 LEFT=$(( BUDGET - ($(date +%s) - T0) - 75 ))
 python3 -m imjax run runs/ch4_full_kernel.toml --out runs/ch4_full --resume --no-report --max-seconds $LEFT 2>&1 \

@@ -1,7 +1,7 @@
 """Count the kernels of the training loop's body in an XLA dump (a proxy for launches per step).
 
 Usage: XLA_FLAGS="--xla_dump_to=DIR --xla_dump_hlo_as_text" imjax bench ch4 --batches 64 --trials 2 ...
-       python scripts/hlo_kernels.py DIR [--list]
+       python scripts/profiling/hlo_kernels.py DIR [--list]
 The loop body is the computation with the most fusions in the optimized jit_segment module.
 """
 

@@ -5,7 +5,7 @@ trials of that width group's replications of the sweep (narrow: TP, SP, TD, RND,
 layout of each group and with the layouts in force. Prints µs per sequential step and replication-steps/s and
 writes the JSON and the fastest layouts as it goes (printed as `best: narrow=...;wide=...`, the form of
 IMJAX_CH4_KERNEL_LAYOUT).
-Usage: python scripts/bench_kernel_variants.py [TRIALS] [VARIANT ...] [--out=FILE (JSON)] [--best=FILE (text)]"""
+Usage: python scripts/profiling/bench_kernel_variants.py [TRIALS] [VARIANT ...] [--out=FILE (JSON)] [--best=FILE (text)]"""
 
 import json
 import sys

@@ -2,8 +2,8 @@
 # The chapter-5 GPU session (device machine). Carry: .whl (scikit-posthocs), .whl_ch5 (mujoco, mujoco-mjx,
 # trimesh, pyopengl wheels), .gl (EGL/GL loader .debs, see the device README) and, to continue a run on a
 # fresh machine, .carry (the ch5_run.tgz that an earlier call left under $OUT).
-#   scripts/gpu_ch5.sh bench   - bench ch5 at batches 1,64,512,2048
-#   scripts/gpu_ch5.sh run     - start or continue the full DS/CS run (from runs/ or .carry/ch5_run.tgz)
+#   scripts/device/gpu_ch5.sh bench   - bench ch5 at batches 1,64,512,2048
+#   scripts/device/gpu_ch5.sh run     - start or continue the full DS/CS run (from runs/ or .carry/ch5_run.tgz)
 # A run call stops before BUDGET seconds with a checkpoint and leaves the run directory (checkpoint,
 # metrics, manifest: a few MB) as $OUT/ch5_run.tgz; once complete it renders, reports and archives.
 set -u -o pipefail
