@@ -141,7 +141,7 @@ class EngineConfig:
                                  "each group's training segment as one Pallas kernel, one program per replication "
                                  "(imjax/kernels/ch4_segment.py; off the GPU in interpret mode, for tests); auto: "
                                  "pallas on a GPU where the kernel supports the shapes (2.3x faster on an H100, "
-                                 "docs/performance.md), xla elsewhere")
+                                 "docs/bench/history.md), xla elsewhere")
     steps_per_iteration: int = field(1, range=(1, 64),
                                      doc="[D] arm steps per while_loop iteration (unrolled): fewer loop "
                                          "iterations; the same trajectories up to float rounding (XLA fuses "

@@ -94,7 +94,7 @@ class KernelLayout(NamedTuple):
 _FLAG_FIELDS = (2, 4)  # KernelLayout's fields written 0|1 in its text: experts_in_memory, history_in_memory
 
 # the layout of each width group's kernel: the fastest measured at the sweep's 2,520 replications (H100 and
-# H200, docs/performance.md): one warp per program, the experts and the PEI history in memory, so that an SM
+# H200, docs/bench/history.md): one warp per program, the experts and the PEI history in memory, so that an SM
 # holds more programs at once (narrow: all 1,440 in one wave)
 LAYOUT = {"narrow": KernelLayout(1, 4096, True, history_in_memory=True),
           "wide": KernelLayout(1, 256, True, history_in_memory=True)}
