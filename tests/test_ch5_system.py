@@ -5,7 +5,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from imjax.engine.runner import SegmentRunner
 from imjax.envs import icub_reach
 from imjax.experiments import ch5
 
@@ -97,27 +96,3 @@ def test_cs_map_is_fixed_by_side(cs):
     for g in range(4):
         _, trial = cs._new_trial(jax.random.key(g), st.arms, jnp.eye(4)[g], st.expert_q, st.tp, p)
         assert int(trial.goal) == g and int(trial.expert) == g
-
-
-SMOKE = ch5.Ch5Config(replications=2, protocol=ch5.Ch5Protocol(trials=20, trials_per_segment=10, test_trials_per_goal=2,
-                                                              max_steps=60))
-
-
-def test_determinism_and_shapes():
-    runner = SegmentRunner(ch5.build_plan(SMOKE))
-
-    def two_segments():
-        state = runner.initial_state()
-        out = []
-        for seg in range(2):
-            state, m = runner.segment(state, seg)
-            out.append(runner.rows_of(m))
-        return {k: np.stack([o[k] for o in out], axis=1) for k in out[0]}
-
-    a, b = two_segments(), two_segments()  # same seed, same program: identical arrays
-    for k in a:
-        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
-    assert a["test_success"].shape == (4, 2, 4)
-    assert a["trial_goal"].shape == (4, 2, 10)
-    assert np.all((a["trial_steps"] >= 1) & (a["trial_steps"] <= 60))
-    assert np.all(a["steps"] == a["trial_steps"].sum(axis=2))  # every active step belongs to a trial

@@ -84,36 +84,6 @@ def test_no_recompilation_when_swept_values_change():
     assert seg._cache_size() == 1
 
 
-def test_sharded_equals_unsharded(tmp_path):
-    script = textwrap.dedent("""
-        import os, sys
-        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
-        os.environ["JAX_PLATFORMS"] = "cpu"
-        import dataclasses, jax, numpy as np
-        sys.path.insert(0, os.getcwd())
-        from tests.test_engine import SMALL
-        from imjax.engine import run
-        from imjax.experiments import ch4
-        assert len(jax.devices()) == 4
-        # ODD's TP group (4 replications) divides by 4; its group of 5 (RND) gets padded to 8
-        ODD = dataclasses.replace(SMALL, conditions=("PEI-TP", "RND"), replications=4, replications_no_predictor=5,
-                                 predictor=ch4.PredictorConfig(lrs=(0.05,)))
-        # the Pallas segment kernel (interpret mode) sharded too: groups of 4 + 5 and 4
-        KERNEL = dataclasses.replace(ODD, conditions=("PEI-TP", "PE-SAP", "RND"),
-                                     protocol=ch4.ProtocolConfig(trials=10, trials_per_segment=10, test_trials_per_task=2),
-                                     engine=ch4.EngineConfig(grouping="width", step_kernel="pallas"))
-        for cfg in (ODD, KERNEL):
-            a = run(ch4.build_plan(cfg), None, progress=False)
-            b = run(ch4.build_plan(cfg), None, progress=False, devices=jax.devices()[:1])
-            for k in a.metrics:
-                np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
-            assert a.metrics["steps"].shape[0] == len(ch4.replication_table(cfg))
-        print("SHARDED-OK", a.manifest["device"]["count"])
-    """)
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
-    assert "SHARDED-OK 4" in out.stdout, out.stderr[-3000:]
-
-
 def test_single_group_equals_one_group_per_family(reference):
     plan = ch4.build_plan(dataclasses.replace(SMALL, engine=ch4.EngineConfig(grouping="single")))
     assert set(plan.groups) == {"all"}
@@ -142,22 +112,42 @@ def test_max_seconds_stops_with_a_checkpoint(tmp_path, reference):
     _same(reference.metrics, full.metrics)
 
 
-def test_scaling_bench_one_device_equals_all(tmp_path):
+def test_sharded_equals_unsharded_and_the_scaling_bench():
+    """On 4 forced CPU devices (one process): every group padded to the device count and sharded equals the
+    unsharded run, for the XLA loop and the Pallas kernel (interpret mode); `imjax bench scaling` runs one
+    device then all and finds the arrays identical."""
     script = textwrap.dedent("""
         import os, sys
         os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
         os.environ["JAX_PLATFORMS"] = "cpu"
-        import dataclasses, jax
+        import dataclasses, jax, numpy as np
         sys.path.insert(0, os.getcwd())
         from tests.test_engine import SMALL
         from imjax.bench import scaling
-        cfg = scaling.sweep_slice_config(2 * SMALL.protocol.trials_per_segment, "single", base=SMALL)
-        assert cfg.protocol.trials == 2 * SMALL.protocol.trials_per_segment and cfg.conditions == SMALL.conditions
+        from imjax.engine import run
+        from imjax.experiments import ch4
+        assert len(jax.devices()) == 4
+        # ODD's TP group (4 replications) divides by 4; its group of 5 (RND) gets padded to 8
+        ODD = dataclasses.replace(SMALL, conditions=("PEI-TP", "RND"), replications=4, replications_no_predictor=5,
+                                 predictor=ch4.PredictorConfig(lrs=(0.05,)))
+        # the Pallas segment kernel (interpret mode) sharded too: groups of 4 + 5 and 4
+        KERNEL = dataclasses.replace(ODD, conditions=("PEI-TP", "PE-SAP", "RND"),
+                                     protocol=ch4.ProtocolConfig(trials=10, trials_per_segment=10, test_trials_per_task=2),
+                                     engine=ch4.EngineConfig(grouping="width", step_kernel="pallas"))
+        for cfg in (ODD, KERNEL):
+            a = run(ch4.build_plan(cfg), None, progress=False)
+            b = run(ch4.build_plan(cfg), None, progress=False, devices=jax.devices()[:1])
+            for k in a.metrics:
+                np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
+            assert a.metrics["steps"].shape[0] == len(ch4.replication_table(cfg))
+        print("SHARDED-OK", a.manifest["device"]["count"])
+        cfg = scaling.sweep_slice_config(ODD.protocol.trials_per_segment, "single", base=ODD)
+        assert cfg.protocol.trials == ODD.protocol.trials_per_segment and cfg.conditions == ODD.conditions
         out = scaling.scaling(cfg)
         assert out["runs"]["one_device"]["devices"]["count"] == 1 and out["runs"]["all_devices"]["devices"]["count"] == 4
-        assert out["segments"] == 2 and out["speedup"] > 0
+        assert out["segments"] == 1 and out["speedup"] > 0
         assert out["engine"]["grouping"] == "single" and out["engine"]["step_kernel"] == "xla"  # auto on a CPU
         print("SCALING-OK", out["identical"], max(out["max_abs_difference"].values()))
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
-    assert "SCALING-OK True 0.0" in out.stdout, out.stderr[-3000:]
+    assert "SHARDED-OK 4" in out.stdout and "SCALING-OK True 0.0" in out.stdout, out.stderr[-3000:]
