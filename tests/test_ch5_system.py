@@ -55,7 +55,7 @@ def _touching_configuration(world, goal, arm, n=20000):
 
 def test_a_reaching_trial_updates_every_level_by_hand(ds, world):
     p = params()
-    st = ds.init(jax.random.key(0), p)
+    st = jax.jit(ds.init)(jax.random.key(0), p)
     goal, expert = 1, 6  # expert 6 moves the left arm
     q = _touching_configuration(world, goal, icub_reach.LEFT)
     st = st._replace(arms=icub_reach.ArmsState(jnp.asarray(q), jnp.zeros(8)),
@@ -72,27 +72,29 @@ def test_a_reaching_trial_updates_every_level_by_hand(ds, world):
     # the next trial was drawn and its arm reset (not touching any sphere)
     assert int(out.trial.t) == 0
     arm = int(ds.expert_arms[int(out.trial.expert)])
-    assert not bool(jnp.any(world.touching(out.arms.q)[arm]))
+    assert not bool(jnp.any(jax.jit(world.touching)(out.arms.q)[arm]))
 
 
 def test_ds_draws_goal_then_that_goals_expert(ds):
     p = params()
-    st = ds.init(jax.random.key(1), p)
+    st = jax.jit(ds.init)(jax.random.key(1), p)
+    new_trial = jax.jit(ds._new_trial)
     goal_q = jnp.asarray([0.0, 0.0, 1.0, 0.0])  # τ = 0.008: goal 3 (index 2) always
     expert_q = jnp.zeros((4, 8)).at[2, 5].set(1.0)  # for that goal, expert 6 (index 5, left arm)
     for seed in range(5):
-        _, trial = ds._new_trial(jax.random.key(seed), st.arms, goal_q, expert_q, st.tp, p)
+        _, trial = new_trial(jax.random.key(seed), st.arms, goal_q, expert_q, st.tp, p)
         assert (int(trial.goal), int(trial.expert)) == (2, 5)
         assert int(ds.expert_arms[5]) == icub_reach.LEFT
 
 
 def test_cs_map_is_fixed_by_side(cs):
     p = params()
-    st = cs.init(jax.random.key(2), p)
+    st = jax.jit(cs.init)(jax.random.key(2), p)
+    new_trial = jax.jit(cs._new_trial)
     assert cs.spec.n_experts == 4
     np.testing.assert_array_equal(cs.expert_arms, [icub_reach.RIGHT, icub_reach.RIGHT, icub_reach.LEFT, icub_reach.LEFT])
     y = np.asarray(icub_reach.SPHERE_CENTRES)[:, 1]
     np.testing.assert_array_equal(np.asarray(cs.expert_arms) == icub_reach.RIGHT, y > 0)  # y > 0: robot's right
     for g in range(4):
-        _, trial = cs._new_trial(jax.random.key(g), st.arms, jnp.eye(4)[g], st.expert_q, st.tp, p)
+        _, trial = new_trial(jax.random.key(g), st.arms, jnp.eye(4)[g], st.expert_q, st.tp, p)
         assert int(trial.goal) == g and int(trial.expert) == g

@@ -14,11 +14,13 @@ import pytest
 from imjax.engine import RunDirectoryError, run
 from imjax.engine.runner import SegmentRunner
 from imjax.experiments import ch4
+from imjax.experiments.registry import config_from_dict
+from tests.golden_configs import CH4
 
-SMALL = ch4.Ch4Config(
-    conditions=("PEI-SAP-TD", "PE-KB", "PEI-TP", "PE-SP", "TD", "RND"), replications=2, replications_no_predictor=2,
-    predictor=ch4.PredictorConfig(lrs=(0.05, 0.2)),
-    protocol=ch4.ProtocolConfig(trials=120, trials_per_segment=40, test_trials_per_task=4))
+# every condition once, 3 segments of 8 trials: the golden run's shapes (its program is compiled once for
+# both), another seed
+SMALL = config_from_dict({**CH4, "seed": 0})
+TPS = SMALL.protocol.trials_per_segment
 
 
 def _same(a: dict, b: dict):
@@ -36,7 +38,7 @@ def test_shapes_ranges_and_determinism(reference):
     m = reference.metrics
     n = len(ch4.replication_table(SMALL))
     assert m["test_success"].shape == (n, 3, 8)
-    assert m["train_selections"].sum(axis=2).tolist() == [[40] * 3] * n
+    assert m["train_selections"].sum(axis=2).tolist() == [[TPS] * 3] * n
     assert np.all((m["test_success"] >= 0) & (m["test_success"] <= 1))
     assert all(np.all(np.isfinite(v)) for v in m.values())
     again = run(ch4.build_plan(SMALL), None, progress=False)
@@ -67,12 +69,13 @@ def test_resume_equals_uninterrupted(tmp_path, reference):
 
 
 def test_no_recompilation_when_swept_values_change():
-    plan = ch4.build_plan(SMALL)
+    narrow = dataclasses.replace(SMALL, conditions=("PEI-TP", "PE-SP"))  # any config: the invariant is size-free
+    plan = ch4.build_plan(narrow)
     runner = SegmentRunner(plan)
     state = runner.initial_state()
     runner.segment(state, 0)
     compiled = runner.compiled
-    other = ch4.build_plan(dataclasses.replace(SMALL, predictor=ch4.PredictorConfig(lrs=(0.5, 0.001))))
+    other = ch4.build_plan(dataclasses.replace(narrow, predictor=ch4.PredictorConfig(lrs=(0.5,))))
     runner2 = SegmentRunner(other)
     # the same compiled program serves other learning rates: the inputs are data, not constants
     state2, m2 = compiled(runner2.initial_state(), runner2.inputs, jnp.int32(0))
@@ -95,14 +98,18 @@ def test_single_group_equals_one_group_per_family(reference):
 
 
 def test_steps_per_iteration_changes_only_float_rounding(reference):
-    # unrolled steps are fused differently by XLA: same trajectory, last-bit differences in floats
-    cfg = dataclasses.replace(SMALL, engine=ch4.EngineConfig(steps_per_iteration=3))
+    # unrolled steps are fused differently by XLA: same trajectory, last-bit differences in floats; a
+    # replication's numbers do not depend on the others (batch = singles), so a few conditions suffice
+    conditions = ("PEI-SAP-TD", "PE-KB", "PE-SP", "RND")
+    cfg = dataclasses.replace(SMALL, conditions=conditions, engine=ch4.EngineConfig(steps_per_iteration=3))
     m = run(ch4.build_plan(cfg), None, progress=False).metrics
+    index = {(r.condition, r.lr_index, r.rep): i for i, r in enumerate(ch4.replication_table(SMALL))}
+    rows = [index[r.condition, r.lr_index, r.rep] for r in ch4.replication_table(cfg)]  # the same replications
     for k, v in reference.metrics.items():
         if v.dtype.kind in "iu":
-            np.testing.assert_array_equal(m[k], v, err_msg=k)
+            np.testing.assert_array_equal(m[k], v[rows], err_msg=k)
         else:
-            np.testing.assert_allclose(m[k], v, rtol=1e-5, atol=1e-6, err_msg=k)
+            np.testing.assert_allclose(m[k], v[rows], rtol=1e-5, atol=1e-6, err_msg=k)
 
 
 def test_max_seconds_stops_with_a_checkpoint(tmp_path, reference):
@@ -141,12 +148,13 @@ def test_sharded_equals_unsharded_and_the_scaling_bench():
                 np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
             assert a.metrics["steps"].shape[0] == len(ch4.replication_table(cfg))
         print("SHARDED-OK", a.manifest["device"]["count"])
-        cfg = scaling.sweep_slice_config(ODD.protocol.trials_per_segment, "single", base=ODD)
+        # the bench on ODD itself (auto grouping: its programs are the ones compiled above)
+        cfg = scaling.sweep_slice_config(ODD.protocol.trials_per_segment, "auto", base=ODD)
         assert cfg.protocol.trials == ODD.protocol.trials_per_segment and cfg.conditions == ODD.conditions
         out = scaling.scaling(cfg)
         assert out["runs"]["one_device"]["devices"]["count"] == 1 and out["runs"]["all_devices"]["devices"]["count"] == 4
         assert out["segments"] == 1 and out["speedup"] > 0
-        assert out["engine"]["grouping"] == "single" and out["engine"]["step_kernel"] == "xla"  # auto on a CPU
+        assert out["engine"]["grouping"] == "family" and out["engine"]["step_kernel"] == "xla"  # auto on a CPU
         print("SCALING-OK", out["identical"], max(out["max_abs_difference"].values()))
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
