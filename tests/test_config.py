@@ -75,3 +75,20 @@ def test_the_sweep_parts_cover_the_sweep_once():
     assert sorted(rows) == sorted(ids(whole)) and len(set(rows)) == len(rows) == 2520
     strip = lambda c: {k: v for k, v in to_dict(c).items() if k != "conditions"}  # noqa: E731
     assert all(strip(p) == strip(whole) for p in parts)
+
+
+def test_every_registry_record_resolves_and_its_configs_load():
+    """Each experiment's record names importable parts, and its committed configs pick that experiment."""
+    import importlib
+
+    from imjax.bench import BENCHES
+    from imjax.experiments.registry import EXPERIMENTS, load_config
+
+    for name, record in EXPERIMENTS.items():
+        for part in ("config", "plan", "describe", "policy", "compact", "report"):
+            assert callable(record.resolve(part)), (name, part)
+        for path in record.configs:
+            assert load_config(path).experiment == name, path
+    for module, _ in BENCHES.values():
+        bench = importlib.import_module(module)
+        assert callable(bench.add_arguments) and callable(bench.main), module

@@ -159,3 +159,20 @@ def test_sharded_equals_unsharded_and_the_scaling_bench():
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert "SHARDED-OK 4" in out.stdout and "SCALING-OK True 0.0" in out.stdout, out.stderr[-3000:]
+
+
+def test_compact_metrics_unpack_to_the_same_arrays():
+    """engine.store.pack is lossless: integers in a smaller type, test success as counts (jnp.mean's float32
+    k × (1/n)), other floats as they are; each comes back bit for bit."""
+    from imjax.engine import store
+
+    k = np.arange(51)
+    means = np.asarray(jax.jit(lambda a: jnp.mean(a, axis=1))((k[:, None] > np.arange(50)[None, :]).astype(np.float32)))
+    parts = {**store.pack("test_success", means, trials=50), **store.pack("selections", np.arange(600, dtype=np.int32)),
+             **store.pack("signal", np.linspace(-1, 1, 7, dtype=np.float32), trials=50)}
+    assert parts["test_success"].dtype == np.uint8 and parts["selections"].dtype == np.uint16
+    assert parts["signal"].dtype == np.float32  # not a mean of 50 outcomes: stored as it is
+    out = store.unpack(parts)
+    np.testing.assert_array_equal(out["test_success"], means)
+    assert out["selections"].dtype == np.int32 and out["test_success"].dtype == np.float32
+    np.testing.assert_array_equal(out["selections"], np.arange(600))

@@ -92,3 +92,27 @@ def test_dynamic_backend_follows_the_command(world):
         s = step(s)
     assert np.all(np.asarray(s.q[:4] - q0[:4]) > 0.05)  # the right arm moved up its ranges
     np.testing.assert_allclose(s.q[4:], q0[4:], atol=1e-3)  # the left one stayed
+
+
+def test_sphere_schedule_appears_lights_with_probability_and_a_limit():
+    """SPEC §5.5's sphere kinds as pure functions: one appears at trial 25,000, one lights only from
+    15,000, one with probability 0.75, one on its first 10 lightings only."""
+    schedule = w.SphereSchedule(appears_at=(0, 0, 25_000, 0), active_from=(0, 15_000, 0, 0),
+                                light_probability=(1.0, 1.0, 1.0, 0.75), light_limit=(0, 0, 0, 10))
+    s = w.spheres_at_trial(w.spheres_init(4), schedule, jnp.int32(20_000))
+    np.testing.assert_array_equal(s.present, [True, True, False, True])
+    touched = jnp.ones(4, bool)
+    lit = w.light_spheres(s, schedule, touched, jnp.asarray([0.5, 0.5, 0.5, 0.8]), jnp.int32(10_000))
+    np.testing.assert_array_equal(lit.lit, [True, False, False, False])  # not active yet; absent; u ≥ p
+    lit = w.light_spheres(s, schedule, touched, jnp.asarray([0.5, 0.5, 0.5, 0.7]), jnp.int32(15_000))
+    np.testing.assert_array_equal(lit.lit, [True, True, False, True])
+    np.testing.assert_array_equal(w.light_spheres(s, schedule, ~touched, jnp.zeros(4), jnp.int32(15_000)).lit,
+                                  [False] * 4)  # untouched spheres stay dark
+    for _ in range(12):  # the fourth sphere lights on its first 10 lightings only
+        s = w.light_spheres(s, schedule, touched, jnp.zeros(4), jnp.int32(30_000))
+    np.testing.assert_array_equal(s.lit_count, [12, 12, 0, 10])
+    assert not bool(s.lit[3])
+    assert w.WorldParams().sphere_schedule == w.SphereSchedule.always(4)
+    assert w.WorldParams().same_side_arms() == (w.RIGHT, w.RIGHT, w.LEFT, w.LEFT)  # y > 0 is the robot's right
+    with pytest.raises(ValueError, match="one entry per sphere"):
+        w.WorldParams(sphere_schedule=w.SphereSchedule.always(3))

@@ -1,0 +1,37 @@
+"""Every committed run directory with compact metrics rebuilds byte for byte with `imjax report`
+(from a fresh clone's files: config, manifest, replication table, metrics_compact.npz)."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from imjax.cli import main
+
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+RUNS = sorted(p.parent for p in RESULTS.rglob("metrics_compact.npz"))
+INPUTS = {"config.toml", "manifest.json", "replications.json", "metrics_compact.npz"}
+
+
+@pytest.mark.parametrize("run_dir", RUNS, ids=[str(p.relative_to(RESULTS)) for p in RUNS])
+def test_report_rebuilds_the_committed_outputs(run_dir, tmp_path, capsys):
+    copy = tmp_path / run_dir.name
+    copy.mkdir()
+    for name in INPUTS:
+        shutil.copy(run_dir / name, copy / name)
+    assert main(["report", str(copy)]) == 0, capsys.readouterr().err
+    written = sorted(p.relative_to(copy) for p in copy.rglob("*") if p.is_file() and p.name not in INPUTS)
+    assert written, "the report wrote nothing"
+    for rel in written:
+        assert (run_dir / rel).read_bytes() == (copy / rel).read_bytes(), f"{rel} differs from the committed file"
+
+
+# committed before compact metrics existed, their metrics.npz stayed on the device machine: they
+# rebuild once rerun there (scripts/device/full_runs.sh); no other run may be committed without them
+WITHOUT_COMPACT_METRICS = {"ch4/ch4_full", "ch5/ch5_full"}
+
+
+def test_every_committed_run_has_compact_metrics():
+    runs = {str(p.parent.relative_to(RESULTS)) for p in RESULTS.rglob("replications.json")}
+    missing = {r for r in runs if not (RESULTS / r / "metrics_compact.npz").exists()}
+    assert missing == WITHOUT_COMPACT_METRICS, f"runs without metrics_compact.npz: {sorted(missing)}"
