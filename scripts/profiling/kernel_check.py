@@ -1,5 +1,6 @@
 """Kernel vs reference: WARM trials of the reference, then TRIALS more both ways; prints the state leaves that differ
-(> 1e-4 or any integer) per condition. Usage: [IMJAX_CH4_KERNEL_LAYOUT=...] python scripts/profiling/kernel_check.py WARM TRIALS
+(> 1e-4 or any integer) per condition.
+Usage: [IMJAX_CH4_KERNEL_LAYOUT=...] python scripts/profiling/kernel_check.py WARM TRIALS
 (the kernel layouts: ch4_segment.parse_layouts, e.g. "narrow=4,4096,0,4;wide=8,4096,0,4")."""
 import sys
 import time
