@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import csv
-import io as _io
 from pathlib import Path
 
 import matplotlib
@@ -61,11 +59,7 @@ def write_report(run: SavedRun) -> str:
     out_dir, cfg = Path(run.run_dir), run.cfg
     successes = run.metrics["train_successes"][..., 0]
     rows = summarise(cfg, candidates_of(run.table), successes)
-    buf = _io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    io.write_text(out_dir / "calibration.csv", buf.getvalue())
+    io.write_csv(out_dir / "calibration.csv", rows)
     easy, hard = suggest_layout(rows)
     io.write_json(out_dir / "layout.json", {"easy": easy, "difficult": hard, "radius": cfg.radius})
 

@@ -7,8 +7,6 @@ replication table; learning rates are joined by their index in the config's ``pr
 
 from __future__ import annotations
 
-import csv
-import io as _io
 import math
 from pathlib import Path
 from typing import NamedTuple
@@ -20,7 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-from imjax.analysis.run_info import device_text, wall_time_text  # noqa: E402
+from imjax.analysis.run_info import device_text, output_dirs, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
@@ -121,16 +119,10 @@ def analyse(run: SavedRun) -> Analysis:
 # -- numbers -------------------------------------------------------------------------------------
 
 
-def write_scores(a: Analysis, run_dir: Path) -> None:
-    buf = _io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=["condition", "lr", "rep", "score", "final_success"])
-    w.writeheader()
-    w.writerows({"condition": r["condition"], "lr": lr_label(a.lrs, r["lr_index"]), "rep": r["rep"],
-                 "score": r["score"], "final_success": r["final_success"]} for r in a.rows)
-    io.write_text(run_dir / "scores.csv", buf.getvalue())
-
-
-def write_stats(a: Analysis, run_dir: Path) -> None:
+def write_numbers(a: Analysis, run_dir: Path) -> None:
+    """scores.csv (one row per replication) and stats.json."""
+    io.write_csv(run_dir / "scores.csv", [{"condition": r["condition"], "lr": lr_label(a.lrs, r["lr_index"]), "rep": r["rep"],
+                                          "score": r["score"], "final_success": r["final_success"]} for r in a.rows])
     stats = {"criterion": "first test with mean success over the learnable tasks >= 0.95",
              "cap": a.cap, "best_lr": {c: a.label(c) for c in a.conditions}, "summary_best_lr": a.summary,
              "summary_per_lr": {f"{c}|{lr_label(a.lrs, i)}": s for (c, i), s in a.per_lr.items()},
@@ -299,7 +291,7 @@ def figure_ranking(a: Analysis, fig_dir: Path) -> None:
 # -- report.md ------------------------------------------------------------------------------------
 
 
-def markdown(a: Analysis, picks: dict[str, dict]) -> str:
+def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
     cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
     learnable = list(cfg.world.learnable_tasks)
     L = [f"# Chapter 4: which IM signal drives the learning of many skills ({manifest.get('experiment', 'ch4')})", "",
@@ -351,17 +343,14 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> str:
     if "TD" in a.conditions:
         L += ["## TD condition", "", "![td](figures/td_condition.png)", ""]
     L += ["Numbers behind every figure: `scores.csv` (one row per replication) and `stats.json`."]
-    return "\n".join(L) + "\n"
+    return L
 
 
 def write_report(run: SavedRun) -> str:
     """Every output of a chapter-4 run directory; returns report.md's text."""
-    run_dir = Path(run.run_dir)
-    fig_dir = run_dir / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
+    run_dir, fig_dir = output_dirs(run)
     a = analyse(run)
-    write_scores(a, run_dir)
-    write_stats(a, run_dir)
+    write_numbers(a, run_dir)
     picks = best_and_worst(a)
     figure_trials_to_95_by_condition(a, fig_dir)
     if a.predictor_conditions:
@@ -373,6 +362,4 @@ def write_report(run: SavedRun) -> str:
     if "TD" in a.conditions:
         figure_td_condition(a, fig_dir)
     figure_ranking(a, fig_dir)
-    text = markdown(a, picks)
-    io.write_text(run_dir / "report.md", text)
-    return text
+    return write_markdown(run_dir, markdown(a, picks))

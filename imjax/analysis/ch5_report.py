@@ -7,8 +7,6 @@
 
 from __future__ import annotations
 
-import csv
-import io as _io
 from pathlib import Path
 from typing import NamedTuple
 
@@ -18,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imjax.analysis.run_info import device_text, wall_time_text  # noqa: E402
+from imjax.analysis.run_info import device_text, output_dirs, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
@@ -72,15 +70,9 @@ def analyse(run: SavedRun) -> Analysis:
                     kruskal_dunn({s: score[idx[s]] for s in systems}), (np.arange(metrics["test_success"].shape[1]) + 1) * tps)
 
 
-def write_scores(a: Analysis, run_dir: Path) -> None:
-    buf = _io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(a.rows[0]))
-    w.writeheader()
-    w.writerows(a.rows)
-    io.write_text(run_dir / "scores.csv", buf.getvalue())
-
-
-def write_stats(a: Analysis, run_dir: Path) -> None:
+def write_numbers(a: Analysis, run_dir: Path) -> None:
+    """scores.csv (one row per replication) and stats.json."""
+    io.write_csv(run_dir / "scores.csv", a.rows)
     io.write_json(run_dir / "stats.json", {"criterion": f"first test with mean success over the {a.n_goals} goals >= 0.95",
                                            "cap": a.cap, "summary": a.summary, "kruskal_wallis": a.test})
 
@@ -154,7 +146,7 @@ def figure_steps_per_trial(a: Analysis, fig_dir: Path) -> None:
     _save(fig, fig_dir / "steps_per_trial.png")
 
 
-def markdown(a: Analysis, fig_dir: Path, history_note: str) -> str:
+def markdown(a: Analysis, fig_dir: Path, history_note: str) -> list[str]:
     cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
     goals = range(1, a.n_goals + 1)
     L = ["# Chapter 5: decoupled (DS) vs coupled (CS) goal and expert selection on the iCub", "",
@@ -192,21 +184,16 @@ def markdown(a: Analysis, fig_dir: Path, history_note: str) -> str:
     for name, caption in captions:
         if (fig_dir / name).exists():
             L += [f"![{name}](figures/{name})", "", f"*{caption}* (`figures/{name}`)", ""]
-    return "\n".join(L) + "\n"
+    return L
 
 
 def write_report(run: SavedRun) -> str:
     """Every output of a chapter-5 run directory; returns report.md's text."""
-    run_dir = Path(run.run_dir)
-    fig_dir = run_dir / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
+    run_dir, fig_dir = output_dirs(run)
     a = analyse(run)
-    write_scores(a, run_dir)
-    write_stats(a, run_dir)
+    write_numbers(a, run_dir)
     figure_test_success(a, fig_dir)
     figure_score_boxplot(a, fig_dir)
     history_note = figure_expert_selection_goal1(a, fig_dir) if "DS" in a.systems else "no DS replication"
     figure_steps_per_trial(a, fig_dir)
-    text = markdown(a, fig_dir, history_note)
-    io.write_text(run_dir / "report.md", text)
-    return text
+    return write_markdown(run_dir, markdown(a, fig_dir, history_note))

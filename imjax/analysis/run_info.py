@@ -1,6 +1,8 @@
-"""How a run ran, in words for its report.md: the device and the wall time from its manifest."""
+"""How a run ran, in words for its report.md (the device and the wall time from its manifest), and where its outputs go."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 
 def device_text(manifest: dict) -> str:
@@ -18,3 +20,19 @@ def wall_time_text(manifest: dict) -> str:
     total = manifest.get("wall_seconds_total", sum(calls))
     parts = f" over {len(calls)} calls ({' + '.join(f'{c:.1f}' for c in calls)} s)" if len(calls) > 1 else ""
     return f"Wall time: {total:.1f} s{parts}; compile {manifest.get('compile_seconds') or 0:.1f} s (last call)."
+
+
+def output_dirs(run) -> tuple[Path, Path]:
+    """(run directory, its figures/ folder, created) of a SavedRun."""
+    run_dir = Path(run.run_dir)
+    (run_dir / "figures").mkdir(parents=True, exist_ok=True)
+    return run_dir, run_dir / "figures"
+
+
+def write_markdown(run_dir: Path, lines: list[str]) -> str:
+    """report.md from its lines; returns its text."""
+    from imjax.engine import io
+
+    text = "\n".join(lines) + "\n"
+    io.write_text(Path(run_dir) / "report.md", text)
+    return text

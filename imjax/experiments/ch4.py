@@ -22,7 +22,7 @@ import numpy as np
 from imjax.config import ConfigError, field, require_whole_segments
 from imjax.core import actor_critic, signals
 from imjax.engine import store
-from imjax.engine.plan import Plan, RunPolicy, grouped_plan
+from imjax.engine.plan import Plan, grouped_plan
 from imjax.envs import arm2d
 from imjax.kernels import ch4_segment, dispatch
 from imjax.systems.coupled_arm import (
@@ -296,10 +296,6 @@ def describe(cfg: Ch4Config, plan: Plan) -> str:
     """The line `imjax run` prints before the run."""
     return (f"[ch4] {plan.n_rows} replications ({', '.join(f'{g}: {len(i)}' for g, i in plan.groups.items())}), "
             f"{cfg.protocol.trials:,} trials each")
-
-
-def policy(cfg: Ch4Config) -> RunPolicy:
-    return RunPolicy(cfg.engine.checkpoint_every)
 
 
 def compact(cfg: Ch4Config, metrics: dict, table: list[dict]) -> dict:

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 from imjax.config import ConfigError, field, require_whole_segments
 from imjax.core import actor_critic
 from imjax.engine import store
-from imjax.engine.plan import Plan, RunPolicy, grouped_plan
+from imjax.engine.plan import Plan, grouped_plan
 from imjax.envs import icub_reach
 from imjax.systems import icub_goal_expert as ge
 
@@ -162,10 +162,6 @@ def describe(cfg: Ch5Config, plan: Plan) -> str:
     """The line `imjax run` prints before the run."""
     return (f"[ch5] {plan.n_rows} replications ({', '.join(cfg.systems)}), {cfg.protocol.trials:,} trials each, "
             f"backend {cfg.world.backend}")
-
-
-def policy(cfg: Ch5Config) -> RunPolicy:
-    return RunPolicy(cfg.engine.checkpoint_every)
 
 
 def compact(cfg: Ch5Config, metrics: dict, table: list[dict]) -> dict:

@@ -7,7 +7,8 @@ experiments or running chapter 4 imports neither MuJoCo nor the other chapters):
 - ``plan``: ``build_plan(cfg) -> engine.Plan``;
 - ``describe``: ``describe(cfg, plan) -> str``, the line ``imjax run`` prints before the run;
 - ``report``: ``write_report(run: engine.store.SavedRun) -> str``, the run directory's outputs;
-- ``policy``: ``policy(cfg) -> RunPolicy``, when to checkpoint and whether to stop early;
+- ``policy``: ``policy(cfg) -> RunPolicy``, when to checkpoint and whether to stop early (default: every
+  ``cfg.engine.checkpoint_every`` segments, no early stop);
 - ``compact``: ``compact(cfg, metrics, table) -> dict``, the metrics its report needs, packed without
   loss (engine/store.py) into the ``metrics_compact.npz`` committed beside a full run;
 - ``bench``: ``main(args)`` of ``imjax bench <name>``, or None.
@@ -24,6 +25,7 @@ from typing import Any
 
 from imjax import config as cfgmod
 from imjax.config import ConfigError
+from imjax.engine.plan import RunPolicy
 
 
 @dataclass(frozen=True)
@@ -47,12 +49,19 @@ class Experiment:
         return getattr(importlib.import_module(module), attribute)
 
 
+def checkpoint_every_engine_setting(cfg) -> RunPolicy:
+    """The default policy: a checkpoint every cfg.engine.checkpoint_every segments, no early stop."""
+    return RunPolicy(cfg.engine.checkpoint_every)
+
+
 def _record(name: str, summary: str, module: str, config_class: str, report: str, bench: str | None = None,
-            configs: tuple[str, ...] = ()) -> Experiment:
-    """A record whose module defines build_plan, describe, policy and compact (the experiment contract)."""
+            configs: tuple[str, ...] = (), policy: str | None = None) -> Experiment:
+    """A record whose module defines build_plan, describe and compact (the experiment contract), and policy
+    where it is not the default (checkpoint_every_engine_setting)."""
     m = f"imjax.experiments.{module}"
     return Experiment(name, summary, config=f"{m}:{config_class}", plan=f"{m}:build_plan", describe=f"{m}:describe",
-                      policy=f"{m}:policy", compact=f"{m}:compact", report=report, bench=bench, configs=configs)
+                      policy=policy or f"{__name__}:checkpoint_every_engine_setting", compact=f"{m}:compact",
+                      report=report, bench=bench, configs=configs)
 
 
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
@@ -61,7 +70,8 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
             configs=("configs/ch4_smoke.toml", "configs/ch4_full.toml")),
     _record("ch4_calibration", "chapter 4's object layout (SPEC §3.1): trials to 95% of one expert per candidate",
             "ch4_calibration", "CalibrationConfig", "imjax.analysis.calibration:write_report",
-            configs=("configs/ch4_calibration_smoke.toml", "configs/ch4_calibration.toml")),
+            configs=("configs/ch4_calibration_smoke.toml", "configs/ch4_calibration.toml"),
+            policy="imjax.experiments.ch4_calibration:policy"),
     _record("ch5", "chapter 5 (SPEC §4): decoupled (DS) vs coupled (CS) goal and expert selection on the iCub",
             "ch5", "Ch5Config", "imjax.analysis.ch5_report:write_report", bench="imjax.bench.ch5:main",
             configs=("configs/ch5_smoke.toml", "configs/ch5_full.toml")),
