@@ -58,28 +58,41 @@ def test_kinematic_step_by_hand(world):
 def test_random_starts_touch_nothing_and_move_only_the_selected_arm(world):
     base = w.ArmsState(jnp.asarray((np.asarray(world.lo) + np.asarray(world.hi)) / 2), jnp.ones(8))
     keys = jax.random.split(jax.random.key(0), 64)
+    arms = jnp.repeat(jnp.asarray([w.RIGHT, w.LEFT]), 32)  # the arm is data: one program for both
+
+    @jax.jit
+    def starts_and_touches(keys, arms):
+        starts = jax.vmap(lambda k, arm: world.random_arm_start(k, base, arm))(keys, arms)
+        return starts, jax.vmap(world.touching)(starts.q)
+
+    starts, touch = starts_and_touches(keys, arms)
     for arm in (w.RIGHT, w.LEFT):
-        starts = jax.vmap(lambda k: world.random_arm_start(k, base, arm))(keys)
-        touch = jax.vmap(world.touching)(starts.q)
-        assert not bool(jnp.any(touch[:, arm]))
+        rows = np.asarray(arms) == arm
+        assert not bool(jnp.any(touch[rows, arm]))
         other = slice(4, 8) if arm == w.RIGHT else slice(0, 4)
         mine = slice(0, 4) if arm == w.RIGHT else slice(4, 8)
-        np.testing.assert_array_equal(starts.q[:, other], jnp.broadcast_to(base.q[other], (64, 4)))
-        np.testing.assert_array_equal(starts.v[:, mine], 0.0)
-        assert float(jnp.std(starts.q[:, mine])) > 0.1
+        np.testing.assert_array_equal(starts.q[rows][:, other], jnp.broadcast_to(base.q[other], (32, 4)))
+        np.testing.assert_array_equal(starts.v[rows][:, mine], 0.0)
+        assert float(jnp.std(starts.q[rows][:, mine])) > 0.1
 
 
 def test_an_arms_touches_depend_only_on_its_own_joints(world):
     """What start_candidates relies on: a candidate for both arms at once tests either arm's touches
     exactly as the configuration that moves that arm alone (bit for bit: the chains are independent)."""
     cands = world.start_candidates(jax.random.key(3), 256)
-    both = jax.vmap(world.touching)(cands)
     base = jnp.asarray((np.asarray(world.lo) + np.asarray(world.hi)) / 2)
-    for arm, mine in ((w.RIGHT, slice(0, 4)), (w.LEFT, slice(4, 8))):
-        alone = jax.vmap(lambda c: world.fingertips(base.at[mine].set(c[mine]))[arm])(cands)
-        np.testing.assert_array_equal(jax.vmap(world.fingertips)(cands)[:, arm], alone)
-        touched = jax.vmap(lambda c: world.touching(base.at[mine].set(c[mine]))[arm])(cands)
-        np.testing.assert_array_equal(both[:, arm], touched)
+    right, left = slice(0, 4), slice(4, 8)
+
+    @jax.jit
+    def both_and_alone(cands):  # one program: each arm's fingertips and touches with both arms moved, and alone
+        alone = [jax.vmap(lambda c, m=m: base.at[m].set(c[m]))(cands) for m in (right, left)]
+        return (jax.vmap(world.touching)(cands), jax.vmap(world.fingertips)(cands),
+                [jax.vmap(world.fingertips)(q) for q in alone], [jax.vmap(world.touching)(q) for q in alone])
+
+    both, tips, tips_alone, touch_alone = both_and_alone(cands)
+    for arm in (w.RIGHT, w.LEFT):
+        np.testing.assert_array_equal(tips[:, arm], tips_alone[arm][:, arm])
+        np.testing.assert_array_equal(both[:, arm], touch_alone[arm][:, arm])
     assert bool(jnp.any(both)) and not bool(jnp.all(both))  # the draws do hit spheres sometimes
 
 
