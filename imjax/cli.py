@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"imjax: error: {e}", file=sys.stderr)
         return 2
     except RuntimeError as e:
-        if type(e).__name__ == "RunDirectoryError":
+        if type(e).__name__ in ("RunDirectoryError", "DivergenceError"):
             print(f"imjax: error: {e}", file=sys.stderr)
             return 2
         raise

@@ -176,3 +176,26 @@ def test_compact_metrics_unpack_to_the_same_arrays():
     np.testing.assert_array_equal(out["test_success"], means)
     assert out["selections"].dtype == np.int32 and out["test_success"].dtype == np.float32
     np.testing.assert_array_equal(out["selections"], np.arange(600))
+
+
+def test_a_diverging_run_stops_naming_the_replication_and_keeps_its_last_good_checkpoint(tmp_path):
+    """An infinite critic learning rate (beyond the config's range, set in the plan's inputs) makes the
+    weights and the TD signal NaN at once: the run stops at that segment, naming the replication; the
+    checkpoint of the last good segment stays, and the call writes nothing."""
+    from imjax.engine import DivergenceError
+
+    cfg = dataclasses.replace(SMALL, conditions=("TD",))
+    run(ch4.build_plan(cfg), tmp_path / "r", progress=False, max_segments=1, checkpoint_every=1, config_text="x")
+    plan = ch4.build_plan(cfg)
+    for inputs in (plan.inputs, plan.init_args[0]):
+        for g, inp in inputs.items():
+            expert = inp.params.expert._replace(lr_critic=jnp.full_like(inp.params.expert.lr_critic, jnp.inf))
+            inputs[g] = inp._replace(params=inp.params._replace(expert=expert))
+    with pytest.raises(DivergenceError, match=r"segment 2: non-finite values in .*signal_mean.* of 1 replication\(s\): "
+                                              r"\(condition TD, lr_index -1, lr nan, rep 0\)"):
+        run(plan, tmp_path / "r", resume=True, progress=False, checkpoint_every=1, config_text="x")
+    with np.load(tmp_path / "r" / "checkpoint.npz") as z:
+        assert int(z["segments_done"]) == 1
+    with np.load(tmp_path / "r" / "metrics.npz") as z:  # the first call's files, as they were
+        assert z["test_success"].shape[1] == 1
+    assert json.loads((tmp_path / "r" / "manifest.json").read_text())["segments_done"] == 1

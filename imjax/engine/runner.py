@@ -36,6 +36,38 @@ class RunDirectoryError(RuntimeError):
     """The run directory exists (and neither resume nor overwrite was asked) or does not match."""
 
 
+class DivergenceError(RuntimeError):
+    """A segment produced a non-finite value: the run stops, keeping its last good checkpoint."""
+
+
+def _describe_rows(table: list[dict], rows) -> str:
+    """The first replications of `rows`, as their table entries (condition, learning rate, rep, ...)."""
+    shown = ", ".join("(" + ", ".join(f"{k} {v}" for k, v in table[i].items()) + ")" for i in list(rows)[:5])
+    return f"{len(rows)} replication(s): {shown}" + (", …" if len(rows) > 5 else "")
+
+
+def check_finite_metrics(metrics: dict[str, np.ndarray], table: list[dict], segment: int) -> None:
+    """Refuse a segment whose metrics hold NaN or ±inf, naming the metrics and the replications."""
+    bad = {name: np.flatnonzero(~np.isfinite(a).reshape(len(a), -1).all(axis=1))
+           for name, a in metrics.items() if a.dtype.kind == "f"}
+    bad = {name: rows for name, rows in bad.items() if len(rows)}
+    if bad:
+        rows = sorted(set(np.concatenate(list(bad.values())).tolist()))
+        raise DivergenceError(f"segment {segment + 1}: non-finite values in {', '.join(sorted(bad))} of "
+                              f"{_describe_rows(table, rows)}; the run stopped (last good checkpoint kept, no "
+                              "report): a learning rate too large for the model?")
+
+
+@jax.jit
+def _finite_rows(state) -> jax.Array:
+    """[rows] bool: every float of a replication's state is finite (per group, on the device)."""
+    def per_group(tree):
+        flags = [jnp.all(jnp.isfinite(x.reshape(x.shape[0], -1)), axis=1) for x in jax.tree.leaves(tree)
+                 if jnp.issubdtype(x.dtype, jnp.floating)]
+        return jnp.all(jnp.stack(flags), axis=0) if flags else None
+    return {g: per_group(tree) for g, tree in state.items()}
+
+
 @dataclass
 class RunResult:
     metrics: dict[str, np.ndarray]  # name -> [n_rows, n_segments_done, ...]
@@ -119,6 +151,14 @@ class SegmentRunner:
         if self.compiled is None:
             self.compile(state)
         return self.compiled(state, self.inputs, jnp.int32(index))
+
+    def check_finite_state(self, state, segment: int) -> None:
+        """Refuse a state with NaN or ±inf (checked before a checkpoint is written)."""
+        flags = self.rows_of({g: {"finite": f} for g, f in _finite_rows(state).items() if f is not None})
+        if "finite" in flags and not flags["finite"].all():
+            raise DivergenceError(f"segment {segment + 1}: non-finite values in the state of "
+                                  f"{_describe_rows(self.plan.table, np.flatnonzero(~flags['finite']))}; the run "
+                                  "stopped (last good checkpoint kept, no report)")
 
     def rows_of(self, metrics_by_group) -> dict[str, np.ndarray]:
         """Group-wise metrics (padded) -> name -> [n_rows, ...] in table order, on the host."""
@@ -214,13 +254,16 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     for seg in range(start, end):
         t_seg = time.perf_counter()
         state, m = runner.segment(state, seg)
-        metrics_list.append(runner.rows_of(m))
+        rows = runner.rows_of(m)
+        check_finite_metrics(rows, plan.table, seg)
+        metrics_list.append(rows)
         done = seg + 1
         now = time.perf_counter()
         longest = max(longest, now - t_seg)
         out_of_time = max_seconds is not None and now - t_start + longest > max_seconds
         bar.update(done, force=done == end or out_of_time)
         if ckpt is not None and (done % checkpoint_every == 0 or done == end or out_of_time):
+            runner.check_finite_state(state, seg)
             save_checkpoint(ckpt, state, metrics_list, done, fingerprint)
         if out_of_time:
             break

@@ -79,6 +79,9 @@ def load_run(run_dir: Path, compact: bool = True) -> SavedRun:
     cfg = config_from_dict(tomllib.loads(config_text), source=str(Path(run_dir) / "config.toml"))
     if compact and (Path(run_dir) / store.METRICS).exists():
         metrics = store.unpack(registry.get(cfg.experiment).resolve("compact")(cfg, metrics, table))
+    bad = sorted(k for k, a in metrics.items() if a.dtype.kind == "f" and not np.isfinite(a).all())
+    if bad:
+        raise ConfigError(f"{run_dir}: non-finite values in {', '.join(bad)}: a diverged run has no report")
     return SavedRun(Path(run_dir), cfg, metrics, table, manifest)
 
 
