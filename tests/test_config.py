@@ -37,6 +37,8 @@ def test_committed_configs_and_sweep_load():
     ({"experiment": "ch5", "world": {"backend": "magic"}}, "world.backend"),
     ({"experiment": "ch5", "systems": ["DS", "XS"]}, "systems"),
     ({"experiment": "ch5", "learning": {"alpha_goal": 2.0}}, "learning.alpha_goal: 2.0 is out of range"),
+    ({"experiment": "ch4", "expert": {"lr_critic": 1e6}}, r"expert.lr_critic: 1000000.0 is out of range \[0.0, 1.0\]"),
+    ({"experiment": "ch5", "learning": {"lr_actor": 5.0}}, "learning.lr_actor: 5.0 is out of range"),
     ({"experiment": "ch5", "world": {"sphere_centres": []}}, "need at least one sphere"),
 ])
 def test_bad_config_names_the_key(data, message):

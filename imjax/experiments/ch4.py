@@ -105,8 +105,8 @@ class WorldConfig:
 @dataclass(frozen=True)
 class ExpertConfig:
     gamma: float = field(0.9, range=(0.0, 1.0))
-    lr_critic: float = field(0.08, range=(0.0, None))
-    lr_actor: float = field(0.8, range=(0.0, None))
+    lr_critic: float = field(0.08, range=(0.0, 1.0), doc="η_c (§3.2); as the predictor's η, at most 1")
+    lr_actor: float = field(0.8, range=(0.0, 1.0), doc="η_a (§3.2); at most 1")
     noise: float = field(0.1, range=(0.0, 1.0), doc="half-width of the uniform command noise")
 
 

@@ -52,8 +52,8 @@ class Ch5World:
 @dataclass(frozen=True)
 class Ch5Learning:
     gamma: float = field(0.99, range=(0.0, 1.0))
-    lr_critic: float = field(0.02, range=(0.0, None))
-    lr_actor: float = field(0.4, range=(0.0, None))
+    lr_critic: float = field(0.02, range=(0.0, 1.0), doc="η_c (§4.2); at most 1")
+    lr_actor: float = field(0.4, range=(0.0, 1.0), doc="η_a (§4.2); at most 1")
     tau_goal: float = field(0.008, range=(1e-6, None))
     alpha_goal: float = field(0.35, range=(0.0, 1.0))
     tau_expert: float = field(0.05, range=(1e-6, None))
