@@ -14,14 +14,28 @@ from pathlib import Path
 from imjax.config import ConfigError
 
 
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, got {value}")
+    return value
+
+
+def _non_negative_seconds(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more seconds, got {text}")
+    return value
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None,
                    help="run directory (default: results/<experiment>/<config name>)")
     p.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
-    p.add_argument("--max-segments", type=int, default=None,
+    p.add_argument("--max-segments", type=_positive_int, default=None,
                    help="stop after this many segments in this call (resume later with --resume)")
-    p.add_argument("--max-seconds", type=float, default=None,
+    p.add_argument("--max-seconds", type=_non_negative_seconds, default=None,
                    help="stop (with a checkpoint) before a segment that would end past this many seconds after the "
                         "call began, judged by the longest segment so far")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")

@@ -5,6 +5,8 @@ import shutil
 import subprocess
 import sys
 
+import pytest
+
 from imjax.cli import main
 
 TINY = """experiment = "ch4"
@@ -115,3 +117,15 @@ def test_merge_of_parts_equals_the_whole_run(tmp_path, monkeypatch, capsys):
                           (("a", "nowhere", "--out", "m4"), "no config.toml")):
         assert main(["merge", *args]) == 2, args  # in this process: the refusals come before any compute
         assert message in capsys.readouterr().err, args
+
+
+def test_bad_stop_options_are_refused_before_any_compute(tmp_path, capsys):
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY)
+    for option, value, message in (("--max-segments", "0", "must be 1 or more, got 0"),
+                                   ("--max-segments", "-3", "must be 1 or more, got -3"),
+                                   ("--max-seconds", "-1", "must be 0 or more seconds, got -1")):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["run", str(cfg), "--out", str(tmp_path / "r"), option, value])
+        assert exit_info.value.code == 2 and message in capsys.readouterr().err
+        assert not (tmp_path / "r").exists()  # nothing was written
