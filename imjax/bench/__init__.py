@@ -2,6 +2,7 @@
 
 Each bench module defines ``add_arguments(parser)`` (its options) and ``main(args)``; the command
 line lists the benches of ``BENCHES`` and imports a bench's module only to run it or show its help.
+An experiment's bench is declared in its registry record; ``scaling`` (the engine across devices) here.
 """
 
 from __future__ import annotations
@@ -10,9 +11,10 @@ import argparse
 import json
 from pathlib import Path
 
+from imjax.experiments.registry import EXPERIMENTS
+
 BENCHES = {  # name -> (module, one line for `imjax bench --help`)
-    "ch4": ("imjax.bench.ch4", "chapter 4: replication-steps/s of the training loop against a plain NumPy loop"),
-    "ch5": ("imjax.bench.ch5", "chapter 5: the MJX iCub world and the DS training loop against MuJoCo's C library"),
+    **{e.name: e.bench for e in EXPERIMENTS.values() if e.bench is not None},
     "scaling": ("imjax.bench.scaling", "chapter 4's sweep on one device, then sharded over all local devices"),
 }
 

@@ -11,7 +11,8 @@ experiments or running chapter 4 imports neither MuJoCo nor the other chapters):
   ``cfg.engine.checkpoint_every`` segments, no early stop);
 - ``compact``: ``compact(cfg, metrics, table) -> dict``, the metrics its report needs, packed without
   loss (engine/store.py) into the ``metrics_compact.npz`` committed beside a full run;
-- ``bench``: ``main(args)`` of ``imjax bench <name>``, or None.
+- ``bench``: (module, one-line help) of ``imjax bench <name>``, or None: the module defines
+  ``add_arguments(parser)`` and ``main(args)``.
 
 A new experiment is a module (its config, plan, describe, policy) plus one record here.
 """
@@ -25,7 +26,6 @@ from typing import Any
 
 from imjax import config as cfgmod
 from imjax.config import ConfigError
-from imjax.engine.plan import RunPolicy
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ class Experiment:
     policy: str  # policy(cfg) -> RunPolicy
     compact: str  # compact(cfg, metrics, table) -> parts of engine.store.pack
     report: str  # write_report(run: SavedRun) -> str
-    bench: str | None = None  # main(args) of `imjax bench <name>`
+    bench: tuple[str, str] | None = None  # (bench module, one line for `imjax bench --help`): imjax/bench
     configs: tuple[str, ...] = ()  # its files under configs/, smallest first
 
     def resolve(self, what: str) -> Any:
@@ -49,12 +49,15 @@ class Experiment:
         return getattr(importlib.import_module(module), attribute)
 
 
-def checkpoint_every_engine_setting(cfg) -> RunPolicy:
-    """The default policy: a checkpoint every cfg.engine.checkpoint_every segments, no early stop."""
+def checkpoint_every_engine_setting(cfg):
+    """The default policy (an engine.plan.RunPolicy): a checkpoint every cfg.engine.checkpoint_every
+    segments, no early stop. (Imported here, not at the top: listing the experiments imports no JAX.)"""
+    from imjax.engine.plan import RunPolicy
+
     return RunPolicy(cfg.engine.checkpoint_every)
 
 
-def _record(name: str, summary: str, module: str, config_class: str, report: str, bench: str | None = None,
+def _record(name: str, summary: str, module: str, config_class: str, report: str, bench: tuple[str, str] | None = None,
             configs: tuple[str, ...] = (), policy: str | None = None) -> Experiment:
     """A record whose module defines build_plan, describe and compact (the experiment contract), and policy
     where it is not the default (checkpoint_every_engine_setting)."""
@@ -66,14 +69,16 @@ def _record(name: str, summary: str, module: str, config_class: str, report: str
 
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     _record("ch4", "chapter 4 (SPEC §3): 14 IM signals select among 8 actor-critic experts on a 2-D arm", "ch4",
-            "Ch4Config", "imjax.analysis.ch4_report:write_report", bench="imjax.bench.ch4:main",
+            "Ch4Config", "imjax.analysis.ch4_report:write_report",
+            bench=("imjax.bench.ch4", "chapter 4: replication-steps/s of the training loop against a plain NumPy loop"),
             configs=("configs/ch4_smoke.toml", "configs/ch4_full.toml")),
     _record("ch4_calibration", "chapter 4's object layout (SPEC §3.1): trials to 95% of one expert per candidate",
             "ch4_calibration", "CalibrationConfig", "imjax.analysis.calibration:write_report",
             configs=("configs/ch4_calibration_smoke.toml", "configs/ch4_calibration.toml"),
             policy="imjax.experiments.ch4_calibration:policy"),
     _record("ch5", "chapter 5 (SPEC §4): decoupled (DS) vs coupled (CS) goal and expert selection on the iCub",
-            "ch5", "Ch5Config", "imjax.analysis.ch5_report:write_report", bench="imjax.bench.ch5:main",
+            "ch5", "Ch5Config", "imjax.analysis.ch5_report:write_report",
+            bench=("imjax.bench.ch5", "chapter 5: the MJX iCub world and the DS training loop against MuJoCo's C library"),
             configs=("configs/ch5_smoke.toml", "configs/ch5_full.toml")),
 )}
 
