@@ -199,3 +199,17 @@ def test_a_diverging_run_stops_naming_the_replication_and_keeps_its_last_good_ch
     with np.load(tmp_path / "r" / "metrics.npz") as z:  # the first call's files, as they were
         assert z["test_success"].shape[1] == 1
     assert json.loads((tmp_path / "r" / "manifest.json").read_text())["segments_done"] == 1
+
+
+def test_overwrite_removes_the_earlier_runs_metrics_and_checkpoint(tmp_path):
+    """--overwrite leaves no metrics of the run it replaces (a report reads metrics_compact.npz first)."""
+    from imjax.engine import store
+    from imjax.engine.runner import CHECKPOINT, prepare_run_dir
+
+    names = (CHECKPOINT, store.METRICS, store.COMPACT, "manifest.json")
+    for name in names:
+        (tmp_path / name).write_text("old")
+    with pytest.raises(RunDirectoryError, match="already exists"):
+        prepare_run_dir(tmp_path, resume=False, overwrite=False)
+    prepare_run_dir(tmp_path, resume=False, overwrite=True)
+    assert not any((tmp_path / name).exists() for name in names)

@@ -23,7 +23,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from imjax.engine import io
+from imjax.engine import io, store
 from imjax.engine.plan import Plan
 from imjax.engine.progress import Progress
 from imjax.engine.segment import pad_rows
@@ -208,7 +208,7 @@ def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> None:
     """Refuse to reuse a finished or foreign run directory unless asked."""
     if run_dir.exists() and any(run_dir.iterdir()):
         if overwrite:
-            for name in (CHECKPOINT, "metrics.npz", "manifest.json"):
+            for name in (CHECKPOINT, store.METRICS, store.COMPACT, "manifest.json"):
                 (run_dir / name).unlink(missing_ok=True)
         elif not resume:
             raise RunDirectoryError(f"run directory {run_dir} already exists and is not empty; "
@@ -290,7 +290,7 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         else:
             manifest["calls"] = [manifest["wall_seconds_this_call"]]
         manifest["wall_seconds_total"] = float(sum(c for c in manifest["calls"] if c is not None))
-        io.write_npz(run_dir / "metrics.npz", metrics)
+        io.write_npz(run_dir / store.METRICS, metrics)
         io.write_json(run_dir / "replications.json", plan.table)
         io.write_json(run_dir / "manifest.json", manifest)
     return RunResult(metrics, segments_done, manifest)

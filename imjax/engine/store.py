@@ -74,23 +74,22 @@ def unpack(parts) -> dict[str, np.ndarray]:
     return out
 
 
-def read_run(run_dir: Path, full: bool = False) -> tuple[dict, list, dict, str]:
-    """(metrics, table, manifest, config text) of a run directory: metrics from metrics.npz, or from the
-    committed metrics_compact.npz when the full file is absent (full: metrics.npz only). Every missing
-    file is named."""
+def read_run(run_dir: Path, full: bool = False) -> tuple[dict, str, list, dict]:
+    """(metrics, the file they came from, replication table, manifest) of a run directory. The metrics are
+    the unpacked metrics_compact.npz where it exists (written once a run has finished, removed when a run
+    directory is overwritten), else metrics.npz; full: every metric, from metrics.npz. Every missing
+    file is named (config.toml too: the caller reads it)."""
     run_dir = Path(run_dir)
     missing = [n for n in RUN_FILES if not (run_dir / n).exists()]
-    if full and not (run_dir / METRICS).exists():
-        missing.insert(0, METRICS)
-    elif not (run_dir / METRICS).exists() and not (run_dir / COMPACT).exists():
-        missing.insert(0, f"{METRICS} (or {COMPACT})")
+    source = METRICS if full or not (run_dir / COMPACT).exists() else COMPACT
+    if not (run_dir / source).exists():
+        missing.insert(0, METRICS if full else f"{METRICS} (or {COMPACT})")
     if missing:
         raise FileNotFoundError(f"{run_dir}: {'; '.join(f'no {n}' for n in missing)} (is this a run directory?)")
-    source = run_dir / (METRICS if (run_dir / METRICS).exists() else COMPACT)
-    with np.load(source) as z:
-        metrics = unpack(z) if source.name == COMPACT else {k: z[k] for k in z.files}
-    return (metrics, json.loads((run_dir / "replications.json").read_text()),
-            json.loads((run_dir / "manifest.json").read_text()), (run_dir / "config.toml").read_text())
+    with np.load(run_dir / source) as z:
+        metrics = unpack(z) if source == COMPACT else {k: z[k] for k in z.files}
+    return (metrics, source, json.loads((run_dir / "replications.json").read_text()),
+            json.loads((run_dir / "manifest.json").read_text()))
 
 
 def write_compact(run_dir: Path, parts: dict[str, np.ndarray]) -> None:

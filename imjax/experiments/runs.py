@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -72,12 +71,12 @@ def run_sweep(path: Path, args) -> Path:
 
 def load_run(run_dir: Path, compact: bool = True) -> SavedRun:
     """Read a run directory (any experiment). compact: its metrics as its report reads them, the compact
-    arrays (from metrics.npz, packed, or from the committed metrics_compact.npz), so that a report
-    written at the end of a run and one rebuilt from a fresh clone are the same bytes; else every
-    metric of metrics.npz."""
-    metrics, table, manifest, config_text = store.read_run(run_dir, full=not compact)
-    cfg = config_from_dict(tomllib.loads(config_text), source=str(Path(run_dir) / "config.toml"))
-    if compact and (Path(run_dir) / store.METRICS).exists():
+    arrays (metrics_compact.npz, or metrics.npz packed where there is none, e.g. a merged run), so that a
+    report written at the end of a run and one rebuilt from a fresh clone are the same bytes; else
+    every metric of metrics.npz."""
+    metrics, source, table, manifest = store.read_run(run_dir, full=not compact)
+    cfg = load_config(Path(run_dir) / "config.toml")
+    if compact and source == store.METRICS:
         metrics = store.unpack(registry.get(cfg.experiment).resolve("compact")(cfg, metrics, table))
     bad = sorted(k for k, a in metrics.items() if a.dtype.kind == "f" and not np.isfinite(a).all())
     if bad:
