@@ -121,8 +121,8 @@ def test_max_seconds_stops_with_a_checkpoint(tmp_path, reference):
 
 def test_sharded_equals_unsharded_and_the_scaling_bench():
     """On 4 forced CPU devices (one process): every group padded to the device count and sharded equals the
-    unsharded run, for the XLA loop and the Pallas kernel (interpret mode); `imjax bench scaling` runs one
-    device then all and finds the arrays identical."""
+    unsharded run, for the XLA loop (through `imjax bench scaling`, which runs one device then all and
+    compares every array) and for the Pallas kernel (interpret mode)."""
     script = textwrap.dedent("""
         import os, sys
         os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
@@ -137,25 +137,24 @@ def test_sharded_equals_unsharded_and_the_scaling_bench():
         # ODD's TP group (4 replications) divides by 4; its group of 5 (RND) gets padded to 8
         ODD = dataclasses.replace(SMALL, conditions=("PEI-TP", "RND"), replications=4, replications_no_predictor=5,
                                  predictor=ch4.PredictorConfig(lrs=(0.05,)))
-        # the Pallas segment kernel (interpret mode) sharded too: groups of 4 + 5 and 4
-        KERNEL = dataclasses.replace(ODD, conditions=("PEI-TP", "PE-SAP", "RND"),
-                                     protocol=ch4.ProtocolConfig(trials=10, trials_per_segment=10, test_trials_per_task=2),
-                                     engine=ch4.EngineConfig(grouping="width", step_kernel="pallas"))
-        for cfg in (ODD, KERNEL):
-            a = run(ch4.build_plan(cfg), None, progress=False)
-            b = run(ch4.build_plan(cfg), None, progress=False, devices=jax.devices()[:1])
-            for k in a.metrics:
-                np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
-            assert a.metrics["steps"].shape[0] == len(ch4.replication_table(cfg))
-        print("SHARDED-OK", a.manifest["device"]["count"])
-        # the bench on ODD itself (auto grouping: its programs are the ones compiled above)
         cfg = scaling.sweep_slice_config(ODD.protocol.trials_per_segment, "auto", base=ODD)
         assert cfg.protocol.trials == ODD.protocol.trials_per_segment and cfg.conditions == ODD.conditions
         out = scaling.scaling(cfg)
         assert out["runs"]["one_device"]["devices"]["count"] == 1 and out["runs"]["all_devices"]["devices"]["count"] == 4
         assert out["segments"] == 1 and out["speedup"] > 0
         assert out["engine"]["grouping"] == "family" and out["engine"]["step_kernel"] == "xla"  # auto on a CPU
+        assert {"test_success", "steps", "train_selections"} <= set(out["max_abs_difference"])  # every metric compared
         print("SCALING-OK", out["identical"], max(out["max_abs_difference"].values()))
+        # the Pallas segment kernel (interpret mode) sharded too: groups of 4 + 5 and 4
+        KERNEL = dataclasses.replace(ODD, conditions=("PEI-TP", "PE-SAP", "RND"),
+                                     protocol=ch4.ProtocolConfig(trials=10, trials_per_segment=10, test_trials_per_task=2),
+                                     engine=ch4.EngineConfig(grouping="width", step_kernel="pallas"))
+        a = run(ch4.build_plan(KERNEL), None, progress=False)
+        b = run(ch4.build_plan(KERNEL), None, progress=False, devices=jax.devices()[:1])
+        for k in a.metrics:
+            np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
+        assert a.metrics["steps"].shape[0] == len(ch4.replication_table(KERNEL))
+        print("SHARDED-OK", a.manifest["device"]["count"])
     """)
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert "SHARDED-OK 4" in out.stdout and "SCALING-OK True 0.0" in out.stdout, out.stderr[-3000:]

@@ -116,7 +116,7 @@ def fingertip_offset(model: mujoco.MjModel, hand: str) -> np.ndarray:
 def _principal_box(points: np.ndarray):
     """(centre, quaternion, half-sizes) of the box bounding the points in their principal axes."""
     centre = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - centre)
+    _, _, vt = np.linalg.svd(points - centre, full_matrices=False)  # V only: no N×N U
     rot = vt.T
     if np.linalg.det(rot) < 0:
         rot[:, 2] *= -1
