@@ -20,7 +20,11 @@ trials_per_segment = 50
 test_trials_per_task = 4
 [predictor]
 lrs = [0.05]
+[engine]
+grouping = "single"
 """
+# one group (one program copy) per run: the command line's behaviour does not depend on the grouping, and a
+# single group compiles in less than half the time of one per family
 
 
 def imjax(*args, cwd):

@@ -241,7 +241,9 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     ckpt = run_dir / CHECKPOINT if run_dir is not None else None
     if resume and ckpt is not None and ckpt.exists():
         host_state, metrics_list, start = load_checkpoint(ckpt, state, fingerprint)
-        state = jax.device_put(host_state, runner.shard)
+        # each leaf placed as the initial state's (on one device, init's outputs come out replicated): the
+        # resumed call lowers to the same program, so the compilation cache serves it
+        state = jax.device_put(host_state, jax.tree.map(lambda x: x.sharding, state))
         if progress:
             print(f"[{plan.name}] resuming from segment {start}/{plan.n_segments}", flush=True)
     runner.compile(state)
