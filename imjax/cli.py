@@ -110,8 +110,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"merged into {merge_runs(args.run_dirs, args.out, args.overwrite)}")
         elif args.command == "bench":
             _bench(args.which, args.options)
-    except (ConfigError, FileNotFoundError) as e:
+    except ConfigError as e:
         print(f"imjax: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a missing file, a read-only or full file system
+        print(f"imjax: error: {e.filename + ': ' if e.filename and str(e.filename) not in str(e) else ''}{e}",
+              file=sys.stderr)
         return 2
     except RuntimeError as e:
         if type(e).__name__ in ("RunDirectoryError", "DivergenceError"):

@@ -133,3 +133,62 @@ def test_bad_stop_options_are_refused_before_any_compute(tmp_path, capsys):
             main(["run", str(cfg), "--out", str(tmp_path / "r"), option, value])
         assert exit_info.value.code == 2 and message in capsys.readouterr().err
         assert not (tmp_path / "r").exists()  # nothing was written
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A finished TINY run directory (with its report)."""
+    folder = tmp_path_factory.mktemp("finished")
+    (folder / "tiny.toml").write_text(TINY)
+    assert main(["run", str(folder / "tiny.toml"), "--out", str(folder / "run"), "--no-progress"]) == 0
+    return folder / "run"
+
+
+def test_overwrite_without_report_leaves_nothing_of_the_old_run(finished_run, tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished_run, run_dir)
+    code, _, stderr = cli(capsys, "run", finished_run.parent / "tiny.toml", "--out", run_dir, "--overwrite",
+                          "--no-report", "--max-segments", "1", "--no-progress")
+    assert code == 0, stderr
+    assert sorted(p.name for p in run_dir.iterdir()) == ["checkpoint.npz", "config.toml", "manifest.json",
+                                                          "metrics.npz", "replications.json"]
+
+
+def test_unreadable_metrics_and_unwritable_outputs_get_one_line_errors(finished_run, tmp_path, capsys):
+    """Each bad input: exit code 2 and one `imjax: error:` line naming the problem, no traceback."""
+    import numpy as np
+
+    def refused(*args):
+        code, _, stderr = cli(capsys, *args)
+        assert code == 2 and stderr.startswith("imjax: error: ") and stderr.count("\n") == 1, stderr
+        return stderr
+
+    compact = finished_run / "metrics_compact.npz"
+    cases = {"truncated": compact.read_bytes()[:200], "empty": b"",
+             "foreign": None, "key-less": None, "wrong shape": None}
+    for case, content in cases.items():
+        run_dir = tmp_path / case.replace(" ", "_")
+        shutil.copytree(finished_run, run_dir)
+        (run_dir / "metrics.npz").unlink()
+        target = run_dir / "metrics_compact.npz"
+        if case == "foreign":
+            np.save(target.with_suffix(".npy"), np.arange(3))
+            target.with_suffix(".npy").rename(target)
+        elif case == "key-less":  # the test success is missing
+            with np.load(compact) as z:
+                np.savez(target, **{k: z[k] for k in z.files if not k.startswith("test_success")})
+        elif case == "wrong shape":
+            with np.load(compact) as z:
+                np.savez(target, **{k: (z[k][:, :1] if z[k].ndim >= 2 else z[k]) for k in z.files})
+        else:
+            target.write_bytes(content)
+        message = refused("report", run_dir)
+        expected = {"truncated": "cannot be read as metrics", "empty": "not an .npz archive",
+                    "foreign": "not an .npz archive", "key-less": "no metric 'test_success'",
+                    "wrong shape": "expected (4 replications, 2 segments"}[case]
+        assert expected in message, (case, message)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    assert "is a file, not a run directory" in refused("run", finished_run.parent / "tiny.toml", "--out", blocker)
+    assert "cannot write in run directory" in refused("run", finished_run.parent / "tiny.toml", "--out",
+                                                      blocker / "sub")

@@ -2,6 +2,7 @@
 (from a fresh clone's files: config, manifest, replication table, metrics_compact.npz)."""
 
 import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -9,7 +10,22 @@ import pytest
 from imjax.cli import main
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
-RUNS = sorted(p.parent for p in RESULTS.rglob("metrics_compact.npz"))
+
+
+def _committed_runs() -> list[Path]:
+    """Run directories whose metrics_compact.npz git tracks (not a local run under results/, which git
+    ignores); every one found where the tree is no git checkout."""
+    found = sorted(p.parent for p in RESULTS.rglob("metrics_compact.npz"))
+    try:
+        out = subprocess.run(["git", "ls-files", "--", "results"], cwd=RESULTS.parent, capture_output=True,
+                             text=True, timeout=30, check=True).stdout.split()
+    except (OSError, subprocess.SubprocessError):
+        return found
+    tracked = {(RESULTS.parent / f).parent for f in out if f.endswith("metrics_compact.npz")}
+    return [p for p in found if p in tracked] if out else found
+
+
+RUNS = _committed_runs()
 INPUTS = {"config.toml", "manifest.json", "replications.json", "metrics_compact.npz"}
 
 

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -200,15 +201,64 @@ def test_a_diverging_run_stops_naming_the_replication_and_keeps_its_last_good_ch
     assert json.loads((tmp_path / "r" / "manifest.json").read_text())["segments_done"] == 1
 
 
-def test_overwrite_removes_the_earlier_runs_metrics_and_checkpoint(tmp_path):
-    """--overwrite leaves no metrics of the run it replaces (a report reads metrics_compact.npz first)."""
+def test_overwrite_empties_a_run_directory_and_refuses_any_other(tmp_path):
+    """--overwrite leaves nothing of the run it replaces (report, figures, metrics: a report reads
+    metrics_compact.npz first); a non-empty folder that is no run directory is not emptied; a file or an
+    unwritable folder as the run directory is refused by name."""
     from imjax.engine import store
     from imjax.engine.runner import CHECKPOINT, prepare_run_dir
 
-    names = (CHECKPOINT, store.METRICS, store.COMPACT, "manifest.json")
+    names = (CHECKPOINT, store.METRICS, store.COMPACT, "manifest.json", "config.toml", "report.md", "scores.csv",
+             "figures/ranking.png", ".metrics.npz.x1.imjax-tmp")
     for name in names:
+        (tmp_path / name).parent.mkdir(exist_ok=True)
         (tmp_path / name).write_text("old")
     with pytest.raises(RunDirectoryError, match="already exists"):
         prepare_run_dir(tmp_path, resume=False, overwrite=False)
     prepare_run_dir(tmp_path, resume=False, overwrite=True)
-    assert not any((tmp_path / name).exists() for name in names)
+    assert list(tmp_path.iterdir()) == []
+    other = tmp_path / "notes"
+    (other / "paper.tex").parent.mkdir()
+    (other / "paper.tex").write_text("mine")
+    with pytest.raises(RunDirectoryError, match="is not a run directory"):
+        prepare_run_dir(other, resume=False, overwrite=True)
+    assert (other / "paper.tex").read_text() == "mine"
+    with pytest.raises(RunDirectoryError, match="is a file"):
+        prepare_run_dir(other / "paper.tex", resume=False, overwrite=True)
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    if not os.access(locked, os.W_OK):  # (root may write anywhere)
+        with pytest.raises(RunDirectoryError, match="cannot write in run directory"):
+            prepare_run_dir(locked / "run", resume=False, overwrite=False)
+
+
+def test_a_refused_resume_changes_nothing_and_a_killed_calls_time_is_kept(tmp_path, monkeypatch, reference):
+    """Resume with another config is refused before any file changes; a call killed after its second
+    checkpoint (here: an exception in the third segment) leaves its time in the checkpoint, the resumed
+    run's manifest counts both calls, and the temporary file of a write killed mid-way is gone."""
+    from imjax.engine import runner as runner_module
+
+    plan = ch4.build_plan(SMALL)
+    segment = runner_module.SegmentRunner.segment
+
+    def killed_in_third_segment(self, state, index):
+        if index == 2:
+            raise KeyboardInterrupt
+        return segment(self, state, index)
+
+    monkeypatch.setattr(runner_module.SegmentRunner, "segment", killed_in_third_segment)
+    with pytest.raises(KeyboardInterrupt):
+        run(plan, tmp_path / "r", progress=False, checkpoint_every=1, config_text="x")
+    monkeypatch.undo()
+    assert not (tmp_path / "r" / "manifest.json").exists()  # the killed call wrote no manifest
+    (tmp_path / "r" / ".metrics.npz.abc.imjax-tmp").write_bytes(b"half")
+    before = {p.name: p.read_bytes() for p in (tmp_path / "r").iterdir()}
+    with pytest.raises(RunDirectoryError, match="another config"):
+        run(plan, tmp_path / "r", resume=True, progress=False, config_text="y")
+    assert {p.name: p.read_bytes() for p in (tmp_path / "r").iterdir()} == before
+    full = run(plan, tmp_path / "r", resume=True, progress=False, config_text="x")
+    _same(reference.metrics, full.metrics)
+    calls = json.loads((tmp_path / "r" / "manifest.json").read_text())["calls"]
+    assert len(calls) == 2 and calls[0] > 0
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == [
+        "checkpoint.npz", "config.toml", "manifest.json", "metrics.npz", "replications.json"]

@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from imjax.analysis.run_info import save_figure  # noqa: E402
 from imjax.analysis.scores import trials_to_threshold  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
@@ -93,10 +94,7 @@ def write_report(run: SavedRun) -> str:
     ax.set_ylabel(f"success per block of {cfg.block_trials}")
     ax.set_title("Chosen easy (green) and difficult (orange) objects")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    (out_dir / "figures").mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_dir / "figures" / "calibration.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out_dir / "figures" / "calibration.png")
 
     lines = [f"# Chapter-4 calibration (radius {cfg.radius}, {cfg.replications} replications per candidate)", "",
              f"Single expert per candidate object, training success in blocks of {cfg.block_trials} trials; "

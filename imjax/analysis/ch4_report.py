@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-from imjax.analysis.run_info import device_text, output_dirs, wall_time_text, write_markdown  # noqa: E402
+from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
@@ -134,12 +134,6 @@ def write_numbers(a: Analysis, run_dir: Path) -> None:
 # -- figures (each: fig_dir -> the file written) ---------------------------------------------------
 
 
-def _save(fig, path: Path, dpi: int) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    plt.close(fig)
-
-
 def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
     """Mean trials to 95% per condition at its best η, PE and PEI panels (+ TD, RND)."""
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
@@ -158,7 +152,7 @@ def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
         ax.axhline(a.cap, color="gray", ls=":")
         ax.set_ylim(0, 1.1 * a.cap)
     axes[0].set_ylabel("trials")
-    _save(fig, fig_dir / "trials_to_95_by_condition.png", 120)
+    save_figure(fig, fig_dir / "trials_to_95_by_condition.png", 120)
 
 
 def figure_trials_to_95_by_lr(a: Analysis, fig_dir: Path) -> None:
@@ -176,7 +170,7 @@ def figure_trials_to_95_by_lr(a: Analysis, fig_dir: Path) -> None:
     ax.axhline(a.cap, color="gray", ls=":")
     ax.legend(fontsize=7, ncol=3)
     ax.set_title("Trials to 95% per predictor learning rate")
-    _save(fig, fig_dir / "trials_to_95_by_lr.png", 120)
+    save_figure(fig, fig_dir / "trials_to_95_by_lr.png", 120)
 
 
 def best_and_worst(a: Analysis) -> dict[str, dict]:
@@ -208,7 +202,7 @@ def figure_best_worst(a: Analysis, fig_dir: Path, picks: dict[str, dict]) -> Non
         ax.axis("off")
     fig.supxlabel("trials")
     fig.supylabel("mean test success, learnable tasks")
-    _save(fig, fig_dir / "best_worst_replication.png", 110)
+    save_figure(fig, fig_dir / "best_worst_replication.png", 110)
 
 
 def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
@@ -218,7 +212,7 @@ def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
     ax.set_ylabel("trials to 95%")
     ax.set_title("Conditions that reach 95% (best η)")
     plt.setp(ax.get_xticklabels(), rotation=30, fontsize=8)
-    _save(fig, fig_dir / "boxplot_reaching.png", 120)
+    save_figure(fig, fig_dir / "boxplot_reaching.png", 120)
 
 
 def _selection_fractions(metrics) -> np.ndarray:
@@ -251,7 +245,7 @@ def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
     axes[0, 0].legend(fontsize=7)
     axes[0, 1].legend(fontsize=7)
     fig.supxlabel("trials")
-    _save(fig, fig_dir / "curves_best_lr.png", 100)
+    save_figure(fig, fig_dir / "curves_best_lr.png", 100)
 
 
 def figure_td_condition(a: Analysis, fig_dir: Path) -> None:
@@ -272,7 +266,7 @@ def figure_td_condition(a: Analysis, fig_dir: Path) -> None:
     for ax in axes:
         ax.set_xlabel("trials")
         ax.xaxis.set_major_formatter(_THOUSANDS)
-    _save(fig, fig_dir / "td_condition.png", 120)
+    save_figure(fig, fig_dir / "td_condition.png", 120)
 
 
 def figure_ranking(a: Analysis, fig_dir: Path) -> None:
@@ -285,7 +279,7 @@ def figure_ranking(a: Analysis, fig_dir: Path) -> None:
     ax.set_xlabel("mean trials to 95% (cap = never)")
     ax.axvline(a.cap, color="gray", ls=":")
     ax.set_title("Overall ranking (best η per condition)")
-    _save(fig, fig_dir / "ranking.png", 120)
+    save_figure(fig, fig_dir / "ranking.png", 120)
 
 
 # -- report.md ------------------------------------------------------------------------------------

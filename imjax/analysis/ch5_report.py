@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imjax.analysis.run_info import device_text, output_dirs, wall_time_text, write_markdown  # noqa: E402
+from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
@@ -77,12 +77,6 @@ def write_numbers(a: Analysis, run_dir: Path) -> None:
                                            "cap": a.cap, "summary": a.summary, "kruskal_wallis": a.test})
 
 
-def _save(fig, path: Path) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     """Test success per goal and its mean over the goals vs trials, one panel per system."""
     fig, axes = plt.subplots(1, len(a.systems), figsize=(6 * len(a.systems), 4.2), sharey=True, squeeze=False)
@@ -96,7 +90,7 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
         ax.set_ylim(-0.02, 1.02)
     axes[0][0].set_ylabel("success")
     axes[0][0].legend(fontsize=8)
-    _save(fig, fig_dir / "test_success.png")
+    save_figure(fig, fig_dir / "test_success.png")
 
 
 def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
@@ -112,7 +106,7 @@ def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
     ax.set_ylabel(f"trials to 95% (never: {a.cap:,})")
     p = a.test["kruskal"]["p"] if a.test.get("kruskal") else float("nan")
     ax.set_title(f"score; Kruskal-Wallis p = {p:.3g}")
-    _save(fig, fig_dir / "score_boxplot.png")
+    save_figure(fig, fig_dir / "score_boxplot.png")
 
 
 def figure_expert_selection_goal1(a: Analysis, fig_dir: Path) -> str:
@@ -130,7 +124,7 @@ def figure_expert_selection_goal1(a: Analysis, fig_dir: Path) -> str:
     ax.set_xlabel("selection of goal 1")
     ax.set_ylabel(f"expert (1-{per_arm} right, {per_arm + 1}-{2 * per_arm} left)")
     ax.set_title("DS replication 0: expert selected for goal 1")
-    _save(fig, fig_dir / "expert_selection_goal1.png")
+    save_figure(fig, fig_dir / "expert_selection_goal1.png")
     return f"{len(sel)} selections shown; last 100: expert counts " + str(
         {int(e) + 1: int((sel[-100:] == e).sum()) for e in np.unique(sel[-100:])})
 
@@ -143,7 +137,7 @@ def figure_steps_per_trial(a: Analysis, fig_dir: Path) -> None:
     ax.set_xlabel("trials")
     ax.set_ylabel("mean steps per training trial")
     ax.legend()
-    _save(fig, fig_dir / "steps_per_trial.png")
+    save_figure(fig, fig_dir / "steps_per_trial.png")
 
 
 def markdown(a: Analysis, fig_dir: Path, history_note: str) -> list[str]:

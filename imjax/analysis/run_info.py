@@ -23,10 +23,24 @@ def wall_time_text(manifest: dict) -> str:
 
 
 def output_dirs(run) -> tuple[Path, Path]:
-    """(run directory, its figures/ folder, created) of a SavedRun."""
+    """(run directory, its figures/ folder, created) of a SavedRun; temporary files that a killed write
+    left there go."""
+    from imjax.engine import io
+
     run_dir = Path(run.run_dir)
     (run_dir / "figures").mkdir(parents=True, exist_ok=True)
+    io.remove_temporaries(run_dir)
     return run_dir, run_dir / "figures"
+
+
+def save_figure(fig, path: Path, dpi: int = 120) -> None:
+    """A figure as PNG (laid out tight, written atomically), then closed."""
+    import matplotlib.pyplot as plt
+
+    from imjax.engine import io
+
+    io.write_figure(path, fig, dpi)
+    plt.close(fig)
 
 
 def write_markdown(run_dir: Path, lines: list[str]) -> str:

@@ -15,10 +15,13 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+TEMPORARY_SUFFIX = ".imjax-tmp"
+
+
 def _atomic(path: Path, write) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name + ".", suffix=TEMPORARY_SUFFIX)
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)
@@ -30,6 +33,12 @@ def _atomic(path: Path, write) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def remove_temporaries(folder: Path) -> None:
+    """Delete the temporary files that writes killed mid-way left in a folder and its subfolders."""
+    for tmp in Path(folder).rglob("*" + TEMPORARY_SUFFIX):
+        tmp.unlink(missing_ok=True)
 
 
 def write_text(path: Path, text: str) -> None:
@@ -47,6 +56,14 @@ def write_csv(path: Path, rows: list[dict], fieldnames: list[str] | None = None)
     w.writeheader()
     w.writerows(rows)
     write_text(path, buf.getvalue())
+
+
+def write_figure(path: Path, fig, dpi: int = 120) -> None:
+    """A matplotlib figure as PNG, laid out tight, written atomically."""
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, dpi=dpi, format="png")
+    _atomic(path, lambda fh: fh.write(buf.getvalue()))
 
 
 def write_npz(path: Path, arrays: dict[str, np.ndarray], compressed: bool = False) -> None:

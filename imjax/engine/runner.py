@@ -11,11 +11,13 @@ import hashlib
 import json
 import os
 import platform
+import shutil
 import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -180,7 +182,10 @@ def _fingerprint(plan: Plan, config_text: str | None) -> str:
     return h.hexdigest()[:16]
 
 
-def save_checkpoint(path: Path, state, metrics_list: list[dict], segments_done: int, fingerprint: str):
+def save_checkpoint(path: Path, state, metrics_list: list[dict], segments_done: int, fingerprint: str,
+                    calls: list[float] | None = None):
+    """The state, the metrics of every segment done and, in `calls`, the wall seconds of each call so far
+    (this one up to now): a call killed later still counts its time up to here."""
     leaves = jax.tree.leaves(jax.device_get(state))
     arrays = {f"state_{i}": np.asarray(x) for i, x in enumerate(leaves)}
     if metrics_list:
@@ -188,10 +193,18 @@ def save_checkpoint(path: Path, state, metrics_list: list[dict], segments_done: 
             arrays[f"metric_{name}"] = np.stack([m[name] for m in metrics_list], axis=1)
     arrays["segments_done"] = np.asarray(segments_done)
     arrays["fingerprint"] = np.asarray(fingerprint)
+    arrays["calls_seconds"] = np.asarray(calls or [], np.float64)
     io.write_npz(path, arrays)
 
 
-def load_checkpoint(path: Path, state_like, fingerprint: str):
+class Checkpoint(NamedTuple):
+    state: Any
+    metrics_list: list
+    segments_done: int
+    calls: list  # wall seconds of the calls before (the last one up to its last checkpoint)
+
+
+def load_checkpoint(path: Path, state_like, fingerprint: str) -> Checkpoint:
     with np.load(path) as z:
         if str(z["fingerprint"]) != fingerprint:
             raise RunDirectoryError(f"{path}: checkpoint belongs to another config; refusing to resume")
@@ -201,19 +214,38 @@ def load_checkpoint(path: Path, state_like, fingerprint: str):
         segments_done = int(z["segments_done"])
         names = [k[len("metric_"):] for k in z.files if k.startswith("metric_")]
         metrics_list = [{name: z[f"metric_{name}"][:, s] for name in names} for s in range(segments_done)]
-    return jax.tree.unflatten(treedef, leaves), metrics_list, segments_done
+        calls = z["calls_seconds"].tolist() if "calls_seconds" in z.files else []
+    return Checkpoint(jax.tree.unflatten(treedef, leaves), metrics_list, segments_done, calls)
 
 
-def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> None:
-    """Refuse to reuse a finished or foreign run directory unless asked."""
+def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool, config_text: str | None = None) -> None:
+    """Refuse to reuse a finished or foreign run directory unless asked; overwrite empties it (the report,
+    its figures and every file of the run it replaces go), resume refuses a directory of another config
+    before anything in it changes. Either way, temporary files left by a write that was killed go."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunDirectoryError(f"{run_dir} is a file, not a run directory")
     if run_dir.exists() and any(run_dir.iterdir()):
         if overwrite:
-            for name in (CHECKPOINT, store.METRICS, store.COMPACT, "manifest.json"):
-                (run_dir / name).unlink(missing_ok=True)
+            if not any((run_dir / n).exists() for n in (*store.RUN_FILES, CHECKPOINT, store.METRICS, store.COMPACT)):
+                raise RunDirectoryError(f"{run_dir} is not a run directory (no config.toml, manifest.json or "
+                                        "metrics); refusing to empty it for --overwrite")
+            for entry in run_dir.iterdir():
+                shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
         elif not resume:
             raise RunDirectoryError(f"run directory {run_dir} already exists and is not empty; "
                                     "pass --resume to continue it or --overwrite to replace it")
-    run_dir.mkdir(parents=True, exist_ok=True)
+        elif config_text is not None and (run_dir / "config.toml").exists() \
+                and (run_dir / "config.toml").read_text() != config_text:
+            raise RunDirectoryError(f"{run_dir} holds a run of another config (its config.toml differs); "
+                                    "refusing to resume (pass --overwrite to replace it)")
+        io.remove_temporaries(run_dir)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        probe = run_dir / ".imjax-write-test"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as e:
+        raise RunDirectoryError(f"cannot write in run directory {run_dir}: {e.strerror or e}") from None
 
 
 def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwrite: bool = False,
@@ -231,21 +263,22 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     fingerprint = _fingerprint(plan, config_text)
     if run_dir is not None:
         run_dir = Path(run_dir)
-        prepare_run_dir(run_dir, resume, overwrite)
-        if config_text is not None:
-            io.write_text(run_dir / "config.toml", config_text)
+        prepare_run_dir(run_dir, resume, overwrite, config_text)
     runner = SegmentRunner(plan, devices)
     state = runner.initial_state()
     metrics_list: list[dict] = []
     start = 0
+    earlier_calls: list[float] = []
     ckpt = run_dir / CHECKPOINT if run_dir is not None else None
     if resume and ckpt is not None and ckpt.exists():
-        host_state, metrics_list, start = load_checkpoint(ckpt, state, fingerprint)
+        host_state, metrics_list, start, earlier_calls = load_checkpoint(ckpt, state, fingerprint)
         # each leaf placed as the initial state's (on one device, init's outputs come out replicated): the
         # resumed call lowers to the same program, so the compilation cache serves it
         state = jax.device_put(host_state, jax.tree.map(lambda x: x.sharding, state))
         if progress:
             print(f"[{plan.name}] resuming from segment {start}/{plan.n_segments}", flush=True)
+    if run_dir is not None and config_text is not None:
+        io.write_text(run_dir / "config.toml", config_text)
     runner.compile(state)
     bar = Progress(plan.name, plan.n_segments, plan.trials_per_segment, plan.n_rows, start, enabled=progress)
     end = plan.n_segments if max_segments is None else min(plan.n_segments, start + max_segments)
@@ -266,7 +299,8 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         bar.update(done, force=done == end or out_of_time)
         if ckpt is not None and (done % checkpoint_every == 0 or done == end or out_of_time):
             runner.check_finite_state(state, seg)
-            save_checkpoint(ckpt, state, metrics_list, done, fingerprint)
+            save_checkpoint(ckpt, state, metrics_list, done, fingerprint,
+                            earlier_calls + [time.perf_counter() - t_start])
         if out_of_time:
             break
         if should_stop is not None and should_stop(stack_metrics(metrics_list)):
@@ -285,13 +319,9 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         "config_fingerprint": fingerprint, "engine": plan.engine,
     }
     if run_dir is not None:
-        previous = run_dir / "manifest.json"
-        if resume and previous.exists():
-            old = json.loads(previous.read_text())
-            manifest["calls"] = old.get("calls", [old.get("wall_seconds_this_call")]) + [manifest["wall_seconds_this_call"]]
-        else:
-            manifest["calls"] = [manifest["wall_seconds_this_call"]]
-        manifest["wall_seconds_total"] = float(sum(c for c in manifest["calls"] if c is not None))
+        # the calls before this one, as the checkpoint it resumed from counted them (a killed call too)
+        manifest["calls"] = earlier_calls + [manifest["wall_seconds_this_call"]]
+        manifest["wall_seconds_total"] = float(sum(manifest["calls"]))
         io.write_npz(run_dir / store.METRICS, metrics)
         io.write_json(run_dir / "replications.json", plan.table)
         io.write_json(run_dir / "manifest.json", manifest)

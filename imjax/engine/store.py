@@ -10,6 +10,7 @@ expanded compact arrays, so ``imjax report`` on a fresh clone rebuilds a committ
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -86,10 +87,37 @@ def read_run(run_dir: Path, full: bool = False) -> tuple[dict, str, list, dict]:
         missing.insert(0, METRICS if full else f"{METRICS} (or {COMPACT})")
     if missing:
         raise FileNotFoundError(f"{run_dir}: {'; '.join(f'no {n}' for n in missing)} (is this a run directory?)")
-    with np.load(run_dir / source) as z:
-        metrics = unpack(z) if source == COMPACT else {k: z[k] for k in z.files}
-    return (metrics, source, json.loads((run_dir / "replications.json").read_text()),
-            json.loads((run_dir / "manifest.json").read_text()))
+    return (read_metrics(run_dir / source), source, _read_json(run_dir / "replications.json"),
+            _read_json(run_dir / "manifest.json"))
+
+
+class RunFileError(ValueError):
+    """A run directory's file that cannot be read (truncated, empty, not written by imjax)."""
+
+
+def read_metrics(path: Path) -> dict[str, np.ndarray]:
+    """Every array of a metrics file (unpacked, for metrics_compact.npz); a file that is no readable .npz
+    archive of arrays raises RunFileError naming it."""
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(4) != b"PK\x03\x04":
+                raise RunFileError(f"{path}: not an .npz archive (empty, truncated or another kind of file)")
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except RunFileError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise RunFileError(f"{path}: cannot be read as metrics ({type(e).__name__}: {e}); truncated?") from None
+    if not arrays:
+        raise RunFileError(f"{path}: holds no arrays")
+    return unpack(arrays) if Path(path).name == COMPACT else arrays
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(Path(path).read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise RunFileError(f"{path}: not valid JSON ({e}); truncated?") from None
 
 
 def write_compact(run_dir: Path, parts: dict[str, np.ndarray]) -> None:

@@ -74,14 +74,31 @@ def load_run(run_dir: Path, compact: bool = True) -> SavedRun:
     arrays (metrics_compact.npz, or metrics.npz packed where there is none, e.g. a merged run), so that a
     report written at the end of a run and one rebuilt from a fresh clone are the same bytes; else
     every metric of metrics.npz."""
-    metrics, source, table, manifest = store.read_run(run_dir, full=not compact)
+    try:
+        metrics, source, table, manifest = store.read_run(run_dir, full=not compact)
+    except store.RunFileError as e:
+        raise ConfigError(str(e)) from None
     cfg = load_config(Path(run_dir) / "config.toml")
+    _check_metrics(Path(run_dir) / source, metrics, table, manifest)
+    try:  # the experiment's compact form reads every metric its report needs: a missing one is named here
+        packed = registry.get(cfg.experiment).resolve("compact")(cfg, metrics, table)
+    except KeyError as e:
+        raise ConfigError(f"{Path(run_dir) / source}: no metric {e} (a {cfg.experiment} report needs it)") from None
     if compact and source == store.METRICS:
-        metrics = store.unpack(registry.get(cfg.experiment).resolve("compact")(cfg, metrics, table))
+        metrics = store.unpack(packed)
     bad = sorted(k for k, a in metrics.items() if a.dtype.kind == "f" and not np.isfinite(a).all())
     if bad:
         raise ConfigError(f"{run_dir}: non-finite values in {', '.join(bad)}: a diverged run has no report")
     return SavedRun(Path(run_dir), cfg, metrics, table, manifest)
+
+
+def _check_metrics(path: Path, metrics: dict, table: list, manifest: dict) -> None:
+    """Every metric array is [replications, segments done, ...], as the table and the manifest say."""
+    want = (len(table), manifest.get("segments_done"))
+    for name, a in metrics.items():
+        if a.shape[:2] != want:
+            raise ConfigError(f"{path}: metric {name} has shape {a.shape}, expected ({want[0]} replications, "
+                              f"{want[1]} segments, ...) from replications.json and manifest.json")
 
 
 def report(run_dir: Path) -> str:
