@@ -70,7 +70,8 @@ def test_resume_equals_uninterrupted(tmp_path, reference):
 
 
 def test_no_recompilation_when_swept_values_change():
-    narrow = dataclasses.replace(SMALL, conditions=("PEI-TP", "PE-SP"))  # any config: the invariant is size-free
+    # any config: the invariant is size-free (one group: one program copy to compile)
+    narrow = dataclasses.replace(SMALL, conditions=("PEI-TP", "PE-SP"), engine=ch4.EngineConfig(grouping="single"))
     plan = ch4.build_plan(narrow)
     runner = SegmentRunner(plan)
     state = runner.initial_state()
@@ -100,9 +101,11 @@ def test_single_group_equals_one_group_per_family(reference):
 
 def test_steps_per_iteration_changes_only_float_rounding(reference):
     # unrolled steps are fused differently by XLA: same trajectory, last-bit differences in floats; a
-    # replication's numbers do not depend on the others (batch = singles), so a few conditions suffice
+    # replication's numbers do not depend on the others (batch = singles) nor on the grouping, so a few
+    # conditions in one group (one program copy to compile) suffice
     conditions = ("PEI-SAP-TD", "PE-KB", "PE-SP", "RND")
-    cfg = dataclasses.replace(SMALL, conditions=conditions, engine=ch4.EngineConfig(steps_per_iteration=3))
+    cfg = dataclasses.replace(SMALL, conditions=conditions,
+                              engine=ch4.EngineConfig(steps_per_iteration=3, grouping="single"))
     m = run(ch4.build_plan(cfg), None, progress=False).metrics
     index = {(r.condition, r.lr_index, r.rep): i for i, r in enumerate(ch4.replication_table(SMALL))}
     rows = [index[r.condition, r.lr_index, r.rep] for r in ch4.replication_table(cfg)]  # the same replications
@@ -146,8 +149,8 @@ def test_sharded_equals_unsharded_and_the_scaling_bench():
         assert out["engine"]["grouping"] == "family" and out["engine"]["step_kernel"] == "xla"  # auto on a CPU
         assert {"test_success", "steps", "train_selections"} <= set(out["max_abs_difference"])  # every metric compared
         print("SCALING-OK", out["identical"], max(out["max_abs_difference"].values()))
-        # the Pallas segment kernel (interpret mode) sharded too: groups of 4 + 5 and 4
-        KERNEL = dataclasses.replace(ODD, conditions=("PEI-TP", "PE-SAP", "RND"),
+        # the Pallas segment kernel (interpret mode) sharded too: one width group of 4 + 5, padded to 12
+        KERNEL = dataclasses.replace(ODD, conditions=("PEI-TP", "RND"),
                                      protocol=ch4.ProtocolConfig(trials=10, trials_per_segment=10, test_trials_per_task=2),
                                      engine=ch4.EngineConfig(grouping="width", step_kernel="pallas"))
         a = run(ch4.build_plan(KERNEL), None, progress=False)

@@ -25,13 +25,14 @@ def samples(world):
 
 def test_every_sphere_is_reachable_by_each_arm(world, samples):
     q, tips = samples
+    touching = jax.jit(world.touching)  # (eager, each call would run MJX op by op)
     for g, centre in enumerate(w.SPHERE_CENTRES):
         for arm in (w.RIGHT, w.LEFT):
             inside = np.linalg.norm(tips[:, arm] - np.asarray(centre), axis=1) < w.SPHERE_RADIUS
             assert inside.any(), f"sphere {g} not reached by arm {arm}"
             cfg = q[np.argmax(inside)]
             assert np.all(cfg >= np.asarray(world.lo)) and np.all(cfg <= np.asarray(world.hi))
-            assert bool(world.touching(jnp.asarray(cfg))[arm, g])
+            assert bool(touching(jnp.asarray(cfg))[arm, g])
 
 
 def test_spheres_are_either_side_of_the_sagittal_plane():
