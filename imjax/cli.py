@@ -1,7 +1,7 @@
-"""Command line: imjax list | run CONFIG | sweep SWEEP | report RUN_DIR | merge RUN_DIR… | bench NAME.
+"""Command line: imjax list | run CONFIG | sweep SWEEP | report RUN_DIR | merge RUN_DIR… --out DIR | bench NAME.
 
 Experiments and benches come from their registries (imjax/experiments/registry.py, imjax/bench);
-nothing here knows a chapter.
+nothing here knows a chapter. `imjax COMMAND --help` tells each command's options.
 """
 
 from __future__ import annotations
@@ -34,10 +34,11 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="continue an interrupted run from its checkpoint")
     p.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     p.add_argument("--max-segments", type=_positive_int, default=None,
-                   help="stop after this many segments in this call (resume later with --resume)")
+                   help="stop after this many segments in this call, with a checkpoint (resume later with --resume; "
+                        "default: every segment)")
     p.add_argument("--max-seconds", type=_non_negative_seconds, default=None,
                    help="stop (with a checkpoint) before a segment that would end past this many seconds after the "
-                        "call began, judged by the longest segment so far")
+                        "call began, judged by the longest segment so far (default: no limit)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
     p.add_argument("--no-report", action="store_true", help="skip the report at the end")
 
@@ -47,8 +48,9 @@ def _parser() -> argparse.ArgumentParser:
     from imjax.experiments.registry import listing
 
     parser = argparse.ArgumentParser(prog="imjax", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True)
+                                     formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     epilog="benches (imjax bench NAME): " + ", ".join(BENCHES))
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", help="one of:")
     sub.add_parser("list", help="the experiments, their configs and the benches")
     p_run = sub.add_parser("run", help="run one experiment config (TOML)",
                            formatter_class=argparse.RawDescriptionHelpFormatter,

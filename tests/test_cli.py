@@ -192,3 +192,23 @@ def test_unreadable_metrics_and_unwritable_outputs_get_one_line_errors(finished_
     assert "is a file, not a run directory" in refused("run", finished_run.parent / "tiny.toml", "--out", blocker)
     assert "cannot write in run directory" in refused("run", finished_run.parent / "tiny.toml", "--out",
                                                       blocker / "sub")
+
+
+def test_help_lists_every_command_and_bench_and_the_readme_agrees():
+    from pathlib import Path
+
+    from imjax.bench import BENCHES
+    from imjax.cli import _parser
+
+    parser = _parser()
+    top = parser.format_help()
+    commands = parser._subparsers._group_actions[0].choices
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for name, sub in commands.items():
+        assert f"    {name} " in top, name
+        assert f"`imjax {name}" in readme, f"README has no row for imjax {name}"
+        for action in sub._actions:  # every argument says what it is
+            assert action.help, (name, action.dest)
+    for bench in BENCHES:
+        assert bench in top.split("benches (imjax bench NAME):")[1], bench
+        assert f"`imjax bench {bench}" in readme, f"README has no row for imjax bench {bench}"

@@ -12,13 +12,18 @@ velocity actuators (ctrl = v_cmd) for Δt / timestep substeps. Touch = fingertip
 
 from __future__ import annotations
 
+import contextlib
+import io
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import mujoco
-from mujoco import mjx
+
+# MJX prints "Failed to import warp" where its optional warp backend is absent: not ours to show
+with contextlib.redirect_stdout(io.StringIO()):
+    from mujoco import mjx
 
 from imjax.robots import icub_arms
 
