@@ -1,3 +1,3 @@
-"""imjax: intrinsic-motivation robot-learning experiments in JAX (see SPEC.md, DESIGN.md)."""
+"""imjax: intrinsic-motivation robot-learning experiments in JAX (the models: docs/models.md)."""
 
 __version__ = "0.1.0"

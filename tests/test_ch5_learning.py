@@ -1,4 +1,4 @@
-"""A chapter-5 smoke run that must show learning (SPEC.md §4): CS, 2 replications, 2,000 trials of at
+"""A chapter-5 smoke run that must show learning (models.md §4): CS, 2 replications, 2,000 trials of at
 most 200 steps (~1.5 min on 2 CPU cores). The run is deterministic (fixed seed)."""
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Chapter-5 systems (SPEC.md §1.5, §4.2-4.3): noise, selectors, goal→expert maps, determinism."""
+"""Chapter-5 systems (models.md §1.5, §4.2-4.3): noise, selectors, goal→expert maps, determinism."""
 
 import jax
 import jax.numpy as jnp

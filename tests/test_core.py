@@ -1,4 +1,4 @@
-"""Exact small cases of the core components (SPEC.md §1), worked by hand."""
+"""Exact small cases of the core components (models.md §1), worked by hand."""
 
 import math
 

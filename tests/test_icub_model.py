@@ -1,4 +1,4 @@
-"""The reduced iCub model (SPEC.md §4.1): regenerated = committed, equal to the URDF, MJX = MuJoCo."""
+"""The reduced iCub model (models.md §4.1): regenerated = committed, equal to the URDF, MJX = MuJoCo."""
 
 import math
 
@@ -59,7 +59,7 @@ def test_joint_ranges_are_the_urdf_ones(reduced, full_with_tips):
                                       full_with_tips.jnt_axis[full_with_tips.joint(j).id])
     deg = {j: np.degrees(reduced.joint(f"r_{j}").range).round(1).tolist() for j in icub_arms.ARM_JOINTS}
     assert deg == {"shoulder_pitch": [-95.5, 10.0], "shoulder_roll": [0.0, 160.8], "shoulder_yaw": [-37.0, 80.0],
-                   "elbow": [15.0, 106.0]}  # the facts of SPEC §4.1
+                   "elbow": [15.0, 106.0]}  # the facts of models.md §4.1
 
 
 def test_fingertip_is_the_index_about_15_cm_from_the_wrist(full_with_tips):

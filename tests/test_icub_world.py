@@ -1,4 +1,4 @@
-"""The chapter-5 world (SPEC.md §4.1): reachability of the spheres, touch, velocity response, starts."""
+"""The chapter-5 world (models.md §4.1): reachability of the spheres, touch, velocity response, starts."""
 
 import jax
 import jax.numpy as jnp
@@ -109,7 +109,7 @@ def test_dynamic_backend_follows_the_command(world):
 
 
 def test_sphere_schedule_appears_lights_with_probability_and_a_limit():
-    """SPEC §5.5's sphere kinds as pure functions: one appears at trial 25,000, one lights only from
+    """models.md §5.5's sphere kinds as pure functions: one appears at trial 25,000, one lights only from
     15,000, one with probability 0.75, one on its first 10 lightings only."""
     schedule = w.SphereSchedule(appears_at=(0, 0, 25_000, 0), active_from=(0, 15_000, 0, 0),
                                 light_probability=(1.0, 1.0, 1.0, 0.75), light_limit=(0, 0, 0, 10))

@@ -1,4 +1,4 @@
-"""The chapter-4 predictors step by step, against hand-worked updates (SPEC.md §1.4)."""
+"""The chapter-4 predictors step by step, against hand-worked updates (models.md §1.4)."""
 
 import jax.numpy as jnp
 import numpy as np

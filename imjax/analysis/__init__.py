@@ -1,1 +1,1 @@
-"""Scores, statistics and figures (DESIGN.md layer 6)."""
+"""Scores, statistics and figures (README.md, "Layout")."""

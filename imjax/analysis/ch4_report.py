@@ -1,4 +1,4 @@
-"""Chapter-4 outputs (SPEC.md §3.5): scores.csv, stats.json, figures/*.png and report.md.
+"""Chapter-4 outputs (models.md §3.5): scores.csv, stats.json, figures/*.png and report.md.
 
 ``write_report`` computes the scores and statistics once (``Analysis``), then each figure is one
 function of it and ``markdown`` builds report.md. Conditions appear in the order of the run's

@@ -1,4 +1,4 @@
-"""Render the chapter-5 scene (SPEC.md §4.1): the reduced iCub and the 4 spheres, from the right eye
+"""Render the chapter-5 scene (models.md §4.1): the reduced iCub and the 4 spheres, from the right eye
 camera and from outside, one PNG each (MuJoCo's renderer; needs an OpenGL context, e.g. MUJOCO_GL=egl).
 
 Usage: python -m imjax.analysis.ch5_render RUN_DIR  (writes RUN_DIR/figures/scene_eye.png, scene_outside.png)

@@ -1,4 +1,4 @@
-"""Chapter-5 outputs (SPEC.md §4.4): scores, Kruskal-Wallis DS vs CS, figures, arm table, report.md.
+"""Chapter-5 outputs (models.md §4.4): scores, Kruskal-Wallis DS vs CS, figures, arm table, report.md.
 
 ``write_report`` computes the scores once (``Analysis``); each figure is one function of it and
 ``markdown`` builds report.md. Goals and experts are counted from the metrics and the config

@@ -1,4 +1,4 @@
-"""Scores: trials to reach a success criterion (SPEC.md §3.5, §4.4)."""
+"""Scores: trials to reach a success criterion (models.md §3.5, §4.4)."""
 
 from __future__ import annotations
 

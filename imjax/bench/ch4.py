@@ -1,4 +1,4 @@
-"""`imjax bench ch4`: replication-steps per second of the chapter-4 training loop (SPEC.md §3).
+"""`imjax bench ch4`: replication-steps per second of the chapter-4 training loop (models.md §3).
 
 For each batch size B, a batch whose condition mix is that of the full sweep (every 2520/B-th row
 of the 14-condition table), one warm-up segment, then one timed segment of --trials trials:

@@ -1,4 +1,4 @@
-"""`imjax bench ch5`: control steps per second of the chapter-5 world and training loop (SPEC.md §4).
+"""`imjax bench ch5`: control steps per second of the chapter-5 world and training loop (models.md §4).
 
 - world alone, batched with MJX: kinematic backend (velocity response + mjx.kinematics + touch) and
   dynamic backend (mjx.step substeps with the velocity actuators), at each batch size: B control

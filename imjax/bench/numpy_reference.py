@@ -1,7 +1,7 @@
 """The chapter-4 coupled system (TP-PEI condition) as a plain NumPy loop over one replication.
 
 The reference the engine's speed is compared with: the same equations as imjax.core and
-imjax.systems.coupled_arm (SPEC.md §1.1-1.4, §3), one step at a time, in float64 NumPy.
+imjax.systems.coupled_arm (models.md §1.1-1.4, §3), one step at a time, in float64 NumPy.
 """
 
 from __future__ import annotations

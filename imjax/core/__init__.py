@@ -1,4 +1,4 @@
-"""Learning components (SPEC.md §1): pure, jit- and vmap-safe, no knowledge of any world."""
+"""Learning components (models.md §1): pure, jit- and vmap-safe, no knowledge of any world."""
 
 from imjax.core import actor_critic, predictors, rbf, selector, signals
 

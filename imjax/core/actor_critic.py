@@ -1,4 +1,4 @@
-"""Actor-critic expert with continuous states and actions (SPEC.md §1.2).
+"""Actor-critic expert with continuous states and actions (models.md §1.2).
 
 Actor o_j = σ(b_j + Σ_i a_i w_ji); command o^n = clip(o + noise, 0, 1); critic V = Σ_i a_i w_i;
 TD error δ = R + γ V_t - V_{t-1}; Δw_i = η_c δ a_i; Δw_ji = η_a δ (o^n_j - o_j) o_j (1 - o_j) a_i

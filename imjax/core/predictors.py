@@ -1,4 +1,4 @@
-"""Predictors of goal achievement and the knowledge-based forward model (SPEC.md §1.4).
+"""Predictors of goal achievement and the knowledge-based forward model (models.md §1.4).
 
 Competence-based predictors (TP, SP, SAP and their TD forms) output P ∈ [0, 1], the expectation
 that the selected task is achieved before the trial's time-out; each task has its own weights.

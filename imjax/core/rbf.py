@@ -1,4 +1,4 @@
-"""Gaussian radial-basis-function grids (SPEC.md §1.1)."""
+"""Gaussian radial-basis-function grids (models.md §1.1)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Softmax selector over exponential-moving-average values, and the uniform one (SPEC.md §1.3)."""
+"""Softmax selector over exponential-moving-average values, and the uniform one (models.md §1.3)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Intrinsic-motivation signals: PE and PEI from a per-task ring buffer of errors (SPEC.md §1.4)."""
+"""Intrinsic-motivation signals: PE and PEI from a per-task ring buffer of errors (models.md §1.4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The segment every experiment runs (DESIGN.md "Run loop"): reset the block, train every replication
+"""The segment every experiment runs (README.md, "Layout"): reset the block, train every replication
 of every group until it has done its trials, then test each replication, vmapped.
 
 A group's system is anything with the methods of ``GroupSystem`` (pure functions of one

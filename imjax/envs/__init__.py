@@ -1,1 +1,1 @@
-"""Worlds as pure functions (DESIGN.md layer 2)."""
+"""Worlds as pure functions (README.md, "Layout")."""

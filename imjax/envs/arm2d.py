@@ -1,4 +1,4 @@
-"""The 2-DoF planar arm of chapters 3-4 (SPEC.md §2.1, §3.1).
+"""The 2-DoF planar arm of chapters 3-4 (models.md §2.1, §3.1).
 
 Shoulder at (0, 0), two segments of 4 units; shoulder angle α ∈ [0°, 180°] from +x, elbow angle
 β ∈ [0°, 180°] relative to the upper arm. Angles are kept in degrees.

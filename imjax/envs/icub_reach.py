@@ -1,4 +1,4 @@
-"""The chapter-5/6 world: the reduced iCub's two arms reaching spheres, batched with MJX (SPEC.md §4.1, §5.1).
+"""The chapter-5/6 world: the reduced iCub's two arms reaching spheres, batched with MJX (models.md §4.1, §5.1).
 
 State per replication: the 8 arm joint angles q and velocities v (right arm 0-3, left arm 4-7).
 Spheres: any number (``WorldParams.sphere_centres``), each with a schedule (``SphereSchedule``: when it

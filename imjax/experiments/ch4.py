@@ -1,4 +1,4 @@
-"""Chapter 4 (SPEC.md §3): which IM signal drives the learning of many skills.
+"""Chapter 4 (models.md §3): which IM signal drives the learning of many skills.
 
 A run is a set of conditions × predictor learning rates × replications. The predictor kind,
 signal, rule, temperature and learning rate of a replication are data, so one compiled program
@@ -55,7 +55,7 @@ def _conditions() -> dict[str, Condition]:
             out[name] = Condition(name, fam, sig, td)
     out["TD"] = Condition("TD", "none", SIGNAL_TD, False)
     out["RND"] = Condition("RND", "none", SIGNAL_RND, False)
-    # PEI with an explicit mode (SPEC §1.4 [D]), e.g. "PEI-TP:signed", for the comparison of modes
+    # PEI with an explicit mode (models.md §1.4 [D]), e.g. "PEI-TP:signed", for the comparison of modes
     for c in list(out.values()):
         if c.signal == SIGNAL_PEI:
             for mode in signals.PEI_MODES:
@@ -189,7 +189,7 @@ def replication_table(cfg: Ch4Config) -> list[Replication]:
 
 
 def replication_key(seed: int, row: Replication) -> jax.Array:
-    """Key of a replication from (seed, condition, sweep index, replication) (DESIGN.md)."""
+    """Key of a replication from (seed, condition, sweep index, replication)."""
     key = jax.random.key(seed)
     key = jax.random.fold_in(key, ALL_CONDITION_NAMES.index(row.condition))
     key = jax.random.fold_in(key, row.lr_index + 1)

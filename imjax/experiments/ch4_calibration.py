@@ -1,4 +1,4 @@
-"""Chapter-4 calibration (SPEC.md §3.1): how long a single expert, trained only on one object,
+"""Chapter-4 calibration (models.md §3.1): how long a single expert, trained only on one object,
 takes to reach 95% success, for many candidate objects (candidates × replications vmapped).
 
 The coupled system with one task and no predictor is exactly "a single expert on one object", so

@@ -1,4 +1,4 @@
-"""Chapter 5 (SPEC.md §4): decoupled (DS) vs coupled (CS) goal and expert selection on the iCub.
+"""Chapter 5 (models.md §4): decoupled (DS) vs coupled (CS) goal and expert selection on the iCub.
 
 A run holds the systems of ``systems`` × ``replications``; each system is one vmapped group, and
 both groups advance in the same while_loop (one control step per iteration), then each

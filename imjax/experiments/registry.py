@@ -68,15 +68,15 @@ def _record(name: str, summary: str, module: str, config_class: str, report: str
 
 
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
-    _record("ch4", "chapter 4 (SPEC §3): 14 IM signals select among 8 actor-critic experts on a 2-D arm", "ch4",
+    _record("ch4", "chapter 4 (models.md §3): 14 IM signals select among 8 actor-critic experts on a 2-D arm", "ch4",
             "Ch4Config", "imjax.analysis.ch4_report:write_report",
             bench=("imjax.bench.ch4", "chapter 4: replication-steps/s of the training loop against a plain NumPy loop"),
             configs=("configs/ch4_smoke.toml", "configs/ch4_full.toml")),
-    _record("ch4_calibration", "chapter 4's object layout (SPEC §3.1): trials to 95% of one expert per candidate",
+    _record("ch4_calibration", "chapter 4's object layout (models.md §3.1): trials to 95% of one expert per candidate",
             "ch4_calibration", "CalibrationConfig", "imjax.analysis.calibration:write_report",
             configs=("configs/ch4_calibration_smoke.toml", "configs/ch4_calibration.toml"),
             policy="imjax.experiments.ch4_calibration:policy"),
-    _record("ch5", "chapter 5 (SPEC §4): decoupled (DS) vs coupled (CS) goal and expert selection on the iCub",
+    _record("ch5", "chapter 5 (models.md §4): decoupled (DS) vs coupled (CS) goal and expert selection on the iCub",
             "ch5", "Ch5Config", "imjax.analysis.ch5_report:write_report",
             bench=("imjax.bench.ch5", "chapter 5: the MJX iCub world and the DS training loop against MuJoCo's C library"),
             configs=("configs/ch5_smoke.toml", "configs/ch5_full.toml")),

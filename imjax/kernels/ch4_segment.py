@@ -1,5 +1,5 @@
 """The chapter-4 training segment as one Pallas kernel: one program per replication runs its own
-while_loop over arm steps until it has done the segment's trials (SPEC.md §3, §1.2-1.4;
+while_loop over arm steps until it has done the segment's trials (models.md §3, §1.2-1.4;
 docs/fused_segment_kernel.md).
 
 The step is the reference's (`CoupledArmSystem.train_step`) written in padded per-lane form

@@ -1,4 +1,4 @@
-"""Per-lane forms of the chapter-4 building blocks for Pallas' Triton backend (SPEC.md §1.1-1.2):
+"""Per-lane forms of the chapter-4 building blocks for Pallas' Triton backend (models.md §1.1-1.2):
 arrays padded to power-of-two lane counts, every value computed from the lane index, no slicing or
 concatenation (docs/fused_segment_kernel.md). Padding lanes hold 0, so sums over lanes equal the
 reference's sums over units (to float rounding: the order of the additions differs).

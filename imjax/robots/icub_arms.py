@@ -1,4 +1,4 @@
-"""The reduced iCub model of chapters 5-6 (SPEC.md §4.1), built from icub-models' iCubGazeboV2_5 URDF.
+"""The reduced iCub model of chapters 5-6 (models.md §4.1), built from icub-models' iCubGazeboV2_5 URDF.
 
 ``python -m imjax.robots.icub_arms`` (or ``build_xml()``) loads the URDF with MuJoCo and keeps the
 kinematic tree root → torso → chest → {neck → head, both arms down to the hands} with the URDF's own
@@ -27,11 +27,11 @@ SIDES = ("r", "l")
 ARM_JOINTS = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow")
 ARM_BODIES = ("shoulder_1", "shoulder_2", "shoulder_3", "upper_arm", "elbow_1", "forearm", "wrist_1", "hand")
 TRUNK_BODIES = ("root_link", "torso_1", "torso_2", "chest", "neck_1", "neck_2", "head")
-# iCub's right_v2.5 eye chain at zero neck and eye angles (SPEC §4.1): the eye centre in the root frame
+# iCub's right_v2.5 eye chain at zero neck and eye angles (models.md §4.1): the eye centre in the root frame
 EYE_POSITION_ROOT = (-0.056, 0.034, 0.347)
 EYE_FOVY_DEG = 57.0
 EYE_RESOLUTION = (320, 240)
-VELOCITY_RANGE = 1.0  # rad/s (SPEC §4.1 [D])
+VELOCITY_RANGE = 1.0  # rad/s (models.md §4.1 [D])
 ACTUATOR_KV = 5.0  # [D] gain of the velocity actuators of the dynamic backend
 INDEX_RADIUS = 0.008  # [D] radius of the index-finger capsule (m)
 ASSET = Path(__file__).parent / "assets" / "icub_arms.xml"
@@ -99,7 +99,7 @@ def _fingers(points: np.ndarray, tip_depth: float = 0.03, gap: float = 0.006):
 
 
 def fingertip_offset(model: mujoco.MjModel, hand: str) -> np.ndarray:
-    """The straight index fingertip in the hand (wrist) frame, from the hand mesh (SPEC §4.1).
+    """The straight index fingertip in the hand (wrist) frame, from the hand mesh (models.md §4.1).
 
     The index is the finger next to the thumb; the thumb is the part of the mesh that sticks out
     farthest along the hand's width. The fingertip is the mean of the index's vertices within

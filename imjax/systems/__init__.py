@@ -1,1 +1,1 @@
-"""Architectures composing core components into agents (DESIGN.md layer 3)."""
+"""Architectures composing core components into agents (README.md, "Layout")."""

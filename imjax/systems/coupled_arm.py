@@ -1,5 +1,5 @@
 """Chapter-4 coupled system: 8 actor-critic experts, one per task, and a task selector driven by
-an IM signal (SPEC.md §3.2-3.3), on the 2-D arm (§3.1).
+an IM signal (models.md §3.2-3.3), on the 2-D arm (§3.1).
 
 One replication is a ``ReplicationState``; ``train_step`` advances it by one arm step with
 auto-reset (a finished trial does its end-of-trial updates, draws the next task and resets the arm
@@ -131,7 +131,7 @@ class CoupledArmSystem:
 
     def train_step(self, st: ReplicationState, layout: arm2d.ObjectLayout, params: SystemParams,
                    trials_per_segment) -> ReplicationState:
-        """One arm step of one replication, with learning and auto-reset (SPEC §1.2-1.4, §3)."""
+        """One arm step of one replication, with learning and auto-reset (models.md §1.2-1.4, §3)."""
         s = self.spec
         active = st.trials_done < trials_per_segment
         gate = active.astype(jnp.float32)

@@ -1,4 +1,4 @@
-"""Chapter-5 systems on the iCub: decoupled goal and expert selection (SPEC.md §4.2-4.3).
+"""Chapter-5 systems on the iCub: decoupled goal and expert selection (models.md §4.2-4.3).
 
 DS (3 levels): a goal selector driven by TP-PEI picks one of the goals (one per sphere); that goal's
 expert selector (2 × experts_per_arm units: the first half right-arm experts, the second left-arm)
@@ -61,7 +61,7 @@ def touch_outcome(touches, arm, goal):
 
 
 class GoalExpertParams(NamedTuple):
-    """Traced numbers (SPEC §4.2, §1.5)."""
+    """Traced numbers (models.md §4.2, §1.5)."""
 
     expert: actor_critic.ExpertParams
     tau_goal: jnp.ndarray
@@ -188,7 +188,7 @@ class GoalExpertSystem:
         return Block(zi, zi, zi, zi, jnp.zeros((self.tps,), jnp.float32), jnp.zeros((), jnp.int32))
 
     def train_step(self, st: GoalExpertState, params: GoalExpertParams) -> GoalExpertState:
-        """One control step with learning and auto-reset (SPEC §1.2-1.5, §4.2-4.3)."""
+        """One control step with learning and auto-reset (models.md §1.2-1.5, §4.2-4.3)."""
         s = self.spec
         active = st.trials_done < self.tps
         gate = active.astype(jnp.float32)

@@ -1,4 +1,4 @@
-"""The chapter-4 predictors behind one interface, with the kind as data (SPEC.md §1.4, §3.4).
+"""The chapter-4 predictors behind one interface, with the kind as data (models.md §1.4, §3.4).
 
 Every competence predictor (TP, SP, SAP and the TD forms) and the forward model KB is stored in
 one per-replication weight array W [n_tasks, width] and addressed by rows:
