@@ -57,6 +57,7 @@ def test_run_report_sweep(tmp_path, capsys):
     code, stdout, stderr = cli(capsys, "run", cfg, "--out", out, "--max-segments", "1")
     assert code == 0, stderr
     assert "segment 1/2" in stderr and "--resume" in stdout
+    assert stderr.index("compiling the segment program") < stderr.index("compiled in") < stderr.index("segment 1/2")
     code, _, stderr = cli(capsys, "run", cfg, "--out", out)
     assert code == 2 and "already exists" in stderr
     code, stdout, stderr = cli(capsys, "run", cfg, "--out", out, "--resume")

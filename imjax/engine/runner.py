@@ -13,6 +13,7 @@ import os
 import platform
 import shutil
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -279,7 +280,13 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
             print(f"[{plan.name}] resuming from segment {start}/{plan.n_segments}", flush=True)
     if run_dir is not None and config_text is not None:
         io.write_text(run_dir / "config.toml", config_text)
+    if progress:
+        print(f"[{plan.name}] compiling the segment program: {len(plan.groups)} group(s), {plan.n_rows} replications "
+              f"on {len(runner.devices)} × {runner.devices[0].platform} (~10-60 s, once per shape) …",
+              file=sys.stderr, flush=True)
     runner.compile(state)
+    if progress:
+        print(f"[{plan.name}] compiled in {runner.compile_seconds:.1f} s", file=sys.stderr, flush=True)
     bar = Progress(plan.name, plan.n_segments, plan.trials_per_segment, plan.n_rows, start, enabled=progress)
     end = plan.n_segments if max_segments is None else min(plan.n_segments, start + max_segments)
     seg = start
