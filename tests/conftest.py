@@ -14,3 +14,61 @@ import jax  # noqa: E402
 jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs",
                   float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+
+
+# -- a second worker for the chapter-5 and sharded tests ------------------------------------------------
+# The suite is compile-bound and one process keeps about one of CI's two cores busy. On a whole-suite run
+# (plain `pytest`, no -k/-m/file arguments) the tests in BACKGROUND run in a second pytest process started
+# at the beginning, while this one runs the rest; tests/test_zz_background.py then waits for it and
+# fails with its output if any of its tests failed. They share no compiled program with the others (MJX
+# programs, a forced-4-device subprocess, the kernel lowered for a GPU, the merge's own condition sets),
+# so nothing is compiled twice; the split keeps both processes near 5 minutes on CI's 2 cores.
+# pytest-xdist, which spreads tests by count, was slower here (docs/decisions.md).
+BACKGROUND = ("tests/test_ch5_learning.py", "tests/test_ch5_system.py", "tests/test_icub_world.py",
+              "tests/test_icub_model.py", "tests/test_golden.py::test_arrays_equal_the_golden_file[ch5]",
+              "tests/test_engine.py::test_sharded_equals_unsharded_and_the_scaling_bench",
+              "tests/test_kernels.py::test_segment_kernel_lowers_for_the_gpu",
+              "tests/test_cli.py::test_merge_of_parts_equals_the_whole_run")
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_WORKER_ENV = "IMJAX_TEST_BACKGROUND_WORKER"
+background = {}
+
+
+def _whole_suite(config) -> bool:
+    o = config.option
+    args = [os.path.relpath(os.path.abspath(a), _ROOT) for a in config.args]
+    return (not os.environ.get(_WORKER_ENV) and args in ([], ["tests"]) and not o.keyword and not o.markexpr
+            and not getattr(o, "numprocesses", None) and not o.collectonly)
+
+
+def pytest_configure(config):
+    if _whole_suite(config):
+        import subprocess
+        import sys
+
+        log = tempfile.NamedTemporaryFile(prefix="imjax-background-tests-", suffix=".log", delete=False)
+        background["log"] = log.name
+        background["process"] = subprocess.Popen(
+            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *BACKGROUND], cwd=_ROOT,
+            stdout=log, stderr=subprocess.STDOUT, env={**os.environ, _WORKER_ENV: "1"})
+
+
+def pytest_collection_modifyitems(config, items):
+    if "process" not in background:
+        items[:] = [i for i in items if not i.nodeid.startswith("tests/test_zz_background.py")]
+        return
+    ids = tuple(b for b in BACKGROUND)
+    items[:] = [i for i in items if not (i.nodeid in ids or i.nodeid.split("::")[0] in ids)]
+
+
+def pytest_terminal_summary(terminalreporter):
+    if "log" in background:
+        lines = open(background["log"]).read().strip().splitlines()
+        terminalreporter.write_line(f"background worker ({len(BACKGROUND)} entries of conftest.BACKGROUND): "
+                                    + (lines[-1] if lines else "no output"))
+
+
+def pytest_unconfigure(config):
+    process = background.get("process")
+    if process is not None and process.poll() is None:  # the main session stopped early (-x, Ctrl-C)
+        process.kill()
