@@ -73,3 +73,14 @@ def test_ch5_report_from_known_metrics(tmp_path):
     for name in ("test_success.png", "score_boxplot.png", "expert_selection_goal1.png", "steps_per_trial.png"):
         assert (tmp_path / "figures" / name).exists() and f"![{name}](figures/{name})" in text
     assert "scene_eye" not in text  # renders are listed only where they were made
+
+
+def test_paired_rise_by_hand():
+    """Two of three replications rose (one stayed): W+ = 1 + 2 = 3, exact one-sided p = P(W+ >= 3) = 1/4."""
+    from imjax.analysis.stats import paired_rise
+
+    r = paired_rise(np.array([0.0, 0.0, 0.1]), np.array([0.5, 0.4, 0.1]))
+    assert (r["n"], r["rose"], r["fell"]) == (3, 2, 0)
+    assert r["mean_before"] == pytest.approx(0.1 / 3) and r["mean_after"] == pytest.approx(1.0 / 3)
+    assert r["wilcoxon"]["statistic"] == 3.0 and r["wilcoxon"]["p"] == pytest.approx(0.25)
+    assert paired_rise(np.ones(3), np.ones(3))["wilcoxon"] is None

@@ -20,7 +20,7 @@ from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
-from imjax.analysis.stats import kruskal_dunn  # noqa: E402
+from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
 
@@ -81,6 +81,7 @@ class Analysis(NamedTuple):
     test: dict  # kruskal_dunn over groups
     ranking: list[str]
     x_trials: np.ndarray  # trial count at each test
+    rise: dict  # "all": paired_rise over every best-η replication; condition -> its paired_rise
 
     @property
     def lrs(self):
@@ -113,7 +114,18 @@ def analyse(run: SavedRun) -> Analysis:
     groups = {c: np.array([r["score"] for r in rows if r["condition"] == c and r["lr_index"] == best[c]]) for c in reaching}
     ranking = sorted(conditions, key=lambda c: (summary[c]["mean_score"], -summary[c]["mean_final_success"]))
     return Analysis(run, cap, rows, conditions, best, summary, {k: _summary(v, cap) for k, v in per_lr.items()}, reaching,
-                    groups, kruskal_dunn(groups), ranking, (np.arange(metrics["test_success"].shape[1]) + 1) * tps)
+                    groups, kruskal_dunn(groups), ranking, (np.arange(metrics["test_success"].shape[1]) + 1) * tps,
+                    learning_rise(cfg, metrics, table, best))
+
+
+def learning_rise(cfg, metrics: dict, table: list[dict], best: dict[str, int]) -> dict:
+    """Mean test success over the learnable tasks at the first and the last test, per condition (best η)
+    and over all of them, with a one-sided Wilcoxon signed-rank test of the rise (analysis/stats.py)."""
+    success = metrics["test_success"][:, :, list(cfg.world.learnable_tasks)].mean(axis=2)  # [rows, tests]
+    rows = {c: [i for i, r in enumerate(table) if r["condition"] == c and r["lr_index"] == best[c]] for c in best}
+    every = [i for c in best for i in rows[c]]
+    return {"all": paired_rise(success[every, 0], success[every, -1]),
+            **{c: paired_rise(success[idx, 0], success[idx, -1]) for c, idx in rows.items()}}
 
 
 # -- numbers -------------------------------------------------------------------------------------
@@ -126,7 +138,7 @@ def write_numbers(a: Analysis, run_dir: Path) -> None:
     stats = {"criterion": "first test with mean success over the learnable tasks >= 0.95",
              "cap": a.cap, "best_lr": {c: a.label(c) for c in a.conditions}, "summary_best_lr": a.summary,
              "summary_per_lr": {f"{c}|{lr_label(a.lrs, i)}": s for (c, i), s in a.per_lr.items()},
-             "conditions_reaching_95": a.reaching, "kruskal_wallis_dunn": a.test,
+             "conditions_reaching_95": a.reaching, "kruskal_wallis_dunn": a.test, "learning_rise_best_lr": a.rise,
              "pei_mode": a.run.cfg.predictor.pei_mode}
     io.write_json(run_dir / "stats.json", stats)
 
@@ -306,6 +318,7 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
         L.append(f"| {i} | {c} | {a.label(c)} | {s['n']} | {s['mean_score']:,.0f} | {s['sd_score']:,.0f} | "
                  f"{s['median_score']:,.0f} | {s['reached_fraction']:.0%} | {s['mean_final_success']:.3f} |")
     L += ["", "![ranking](figures/ranking.png)", "", "![by condition](figures/trials_to_95_by_condition.png)", ""]
+    L += learning_lines(a)
     if a.predictor_conditions:
         L += ["## Per learning rate (mean trials to 95% / fraction reaching)", "",
               "| condition | " + " | ".join(f"η={lr:g}" for lr in a.lrs) + " |", "|---|" + "---|" * len(a.lrs)]
@@ -337,6 +350,25 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
     if "TD" in a.conditions:
         L += ["## TD condition", "", "![td](figures/td_condition.png)", ""]
     L += ["Numbers behind every figure: `scores.csv` (one row per replication) and `stats.json`."]
+    return L
+
+
+def learning_lines(a: Analysis) -> list[str]:
+    """What rose and by how much: success over the learnable tasks at the first and the last test."""
+    every = a.rise["all"]
+    first, last = int(a.x_trials[0]), int(a.x_trials[-1])
+    L = [f"## What was learnt (best η): mean test success over the learnable tasks, first test ({first:,} trials) "
+         f"and last ({last:,})", "", "| condition | first test | last test | rise | replications that rose |",
+         "|---|---|---|---|---|"]
+    for c in a.ranking:
+        r = a.rise[c]
+        L.append(f"| {c} | {r['mean_before']:.3f} | {r['mean_after']:.3f} | {r['mean_after'] - r['mean_before']:+.3f} | "
+                 f"{r['rose']} of {r['n']} |")
+    test = (f"one-sided Wilcoxon signed-rank test over all {every['n']} replications: W = "
+            f"{every['wilcoxon']['statistic']:.1f}, p = {every['wilcoxon']['p']:.3g}" if every["wilcoxon"]
+            else f"no test: {every['note']}")
+    L += ["", f"Over all conditions success rose from {every['mean_before']:.3f} to {every['mean_after']:.3f} "
+          f"({every['rose']} of {every['n']} replications rose, {every['fell']} fell; {test}).", ""]
     return L
 
 

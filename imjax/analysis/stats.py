@@ -21,3 +21,15 @@ def kruskal_dunn(groups: dict[str, np.ndarray]) -> dict:
     matrix = np.asarray(dunn, float)
     return {"groups": names, "kruskal": {"H": float(h), "p": float(p), "df": len(names) - 1},
             "dunn_bonferroni": {a: {b: float(matrix[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)}}
+
+
+def paired_rise(before: np.ndarray, after: np.ndarray) -> dict:
+    """Did the values rise? Mean before and after, and a one-sided Wilcoxon signed-rank test of after − before
+    over the pairs (a replication's success at its first and at its last test)."""
+    before, after = np.asarray(before, float), np.asarray(after, float)
+    out = {"n": int(before.size), "mean_before": float(before.mean()), "mean_after": float(after.mean()),
+           "rose": int(np.sum(after > before)), "fell": int(np.sum(after < before))}
+    if not np.any(after != before):
+        return {**out, "wilcoxon": None, "note": "no replication changed"}
+    w = stats.wilcoxon(after, before, alternative="greater")
+    return {**out, "wilcoxon": {"statistic": float(w.statistic), "p": float(w.pvalue), "alternative": "greater"}}
