@@ -16,7 +16,8 @@ def test_committed_configs_and_sweep_load():
     sweep = load_sweep("sweeps/ch4_signals.toml")
     assert len(ch4.replication_table(sweep)) == 2520
     smoke = load_config("configs/ch4_smoke.toml")
-    assert smoke.protocol.trials < 10_000
+    # CI-sized: under 0.03% of the full run's replication-trials (12 × 20,000 against 2,520 × 400,000)
+    assert len(ch4.replication_table(smoke)) * smoke.protocol.trials <= 0.0003 * 2520 * 400_000
     load_config("configs/ch4_calibration.toml")
     ch5_full = load_config("configs/ch5_full.toml")
     assert ch5_full.replications == 20 and ch5_full.protocol.trials == 20_000 and ch5_full.protocol.max_steps == 800
