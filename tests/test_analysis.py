@@ -84,3 +84,49 @@ def test_paired_rise_by_hand():
     assert r["mean_before"] == pytest.approx(0.1 / 3) and r["mean_after"] == pytest.approx(1.0 / 3)
     assert r["wilcoxon"]["statistic"] == 3.0 and r["wilcoxon"]["p"] == pytest.approx(0.25)
     assert paired_rise(np.ones(3), np.ones(3))["wilcoxon"] is None
+
+
+def _hand_table():
+    """A small chapter-4 score table: PE-TP and PEI-TP at 2 learning rates × 4 replications, PE-SP at 2, and
+    RND (no η) with 4 replications; PE-TP's best η is 1 on replications 0-1 but 0 on 2-3."""
+    scores = {("PE-TP", 0): [900, 800, 100, 200], ("PE-TP", 1): [300, 400, 700, 800],
+              ("PE-SP", 0): [500, 600, 650, 550], ("PE-SP", 1): [1000, 1000, 950, 990],
+              ("PEI-TP", 0): [150, 250, 350, 450], ("PEI-TP", 1): [600, 700, 800, 900],
+              ("RND", -1): [990, 1000, 980, 1000]}
+    return [{"condition": c, "lr_index": i, "rep": rep, "score": s, "final_success": 0.9}
+            for (c, i), values in scores.items() for rep, s in enumerate(values)]
+
+
+def test_the_studys_pooled_family_tests_equal_scipy_and_scikit_posthocs():
+    import scikit_posthocs
+    from scipy import stats
+
+    from imjax.analysis.ch4_scores import family_tests, pooled_scores
+
+    rows = _hand_table()
+    pooled = pooled_scores(rows, ["PE-TP", "PE-SP", "PEI-TP", "RND"])
+    assert pooled["PE-TP"].tolist() == [900, 800, 100, 200, 300, 400, 700, 800] and len(pooled["RND"]) == 4
+    tests = family_tests(pooled)
+    assert set(tests) == {"PE", "PEI"} and tests["PE"]["groups"] == ["PE-TP", "PE-SP", "RND"]
+    assert tests["PEI"]["groups"] == ["PEI-TP", "RND"]  # each family with the references TD and RND
+    for family, members in (("PE", ["PE-TP", "PE-SP", "RND"]), ("PEI", ["PEI-TP", "RND"])):
+        h, p = stats.kruskal(*[pooled[c] for c in members])
+        assert tests[family]["kruskal"]["H"] == pytest.approx(h) and tests[family]["kruskal"]["p"] == pytest.approx(p)
+        dunn = np.asarray(scikit_posthocs.posthoc_dunn([pooled[c] for c in members], p_adjust="bonferroni"), float)
+        for i, a in enumerate(members):
+            for j, b in enumerate(members):
+                assert tests[family]["dunn_bonferroni"][a][b] == pytest.approx(dunn[i, j])
+
+
+def test_held_out_best_lr_is_chosen_on_the_first_replications_and_scored_on_the_others():
+    from imjax.analysis.ch4_scores import best_lrs, held_out_best_lrs
+
+    rows = _hand_table()
+    conditions = ["PE-TP", "PE-SP", "PEI-TP", "RND"]
+    # on all four replications PE-TP's η 0 (mean 500) beats η 1 (mean 550)
+    assert best_lrs(rows, conditions)["PE-TP"] == 0
+    chosen, scores = held_out_best_lrs(rows, conditions, n_choose=2)
+    assert chosen == {"PE-TP": 1, "PE-SP": 0, "PEI-TP": 0, "RND": -1}  # PE-TP: 350 (η 1) < 850 (η 0) on reps 0-1
+    assert scores["PE-TP"].tolist() == [700, 800]  # η 1 on replications 2-3
+    assert scores["PEI-TP"].tolist() == [350, 450]
+    assert scores["RND"].tolist() == [990, 1000, 980, 1000]  # no η to choose: every replication

@@ -18,46 +18,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
+from imjax.analysis.ch4_scores import NO_LR, NO_PREDICTOR, best_lrs, lr_label, score_table  # noqa: E402
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
-from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
+from imjax.analysis.scores import reached_criterion, trials_covered  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
 
 # trial counts on curve axes in thousands (400,000 trials in full digits crowd a narrow panel)
 _THOUSANDS = FuncFormatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
-NO_PREDICTOR = ("TD", "RND")  # conditions without a learning-rate axis
-NO_LR = -1  # their lr_index in the replication table
-
-
-def lr_label(lrs, lr_index: int) -> str:
-    """The learning rate of an index into predictor.lrs as written in the outputs ("-": no predictor)."""
-    return "-" if lr_index == NO_LR else f"{lrs[lr_index]:g}"
-
-
-def score_table(cfg, metrics, table) -> list[dict]:
-    """Per replication: condition, lr index, rep, score (capped at the trials run), final success."""
-    tps = cfg.protocol.trials_per_segment
-    score, final = trials_to_criterion(metrics["test_success"], cfg.world.learnable_tasks, tps,
-                                       trials_covered(metrics["test_success"], tps))
-    return [{"condition": r["condition"], "lr_index": r["lr_index"], "rep": r["rep"], "score": int(s),
-             "final_success": float(f)} for r, s, f in zip(table, score, final)]
-
-
-def best_lrs(rows, conditions) -> dict[str, int]:
-    """For each condition, the index of the learning rate with the lowest mean score (ties: higher final
-    success; the first such index)."""
-    best = {}
-    for c in conditions:
-        by_lr: dict[int, list] = {}
-        for r in rows:
-            if r["condition"] == c:
-                by_lr.setdefault(r["lr_index"], []).append(r)
-        best[c] = min(by_lr, key=lambda i: (np.mean([x["score"] for x in by_lr[i]]),
-                                            -np.mean([x["final_success"] for x in by_lr[i]])))
-    return best
-
-
 def _summary(rs, cap) -> dict:
     s = np.array([r["score"] for r in rs])
     f = np.array([r["final_success"] for r in rs])

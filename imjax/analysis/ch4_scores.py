@@ -1,0 +1,77 @@
+"""Chapter-4 scores per replication, and the study's analysis beside ours (models.md §3.5).
+
+Ours (the report's first view): each condition at its best learning rate η. The study's: each
+condition's scores pooled over all its learning rates, tested within the PE family and within the PEI
+family. And a held-out best η: chosen on some replications, scored on the others, so that choosing on
+the same data does not favour the conditions that have an η to choose (TD and RND have none).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from imjax.analysis.scores import trials_covered, trials_to_criterion
+from imjax.analysis.stats import kruskal_dunn
+
+NO_PREDICTOR = ("TD", "RND")  # conditions without a learning-rate axis
+NO_LR = -1  # their lr_index in the replication table
+
+
+def lr_label(lrs, lr_index: int) -> str:
+    """The learning rate of an index into predictor.lrs as written in the outputs ("-": no predictor)."""
+    return "-" if lr_index == NO_LR else f"{lrs[lr_index]:g}"
+
+
+def score_table(cfg, metrics, table) -> list[dict]:
+    """Per replication: condition, lr index, rep, score (capped at the trials run), final success."""
+    tps = cfg.protocol.trials_per_segment
+    score, final = trials_to_criterion(metrics["test_success"], cfg.world.learnable_tasks, tps,
+                                       trials_covered(metrics["test_success"], tps))
+    return [{"condition": r["condition"], "lr_index": r["lr_index"], "rep": r["rep"], "score": int(s),
+             "final_success": float(f)} for r, s, f in zip(table, score, final)]
+
+
+def best_lrs(rows, conditions) -> dict[str, int]:
+    """For each condition, the index of the learning rate with the lowest mean score (ties: higher final
+    success; the first such index)."""
+    best = {}
+    for c in conditions:
+        by_lr: dict[int, list] = {}
+        for r in rows:
+            if r["condition"] == c:
+                by_lr.setdefault(r["lr_index"], []).append(r)
+        best[c] = min(by_lr, key=lambda i: (np.mean([x["score"] for x in by_lr[i]]),
+                                            -np.mean([x["final_success"] for x in by_lr[i]])))
+    return best
+
+
+def pooled_scores(rows: list[dict], conditions: list[str]) -> dict[str, np.ndarray]:
+    """Each condition's scores over all its replications at every learning rate (the study's figures 4.4
+    and 4.10: 9 η × 20 replications); TD and RND, which have no η, with their own replications (180)."""
+    return {c: np.array([r["score"] for r in rows if r["condition"] == c]) for c in conditions}
+
+
+def family_of(condition: str) -> str | None:
+    """'PE' or 'PEI' for a predictor condition, None for TD and RND."""
+    return condition.split("-")[0] if condition not in NO_PREDICTOR else None
+
+
+def family_tests(scores: dict[str, np.ndarray]) -> dict[str, dict]:
+    """Kruskal-Wallis and Dunn (Bonferroni) within each family, as the study tests them: the family's
+    conditions, with TD and RND (where present) as the references both families are compared with."""
+    references = [c for c in scores if c in NO_PREDICTOR]
+    out = {}
+    for family in ("PE", "PEI"):
+        members = [c for c in scores if family_of(c) == family]
+        if members:
+            out[family] = kruskal_dunn({c: scores[c] for c in members + references})
+    return out
+
+
+def held_out_best_lrs(rows: list[dict], conditions: list[str], n_choose: int) -> tuple[dict[str, int], dict]:
+    """Each condition's best η chosen on its replications 0 … n_choose−1 (best_lrs on those), and its scores
+    at that η on the others (rep ≥ n_choose); TD and RND, with no η to choose, keep all their replications."""
+    chosen = best_lrs([r for r in rows if r["rep"] < n_choose], conditions)
+    scores = {c: np.array([r["score"] for r in rows if r["condition"] == c and r["lr_index"] == chosen[c]
+                           and (c in NO_PREDICTOR or r["rep"] >= n_choose)]) for c in conditions}
+    return chosen, scores
