@@ -125,7 +125,8 @@ def test_held_out_best_lr_is_chosen_on_the_first_replications_and_scored_on_the_
     conditions = ["PE-TP", "PE-SP", "PEI-TP", "RND"]
     # on all four replications PE-TP's η 0 (mean 500) beats η 1 (mean 550)
     assert best_lrs(rows, conditions)["PE-TP"] == 0
-    chosen, scores = held_out_best_lrs(rows, conditions, n_choose=2)
+    chosen, held_out = held_out_best_lrs(rows, conditions, n_choose=2)
+    scores = {c: np.array([r["score"] for r in rs]) for c, rs in held_out.items()}
     assert chosen == {"PE-TP": 1, "PE-SP": 0, "PEI-TP": 0, "RND": -1}  # PE-TP: 350 (η 1) < 850 (η 0) on reps 0-1
     assert scores["PE-TP"].tolist() == [700, 800]  # η 1 on replications 2-3
     assert scores["PEI-TP"].tolist() == [350, 450]

@@ -64,12 +64,16 @@ def test_run_report_sweep(tmp_path, capsys):
     assert code == 0, stderr
     assert "resuming from segment 1/2" in stdout and "| rank | condition" in stdout
     for name in ("config.toml", "manifest.json", "metrics.npz", "metrics_compact.npz", "scores.csv", "stats.json",
-                 "report.md", "figures/ranking.png", "figures/curves_best_lr.png", "figures/trials_to_95_by_condition.png"):
+                 "report.md", "figures/ranking.png", "figures/curves_best_lr.png", "figures/trials_to_95_by_condition.png",
+                 "figures/study_pooled_by_family.png"):
         assert (out / name).exists(), name
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["complete"] and manifest["seed"] == 3 and len(manifest["calls"]) == 2
     assert {"jax", "numpy", "python"} <= set(manifest["versions"])
     report = (out / "report.md").read_text()
+    assert "## The study's analysis: every learning rate pooled" in report and "## Best η chosen on replication 0," in report
+    stats = json.loads((out / "stats.json").read_text())["studys_analysis"]
+    assert set(stats["pooled_family_tests"]) == {"PEI"} and stats["held_out"]["chosen_on_reps_below"] == 1
     (out / "report.md").unlink()
     code, _, _ = cli(capsys, "report", out)
     assert code == 0 and (out / "report.md").read_text() == report

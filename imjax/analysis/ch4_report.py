@@ -18,7 +18,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import FuncFormatter  # noqa: E402
 
-from imjax.analysis.ch4_scores import NO_LR, NO_PREDICTOR, best_lrs, lr_label, score_table  # noqa: E402
+from imjax.analysis.ch4_scores import (  # noqa: E402
+    NO_LR,
+    NO_PREDICTOR,
+    best_lrs,
+    family_of,
+    family_tests,
+    held_out_best_lrs,
+    lr_label,
+    pooled_scores,
+    score_table,
+)
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
@@ -51,6 +61,7 @@ class Analysis(NamedTuple):
     ranking: list[str]
     x_trials: np.ndarray  # trial count at each test
     rise: dict  # "all": paired_rise over every best-η replication; condition -> its paired_rise
+    study: dict  # the study's analysis: pooled over every η, tests per family; and the held-out best η
 
     @property
     def lrs(self):
@@ -84,7 +95,19 @@ def analyse(run: SavedRun) -> Analysis:
     ranking = sorted(conditions, key=lambda c: (summary[c]["mean_score"], -summary[c]["mean_final_success"]))
     return Analysis(run, cap, rows, conditions, best, summary, {k: _summary(v, cap) for k, v in per_lr.items()}, reaching,
                     groups, kruskal_dunn(groups), ranking, (np.arange(metrics["test_success"].shape[1]) + 1) * tps,
-                    learning_rise(cfg, metrics, table, best))
+                    learning_rise(cfg, metrics, table, best), studys_analysis(cfg, rows, conditions, cap))
+
+
+def studys_analysis(cfg, rows: list[dict], conditions: list[str], cap: int) -> dict:
+    """The study's view (every learning rate pooled; Kruskal-Wallis and Dunn within PE and within PEI) and
+    the best η chosen on the first half of the replications, summarised on the other half (ch4_scores)."""
+    pooled = pooled_scores(rows, conditions)
+    n_choose = cfg.replications // 2
+    chosen, held_out = held_out_best_lrs(rows, conditions, n_choose)
+    return {"pooled_summary": {c: _summary([r for r in rows if r["condition"] == c], cap) for c in conditions},
+            "pooled_family_tests": family_tests(pooled),
+            "held_out": {"chosen_on_reps_below": n_choose, "best_lr_index": chosen,
+                         "summary": {c: _summary(held_out[c], cap) for c in conditions if held_out[c]}}}
 
 
 def learning_rise(cfg, metrics: dict, table: list[dict], best: dict[str, int]) -> dict:
@@ -108,6 +131,7 @@ def write_numbers(a: Analysis, run_dir: Path) -> None:
              "cap": a.cap, "best_lr": {c: a.label(c) for c in a.conditions}, "summary_best_lr": a.summary,
              "summary_per_lr": {f"{c}|{lr_label(a.lrs, i)}": s for (c, i), s in a.per_lr.items()},
              "conditions_reaching_95": a.reaching, "kruskal_wallis_dunn": a.test, "learning_rise_best_lr": a.rise,
+             "studys_analysis": a.study,
              "pei_mode": a.run.cfg.predictor.pei_mode}
     io.write_json(run_dir / "stats.json", stats)
 
@@ -134,6 +158,36 @@ def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
         ax.set_ylim(0, 1.1 * a.cap)
     axes[0].set_ylabel("trials")
     save_figure(fig, fig_dir / "trials_to_95_by_condition.png", 120)
+
+
+def figure_study_pooled_by_family(a: Analysis, fig_dir: Path) -> None:
+    """The study's view (its figures 4.4-4.5, 4.10-4.11): trials to 95% pooled over every η, per family
+    (+ TD, RND): bars of the mean ± SD (final success printed where not every replication reached 95%) and
+    box plots of every replication's score."""
+    pooled = a.study["pooled_summary"]
+    scores = pooled_scores(a.rows, a.conditions)
+    fig, axes = plt.subplots(2, 2, figsize=(13, 8.5), sharey=True)
+    for col, family in enumerate(("PE", "PEI")):
+        cs = [c for c in a.conditions if family_of(c) == family] + [c for c in NO_PREDICTOR if c in a.conditions]
+        bars_ax, box_ax = axes[0, col], axes[1, col]
+        bars = bars_ax.bar(range(len(cs)), [pooled[c]["mean_score"] for c in cs],
+                           yerr=[pooled[c]["sd_score"] for c in cs], capsize=3, color="tab:blue", ecolor="0.3")
+        for b, c in zip(bars, cs):
+            if pooled[c]["reached_fraction"] < 1.0:
+                bars_ax.text(b.get_x() + b.get_width() / 2, 0.04 * a.cap, f"final {pooled[c]['mean_final_success']:.0%}",
+                             ha="center", va="bottom", fontsize=7, rotation=90, color="white")
+        box_ax.boxplot([scores[c] for c in cs], showfliers=True, flierprops={"markersize": 2})
+        for ax in (bars_ax, box_ax):
+            ax.set_xticks(range(len(cs)) if ax is bars_ax else range(1, len(cs) + 1))
+            ax.set_xticklabels([f"{c}\n(n={pooled[c]['n']})" for c in cs], fontsize=7)
+            ax.axhline(a.cap, color="gray", ls=":")
+            ax.set_ylim(0, 1.1 * a.cap)
+            ax.yaxis.set_major_formatter(_THOUSANDS)
+        bars_ax.set_title(f"{family} signals, every η pooled: mean trials to 95% (± SD)")
+        box_ax.set_title(f"{family} signals, every η pooled: trials to 95% per replication")
+    axes[0, 0].set_ylabel("trials")
+    axes[1, 0].set_ylabel("trials")
+    save_figure(fig, fig_dir / "study_pooled_by_family.png", 110)
 
 
 def figure_trials_to_95_by_lr(a: Analysis, fig_dir: Path) -> None:
@@ -309,6 +363,7 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
         L += ["", "![box plots](figures/boxplot_reaching.png)", ""]
     else:
         L += [f"No Kruskal-Wallis test: {a.test.get('note')} (conditions reaching 95%: {a.reaching}).", ""]
+    L += study_lines(a)
     L += ["## Best and worst replication per condition", "", "| condition | best (score, final) | worst (score, final) |",
           "|---|---|---|"]
     for c in a.conditions:
@@ -319,6 +374,44 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
     if "TD" in a.conditions:
         L += ["## TD condition", "", "![td](figures/td_condition.png)", ""]
     L += ["Numbers behind every figure: `scores.csv` (one row per replication) and `stats.json`."]
+    return L
+
+
+def _kruskal_text(test: dict) -> str:
+    k = test.get("kruskal")
+    return (f"Kruskal-Wallis H = {k['H']:.2f}, df = {k['df']}, p = {k['p']:.3g}" if k
+            else f"no Kruskal-Wallis test: {test.get('note')}")
+
+
+def study_lines(a: Analysis) -> list[str]:
+    """The study's analysis (every η pooled, tested per family) and the held-out best η."""
+    pooled, held = a.study["pooled_summary"], a.study["held_out"]
+    k = held["chosen_on_reps_below"]
+    L = ["## The study's analysis: every learning rate pooled", "",
+         "Each condition's replications at all its learning rates together (TD and RND, without a learning "
+         "rate, with their own replications), tested within each family with TD and RND as references.", "",
+         "| condition | n | mean score | sd | median | reached 95% | final success |", "|---|---|---|---|---|---|---|"]
+    for c in sorted(a.conditions, key=lambda c: (pooled[c]["mean_score"], -pooled[c]["mean_final_success"])):
+        s = pooled[c]
+        L.append(f"| {c} | {s['n']} | {s['mean_score']:,.0f} | {s['sd_score']:,.0f} | {s['median_score']:,.0f} | "
+                 f"{s['reached_fraction']:.0%} | {s['mean_final_success']:.3f} |")
+    L.append("")
+    for family, test in a.study["pooled_family_tests"].items():
+        L.append(f"- {family} family ({', '.join(test['groups'])}): {_kruskal_text(test)}.")
+    L += ["", "Dunn's pairwise p-values (Bonferroni) within each family: `stats.json`, `studys_analysis`.", "",
+          "![pooled by family](figures/study_pooled_by_family.png)", ""]
+    if a.predictor_conditions and k > 0:
+        L += [f"## Best η chosen on replication{f's 0-{k - 1}' if k > 1 else ' 0'}, scored on the others", "",
+              "Choosing each condition's best η on the same replications that score it favours the conditions "
+              "that have an η to choose; here the choice and the score use different replications (TD and RND, "
+              "with nothing to choose, keep all theirs).", "",
+              "| condition | η chosen | n scored | mean score | reached 95% | final success |", "|---|---|---|---|---|---|"]
+        for c in a.conditions:
+            if c in held["summary"]:
+                s = held["summary"][c]
+                L.append(f"| {c} | {lr_label(a.lrs, held['best_lr_index'][c])} | {s['n']} | {s['mean_score']:,.0f} | "
+                         f"{s['reached_fraction']:.0%} | {s['mean_final_success']:.3f} |")
+        L.append("")
     return L
 
 
@@ -357,4 +450,5 @@ def write_report(run: SavedRun) -> str:
     if "TD" in a.conditions:
         figure_td_condition(a, fig_dir)
     figure_ranking(a, fig_dir)
+    figure_study_pooled_by_family(a, fig_dir)
     return write_markdown(run_dir, markdown(a, picks))

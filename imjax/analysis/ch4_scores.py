@@ -69,9 +69,9 @@ def family_tests(scores: dict[str, np.ndarray]) -> dict[str, dict]:
 
 
 def held_out_best_lrs(rows: list[dict], conditions: list[str], n_choose: int) -> tuple[dict[str, int], dict]:
-    """Each condition's best η chosen on its replications 0 … n_choose−1 (best_lrs on those), and its scores
-    at that η on the others (rep ≥ n_choose); TD and RND, with no η to choose, keep all their replications."""
+    """Each condition's best η chosen on its replications 0 … n_choose−1 (best_lrs on those), and the rows
+    of its other replications (rep ≥ n_choose) at that η; TD and RND, with no η to choose, keep all theirs."""
     chosen = best_lrs([r for r in rows if r["rep"] < n_choose], conditions)
-    scores = {c: np.array([r["score"] for r in rows if r["condition"] == c and r["lr_index"] == chosen[c]
-                           and (c in NO_PREDICTOR or r["rep"] >= n_choose)]) for c in conditions}
-    return chosen, scores
+    held_out = {c: [r for r in rows if r["condition"] == c and r["lr_index"] == chosen[c]
+                    and (c in NO_PREDICTOR or r["rep"] >= n_choose)] for c in conditions}
+    return chosen, held_out
