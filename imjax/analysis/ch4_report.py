@@ -37,6 +37,8 @@ from imjax.engine.store import SavedRun  # noqa: E402
 
 # trial counts on curve axes in thousands (400,000 trials in full digits crowd a narrow panel)
 _THOUSANDS = FuncFormatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
+
+
 def _summary(rs, cap) -> dict:
     s = np.array([r["score"] for r in rs])
     f = np.array([r["final_success"] for r in rs])
@@ -145,18 +147,18 @@ def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
     for ax, sig in zip(axes, ("PE", "PEI")):
         cs = [c for c in a.conditions if c.startswith(sig + "-")] + [c for c in NO_PREDICTOR if c in a.conditions]
         bars = ax.bar(range(len(cs)), [a.summary[c]["mean_score"] for c in cs],
-                      yerr=[a.summary[c]["sd_score"] for c in cs], capsize=3, color="tab:blue")
-        for b, c in zip(bars, cs):
+                      yerr=[a.summary[c]["sd_score"] for c in cs], capsize=3, color="tab:blue", ecolor="0.3")
+        for b, c in zip(bars, cs):  # at the bar's foot, clear of the error bar
             if a.summary[c]["reached_fraction"] < 1.0:
-                ax.text(b.get_x() + b.get_width() / 2, 0.97 * b.get_height(),
-                        f"final {a.summary[c]['mean_final_success']:.0%}", ha="center", va="top", fontsize=7,
-                        rotation=90, color="white")
+                ax.text(b.get_x() + b.get_width() / 2, 0.04 * a.cap, f"final {a.summary[c]['mean_final_success']:.0%}",
+                        ha="center", va="bottom", fontsize=7, rotation=90, color="white")
         ax.set_xticks(range(len(cs)))
-        ax.set_xticklabels([f"{c}\n(η={a.label(c)})" for c in cs], fontsize=7)
-        ax.set_title(f"{sig} signals: mean trials to 95% (best η)")
+        ax.set_xticklabels([f"{c}\n" + ("(no η)" if c in NO_PREDICTOR else f"(η={a.label(c)})") for c in cs], fontsize=7)
+        ax.set_title(f"{sig} signals: mean trials to 95% ± SD (best η)")
         ax.axhline(a.cap, color="gray", ls=":")
         ax.set_ylim(0, 1.1 * a.cap)
-    axes[0].set_ylabel("trials")
+        ax.yaxis.set_major_formatter(_THOUSANDS)
+    axes[0].set_ylabel("trials (final success printed where not every replication reached 95%)", fontsize=8)
     save_figure(fig, fig_dir / "trials_to_95_by_condition.png", 120)
 
 
@@ -245,7 +247,9 @@ def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
     fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(a.reaching)), 4.5))
     ax.boxplot([a.groups[c] for c in a.reaching], tick_labels=a.reaching)
     ax.set_ylabel("trials to 95%")
-    ax.set_title("Conditions that reach 95% (best η)")
+    ax.yaxis.set_major_formatter(_THOUSANDS)
+    ax.set_title("Trials to 95% per replication, at each condition's best η\n"
+                 "(the conditions where at least half the replications reach 95%)", fontsize=10)
     plt.setp(ax.get_xticklabels(), rotation=30, fontsize=8)
     save_figure(fig, fig_dir / "boxplot_reaching.png", 120)
 
