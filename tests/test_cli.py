@@ -64,7 +64,8 @@ def test_run_report_sweep(tmp_path, capsys):
     assert code == 0, stderr
     assert "resuming from segment 1/2" in stdout and "| rank | condition" in stdout
     for name in ("config.toml", "manifest.json", "metrics.npz", "metrics_compact.npz", "scores.csv", "stats.json",
-                 "report.md", "figures/ranking.png", "figures/curves_best_lr.png", "figures/trials_to_95_by_condition.png",
+                 "report.md", "figures/ranking.png", "figures/curves_best_lr_PEI.png", "figures/curves_best_lr_TD_RND.png",
+                 "figures/trials_to_95_by_condition.png",
                  "figures/study_pooled_by_family.png"):
         assert (out / name).exists(), name
     manifest = json.loads((out / "manifest.json").read_text())

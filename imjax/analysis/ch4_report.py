@@ -259,32 +259,51 @@ def _selection_fractions(metrics) -> np.ndarray:
     return sel / np.maximum(sel.sum(axis=2, keepdims=True), 1)
 
 
+def curve_groups(a: Analysis) -> dict[str, list[str]]:
+    """The conditions of each curves figure: the PE family, the PEI family, and TD and RND."""
+    groups = {f: [c for c in a.conditions if family_of(c) == f] for f in ("PE", "PEI")}
+    groups["TD_RND"] = [c for c in NO_PREDICTOR if c in a.conditions]
+    return {name: cs for name, cs in groups.items() if cs}
+
+
 def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
-    """Test success and selection frequency of each learnable task per condition (best η)."""
+    """Per family (curves_best_lr_PE.png, …_PEI.png, …_TD_RND.png): each condition's test success on every
+    learnable task and the frequency with which each is selected, at its best η, mean over replications;
+    one legend for the figure."""
     metrics, learnable = a.run.metrics, list(a.run.cfg.world.learnable_tasks)
-    n_tasks = metrics["test_success"].shape[2]
+    impossible = [t for t in range(metrics["test_success"].shape[2]) if t not in learnable]
     sel_frac = _selection_fractions(metrics)
-    fig, axes = plt.subplots(len(a.conditions), 2, figsize=(12, 2.4 * len(a.conditions)), squeeze=False)
-    for (ax_s, ax_p), c in zip(axes, a.conditions):
-        idx = a.rows_of(c, a.best[c])
-        for j, task in enumerate(learnable):
-            color = plt.cm.tab10(j)
-            ax_s.plot(a.x_trials, metrics["test_success"][idx][:, :, task].mean(axis=0), color=color, label=f"task {task}")
-            ax_p.plot(a.x_trials, sel_frac[idx][:, :, task].mean(axis=0), color=color)
-        impossible = [t for t in range(n_tasks) if t not in learnable]
-        ax_p.plot(a.x_trials, sel_frac[idx][:, :, impossible].sum(axis=2).mean(axis=0), color="gray", ls="--",
-                  label="impossible (sum)")
-        ax_s.set_ylabel(c, fontsize=8)
-        ax_s.set_ylim(-0.02, 1.02)
-        ax_p.set_ylim(-0.02, 1.02)
-        for ax in (ax_s, ax_p):
-            ax.xaxis.set_major_formatter(_THOUSANDS)
-    axes[0, 0].set_title("test success per learnable task (best η, mean over replications)")
-    axes[0, 1].set_title("selection frequency per 500-trial block")
-    axes[0, 0].legend(fontsize=7)
-    axes[0, 1].legend(fontsize=7)
-    fig.supxlabel("trials")
-    save_figure(fig, fig_dir / "curves_best_lr.png", 100)
+    for name, cs in curve_groups(a).items():
+        fig, axes = plt.subplots(len(cs), 2, figsize=(11, 2.3 * len(cs) + 1.0), squeeze=False, sharex=True)
+        for (ax_s, ax_p), c in zip(axes, cs):
+            idx = a.rows_of(c, a.best[c])
+            for j, task in enumerate(learnable):
+                kw = {"color": plt.cm.tab10(j), "label": f"task {task}"}
+                ax_s.plot(a.x_trials, metrics["test_success"][idx][:, :, task].mean(axis=0), **kw)
+                ax_p.plot(a.x_trials, sel_frac[idx][:, :, task].mean(axis=0), **kw)
+            ax_p.plot(a.x_trials, sel_frac[idx][:, :, impossible].sum(axis=2).mean(axis=0), color="gray", ls="--",
+                      label=f"the {len(impossible)} unreachable tasks (sum)")
+            eta = "no η" if c in NO_PREDICTOR else f"η = {a.label(c)}"
+            ax_s.set_ylabel(f"{c} ({eta}, n = {len(idx)})\ntest success", fontsize=9)
+            ax_p.set_ylabel("selection frequency", fontsize=9)
+            for ax in (ax_s, ax_p):
+                ax.set_ylim(-0.02, 1.02)
+                ax.xaxis.set_major_formatter(_THOUSANDS)
+                ax.tick_params(labelsize=8)
+        axes[0, 0].set_title("test success per learnable task", fontsize=10)
+        axes[0, 1].set_title(f"selection frequency per {a.run.cfg.protocol.trials_per_segment}-trial block", fontsize=10)
+        for ax in axes[-1]:
+            ax.set_xlabel("training trials")
+        height = fig.get_figheight()  # title, then the shared legend, then the panels (offsets in inches)
+        title = {"PE": "PE signals", "PEI": "PEI signals", "TD_RND": "TD and RND"}[name]
+        at_best = "" if name == "TD_RND" else " at each condition's best η"
+        fig.suptitle(f"{title}: learning and selection{at_best} (mean over replications)",
+                     fontsize=11, y=1 - 0.08 / height, va="top")
+        handles, labels = axes[0, 1].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1 - 0.38 / height), ncol=len(labels),
+                   fontsize=9, frameon=False)
+        fig.tight_layout(rect=(0, 0, 1, 1 - 0.75 / height))
+        save_figure(fig, fig_dir / f"curves_best_lr_{name}.png", 110, tight=False)
 
 
 def figure_td_condition(a: Analysis, fig_dir: Path) -> None:
@@ -374,7 +393,8 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
         b, w = a.rows[picks[c]["best"]], a.rows[picks[c]["worst"]]
         L.append(f"| {c} | {b['score']:,} ({b['final_success']:.2f}) | {w['score']:,} ({w['final_success']:.2f}) |")
     L += ["", "![best/worst](figures/best_worst_replication.png)", "",
-          "## Learning and selection curves (best η)", "", "![curves](figures/curves_best_lr.png)", ""]
+          "## Learning and selection curves (best η)", ""]
+    L += [f"![curves {name}](figures/curves_best_lr_{name}.png)" for name in curve_groups(a)] + [""]
     if "TD" in a.conditions:
         L += ["## TD condition", "", "![td](figures/td_condition.png)", ""]
     L += ["Numbers behind every figure: `scores.csv` (one row per replication) and `stats.json`."]

@@ -33,13 +33,13 @@ def output_dirs(run) -> tuple[Path, Path]:
     return run_dir, run_dir / "figures"
 
 
-def save_figure(fig, path: Path, dpi: int = 120) -> None:
-    """A figure as PNG (laid out tight, written atomically), then closed."""
+def save_figure(fig, path: Path, dpi: int = 120, tight: bool = True) -> None:
+    """A figure as PNG (laid out tight unless the caller laid it out, written atomically), then closed."""
     import matplotlib.pyplot as plt
 
     from imjax.engine import io
 
-    io.write_figure(path, fig, dpi)
+    io.write_figure(path, fig, dpi, tight)
     plt.close(fig)
 
 

@@ -58,10 +58,11 @@ def write_csv(path: Path, rows: list[dict], fieldnames: list[str] | None = None)
     write_text(path, buf.getvalue())
 
 
-def write_figure(path: Path, fig, dpi: int = 120) -> None:
-    """A matplotlib figure as PNG, laid out tight, written atomically."""
+def write_figure(path: Path, fig, dpi: int = 120, tight: bool = True) -> None:
+    """A matplotlib figure as PNG, written atomically (tight: laid out tight first)."""
     buf = io.BytesIO()
-    fig.tight_layout()
+    if tight:
+        fig.tight_layout()
     fig.savefig(buf, dpi=dpi, format="png")
     _atomic(path, lambda fh: fh.write(buf.getvalue()))
 
