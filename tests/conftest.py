@@ -57,8 +57,7 @@ def pytest_collection_modifyitems(config, items):
     if "process" not in background:
         items[:] = [i for i in items if not i.nodeid.startswith("tests/test_zz_background.py")]
         return
-    ids = tuple(b for b in BACKGROUND)
-    items[:] = [i for i in items if not (i.nodeid in ids or i.nodeid.split("::")[0] in ids)]
+    items[:] = [i for i in items if not (i.nodeid in BACKGROUND or i.nodeid.split("::")[0] in BACKGROUND)]
 
 
 def pytest_terminal_summary(terminalreporter):

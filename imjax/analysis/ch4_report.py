@@ -25,9 +25,11 @@ from imjax.analysis.ch4_scores import (  # noqa: E402
     family_of,
     family_tests,
     held_out_best_lrs,
+    learnable_success,
     lr_label,
     pooled_scores,
     score_table,
+    table_rows,
 )
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered  # noqa: E402
@@ -74,7 +76,11 @@ class Analysis(NamedTuple):
 
     def rows_of(self, c: str, lr_index: int) -> list[int]:
         """Table indices of a condition's replications at one learning rate."""
-        return [i for i, r in enumerate(self.run.table) if r["condition"] == c and r["lr_index"] == lr_index]
+        return table_rows(self.run.table, c, lr_index)
+
+    def family_with_references(self, family: str) -> list[str]:
+        """The conditions of a family (PE or PEI), then TD and RND where present."""
+        return [c for c in self.conditions if family_of(c) == family] + [c for c in NO_PREDICTOR if c in self.conditions]
 
     @property
     def predictor_conditions(self) -> list[str]:
@@ -115,8 +121,8 @@ def studys_analysis(cfg, rows: list[dict], conditions: list[str], cap: int) -> d
 def learning_rise(cfg, metrics: dict, table: list[dict], best: dict[str, int]) -> dict:
     """Mean test success over the learnable tasks at the first and the last test, per condition (best η)
     and over all of them, with a one-sided Wilcoxon signed-rank test of the rise (analysis/stats.py)."""
-    success = metrics["test_success"][:, :, list(cfg.world.learnable_tasks)].mean(axis=2)  # [rows, tests]
-    rows = {c: [i for i, r in enumerate(table) if r["condition"] == c and r["lr_index"] == best[c]] for c in best}
+    success = learnable_success(cfg, metrics)  # [rows, tests]
+    rows = {c: table_rows(table, c, best[c]) for c in best}
     every = [i for c in best for i in rows[c]]
     return {"all": paired_rise(success[every, 0], success[every, -1]),
             **{c: paired_rise(success[idx, 0], success[idx, -1]) for c, idx in rows.items()}}
@@ -141,23 +147,33 @@ def write_numbers(a: Analysis, run_dir: Path) -> None:
 # -- figures (each: fig_dir -> the file written) ---------------------------------------------------
 
 
+def _score_bars(ax, cs: list[str], summary: dict[str, dict], cap: int) -> None:
+    """Bars of the conditions' mean score ± SD, the final success at the foot of each bar where not every
+    replication reached 95% (clear of the error bar); the cap dotted, thousands on the axis."""
+    bars = ax.bar(range(len(cs)), [summary[c]["mean_score"] for c in cs],
+                  yerr=[summary[c]["sd_score"] for c in cs], capsize=3, color="tab:blue", ecolor="0.3")
+    for b, c in zip(bars, cs):
+        if summary[c]["reached_fraction"] < 1.0:
+            ax.text(b.get_x() + b.get_width() / 2, 0.04 * cap, f"final {summary[c]['mean_final_success']:.0%}",
+                    ha="center", va="bottom", fontsize=7, rotation=90, color="white")
+    _score_axis(ax, cap)
+
+
+def _score_axis(ax, cap: int) -> None:
+    ax.axhline(cap, color="gray", ls=":")
+    ax.set_ylim(0, 1.1 * cap)
+    ax.yaxis.set_major_formatter(_THOUSANDS)
+
+
 def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
     """Mean trials to 95% per condition at its best η, PE and PEI panels (+ TD, RND)."""
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
     for ax, sig in zip(axes, ("PE", "PEI")):
-        cs = [c for c in a.conditions if c.startswith(sig + "-")] + [c for c in NO_PREDICTOR if c in a.conditions]
-        bars = ax.bar(range(len(cs)), [a.summary[c]["mean_score"] for c in cs],
-                      yerr=[a.summary[c]["sd_score"] for c in cs], capsize=3, color="tab:blue", ecolor="0.3")
-        for b, c in zip(bars, cs):  # at the bar's foot, clear of the error bar
-            if a.summary[c]["reached_fraction"] < 1.0:
-                ax.text(b.get_x() + b.get_width() / 2, 0.04 * a.cap, f"final {a.summary[c]['mean_final_success']:.0%}",
-                        ha="center", va="bottom", fontsize=7, rotation=90, color="white")
+        cs = a.family_with_references(sig)
+        _score_bars(ax, cs, a.summary, a.cap)
         ax.set_xticks(range(len(cs)))
         ax.set_xticklabels([f"{c}\n" + ("(no η)" if c in NO_PREDICTOR else f"(η={a.label(c)})") for c in cs], fontsize=7)
         ax.set_title(f"{sig} signals: mean trials to 95% ± SD (best η)")
-        ax.axhline(a.cap, color="gray", ls=":")
-        ax.set_ylim(0, 1.1 * a.cap)
-        ax.yaxis.set_major_formatter(_THOUSANDS)
     axes[0].set_ylabel("trials (final success printed where not every replication reached 95%)", fontsize=8)
     save_figure(fig, fig_dir / "trials_to_95_by_condition.png", 120)
 
@@ -170,21 +186,14 @@ def figure_study_pooled_by_family(a: Analysis, fig_dir: Path) -> None:
     scores = pooled_scores(a.rows, a.conditions)
     fig, axes = plt.subplots(2, 2, figsize=(13, 8.5), sharey=True)
     for col, family in enumerate(("PE", "PEI")):
-        cs = [c for c in a.conditions if family_of(c) == family] + [c for c in NO_PREDICTOR if c in a.conditions]
+        cs = a.family_with_references(family)
         bars_ax, box_ax = axes[0, col], axes[1, col]
-        bars = bars_ax.bar(range(len(cs)), [pooled[c]["mean_score"] for c in cs],
-                           yerr=[pooled[c]["sd_score"] for c in cs], capsize=3, color="tab:blue", ecolor="0.3")
-        for b, c in zip(bars, cs):
-            if pooled[c]["reached_fraction"] < 1.0:
-                bars_ax.text(b.get_x() + b.get_width() / 2, 0.04 * a.cap, f"final {pooled[c]['mean_final_success']:.0%}",
-                             ha="center", va="bottom", fontsize=7, rotation=90, color="white")
+        _score_bars(bars_ax, cs, pooled, a.cap)
         box_ax.boxplot([scores[c] for c in cs], showfliers=True, flierprops={"markersize": 2})
+        _score_axis(box_ax, a.cap)
         for ax in (bars_ax, box_ax):
             ax.set_xticks(range(len(cs)) if ax is bars_ax else range(1, len(cs) + 1))
             ax.set_xticklabels([f"{c}\n(n={pooled[c]['n']})" for c in cs], fontsize=7)
-            ax.axhline(a.cap, color="gray", ls=":")
-            ax.set_ylim(0, 1.1 * a.cap)
-            ax.yaxis.set_major_formatter(_THOUSANDS)
         bars_ax.set_title(f"{family} signals, every η pooled: mean trials to 95% (± SD)")
         box_ax.set_title(f"{family} signals, every η pooled: trials to 95% per replication")
     axes[0, 0].set_ylabel("trials")
@@ -222,7 +231,7 @@ def best_and_worst(a: Analysis) -> dict[str, dict]:
 
 def figure_best_worst(a: Analysis, fig_dir: Path, picks: dict[str, dict]) -> None:
     """Mean test success on the learnable tasks of each condition's best and worst replication."""
-    mean_learn = a.run.metrics["test_success"][:, :, list(a.run.cfg.world.learnable_tasks)].mean(axis=2)
+    mean_learn = learnable_success(a.run.cfg, a.run.metrics)
     ncol = 4
     nrow = math.ceil(len(a.conditions) / ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(16, 3 * nrow), squeeze=False)
@@ -378,7 +387,7 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
     if a.test.get("kruskal"):
         k = a.test["kruskal"]
         L += [f"Kruskal-Wallis over the {len(a.reaching)} conditions reaching 95% in at least half of their "
-              f"replications (best η): H = {k['H']:.2f}, df = {k['df']}, p = {k['p']:.3g}.", "",
+              f"replications (best η): {_kruskal_numbers(k)}.", "",
               "Dunn post-hoc, Bonferroni-adjusted p-values:", "",
               "| | " + " | ".join(a.reaching) + " |", "|---|" + "---|" * len(a.reaching)]
         for x in a.reaching:
@@ -401,10 +410,13 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
     return L
 
 
+def _kruskal_numbers(k: dict) -> str:
+    return f"H = {k['H']:.2f}, df = {k['df']}, p = {k['p']:.3g}"
+
+
 def _kruskal_text(test: dict) -> str:
     k = test.get("kruskal")
-    return (f"Kruskal-Wallis H = {k['H']:.2f}, df = {k['df']}, p = {k['p']:.3g}" if k
-            else f"no Kruskal-Wallis test: {test.get('note')}")
+    return f"Kruskal-Wallis {_kruskal_numbers(k)}" if k else f"no Kruskal-Wallis test: {test.get('note')}"
 
 
 def study_lines(a: Analysis) -> list[str]:

@@ -31,6 +31,16 @@ def score_table(cfg, metrics, table) -> list[dict]:
              "final_success": float(f)} for r, s, f in zip(table, score, final)]
 
 
+def table_rows(table: list[dict], condition: str, lr_index: int) -> list[int]:
+    """Indices of a condition's replications at one learning rate in a replication (or score) table."""
+    return [i for i, r in enumerate(table) if r["condition"] == condition and r["lr_index"] == lr_index]
+
+
+def learnable_success(cfg, metrics) -> np.ndarray:
+    """[replications, tests] mean test success over the learnable tasks."""
+    return metrics["test_success"][:, :, list(cfg.world.learnable_tasks)].mean(axis=2)
+
+
 def best_lrs(rows, conditions) -> dict[str, int]:
     """For each condition, the index of the learning rate with the lowest mean score (ties: higher final
     success; the first such index)."""
