@@ -35,6 +35,7 @@ class CalibrationConfig:
     distances: tuple[float, ...] = field((2.5, 4.0, 5.5, 7.0, 7.6), range=(0.0, 8.0),
                                          doc="candidate distances from the shoulder")
     angle_step_deg: float = field(22.5, range=(1.0, 180.0), doc="candidate direction spacing")
+    angle_offset_deg: float = field(0.0, range=(0.0, 360.0), doc="direction of the first candidate of each ring")
     extra_centres: tuple[tuple[float, float], ...] = field((), doc="further candidates (x, y)")
     expert: ch4.ExpertConfig = field(ch4.ExpertConfig())
     max_steps: int = field(20, range=(1, None))
@@ -57,7 +58,7 @@ def candidates(cfg: CalibrationConfig) -> list[tuple[float, float]]:
     n_ang = int(round(360 / cfg.angle_step_deg))
     for d in cfg.distances:
         for i in range(n_ang):
-            phi = math.radians(i * cfg.angle_step_deg)
+            phi = math.radians(cfg.angle_offset_deg + i * cfg.angle_step_deg)
             x, y = round(d * math.cos(phi), 3), round(d * math.sin(phi), 3)
             if reachable(x, y):
                 out.append((x, y))
