@@ -16,8 +16,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.ticker import FuncFormatter  # noqa: E402
 
+from imjax.analysis import ch4_companions, ch4_study, study_table  # noqa: E402
 from imjax.analysis.ch4_scores import (  # noqa: E402
     NO_LR,
     NO_PREDICTOR,
@@ -32,13 +32,11 @@ from imjax.analysis.ch4_scores import (  # noqa: E402
     table_rows,
 )
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
+from imjax.analysis.score_plots import THOUSANDS, score_axis, score_bars  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
-
-# trial counts on curve axes in thousands (400,000 trials in full digits crowd a narrow panel)
-_THOUSANDS = FuncFormatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
 
 
 def _summary(rs, cap) -> dict:
@@ -131,15 +129,17 @@ def learning_rise(cfg, metrics: dict, table: list[dict], best: dict[str, int]) -
 # -- numbers -------------------------------------------------------------------------------------
 
 
-def write_numbers(a: Analysis, run_dir: Path) -> None:
-    """scores.csv (one row per replication) and stats.json."""
+def write_numbers(a: Analysis, run_dir: Path, beside: dict) -> None:
+    """scores.csv (one row per replication) and stats.json (with ``beside``: the study-vs-imjax rows and
+    the PEI-mode numbers: beside_the_run)."""
     io.write_csv(run_dir / "scores.csv", [{"condition": r["condition"], "lr": lr_label(a.lrs, r["lr_index"]), "rep": r["rep"],
                                           "score": r["score"], "final_success": r["final_success"]} for r in a.rows])
     stats = {"criterion": "first test with mean success over the learnable tasks >= 0.95",
              "cap": a.cap, "best_lr": {c: a.label(c) for c in a.conditions}, "summary_best_lr": a.summary,
              "summary_per_lr": {f"{c}|{lr_label(a.lrs, i)}": s for (c, i), s in a.per_lr.items()},
              "conditions_reaching_95": a.reaching, "kruskal_wallis_dunn": a.test, "learning_rise_best_lr": a.rise,
-             "studys_analysis": a.study,
+             "studys_analysis": a.study, "study_vs_imjax": beside["comparison"],
+             **({"pei_modes": beside["pei_modes"]} if beside["pei_modes"] else {}),
              "pei_mode": a.run.cfg.predictor.pei_mode}
     io.write_json(run_dir / "stats.json", stats)
 
@@ -147,30 +147,12 @@ def write_numbers(a: Analysis, run_dir: Path) -> None:
 # -- figures (each: fig_dir -> the file written) ---------------------------------------------------
 
 
-def _score_bars(ax, cs: list[str], summary: dict[str, dict], cap: int) -> None:
-    """Bars of the conditions' mean score ± SD, the final success at the foot of each bar where not every
-    replication reached 95% (clear of the error bar); the cap dotted, thousands on the axis."""
-    bars = ax.bar(range(len(cs)), [summary[c]["mean_score"] for c in cs],
-                  yerr=[summary[c]["sd_score"] for c in cs], capsize=3, color="tab:blue", ecolor="0.3")
-    for b, c in zip(bars, cs):
-        if summary[c]["reached_fraction"] < 1.0:
-            ax.text(b.get_x() + b.get_width() / 2, 0.04 * cap, f"final {summary[c]['mean_final_success']:.0%}",
-                    ha="center", va="bottom", fontsize=7, rotation=90, color="white")
-    _score_axis(ax, cap)
-
-
-def _score_axis(ax, cap: int) -> None:
-    ax.axhline(cap, color="gray", ls=":")
-    ax.set_ylim(0, 1.1 * cap)
-    ax.yaxis.set_major_formatter(_THOUSANDS)
-
-
 def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
     """Mean trials to 95% per condition at its best η, PE and PEI panels (+ TD, RND)."""
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
     for ax, sig in zip(axes, ("PE", "PEI")):
         cs = a.family_with_references(sig)
-        _score_bars(ax, cs, a.summary, a.cap)
+        score_bars(ax, cs, a.summary, a.cap)
         ax.set_xticks(range(len(cs)))
         ax.set_xticklabels([f"{c}\n" + ("(no η)" if c in NO_PREDICTOR else f"(η={a.label(c)})") for c in cs], fontsize=7)
         ax.set_title(f"{sig} signals: mean trials to 95% ± SD (best η)")
@@ -188,9 +170,9 @@ def figure_study_pooled_by_family(a: Analysis, fig_dir: Path) -> None:
     for col, family in enumerate(("PE", "PEI")):
         cs = a.family_with_references(family)
         bars_ax, box_ax = axes[0, col], axes[1, col]
-        _score_bars(bars_ax, cs, pooled, a.cap)
+        score_bars(bars_ax, cs, pooled, a.cap)
         box_ax.boxplot([scores[c] for c in cs], showfliers=True, flierprops={"markersize": 2})
-        _score_axis(box_ax, a.cap)
+        score_axis(box_ax, a.cap)
         for ax in (bars_ax, box_ax):
             ax.set_xticks(range(len(cs)) if ax is bars_ax else range(1, len(cs) + 1))
             ax.set_xticklabels([f"{c}\n(n={pooled[c]['n']})" for c in cs], fontsize=7)
@@ -243,7 +225,7 @@ def figure_best_worst(a: Analysis, fig_dir: Path, picks: dict[str, dict]) -> Non
         ax.set_ylim(-0.02, 1.02)
         ax.set_title(f"{c} (η={a.label(c)})", fontsize=9)
         ax.legend(fontsize=7)
-        ax.xaxis.set_major_formatter(_THOUSANDS)
+        ax.xaxis.set_major_formatter(THOUSANDS)
     for ax in list(axes.flat)[len(a.conditions):]:
         ax.axis("off")
     fig.supxlabel("trials")
@@ -256,7 +238,7 @@ def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
     fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(a.reaching)), 4.5))
     ax.boxplot([a.groups[c] for c in a.reaching], tick_labels=a.reaching)
     ax.set_ylabel("trials to 95%")
-    ax.yaxis.set_major_formatter(_THOUSANDS)
+    ax.yaxis.set_major_formatter(THOUSANDS)
     ax.set_title("Trials to 95% per replication, at each condition's best η\n"
                  "(the conditions where at least half the replications reach 95%)", fontsize=10)
     plt.setp(ax.get_xticklabels(), rotation=30, fontsize=8)
@@ -297,7 +279,7 @@ def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
             ax_p.set_ylabel("selection frequency", fontsize=9)
             for ax in (ax_s, ax_p):
                 ax.set_ylim(-0.02, 1.02)
-                ax.xaxis.set_major_formatter(_THOUSANDS)
+                ax.xaxis.set_major_formatter(THOUSANDS)
                 ax.tick_params(labelsize=8)
         axes[0, 0].set_title("test success per learnable task", fontsize=10)
         axes[0, 1].set_title(f"selection frequency per {a.run.cfg.protocol.trials_per_segment}-trial block", fontsize=10)
@@ -332,7 +314,7 @@ def figure_td_condition(a: Analysis, fig_dir: Path) -> None:
     axes[0].legend(fontsize=7, ncol=2)
     for ax in axes:
         ax.set_xlabel("trials")
-        ax.xaxis.set_major_formatter(_THOUSANDS)
+        ax.xaxis.set_major_formatter(THOUSANDS)
     save_figure(fig, fig_dir / "td_condition.png", 120)
 
 
@@ -352,7 +334,30 @@ def figure_ranking(a: Analysis, fig_dir: Path) -> None:
 # -- report.md ------------------------------------------------------------------------------------
 
 
-def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
+def beside_the_run(a: Analysis) -> dict:
+    """What the report sets beside the run (report_with.toml, ch4_companions): the study-vs-imjax rows over
+    this layout and the others, their notes, and the PEI-mode run's analysis and numbers."""
+    comp = a.run.companions
+    others = {label: analyse(r) for label, r in comp.get("layouts", {}).items()}
+    layouts = {comp.get("layout", "A" if others else "this run"): a, **others}
+    pei_runs = list(comp.get("pei_modes", {}).values())
+    pei = analyse(pei_runs[0]) if pei_runs else None
+    return {"comparison": study_table.compare(ch4_study.FINDINGS, layouts),
+            "notes": {k: ch4_companions.layout_note(x, a) for k, x in layouts.items()},
+            "pei_analysis": pei, "pei_modes": ch4_companions.pei_modes_numbers(pei) if pei else None}
+
+
+def study_table_lines(beside: dict) -> list[str]:
+    return ["## The study vs imjax", "",
+            "One row per finding of the study (../shared/STUDY_RESULTS.md), measured as the study measures it: "
+            "each condition's replications at every η pooled (TD and RND their own), tested within a family. "
+            "\"Reaches 95%\": at least half of those replications do. The study gives no object positions, so "
+            "verdicts are on orderings, reaching and tests; our trial counts stand beside them. How each "
+            "verdict is decided: `imjax/analysis/ch4_study.py`; the rows are in stats.json, `study_vs_imjax`.", "",
+            *study_table.markdown(beside["comparison"], beside["notes"])]
+
+
+def markdown(a: Analysis, picks: dict[str, dict], beside: dict) -> list[str]:
     cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
     learnable = list(cfg.world.learnable_tasks)
     L = [f"# Chapter 4: which IM signal drives the learning of many skills ({manifest.get('experiment', 'ch4')})", "",
@@ -364,8 +369,9 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials per replication** "
               f"({a.cap // tps} of {cfg.protocol.trials // tps} segments); scores are capped at {a.cap:,}.", ""]
     L += ["Score = first test at which the mean success over the learnable tasks "
-          f"{learnable} is ≥ 95%; {a.cap:,} if never (final success reported).", "",
-          "## Scores at the best learning rate of each condition", "",
+          f"{learnable} is ≥ 95%; {a.cap:,} if never (final success reported).", ""]
+    L += study_table_lines(beside)
+    L += ["## Scores at the best learning rate of each condition", "",
           "| rank | condition | best η | n | mean score | sd | median | reached 95% | final success |",
           "|---|---|---|---|---|---|---|---|---|"]
     for i, c in enumerate(a.ranking, 1):
@@ -396,6 +402,8 @@ def markdown(a: Analysis, picks: dict[str, dict]) -> list[str]:
     else:
         L += [f"No Kruskal-Wallis test: {a.test.get('note')} (conditions reaching 95%: {a.reaching}).", ""]
     L += study_lines(a)
+    if beside["pei_analysis"]:
+        L += ch4_companions.pei_modes_lines(beside["pei_analysis"], beside["pei_modes"])
     L += ["## Best and worst replication per condition", "", "| condition | best (score, final) | worst (score, final) |",
           "|---|---|---|"]
     for c in a.conditions:
@@ -474,7 +482,8 @@ def write_report(run: SavedRun) -> str:
     """Every output of a chapter-4 run directory; returns report.md's text."""
     run_dir, fig_dir = output_dirs(run)
     a = analyse(run)
-    write_numbers(a, run_dir)
+    beside = beside_the_run(a)
+    write_numbers(a, run_dir, beside)
     picks = best_and_worst(a)
     figure_trials_to_95_by_condition(a, fig_dir)
     if a.predictor_conditions:
@@ -487,4 +496,6 @@ def write_report(run: SavedRun) -> str:
         figure_td_condition(a, fig_dir)
     figure_ranking(a, fig_dir)
     figure_study_pooled_by_family(a, fig_dir)
-    return write_markdown(run_dir, markdown(a, picks))
+    if beside["pei_analysis"]:
+        ch4_companions.figure_pei_modes(beside["pei_analysis"], fig_dir)
+    return write_markdown(run_dir, markdown(a, picks, beside))

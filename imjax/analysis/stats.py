@@ -33,3 +33,12 @@ def paired_rise(before: np.ndarray, after: np.ndarray) -> dict:
         return {**out, "wilcoxon": None, "note": "no replication changed"}
     w = stats.wilcoxon(after, before, alternative="greater")
     return {**out, "wilcoxon": {"statistic": float(w.statistic), "p": float(w.pvalue), "alternative": "greater"}}
+
+
+def mann_whitney(x: np.ndarray, y: np.ndarray) -> dict:
+    """Two-sided Mann-Whitney U test of two independent samples (p = 1 when every value is equal)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if np.all(np.concatenate([x, y]) == x[0]):
+        return {"U": float(x.size * y.size / 2), "p": 1.0}
+    u = stats.mannwhitneyu(x, y, alternative="two-sided")
+    return {"U": float(u.statistic), "p": float(u.pvalue)}

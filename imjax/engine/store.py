@@ -24,13 +24,15 @@ RUN_FILES = ("config.toml", "replications.json", "manifest.json")
 
 
 class SavedRun(NamedTuple):
-    """What a report reads: the run directory, its config, metrics by name, replication table, manifest."""
+    """What a report reads: the run directory, its config, metrics by name, replication table, manifest,
+    and the other runs its report sets beside it (report_with.toml, read by experiments/runs.py)."""
 
     run_dir: Path
     cfg: Any
     metrics: dict
     table: list
     manifest: dict
+    companions: dict = {}
 
 
 def _fraction_rules(trials: int):

@@ -69,11 +69,37 @@ def run_sweep(path: Path, args) -> Path:
     return run_config(path, args, cfg=cfg, name=Path(path).stem, command="sweep")
 
 
-def load_run(run_dir: Path, compact: bool = True) -> SavedRun:
+REPORT_WITH = "report_with.toml"
+
+
+def load_companions(run_dir: Path) -> dict:
+    """report_with.toml of a run directory, if any: the other runs its report sets beside its own, as
+    tables of label = run directory (relative to this one), each read as a SavedRun; other values as
+    written (e.g. ``layout = "A"``, this run's label)."""
+    path = Path(run_dir) / REPORT_WITH
+    if not path.exists():
+        return {}
+    out = {}
+    for key, value in cfgmod.read_toml(path).items():
+        if not isinstance(value, dict):
+            out[key] = value
+            continue
+        out[key] = {}
+        for label, rel in value.items():
+            if not isinstance(rel, str):
+                raise ConfigError(f"{path}: {key}.{label} must be a run directory (a string), got {rel!r}")
+            other = (Path(run_dir) / rel).resolve()
+            if not other.is_dir():
+                raise ConfigError(f"{path}: {key}.{label} = {rel!r}: no run directory at {other}")
+            out[key][label] = load_run(other, companions=False)
+    return out
+
+
+def load_run(run_dir: Path, compact: bool = True, companions: bool = True) -> SavedRun:
     """Read a run directory (any experiment). compact: its metrics as its report reads them, the compact
     arrays (metrics_compact.npz, or metrics.npz packed where there is none, e.g. a merged run), so that a
     report written at the end of a run and one rebuilt from a fresh clone are the same bytes; else
-    every metric of metrics.npz."""
+    every metric of metrics.npz. companions: also the runs its report_with.toml names (load_companions)."""
     try:
         metrics, source, table, manifest = store.read_run(run_dir, full=not compact)
     except store.RunFileError as e:
@@ -89,7 +115,7 @@ def load_run(run_dir: Path, compact: bool = True) -> SavedRun:
     bad = sorted(k for k, a in metrics.items() if a.dtype.kind == "f" and not np.isfinite(a).all())
     if bad:
         raise ConfigError(f"{run_dir}: non-finite values in {', '.join(bad)}: a diverged run has no report")
-    return SavedRun(Path(run_dir), cfg, metrics, table, manifest)
+    return SavedRun(Path(run_dir), cfg, metrics, table, manifest, load_companions(run_dir) if companions else {})
 
 
 def _check_metrics(path: Path, metrics: dict, table: list, manifest: dict) -> None:
@@ -118,7 +144,7 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False) -> Path
 
     if len(run_dirs) < 2:
         raise ConfigError("merge: give at least two run directories")
-    parts = [load_run(d, compact=False) for d in run_dirs]
+    parts = [load_run(d, compact=False, companions=False) for d in run_dirs]
     for p in parts:
         if p.cfg.experiment != "ch4":
             raise ConfigError(f"{p.run_dir}: merge takes chapter-4 runs, this one is {p.cfg.experiment!r}")

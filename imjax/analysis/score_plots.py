@@ -1,0 +1,33 @@
+"""Plot pieces the chapter-4 figures share: bars of mean trials to 95% ± SD with the final success at the
+foot of a bar that not every replication got to the top of, the capped score axis, thousands on an axis."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np  # noqa: E402
+from matplotlib.ticker import FuncFormatter  # noqa: E402
+
+# trial counts on axes in thousands (400,000 trials in full digits crowd a narrow panel)
+THOUSANDS = FuncFormatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
+
+
+def score_bars(ax, cs: list[str], summary: dict[str, dict], cap: int, x=None, width: float = 0.8, **bar_kw) -> None:
+    """Bars of the conditions' mean score ± SD at x (default 0, 1, …), the final success at the foot of
+    each bar where not every replication reached 95% (clear of the error bar); then the capped axis."""
+    x = np.arange(len(cs)) if x is None else np.asarray(x)
+    bars = ax.bar(x, [summary[c]["mean_score"] for c in cs], width, yerr=[summary[c]["sd_score"] for c in cs],
+                  capsize=3, ecolor="0.3", **{"color": "tab:blue", **bar_kw})
+    for b, c in zip(bars, cs):
+        if summary[c]["reached_fraction"] < 1.0:
+            ax.text(b.get_x() + b.get_width() / 2, 0.04 * cap, f"final {summary[c]['mean_final_success']:.0%}",
+                    ha="center", va="bottom", fontsize=7, rotation=90, color="white")
+    score_axis(ax, cap)
+
+
+def score_axis(ax, cap: int) -> None:
+    """The score axis: 0 to a little above the cap (dotted), in thousands."""
+    ax.axhline(cap, color="gray", ls=":")
+    ax.set_ylim(0, 1.1 * cap)
+    ax.yaxis.set_major_formatter(THOUSANDS)

@@ -1,0 +1,95 @@
+"""The "study vs imjax" table that opens a chapter's report (issue 15).
+
+A chapter lists the study's findings (../shared/STUDY_RESULTS.md) as ``Finding`` records: what the study
+reports, in its words and values, and a function that measures the same thing on one run's analysis and
+returns ours, with n and the test, and a verdict. The table has a column pair (ours, verdict) per
+layout (the run, and the runs of the same protocol on other layouts that it names in report_with.toml),
+and a last column that says on which layouts the finding holds. Only the study's side is written here;
+every number of ours comes from the run's data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_MEASURED = "reproduced", "partly", "not reproduced", "not measured"
+
+
+class Measured(NamedTuple):
+    ours: str  # our value, with n and the test
+    verdict: str  # REPRODUCED | PARTLY | NOT_REPRODUCED | NOT_MEASURED
+
+
+class Finding(NamedTuple):
+    key: str
+    finding: str  # what the study found, in a few words
+    study: str  # the study's values and tests
+    measure: Callable[[Any], Measured]  # analysis -> ours
+
+
+def verdict_of(checks: list[bool]) -> str:
+    """Every check holds: reproduced; some: partly; none: not reproduced (no check: not measured)."""
+    if not checks:
+        return NOT_MEASURED
+    return REPRODUCED if all(checks) else PARTLY if any(checks) else NOT_REPRODUCED
+
+
+def not_measured(what: str) -> Measured:
+    return Measured(f"not in this run ({what})", NOT_MEASURED)
+
+
+def holds_on(verdicts: dict[str, str]) -> str:
+    """'all layouts', 'A only', 'A, B', 'none' …: the layouts on which a finding is reproduced (partly
+    reproduced ones are named with 'partly')."""
+    measured = {k: v for k, v in verdicts.items() if v != NOT_MEASURED}
+    full = [k for k, v in measured.items() if v == REPRODUCED]
+    part = [k for k, v in measured.items() if v == PARTLY]
+    if not measured:
+        return "-"
+    if len(full) == len(measured):
+        return "every layout" if len(measured) > 1 else "this layout"
+    if not full and not part:
+        return "none"
+    out = ", ".join(full) + (" only" if full and len(measured) > 1 and not part else "")
+    if part:
+        out += ("; " if full else "") + "partly on " + ", ".join(part)
+    return out
+
+
+def compare(findings: list[Finding], analyses: dict[str, Any]) -> list[dict]:
+    """Every finding measured on every layout's analysis: rows for stats.json and the markdown."""
+    rows = []
+    for f in findings:
+        per_layout = {label: f.measure(a)._asdict() for label, a in analyses.items()}
+        rows.append({"key": f.key, "finding": f.finding, "study": f.study, "ours": per_layout,
+                     "holds_on": holds_on({k: v["verdict"] for k, v in per_layout.items()})})
+    return rows
+
+
+def markdown(rows: list[dict], layout_notes: dict[str, str]) -> list[str]:
+    """The table, then one line per layout saying what it is."""
+    labels = list(rows[0]["ours"]) if rows else []
+    several = len(labels) > 1
+    head = "| # | finding | study | " + (" | ".join(f"imjax, layout {k} | verdict {k}" for k in labels) if several
+                                        else "imjax | verdict")
+    head += " | holds on |" if several else " |"
+    cols = 3 + 2 * len(labels) + several
+    L = [head, "|" + "---|" * cols]
+    for i, r in enumerate(rows, 1):
+        cells = [str(i), r["finding"], r["study"]]
+        for k in labels:
+            cells += [r["ours"][k]["ours"], f"**{r['ours'][k]['verdict']}**"]
+        if several:
+            cells.append(r["holds_on"])
+        L.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
+    counts = {k: {v: sum(r["ours"][k]["verdict"] == v for r in rows) for v in (REPRODUCED, PARTLY, NOT_REPRODUCED)}
+              for k in labels}
+    L.append("")
+    for k in labels:
+        c = counts[k]
+        name = f"Layout {k}" if several else "This run"
+        L.append(f"- {name}: {layout_notes.get(k, '')} {c[REPRODUCED]} reproduced, {c[PARTLY]} partly, "
+                 f"{c[NOT_REPRODUCED]} not reproduced (of {len(rows)}).")
+    L.append("")
+    return L
