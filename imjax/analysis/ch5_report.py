@@ -16,6 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from imjax.analysis import ch5_study, study_table  # noqa: E402
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
@@ -70,11 +71,30 @@ def analyse(run: SavedRun) -> Analysis:
                     kruskal_dunn({s: score[idx[s]] for s in systems}), (np.arange(metrics["test_success"].shape[1]) + 1) * tps)
 
 
-def write_numbers(a: Analysis, run_dir: Path) -> None:
-    """scores.csv (one row per replication) and stats.json."""
+def write_numbers(a: Analysis, run_dir: Path, comparison: list[dict]) -> None:
+    """scores.csv (one row per replication) and stats.json (with the study-vs-imjax rows)."""
     io.write_csv(run_dir / "scores.csv", a.rows)
     io.write_json(run_dir / "stats.json", {"criterion": f"first test with mean success over the {a.n_goals} goals >= 0.95",
-                                           "cap": a.cap, "summary": a.summary, "kruskal_wallis": a.test})
+                                           "cap": a.cap, "summary": a.summary, "kruskal_wallis": a.test,
+                                           "study_vs_imjax": comparison})
+
+
+def layouts(a: Analysis) -> dict[str, Analysis]:
+    """This run and the runs on other sphere layouts that report_with.toml names, by label."""
+    others = {label: analyse(r) for label, r in a.run.companions.get("layouts", {}).items()}
+    return {a.run.companions.get("layout", "A" if others else "this run"): a, **others}
+
+
+def layout_note(a: Analysis) -> str:
+    spheres = ", ".join(f"({x:g}, {y:g}, {z:g})" for x, y, z in a.run.cfg.world.sphere_centres)
+    return f"`{a.run.run_dir.name}`, spheres at {spheres} m;"
+
+
+def study_table_lines(by_layout: dict[str, Analysis], comparison: list[dict]) -> list[str]:
+    return ["## The study vs imjax", "",
+            "One row per finding of the study (../shared/STUDY_RESULTS.md). How each verdict is decided: "
+            "`imjax/analysis/ch5_study.py`; the rows are in stats.json, `study_vs_imjax`.", "",
+            *study_table.markdown(comparison, {k: layout_note(x) for k, x in by_layout.items()})]
 
 
 def figure_test_success(a: Analysis, fig_dir: Path) -> None:
@@ -140,7 +160,7 @@ def figure_steps_per_trial(a: Analysis, fig_dir: Path) -> None:
     save_figure(fig, fig_dir / "steps_per_trial.png")
 
 
-def markdown(a: Analysis, fig_dir: Path, history_note: str) -> list[str]:
+def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[str]) -> list[str]:
     cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
     goals = range(1, a.n_goals + 1)
     L = ["# Chapter 5: decoupled (DS) vs coupled (CS) goal and expert selection on the iCub", "",
@@ -149,6 +169,7 @@ def markdown(a: Analysis, fig_dir: Path, history_note: str) -> list[str]:
          f"Device: {device_text(manifest)}. {wall_time_text(manifest)} Git commit {manifest.get('git_commit')}.", ""]
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials.**", ""]
+    L += table_lines
     L += [f"## Scores (first test with mean success over the {a.n_goals} goals ≥ 95%)", "",
           "| system | n | mean score | median | reached 95% | final success | steps/trial |", "|---|---|---|---|---|---|---|"]
     for s in a.systems:
@@ -185,9 +206,11 @@ def write_report(run: SavedRun) -> str:
     """Every output of a chapter-5 run directory; returns report.md's text."""
     run_dir, fig_dir = output_dirs(run)
     a = analyse(run)
-    write_numbers(a, run_dir)
+    by_layout = layouts(a)
+    comparison = study_table.compare(ch5_study.FINDINGS, by_layout)
+    write_numbers(a, run_dir, comparison)
     figure_test_success(a, fig_dir)
     figure_score_boxplot(a, fig_dir)
     history_note = figure_expert_selection_goal1(a, fig_dir) if "DS" in a.systems else "no DS replication"
     figure_steps_per_trial(a, fig_dir)
-    return write_markdown(run_dir, markdown(a, fig_dir, history_note))
+    return write_markdown(run_dir, markdown(a, fig_dir, history_note, study_table_lines(by_layout, comparison)))
