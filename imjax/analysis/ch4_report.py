@@ -37,6 +37,7 @@ from imjax.analysis.scores import reached_criterion, trials_covered  # noqa: E40
 from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
+from imjax.envs import arm2d  # noqa: E402
 
 
 def _summary(rs, cap) -> dict:
@@ -212,25 +213,59 @@ def best_and_worst(a: Analysis) -> dict[str, dict]:
 
 
 def figure_best_worst(a: Analysis, fig_dir: Path, picks: dict[str, dict]) -> None:
-    """Mean test success on the learnable tasks of each condition's best and worst replication."""
+    """Mean test success on the learnable tasks of each condition's best and worst replication (best η);
+    the y label on each row's first panel, clear of the tick labels."""
     mean_learn = learnable_success(a.run.cfg, a.run.metrics)
     ncol = 4
     nrow = math.ceil(len(a.conditions) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(16, 3 * nrow), squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(16, 3 * nrow + 0.6), squeeze=False, sharex=True, sharey=True)
     for ax, c in zip(axes.flat, a.conditions):
         b_i, w_i = picks[c]["best"], picks[c]["worst"]
-        ax.plot(a.x_trials, mean_learn[b_i], label=f"best ({a.rows[b_i]['score']:,})", color="tab:green")
-        ax.plot(a.x_trials, mean_learn[w_i], label=f"worst ({a.rows[w_i]['score']:,})", color="tab:red")
+        ax.plot(a.x_trials, mean_learn[b_i], label=f"best: {a.rows[b_i]['score']:,} trials", color="tab:green")
+        ax.plot(a.x_trials, mean_learn[w_i], label=f"worst: {a.rows[w_i]['score']:,} trials", color="tab:red")
         ax.axhline(0.95, color="k", ls=":", lw=0.8)
         ax.set_ylim(-0.02, 1.02)
-        ax.set_title(f"{c} (η={a.label(c)})", fontsize=9)
-        ax.legend(fontsize=7)
+        ax.set_title(f"{c} ({'no η' if c in NO_PREDICTOR else f'η = {a.label(c)}'})", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
         ax.xaxis.set_major_formatter(THOUSANDS)
     for ax in list(axes.flat)[len(a.conditions):]:
         ax.axis("off")
-    fig.supxlabel("trials")
-    fig.supylabel("mean test success, learnable tasks")
+    for row in axes:
+        row[0].set_ylabel("mean test success,\nlearnable tasks", fontsize=9)
+    for ax in list(axes.flat)[max(0, len(a.conditions) - ncol):len(a.conditions)]:  # the lowest panel of each column
+        ax.xaxis.set_tick_params(labelbottom=True)
+        ax.set_xlabel("training trials")
+    fig.suptitle("Best and worst replication of each condition at its best η (trials to 95%; dotted: 95%)", fontsize=11)
     save_figure(fig, fig_dir / "best_worst_replication.png", 110)
+
+
+def figure_workspace(a: Analysis, fig_dir: Path) -> None:
+    """The arm's workspace (models.md §3.1): the hand positions of every (α, β) in [0°, 180°]², the
+    maximal reach, and the 8 objects numbered, learnable ones filled."""
+    w = a.run.cfg.world
+    q = np.stack(np.meshgrid(np.linspace(0, 180, 181), np.linspace(0, 180, 181)), axis=-1).reshape(-1, 2)
+    hand = np.asarray(arm2d.hand_position(q))
+    reach = 2 * arm2d.SEGMENT_LENGTH
+    fig, ax = plt.subplots(figsize=(7.5, 6.5))
+    ax.scatter(hand[:, 0], hand[:, 1], s=1, color="0.85", label="hand positions (α, β in 0-180°)", rasterized=True)
+    ax.add_patch(plt.Circle((0, 0), reach, fill=False, ls="--", color="0.4", label=f"maximal reach ({reach:g})"))
+    ax.plot(0, 0, "ks", label="shoulder")
+    for t, (x, y) in enumerate(w.object_centres):
+        learnable = t in w.learnable_tasks
+        ax.add_patch(plt.Circle((x, y), w.object_radius, color="tab:blue" if learnable else "tab:red",
+                                alpha=0.5 if learnable else 0.25, lw=1.5, ec="k"))
+        ax.text(x, y, str(t), ha="center", va="center", fontsize=10, weight="bold")
+    ax.scatter([], [], s=120, color="tab:blue", alpha=0.5, label="learnable object (task number)")
+    ax.scatter([], [], s=120, color="tab:red", alpha=0.25, label="object out of reach")
+    ax.set_aspect("equal")
+    extent = max(reach, *(abs(v) + w.object_radius for c in w.object_centres for v in c)) + 0.5
+    ax.set_xlim(-extent, extent)
+    ax.set_ylim(-extent, extent)
+    ax.set_xlabel("x (units)")
+    ax.set_ylabel("y (units)")
+    ax.set_title(f"Workspace and objects (radius {w.object_radius:g})")
+    ax.legend(fontsize=8, loc="lower left", framealpha=0.9)
+    save_figure(fig, fig_dir / "workspace.png", 120)
 
 
 def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
@@ -369,7 +404,8 @@ def markdown(a: Analysis, picks: dict[str, dict], beside: dict) -> list[str]:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials per replication** "
               f"({a.cap // tps} of {cfg.protocol.trials // tps} segments); scores are capped at {a.cap:,}.", ""]
     L += ["Score = first test at which the mean success over the learnable tasks "
-          f"{learnable} is ≥ 95%; {a.cap:,} if never (final success reported).", ""]
+          f"{learnable} is ≥ 95%; {a.cap:,} if never (final success reported).", "",
+          "![workspace](figures/workspace.png)", ""]
     L += study_table_lines(beside)
     L += ["## Scores at the best learning rate of each condition", "",
           "| rank | condition | best η | n | mean score | sd | median | reached 95% | final success |",
@@ -489,6 +525,7 @@ def write_report(run: SavedRun) -> str:
     if a.predictor_conditions:
         figure_trials_to_95_by_lr(a, fig_dir)
     figure_best_worst(a, fig_dir, picks)
+    figure_workspace(a, fig_dir)
     if a.reaching:
         figure_boxplot_reaching(a, fig_dir)
     figure_curves_best_lr(a, fig_dir)

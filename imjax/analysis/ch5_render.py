@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from imjax.envs import icub_reach
 from imjax.robots import icub_arms
@@ -27,28 +28,74 @@ def scene_model(centres=icub_reach.SPHERE_CENTRES, radius=icub_reach.SPHERE_RADI
     return spec.compile()
 
 
-def render(out_dir: Path, qpos=None) -> list[Path]:
+def project(glcam, points: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (u right, v down) of world points in a rendered image, and whether each is in
+    front of the camera: the perspective of a mono render's camera (mjvGLCamera, the average of the scene's
+    two: position, forward and up axes, symmetric frustum of half-height frustum_top at frustum_near; the
+    width follows the aspect)."""
+    pos, fwd, up = (np.asarray(x, float) for x in (glcam.pos, glcam.forward, glcam.up))
+    right = np.cross(fwd, up)
+    d = np.asarray(points, float) - pos
+    x, y, z = d @ right, d @ up, d @ fwd
+    tan_half = glcam.frustum_top / glcam.frustum_near
+    u = (1 + x / (z * tan_half * width / height)) * width / 2
+    v = (1 - y / (z * tan_half)) * height / 2
+    return np.stack([u, v], axis=1), z > 0
+
+
+def _label(ax, image, uv, front, texts, colour="white") -> None:
+    h, w = image.shape[:2]
+    for (u, v), ok, text in zip(uv, front, texts):
+        if ok and 0 <= u < w and 0 <= v < h:
+            ax.annotate(text, (u, v), xytext=(0, 9), textcoords="offset points", color=colour, fontsize=8,
+                        weight="bold", ha="center", va="bottom",
+                        bbox={"boxstyle": "round,pad=0.15", "fc": "black", "alpha": 0.55, "lw": 0})
+
+
+def sphere_texts(centres) -> list[str]:
+    """'1 (R)': each sphere's number and its side of the sagittal plane."""
+    return [f"{i + 1} ({icub_reach.ARM_NAMES[icub_reach.same_side_arm(c)][0].upper()})" for i, c in enumerate(centres)]
+
+
+def _shot(r, model, data, camera, out_path: Path, title: str, centres) -> Path:
+    """Render one view, then the image with each sphere's number and side and each arm's hand labelled."""
     import matplotlib.pyplot as plt
 
-    model = scene_model()
+    from imjax.analysis.run_info import save_figure
+
+    r.update_scene(data, camera=camera)
+    image = r.render()
+    glcam = mujoco.mjv_averageCamera(r.scene.camera[0], r.scene.camera[1])  # a mono image: between the two eyes
+    h, w = image.shape[:2]
+    fig, ax = plt.subplots(figsize=(w / 100 + 0.4, h / 100 + 0.7))
+    ax.imshow(image)
+    _label(ax, image, *project(glcam, np.asarray(centres), w, h), sphere_texts(centres))
+    hands = [data.xpos[model.body(f"{side}_hand").id] for side in icub_arms.SIDES]
+    _label(ax, image, *project(glcam, np.asarray(hands), w, h), [f"{name} arm" for name in icub_reach.ARM_NAMES], "yellow")
+    ax.set_axis_off()
+    ax.set_title(title, fontsize=9)
+    save_figure(fig, out_path, 100)
+    return out_path
+
+
+def render(out_dir: Path, qpos=None, centres=icub_reach.SPHERE_CENTRES) -> list[Path]:
+    """scene_eye.png (the right-eye camera) and scene_outside.png (from in front and to the left), labelled."""
+    model = scene_model(centres)
     data = mujoco.MjData(model)
     data.qpos[:] = qpos if qpos is not None else (model.jnt_range[:, 0] + model.jnt_range[:, 1]) / 2
     mujoco.mj_forward(model, data)
     out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
     w, h = icub_arms.EYE_RESOLUTION
-    with mujoco.Renderer(model, h, w) as r:
-        r.update_scene(data, camera="right_eye")
-        paths.append(out_dir / "scene_eye.png")
-        plt.imsave(paths[-1], r.render())
     cam = mujoco.MjvCamera()
     cam.lookat[:] = [-0.2, 0.0, 0.2]
     cam.distance, cam.azimuth, cam.elevation = 1.4, 25.0, -15.0  # in front of the robot (it faces -x)
+    with mujoco.Renderer(model, h, w) as r:
+        eye = _shot(r, model, data, "right_eye", out_dir / "scene_eye.png",
+                    f"right-eye camera ({w} × {h}); sphere number (side)", centres)
     with mujoco.Renderer(model, 480, 640) as r:
-        r.update_scene(data, camera=cam)
-        paths.append(out_dir / "scene_outside.png")
-        plt.imsave(paths[-1], r.render())
-    return paths
+        outside = _shot(r, model, data, cam, out_dir / "scene_outside.png",
+                        "from in front of the robot, to its left; sphere number (side)", centres)
+    return [eye, outside]
 
 
 def main(argv=None):

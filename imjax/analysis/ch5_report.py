@@ -97,19 +97,34 @@ def study_table_lines(by_layout: dict[str, Analysis], comparison: list[dict]) ->
             *study_table.markdown(comparison, {k: layout_note(x) for k, x in by_layout.items()})]
 
 
+def goal_labels(a: Analysis, system: str) -> list[str]:
+    """'goal 1 (R side; arm R 16 / L 4)': each goal's sphere side, and the arms the system's replications
+    use for it at the end."""
+    out = []
+    for g, centre in enumerate(a.run.cfg.world.sphere_centres):
+        arms = [r[f"arm_goal{g + 1}"] for r in a.rows if r["system"] == system]
+        side = ARM_NAMES[same_side_arm(centre)][0].upper()
+        out.append(f"goal {g + 1} ({side} side; arm R {arms.count('right')} / L {arms.count('left')})")
+    return out
+
+
 def figure_test_success(a: Analysis, fig_dir: Path) -> None:
-    """Test success per goal and its mean over the goals vs trials, one panel per system."""
-    fig, axes = plt.subplots(1, len(a.systems), figsize=(6 * len(a.systems), 4.2), sharey=True, squeeze=False)
+    """Test success per goal (median over replications, interquartile range shaded) and the mean over goals
+    and replications, vs trials, one panel per system; each goal labelled with its side and its arms."""
+    fig, axes = plt.subplots(1, len(a.systems), figsize=(6.5 * len(a.systems), 4.6), sharey=True, squeeze=False)
     for ax, s in zip(axes[0], a.systems):
         ts = a.run.metrics["test_success"][a.idx[s]]
-        for g in range(a.n_goals):
-            ax.plot(a.x_trials, ts[:, :, g].mean(axis=0), label=f"goal {g + 1}")
-        ax.plot(a.x_trials, ts.mean(axis=(0, 2)), color="k", lw=2, label="mean")
+        for g, label in enumerate(goal_labels(a, s)):
+            q25, q50, q75 = np.percentile(ts[:, :, g], [25, 50, 75], axis=0)
+            ax.plot(a.x_trials, q50, color=plt.cm.tab10(g), label=label)
+            ax.fill_between(a.x_trials, q25, q75, color=plt.cm.tab10(g), alpha=0.15, lw=0)
+        ax.plot(a.x_trials, ts.mean(axis=(0, 2)), color="k", lw=2, label="mean over goals and replications")
+        ax.axhline(0.95, color="gray", ls=":", lw=0.8)
         ax.set_title(f"{s}: test success ({len(a.idx[s])} replications)")
-        ax.set_xlabel("trials")
+        ax.set_xlabel("training trials")
         ax.set_ylim(-0.02, 1.02)
-    axes[0][0].set_ylabel("success")
-    axes[0][0].legend(fontsize=8)
+        ax.legend(fontsize=7, loc="best")
+    axes[0][0].set_ylabel("test success (median, IQR shaded)")
     save_figure(fig, fig_dir / "test_success.png")
 
 
@@ -189,7 +204,9 @@ def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[st
 
     L += ["", "Right arm / left arm per goal: " + "; ".join(f"{s} {arm_counts(s)}" for s in a.systems) + ".", "",
           "## Figures", ""]
-    captions = [("test_success.png", "Test success per goal and its mean over the goals vs trials (mean over replications)."),
+    captions = [("test_success.png", "Test success per goal (median over replications, interquartile range shaded; each "
+                                     "goal with its sphere's side and the arms used for it at the end) and the mean over "
+                                     "goals and replications, vs trials."),
                 ("score_boxplot.png", "Scores per system (the table above)."),
                 ("expert_selection_goal1.png", f"Expert selected for goal 1 over training: {history_note}."),
                 ("steps_per_trial.png", "Mean steps per training trial (numbers: stats.json)."),
