@@ -2,6 +2,7 @@ import os
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("MUJOCO_GL", "egl")  # MuJoCo's renderer without a display (a test skips where it has none)
 # identical programs compiled twice in one test session (determinism checks, repeated plans, the same run
 # resumed, the command line in a subprocess) are compiled once: a persistent compilation cache in one
 # fresh temporary folder per session, shared by pytest-xdist's workers and by the tests' subprocesses

@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from imjax.envs import icub_reach
-from imjax.robots import icub_arms
+from imjax.robots import icub_arms, icub_eye
 
 SPHERE_RGBA = ((0.9, 0.2, 0.2, 1), (0.9, 0.7, 0.1, 1), (0.2, 0.7, 0.2, 1), (0.2, 0.4, 0.9, 1))
 
@@ -78,9 +78,12 @@ def _shot(r, model, data, camera, out_path: Path, title: str, centres) -> Path:
     return out_path
 
 
-def render(out_dir: Path, qpos=None, centres=icub_reach.SPHERE_CENTRES) -> list[Path]:
-    """scene_eye.png (the right-eye camera) and scene_outside.png (from in front and to the left), labelled."""
-    model = scene_model(centres)
+def render(out_dir: Path, qpos=None, centres=icub_reach.SPHERE_CENTRES, neck: dict | None = None,
+           suffix: str = "") -> list[Path]:
+    """scene_eye{suffix}.png (the right-eye camera, the head turned by neck = {"pitch": …, "yaw": …}
+    degrees, zero by default) and scene_outside{suffix}.png (from in front and to the left), labelled."""
+    neck = neck or {"pitch": 0.0, "yaw": 0.0}
+    model = icub_eye.with_neck(scene_model(centres), **neck)
     data = mujoco.MjData(model)
     data.qpos[:] = qpos if qpos is not None else (model.jnt_range[:, 0] + model.jnt_range[:, 1]) / 2
     mujoco.mj_forward(model, data)
@@ -90,10 +93,11 @@ def render(out_dir: Path, qpos=None, centres=icub_reach.SPHERE_CENTRES) -> list[
     cam.lookat[:] = [-0.2, 0.0, 0.2]
     cam.distance, cam.azimuth, cam.elevation = 1.4, 25.0, -15.0  # in front of the robot (it faces -x)
     with mujoco.Renderer(model, h, w) as r:
-        eye = _shot(r, model, data, "right_eye", out_dir / "scene_eye.png",
-                    f"right-eye camera ({w} × {h}); sphere number (side)", centres)
+        eye = _shot(r, model, data, "right_eye", out_dir / f"scene_eye{suffix}.png",
+                    f"right eye ({w} × {h}), neck pitch {neck['pitch']:g}°, yaw {neck['yaw']:g}°;\n"
+                    "sphere number (side)", centres)
     with mujoco.Renderer(model, 480, 640) as r:
-        outside = _shot(r, model, data, cam, out_dir / "scene_outside.png",
+        outside = _shot(r, model, data, cam, out_dir / f"scene_outside{suffix}.png",
                         "from in front of the robot, to its left; sphere number (side)", centres)
     return [eye, outside]
 
