@@ -55,6 +55,16 @@ def suggest_layout(rows: list[dict], easy_max=2000, difficult_min=20000, difficu
     return easy, hard
 
 
+def layout_centres(layout: dict, unreachable) -> list[list[float]]:
+    """The 8 chapter-4 object centres of a calibration's layout.json: its 2 easy and 2 difficult objects
+    (tasks 0-1, 2-3), then the given 4 unreachable ones (tasks 4-7)."""
+    chosen = layout["easy"] + layout["difficult"]
+    if len(chosen) != 4:
+        raise ValueError(f"the calibration chose {len(layout['easy'])} easy and {len(layout['difficult'])} "
+                         "difficult objects; a chapter-4 layout needs 2 of each")
+    return [[c["x"], c["y"]] for c in chosen] + [list(c) for c in unreachable]
+
+
 def write_report(run: SavedRun) -> str:
     """calibration.csv, layout.json, figures/calibration.png and report.md of a calibration run."""
     out_dir, cfg = Path(run.run_dir), run.cfg
