@@ -51,3 +51,23 @@ def test_every_committed_run_has_compact_metrics():
     runs = {str(p.parent.relative_to(RESULTS)) for p in RESULTS.rglob("replications.json")}
     missing = {r for r in runs if not (RESULTS / r / "metrics_compact.npz").exists()}
     assert missing == WITHOUT_COMPACT_METRICS, f"runs without metrics_compact.npz: {sorted(missing)}"
+
+
+def test_layout_b_is_its_calibrations_choice_and_shares_nothing_with_the_first():
+    """results/ch4/ch4_full_layout_b uses the objects its calibration chose (calibration.layout_centres over
+    results/ch4_calibration_b/layout.json, the unreachable ones of layout A), differs from ch4_full in
+    nothing else, and that calibration tried none of the first calibration's candidates."""
+    import json
+
+    from imjax import config as cfgmod
+    from imjax.analysis.calibration import layout_centres
+    from imjax.experiments import ch4, ch4_calibration, registry
+
+    a = registry.load_config(RESULTS / "ch4" / "ch4_full" / "config.toml")
+    b = registry.load_config(RESULTS / "ch4" / "ch4_full_layout_b" / "config.toml")
+    layout = json.loads((RESULTS / "ch4_calibration_b" / "layout.json").read_text())
+    assert [list(c) for c in b.world.object_centres] == layout_centres(layout, ch4.DEFAULT_CENTRES[4:])
+    assert cfgmod.override(b, "world.object_centres", a.world.object_centres) == a
+    first = ch4_calibration.candidates(registry.load_config(RESULTS / "ch4_calibration" / "config.toml"))
+    second = ch4_calibration.candidates(registry.load_config(RESULTS / "ch4_calibration_b" / "config.toml"))
+    assert not set(first) & set(second)

@@ -38,8 +38,9 @@ def summarise(cfg, cands, successes: np.ndarray) -> list[dict]:
 
 
 def suggest_layout(rows: list[dict], easy_max=2000, difficult_min=20000, difficult_max=100000):
-    """Two easy (every replication < easy_max) and two difficult (every replication in
-    (difficult_min, difficult_max)) candidates, far enough apart not to overlap (> 2.5 units)."""
+    """Two easy (median replication < easy_max) and two difficult (every replication in
+    (difficult_min, difficult_max)) candidates, far enough apart not to overlap (> 2.5 units): the rule
+    of models.md §3.1, easiest first and difficult ones nearest 40,000 trials first."""
     def pick(pool, n, taken):
         chosen = []
         for r in pool:
@@ -48,7 +49,7 @@ def suggest_layout(rows: list[dict], easy_max=2000, difficult_min=20000, difficu
             if len(chosen) == n:
                 break
         return chosen
-    easy = pick(sorted([r for r in rows if r["max_trials"] < easy_max], key=lambda r: r["median_trials"]), 2, [])
+    easy = pick(sorted([r for r in rows if r["median_trials"] < easy_max], key=lambda r: r["median_trials"]), 2, [])
     hard_pool = [r for r in rows if r["min_trials"] > difficult_min and r["max_trials"] < difficult_max]
     hard_pool.sort(key=lambda r: abs(r["median_trials"] - 40000))
     hard = pick(hard_pool, 2, easy)
