@@ -142,10 +142,12 @@ class ICubReach:
         data = mjx.kinematics(self.mjx_model, mjx.make_data(self.mjx_model).replace(qpos=q))
         return data.site_xpos[jnp.asarray(self.tip_sites)]
 
-    def touching(self, q) -> jnp.ndarray:
-        """[2, n_spheres] bool: fingertip of arm a inside sphere g."""
+    def touching(self, q, spheres=None) -> jnp.ndarray:
+        """[2, n_spheres] bool: fingertip of arm a inside sphere g. spheres: [n, 3] centres traced per
+        replication (a calibration's candidate), default the world's own."""
         tips = self.fingertips(q)
-        d = jnp.linalg.norm(tips[:, None, :] - self.spheres[None, :, :], axis=-1)
+        spheres = self.spheres if spheres is None else spheres
+        d = jnp.linalg.norm(tips[:, None, :] - spheres[None, :, :], axis=-1)
         return d < self.params.sphere_radius
 
     # -- dynamics ---------------------------------------------------------------------------
@@ -194,9 +196,9 @@ class ICubReach:
         pick = jnp.where(jnp.all(hits), cands.shape[0] - 1, jnp.argmin(hits))  # first False
         return ArmsState(jnp.where(mask, cands[pick], state.q), jnp.where(mask, 0.0, state.v))
 
-    def random_arm_start(self, key, state: ArmsState, arm, candidates: int = 16) -> ArmsState:
+    def random_arm_start(self, key, state: ArmsState, arm, candidates: int = 16, spheres=None) -> ArmsState:
         """The selected arm at a uniform random configuration touching no sphere (first of
         `candidates` draws that touches none; the last if all do), at rest [D]."""
         cands = self.start_candidates(key, candidates)
-        return self.start_from_candidates(cands, jax.vmap(self.touching)(cands), state, arm)
+        return self.start_from_candidates(cands, jax.vmap(lambda c: self.touching(c, spheres))(cands), state, arm)
 

@@ -80,6 +80,10 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
             "ch5", "Ch5Config", "imjax.analysis.ch5_report:write_report",
             bench=("imjax.bench.ch5", "chapter 5: the MJX iCub world and the DS training loop against MuJoCo's C library"),
             configs=("configs/ch5_smoke.toml", "configs/ch5_full.toml")),
+    _record("ch5_calibration", "chapter 5's sphere layout (issue 16): trials to 95% of one arm's expert per candidate",
+            "ch5_calibration", "Ch5CalibrationConfig", "imjax.analysis.ch5_calibration:write_report",
+            configs=("configs/ch5_calibration_smoke.toml", "configs/ch5_calibration.toml"),
+            policy="imjax.experiments.ch5_calibration:policy"),
 )}
 
 

@@ -72,6 +72,7 @@ class GoalExpertParams(NamedTuple):
     noise_scale: jnp.ndarray  # S
     noise_smoothing: jnp.ndarray  # 0.08
     competence_smoothing: jnp.ndarray  # 0.0005
+    spheres: jnp.ndarray | None = None  # [n_goals, 3] sphere centres per replication (None: the world's)
 
 
 class Trial(NamedTuple):
@@ -146,7 +147,7 @@ class GoalExpertSystem:
         expert = self._draw_expert(jax.random.uniform(k_expert), expert_q, goal, params)
         if start is None:
             cands = self._start_candidates(key)
-            start = (cands, jax.vmap(self.world.touching)(cands))
+            start = (cands, jax.vmap(lambda c: self.world.touching(c, params.spheres))(cands))
         arms = self.world.start_from_candidates(*start, arms, indexing.take(self.expert_arms, expert))
         return arms, Trial(goal, expert, jnp.zeros((), jnp.int32), jnp.zeros((N_JOINTS,), jnp.float32),
                            predictors.tp_predict(tp, goal))
@@ -198,7 +199,7 @@ class GoalExpertSystem:
                                                                     params)
         # one kinematics call: this step's fingertips and the next trial's start candidates
         cands = self._start_candidates(k_next)
-        touches = jax.vmap(self.world.touching)(jnp.concatenate([arms_next.q[None], cands]))
+        touches = jax.vmap(lambda c: self.world.touching(c, params.spheres))(jnp.concatenate([arms_next.q[None], cands]))
         reached, ends = self.outcome(touches[0], arm, tr.goal)
         t = tr.t + 1
         timeout = (~ends) & (t >= s.max_steps)
@@ -252,7 +253,7 @@ class GoalExpertSystem:
             k_expert, k_start, k_run = jax.random.split(k, 3)
             expert = self._draw_expert(jax.random.uniform(k_expert), st.expert_q, goal, params)
             arms = self.world.random_arm_start(k_start, st.arms, indexing.take(self.expert_arms, expert),
-                                               self.spec.start_candidates)
+                                               self.spec.start_candidates, params.spheres)
             trial = Trial(goal, expert, jnp.zeros((), jnp.int32), jnp.zeros((N_JOINTS,), jnp.float32),
                           jnp.zeros(()))
             return (arms, trial, jnp.array(False), jax.random.key_data(k_run))
@@ -264,7 +265,7 @@ class GoalExpertSystem:
             k, k_noise = jax.random.split(jax.random.wrap_key_data(kd))
             arm, _, _, _, _, noise, arms_next = self._act(k_noise, arms, trial, st.experts, st.competence, params)
             going = (~reached) & (trial.t < s.max_steps)
-            hit = self.world.touching(arms_next.q)[arm, trial.goal]
+            hit = self.world.touching(arms_next.q, params.spheres)[arm, trial.goal]
             arms = jax.tree.map(lambda a, b: jnp.where(going, a, b), arms_next, arms)
             trial = trial._replace(t=trial.t + going.astype(jnp.int32), noise=jnp.where(going, noise, trial.noise))
             return arms, trial, reached | (going & hit), jax.random.key_data(k)
