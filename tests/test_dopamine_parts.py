@@ -1,0 +1,71 @@
+"""The chapter-3 controller's pieces (systems/dopamine.py, models.md §2.2-2.3), worked by hand."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from imjax.envs.eye_arm import EyeArmParams, EyeArmState, sensors
+from imjax.systems import dopamine as d
+
+
+def _sens(q=(90.0, 90.0), eye=(-4.0, 3.0), food=(-4.0, 4.0), distractor=False):
+    f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    s = EyeArmState(f(q), f(eye), f(food), jnp.asarray(False), f((0, 0)), jnp.asarray(0), jnp.asarray(False),
+                    jnp.asarray(False))
+    return sensors(s, EyeArmParams(distractor=distractor))
+
+
+def test_input_sizes_are_the_studys():
+    s = _sens()
+    assert d.eye_features(s, "copies", False).shape == (98,)
+    assert d.eye_features(_sens(distractor=True), "copies", True).shape == (196,)
+    assert d.arm_features(jnp.asarray([90.0, 90.0]), s, "copies", "zero").shape == (4802,)
+    assert d.event_features(jnp.zeros(2), jnp.zeros(2)).shape == (d.EVENT_FEATURES,) == (2450,)
+
+
+def test_the_touch_flag_selects_a_copy_or_is_an_rbf_dimension():
+    x = jnp.asarray([1.0, 2.0])
+    np.testing.assert_allclose(d.with_flag(x, True, "copies"), [0, 0, 1, 2])
+    np.testing.assert_allclose(d.with_flag(x, False, "copies"), [1, 2, 0, 0])
+    # two centres 1 apart: s = 0.5 / sqrt(2 ln 2), the other centre at exp(-1 / (2 s²)) = 2^-4
+    np.testing.assert_allclose(d.with_flag(x, True, "rbf"), [0.0625, 0.125, 1, 2], rtol=1e-5)
+
+
+def test_an_unseen_object_and_a_hand_off_the_retina_give_zeros():
+    s = _sens(q=(0.0, 0.0), eye=(-7.0, 0.0), food=(-1.0, 1.0))  # the hand at (8, 0): 15 from the fovea
+    assert not bool(s.hand_seen)
+    assert float(jnp.abs(d.arm_features(jnp.asarray([0.0, 0.0]), s, "copies", "zero")).sum()) == 0.0
+    assert float(d.arm_features(jnp.asarray([0.0, 0.0]), s, "copies", "clip").sum()) > 0.0
+    hidden = s._replace(food_seen=jnp.asarray(False))
+    assert float(jnp.abs(d.eye_features(hidden, "copies", False)).sum()) == 0.0
+
+
+def test_one_predictor_td_update_by_hand():
+    """P_{t-1} = σ(0) = 0.5 from zero weights; A_t = 1, P_t = 0.6, γ_p = 0.7, η_p = 0.1:
+    δ = 1 + 0.7 · 0.6 − 0.5 = 0.92; w += 0.1 · 0.92 · a_{t-1}; b += 0.092. At a world event P_t = 0."""
+    feat = jnp.asarray([0.5, 0.0, 1.0])
+    w, b = jnp.zeros(3), jnp.zeros(())
+    p_prev = d.event_prediction(w, b, feat)
+    assert float(p_prev) == 0.5
+    w2, b2, delta = d.event_td_update(w, b, feat, 1.0, 0.6, p_prev, False, 0.7, 0.1)
+    assert float(delta) == pytest.approx(0.92)
+    np.testing.assert_allclose(w2, [0.046, 0.0, 0.092], rtol=1e-6)
+    assert float(b2) == pytest.approx(0.092)
+    _, _, end = d.event_td_update(w, b, feat, 0.0, 0.6, p_prev, True, 0.7, 0.1)
+    assert float(end) == pytest.approx(-0.5)
+
+
+def test_reinforcement_per_condition_uses_the_prediction_made_before_the_step():
+    events, preds = jnp.asarray([1.0, 0.0]), jnp.asarray([0.3, 0.4])  # fovea on: 1 − 0.3; touch off: max(0, −0.4)
+    r = {c: float(d.reinforcement(c, False, 15.0, events, preds, True, 0.0001)) for c in d.CONDITIONS}
+    assert r["intrinsic"] == pytest.approx(0.7 - 0.0001)
+    assert r["subtasks"] == pytest.approx(1.0 - 0.0001)  # P ≡ 0
+    assert r["extrinsic"] == pytest.approx(-0.0001)
+    assert float(d.reinforcement("extrinsic", True, 15.0, events, preds, False, 0.0001)) == 15.0
+
+
+def test_event_features_code_offset_and_displacement_together():
+    a = d.event_features(jnp.asarray([0.0, 7.0]), jnp.asarray([25.0, -25.0]))
+    x, y = np.asarray(a[:1225]).reshape(35, 35), np.asarray(a[1225:]).reshape(35, 35)
+    assert np.unravel_index(x.argmax(), x.shape) == (17, 34) and x.max() == pytest.approx(1.0)  # centre offset, top Δ
+    assert np.unravel_index(y.argmax(), y.shape) == (34, 0)
