@@ -1,15 +1,19 @@
 """The chapter-3 controller's pieces (models.md §2.2-2.3): the input codings of the eye and arm
 sub-controllers, the fovea and touch event predictors trained by TD, and the reinforcement of each
-condition. Pure functions of arrays; the trial loop that joins them to envs/eye_arm.py builds on these.
+condition, as pure functions; then ``DopamineSystem``, the trial loop that joins them to envs/eye_arm.py
+(one replication; the engine vmaps it).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
-from imjax.core import rbf
-from imjax.envs import arm2d
+from imjax.core import actor_critic, rbf
+from imjax.envs import arm2d, eye_arm
 
 TOUCH_FLAG_MODES = ("copies", "rbf")  # [D] §2.2: the flag selects a grid copy, or is one more RBF dimension
 OFF_RETINA_MODES = ("zero", "clip")  # [D] §2.1: the arm's input when the hand is off the retina
@@ -96,3 +100,257 @@ def reinforcement(condition: str, eaten, reward_eat, events, predictions, grasp,
     p = jnp.zeros_like(predictions) if condition == "subtasks" else predictions
     return base + jnp.sum(intrinsic(events, p))
 
+
+
+# -- the trial loop (models.md §2.1-2.4) ------------------------------------------------------------
+
+GRASP_ERRORS = ("binary", "noise")  # [D] §2.2: the grasp unit's o^n in its actor update
+TEST_MEASURES = ("eaten", "look_trials", "touch_trials", "look_steps", "look_distractor_steps", "touch_steps",
+                 "hold_trials", "grasp_steps")  # §2.4, as fractions of test trials or of test steps
+
+
+@dataclass(frozen=True)
+class DopamineSpec:
+    """Static choices (they shape the program): the world, the condition and the [D] codings."""
+
+    world: eye_arm.EyeArmParams = eye_arm.EyeArmParams()
+    condition: str = "intrinsic"
+    touch_flag: str = "copies"
+    off_retina: str = "zero"
+    grasp_error: str = "binary"
+    eye_range: float = 8.0  # [-8, 8] per step (§2.2)
+    joint_range: float = 25.0  # [-25°, 25°] per step (§2.2)
+
+    def __post_init__(self):
+        for name, value, choices in (("condition", self.condition, CONDITIONS),
+                                     ("touch_flag", self.touch_flag, TOUCH_FLAG_MODES),
+                                     ("off_retina", self.off_retina, OFF_RETINA_MODES),
+                                     ("grasp_error", self.grasp_error, GRASP_ERRORS)):
+            if value not in choices:
+                raise ValueError(f"{name}: one of {choices}, got {value!r}")
+
+    @property
+    def n_events(self) -> int:
+        """Event predictors: fovea on food, [fovea on the distractor,] touch."""
+        return 3 if self.world.distractor else 2
+
+
+class DopamineParams(NamedTuple):
+    """Traced numbers (§2.2-2.3): the Re sweep is an axis of these."""
+
+    expert: actor_critic.ExpertParams  # γ = 0.9, η_c = 0.02, η_a = 0.2
+    eye_noise: jnp.ndarray  # 0.02
+    arm_noise: jnp.ndarray  # 0.2
+    predictor_gamma: jnp.ndarray  # γ_p = 0.7
+    predictor_lr: jnp.ndarray  # η_p = 0.00008
+    reward_eat: jnp.ndarray  # Re
+    grasp_cost: jnp.ndarray  # 0.0001
+
+
+class Pending(NamedTuple):
+    """The event predictors' update for the previous step, applied once this step's prediction is made."""
+
+    feat: jnp.ndarray  # [n_events, EVENT_FEATURES] a_{t-1}
+    prediction: jnp.ndarray  # [n_events] P_{t-1}
+    valid: jnp.ndarray  # [] bool: a step of this trial is pending
+
+
+class Block(NamedTuple):
+    """One segment's training record (§2.4): per trial eaten, and sums per step of Rf, Rt, R other."""
+
+    eaten: jnp.ndarray  # [tps] int32
+    steps: jnp.ndarray  # [tps] int32
+    reward_events: jnp.ndarray  # [n_events] sums over the segment's steps of max(0, A − P)
+    active_steps: jnp.ndarray  # [] int32
+
+
+class DopamineState(NamedTuple):
+    key: jnp.ndarray
+    test_key: jnp.ndarray
+    world: eye_arm.EyeArmState
+    eye: actor_critic.ExpertState
+    arm: actor_critic.ExpertState
+    pred_w: jnp.ndarray  # [n_events, EVENT_FEATURES]
+    pred_b: jnp.ndarray  # [n_events]
+    pending: Pending
+    trials_done: jnp.ndarray
+    block: Block
+
+
+class Action(NamedTuple):
+    o_eye: jnp.ndarray  # [2] actor outputs
+    o_eye_noisy: jnp.ndarray
+    o_arm: jnp.ndarray  # [3] (Δα, Δβ, grasp)
+    o_arm_noisy: jnp.ndarray  # the o^n of the arm's actor update (grasp: binary or noisy, §2.2 [D])
+    eye_delta: jnp.ndarray  # [2] units
+    joint_delta: jnp.ndarray  # [2] degrees
+    grasp: jnp.ndarray  # [] bool
+
+
+class DopamineSystem:
+    """The chapter-3 controller on the eye-arm world, one replication (vmap for a batch): the engine's
+    GroupSystem (engine/segment.py)."""
+
+    def __init__(self, spec: DopamineSpec, trials_per_segment: int):
+        self.spec = spec
+        self.tps = trials_per_segment
+        self.n_eye = 2 * OFFSET_GRID.n_units * (2 if spec.world.distractor else 1)
+        self.n_arm = 2 * ANGLE_GRID.n_units * OFFSET_GRID.n_units
+
+    # -- pieces ------------------------------------------------------------------------------
+    def features(self, world: eye_arm.EyeArmState):
+        s = self.spec
+        sens = eye_arm.sensors(world, s.world)
+        return (sens, eye_features(sens, s.touch_flag, s.world.distractor),
+                arm_features(world.q, sens, s.touch_flag, s.off_retina))
+
+    def act(self, key, eye, arm, x_eye, x_arm, params: DopamineParams) -> Action:
+        """Both actors' outputs, noise U[−0.02, 0.02] (eye) and U[−0.2, 0.2] (arm), the remapped commands
+        and the grasp (its noisy output over 0.5) (§2.2)."""
+        k_eye, k_arm = jax.random.split(key)
+        o_e = actor_critic.actor_output(eye, x_eye)
+        o_e_noisy = actor_critic.noisy_command(o_e, jax.random.uniform(k_eye, (2,), minval=-1.0, maxval=1.0)
+                                               * params.eye_noise)
+        o_a = actor_critic.actor_output(arm, x_arm)
+        noise = jax.random.uniform(k_arm, (3,), minval=-1.0, maxval=1.0) * params.arm_noise
+        grasp = o_a[2] + noise[2] > 0.5
+        o_a_noisy = actor_critic.noisy_command(o_a, noise)
+        if self.spec.grasp_error == "binary":
+            o_a_noisy = o_a_noisy.at[2].set(grasp.astype(jnp.float32))
+        return Action(o_e, o_e_noisy, o_a, o_a_noisy, (2.0 * o_e_noisy - 1.0) * self.spec.eye_range,
+                      (2.0 * o_a_noisy[:2] - 1.0) * self.spec.joint_range, grasp)
+
+    def planned(self, world: eye_arm.EyeArmState, action: Action):
+        """The displacements the step will execute (§2.3): the eye's (clipped to the table) and the hand's,
+        FK(q + Δq) − FK(q) with the joints clipped."""
+        x0, x1, y0, y1 = self.spec.world.table
+        eye = jnp.clip(world.eye + action.eye_delta, jnp.asarray([x0, y0]), jnp.asarray([x1, y1])) - world.eye
+        hand = arm2d.hand_position(arm2d.move(world.q, action.joint_delta)) - arm2d.hand_position(world.q)
+        return eye, hand
+
+    def event_inputs(self, sens, eye_move, hand_move) -> jnp.ndarray:
+        """[n_events, EVENT_FEATURES]: fovea on food (food offset, eye move), [fovea on the distractor,]
+        touch (hand − food, hand move)."""
+        rows = [event_features(sens.food_offset, eye_move)]
+        if self.spec.world.distractor:
+            rows.append(event_features(sens.distractor_offset, eye_move))
+        rows.append(event_features(sens.hand_minus_food, hand_move))
+        return jnp.stack(rows)
+
+    def events(self, sens) -> jnp.ndarray:
+        """[n_events] the sensors' binary activations."""
+        rows = [sens.fovea_food] + ([sens.fovea_distractor] if self.spec.world.distractor else []) + [sens.touch]
+        return jnp.stack(rows).astype(jnp.float32)
+
+    def _predictions(self, w, b, feat):
+        return jax.vmap(event_prediction)(w, b, feat)
+
+    def _predictor_update(self, w, b, feat_prev, achieved, p_next, p_prev, terminal, params, gate):
+        w2, b2, _ = jax.vmap(event_td_update, in_axes=(0, 0, 0, 0, 0, 0, None, None, None))(
+            w, b, feat_prev, achieved, p_next, p_prev, terminal, params.predictor_gamma, params.predictor_lr)
+        return jnp.where(gate, w2, w), jnp.where(gate, b2, b)
+
+    # -- replication -------------------------------------------------------------------------
+    def init(self, key, params: DopamineParams) -> DopamineState:
+        k_run, k_test, k_world = jax.random.split(key, 3)
+        n = self.spec.n_events
+        return DopamineState(jax.random.key_data(k_run), jax.random.key_data(k_test),
+                             eye_arm.reset(k_world, self.spec.world), actor_critic.init(self.n_eye, 2),
+                             actor_critic.init(self.n_arm, 3), jnp.zeros((n, EVENT_FEATURES), jnp.float32),
+                             jnp.zeros((n,), jnp.float32),
+                             Pending(jnp.zeros((n, EVENT_FEATURES), jnp.float32), jnp.zeros((n,), jnp.float32),
+                                     jnp.asarray(False)),
+                             jnp.zeros((), jnp.int32), self.block_init())
+
+    def block_init(self) -> Block:
+        zi = jnp.zeros((self.tps,), jnp.int32)
+        return Block(zi, zi, jnp.zeros((self.spec.n_events,), jnp.float32), jnp.zeros((), jnp.int32))
+
+    def train_step(self, st: DopamineState, params: DopamineParams, trials_per_segment: int | None = None):
+        """One step with learning and auto-reset (§2.1-2.3); unchanged once the segment's trials are done."""
+        s = self.spec
+        active = st.trials_done < self.tps
+        learn_events = active & (s.condition == "intrinsic")  # the other conditions use no prediction
+        key, k_act, k_eval, k_reset = jax.random.split(jax.random.wrap_key_data(st.key), 4)
+        sens, x_eye, x_arm = self.features(st.world)
+        act = self.act(k_act, st.eye, st.arm, x_eye, x_arm, params)
+        feat_p = self.event_inputs(sens, *self.planned(st.world, act))
+        p_now = self._predictions(st.pred_w, st.pred_b, feat_p)  # P_t, made before the step
+        # the previous step's predictor update: δ = A_t + γ_p P_t − P_{t-1}, with a_{t-1}
+        w, b = self._predictor_update(st.pred_w, st.pred_b, st.pending.feat, self.events(sens), p_now,
+                                      st.pending.prediction, False, params, learn_events & st.pending.valid)
+        world, _ = eye_arm.step(st.world, act.eye_delta, act.joint_delta, act.grasp, s.world)
+        sens2, x_eye2, x_arm2 = self.features(world)
+        achieved = self.events(sens2)  # A_{t+1}
+        reward = reinforcement(s.condition, world.eaten, params.reward_eat, achieved, p_now, act.grasp,
+                               params.grasp_cost)
+        event_end = world.done
+        done = event_end | eye_arm.timed_out(world, s.world)
+        gate = active.astype(jnp.float32)
+        experts = []
+        for expert, x, x2, o, o_noisy in ((st.eye, x_eye, x_eye2, act.o_eye, act.o_eye_noisy),
+                                          (st.arm, x_arm, x_arm2, act.o_arm, act.o_arm_noisy)):
+            delta = actor_critic.td_error(reward, actor_critic.value(expert, x), actor_critic.value(expert, x2),
+                                          event_end, params.expert.gamma)
+            experts.append(actor_critic.update(expert, x, o, o_noisy, delta, params.expert, gate))
+        eye, arm = experts
+        # this step's predictor update where the trial ends: P_{t+1} = 0 at a world event; at the time-out
+        # the prediction of one extra evaluation-only step (§2.3)
+        extra = self.act(k_eval, eye, arm, x_eye2, x_arm2, params)
+        p_extra = self._predictions(w, b, self.event_inputs(sens2, *self.planned(world, extra)))
+        w, b = self._predictor_update(w, b, feat_p, achieved, p_extra, p_now, event_end, params, learn_events & done)
+        pending = Pending(feat_p, p_now, ~done)
+        blk = st.block
+        slot = (jnp.arange(self.tps) == st.trials_done) & done & active
+        shown = p_now if s.condition == "intrinsic" else jnp.zeros_like(p_now)
+        block = Block(jnp.where(slot, world.eaten.astype(jnp.int32), blk.eaten),
+                      jnp.where(slot, world.steps, blk.steps),
+                      blk.reward_events + gate * intrinsic(achieved, shown),
+                      blk.active_steps + active.astype(jnp.int32))
+        world = jax.tree.map(lambda a, c: jnp.where(done, a, c), eye_arm.reset(k_reset, s.world), world)
+        keep = lambda new, old: jax.tree.map(lambda a, c: jnp.where(active, a, c), new, old)  # noqa: E731
+        return st._replace(key=jnp.where(active, jax.random.key_data(key), st.key), world=keep(world, st.world),
+                           eye=eye, arm=arm, pred_w=keep(w, st.pred_w), pred_b=keep(b, st.pred_b),
+                           pending=keep(pending, st.pending), trials_done=st.trials_done + (done & active),
+                           block=block)
+
+    def segment_metrics(self, st: DopamineState) -> dict:
+        b = st.block
+        return {"trial_eaten": b.eaten, "trial_steps": b.steps, "steps": b.active_steps,
+                "reward_events_per_step": b.reward_events / jnp.maximum(b.active_steps, 1)}
+
+    # -- test --------------------------------------------------------------------------------
+    def test(self, st: DopamineState, key, params: DopamineParams, trials: int) -> jnp.ndarray:
+        """TEST_MEASURES over `trials` trials in parallel, learning off, noise on [D] (§2.4)."""
+        s = self.spec
+
+        def start(k):
+            k_world, k_run = jax.random.split(k)
+            zero = jnp.zeros((), jnp.int32)
+            return eye_arm.reset(k_world, s.world), jax.random.key_data(k_run), (zero,) * 6
+
+        def step_one(c):
+            world, kd, (look, look_d, touch, hold, grasp, steps) = c
+            going = ~world.done & ~eye_arm.timed_out(world, s.world)
+            k, k_act = jax.random.split(jax.random.wrap_key_data(kd))
+            sens, x_eye, x_arm = self.features(world)
+            act = self.act(k_act, st.eye, st.arm, x_eye, x_arm, params)
+            new, _ = eye_arm.step(world, act.eye_delta, act.joint_delta, act.grasp, s.world)
+            sens2 = eye_arm.sensors(new, s.world)
+            g = going.astype(jnp.int32)
+            counts = (look + g * sens2.fovea_food, look_d + g * sens2.fovea_distractor, touch + g * sens2.touch,
+                      hold + g * new.held, grasp + g * act.grasp, steps + g)
+            world = jax.tree.map(lambda a, b: jnp.where(going, a, b), new, world)
+            return world, jax.random.key_data(k), counts
+
+        def cond(c):
+            world = c[0]
+            return jnp.any(~world.done & ~eye_arm.timed_out(world, s.world))
+
+        world, _, (look, look_d, touch, hold, grasp, steps) = jax.lax.while_loop(
+            cond, jax.vmap(step_one), jax.vmap(start)(jax.random.split(key, trials)))
+        n_steps = jnp.maximum(steps.sum(), 1)
+        f = lambda x: x.astype(jnp.float32)  # noqa: E731
+        return jnp.stack([f(world.eaten).mean(), f(look > 0).mean(), f(touch > 0).mean(), f(look.sum()) / n_steps,
+                          f(look_d.sum()) / n_steps, f(touch.sum()) / n_steps, f(hold > 0).mean(),
+                          f(grasp.sum()) / n_steps])

@@ -69,3 +69,38 @@ def test_event_features_code_offset_and_displacement_together():
     x, y = np.asarray(a[:1225]).reshape(35, 35), np.asarray(a[1225:]).reshape(35, 35)
     assert np.unravel_index(x.argmax(), x.shape) == (17, 34) and x.max() == pytest.approx(1.0)  # centre offset, top Δ
     assert np.unravel_index(y.argmax(), y.shape) == (34, 0)
+
+
+def _params(reward_eat=15.0):
+    from imjax.core import actor_critic
+
+    f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return d.DopamineParams(actor_critic.ExpertParams(f(0.9), f(0.02), f(0.2)), f(0.02), f(0.2), f(0.7), f(0.00008),
+                            f(reward_eat), f(0.0001))
+
+
+def test_in_the_intrinsic_condition_foveation_rises_and_a_run_is_deterministic():
+    """4 replications, 10,000 steps (250 trials of the 40-step time-out at first): the share of test steps
+    with the food in the fovea rises (Rf rewards foveating), and the same keys give the same arrays."""
+    import jax
+
+    system = d.DopamineSystem(d.DopamineSpec(condition="intrinsic"), trials_per_segment=1000)
+    p = _params()
+    keys = jax.random.split(jax.random.key(0), 4)
+
+    @jax.jit
+    def run(keys):
+        st = jax.vmap(lambda k: system.init(k, p))(keys)
+        before = jax.vmap(lambda x, k: system.test(x, k, p, 50))(st, keys)
+        st = jax.lax.fori_loop(0, 10_000, lambda _, s: jax.vmap(lambda x: system.train_step(x, p))(s), st)
+        return st, before, jax.vmap(lambda x, k: system.test(x, k, p, 50))(st, keys)
+
+    st, before, after = run(keys)
+    look = d.TEST_MEASURES.index("look_steps")
+    b, a = float(before[:, look].mean()), float(after[:, look].mean())
+    assert b < 0.05 and a > 0.1 and a > 2.5 * b, (before, after)  # measured: 0.038 -> 0.129
+    assert (np.asarray(st.trials_done) >= 250).all()
+    assert float(st.block.reward_events[:, 0].sum()) > 0  # Rf was earned
+    again = run(keys)
+    np.testing.assert_array_equal(np.asarray(again[2]), np.asarray(after))
+    np.testing.assert_array_equal(np.asarray(again[0].arm.actor_w), np.asarray(st.arm.actor_w))
