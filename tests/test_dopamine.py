@@ -104,3 +104,28 @@ def test_in_the_intrinsic_condition_foveation_rises_and_a_run_is_deterministic()
     again = run(keys)
     np.testing.assert_array_equal(np.asarray(again[2]), np.asarray(after))
     np.testing.assert_array_equal(np.asarray(again[0].arm.actor_w), np.asarray(st.arm.actor_w))
+
+
+def test_a_chapter_3_run_of_both_setups_reports(tmp_path):
+    """The experiment on the engine: set-ups 1 and 2 (two groups), two Re values traced in each, a report."""
+    import json
+
+    from imjax.config import dumps_toml, to_dict
+    from imjax.engine import io
+    from imjax.experiments import ch3
+    from imjax.experiments.runs import report, run_config
+
+    cfg = ch3.Ch3Config(setups=(1, 2), conditions=("intrinsic",), reward_eat=(5.0, 30.0), replications=1,
+                        protocol=ch3.Ch3Protocol(trials=40, trials_per_segment=20, test_trials=4))
+    path = tmp_path / "ch3.toml"
+    io.write_text(path, dumps_toml(to_dict(cfg)))
+
+    class Args:
+        out, resume, overwrite, max_segments, max_seconds, no_progress, no_report = tmp_path / "run", False, False, \
+            None, None, True, True
+
+    run_config(path, Args())
+    text = report(tmp_path / "run")
+    table = json.loads((tmp_path / "run" / "replications.json").read_text())
+    assert [(r["setup"], r["reward_eat"]) for r in table] == [(1, 5.0), (1, 30.0), (2, 5.0), (2, 30.0)]
+    assert "| 2 | intrinsic | 30 | 1 |" in text and (tmp_path / "run" / "figures" / "curves.png").exists()

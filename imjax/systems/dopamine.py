@@ -105,6 +105,7 @@ def reinforcement(condition: str, eaten, reward_eat, events, predictions, grasp,
 # -- the trial loop (models.md §2.1-2.4) ------------------------------------------------------------
 
 GRASP_ERRORS = ("binary", "noise")  # [D] §2.2: the grasp unit's o^n in its actor update
+REWARD_EVENTS = ("Rf", "Rf_distractor", "Rt")  # segment_metrics' reward_events_per_step
 TEST_MEASURES = ("eaten", "look_trials", "touch_trials", "look_steps", "look_distractor_steps", "touch_steps",
                  "hold_trials", "grasp_steps")  # §2.4, as fractions of test trials or of test steps
 
@@ -302,10 +303,12 @@ class DopamineSystem:
         pending = Pending(feat_p, p_now, ~done)
         blk = st.block
         slot = (jnp.arange(self.tps) == st.trials_done) & done & active
-        shown = p_now if s.condition == "intrinsic" else jnp.zeros_like(p_now)
+        # the event reinforcements this condition received (extrinsic: none; sub-tasks: P ≡ 0)
+        earned = (jnp.zeros_like(p_now) if s.condition == "extrinsic" else
+                  intrinsic(achieved, p_now if s.condition == "intrinsic" else jnp.zeros_like(p_now)))
         block = Block(jnp.where(slot, world.eaten.astype(jnp.int32), blk.eaten),
                       jnp.where(slot, world.steps, blk.steps),
-                      blk.reward_events + gate * intrinsic(achieved, shown),
+                      blk.reward_events + gate * earned,
                       blk.active_steps + active.astype(jnp.int32))
         world = jax.tree.map(lambda a, c: jnp.where(done, a, c), eye_arm.reset(k_reset, s.world), world)
         keep = lambda new, old: jax.tree.map(lambda a, c: jnp.where(active, a, c), new, old)  # noqa: E731
@@ -315,9 +318,14 @@ class DopamineSystem:
                            block=block)
 
     def segment_metrics(self, st: DopamineState) -> dict:
+        """Each trial's eaten flag and steps; the mean per step of the event reinforcements as REWARD_EVENTS
+        (Rf food, Rf distractor: 0 in set-up 1, Rt), so that both set-ups' rows share one array."""
         b = st.block
+        per_step = b.reward_events / jnp.maximum(b.active_steps, 1)
+        if not self.spec.world.distractor:
+            per_step = jnp.stack([per_step[0], jnp.zeros(()), per_step[1]])
         return {"trial_eaten": b.eaten, "trial_steps": b.steps, "steps": b.active_steps,
-                "reward_events_per_step": b.reward_events / jnp.maximum(b.active_steps, 1)}
+                "reward_events_per_step": per_step}
 
     # -- test --------------------------------------------------------------------------------
     def test(self, st: DopamineState, key, params: DopamineParams, trials: int) -> jnp.ndarray:
