@@ -27,6 +27,7 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs",
 # pytest-xdist, which spreads tests by count, was slower here (docs/decisions.md).
 BACKGROUND = ("tests/test_ch5_learning.py",
               "tests/test_ch5_calibration.py::test_a_smoke_calibration_runs_and_reports",
+              "tests/test_dopamine.py::test_a_chapter_3_run_of_both_setups_reports",
               "tests/test_ch5_system.py", "tests/test_icub_world.py",
               "tests/test_icub_model.py", "tests/test_golden.py::test_arrays_equal_the_golden_file[ch5]",
               "tests/test_engine.py::test_sharded_equals_unsharded_and_the_scaling_bench",

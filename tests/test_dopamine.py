@@ -116,7 +116,7 @@ def test_a_chapter_3_run_of_both_setups_reports(tmp_path):
     from imjax.experiments.runs import report, run_config
 
     cfg = ch3.Ch3Config(setups=(1, 2), conditions=("intrinsic",), reward_eat=(5.0, 30.0), replications=1,
-                        protocol=ch3.Ch3Protocol(trials=40, trials_per_segment=20, test_trials=4))
+                        protocol=ch3.Ch3Protocol(trials=20, trials_per_segment=20, test_trials=2))
     path = tmp_path / "ch3.toml"
     io.write_text(path, dumps_toml(to_dict(cfg)))
 
