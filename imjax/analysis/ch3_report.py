@@ -85,9 +85,11 @@ def figure_curves(a: Analysis, fig_dir: Path) -> None:
                 q25, q50, q75 = np.percentile(y, [25, 50, 75], axis=0)
                 ax.plot(a.x_trials, q50, color=colour, label=cell[1])
                 ax.fill_between(a.x_trials, q25, q75, color=colour, alpha=0.15, lw=0)
-        for ax, title in zip(row, [t for _, t in panels] + ["Rf received per step (training)",
-                                                        "Rt received per step (training)"]):
+        for j, (ax, title) in enumerate(zip(row, [t for _, t in panels] + ["Rf received per step (training)",
+                                                                           "Rt received per step (training)"])):
             ax.set_title(f"set-up {setup}, Re {re:g}: {title}", fontsize=8)
+            if j < len(panels):
+                ax.set_ylim(-0.02, 1.02)
             ax.xaxis.set_major_formatter(THOUSANDS)
     for ax in axes[-1]:
         ax.set_xlabel("training trials")
@@ -105,6 +107,7 @@ def figure_final_eaten(a: Analysis, fig_dir: Path) -> None:
         ax.boxplot([a.final[c]["eaten"] for c in cells], tick_labels=[c[1] for c in cells])
         k = a.tests[(setup, re)].get("kruskal")
         ax.set_title(f"set-up {setup}, Re {re:g}" + (f"\nKruskal-Wallis p = {k['p']:.2g}" if k else ""), fontsize=9)
+        ax.set_ylim(-0.02, 1.02)
     axes[0, 0].set_ylabel(f"eaten (fraction of test trials, last {FINAL_TESTS} tests)")
     save_figure(fig, fig_dir / "final_eaten.png", 110)
 
