@@ -100,28 +100,6 @@ def params_of(cfg: Ch3Config, reward_eat: float) -> d.DopamineParams:
                             f(lc.arm_noise), f(lc.predictor_gamma), f(lc.predictor_lr), f(reward_eat), f(lc.grasp_cost))
 
 
-@dataclass(frozen=True)
-class DopamineGroup:
-    """DopamineSystem as the engine's GroupSystem (engine/segment.py)."""
-
-    system: d.DopamineSystem
-
-    def init(self, key, params):
-        return self.system.init(key, params)
-
-    def block_init(self):
-        return self.system.block_init()
-
-    def train_step(self, state, params, trials_per_segment):
-        return self.system.train_step(state, params)
-
-    def segment_metrics(self, state) -> dict:
-        return self.system.segment_metrics(state)
-
-    def test(self, state, key, params, trials):
-        return self.system.test(state, key, params, trials)
-
-
 def group_name(setup: int, condition: str) -> str:
     return f"setup{setup}-{condition}"
 
@@ -139,8 +117,8 @@ def build_plan(cfg: Ch3Config) -> Plan:
             for r in range(cfg.replications)]
     return grouped_plan(
         "ch3", rows, group_of=lambda row: group_name(row["setup"], row["condition"]),
-        system_of=lambda g, members: DopamineGroup(d.DopamineSystem(
-            spec_of(cfg, members[0]["setup"], members[0]["condition"]), p.trials_per_segment)),
+        system_of=lambda g, members: d.DopamineSystem(spec_of(cfg, members[0]["setup"], members[0]["condition"]),
+                                                      p.trials_per_segment),
         inputs_of=lambda row: params_of(cfg, row["reward_eat"]), key_of=lambda row: replication_key(cfg, row),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment, test_trials=p.test_trials)
 

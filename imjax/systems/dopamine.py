@@ -268,7 +268,8 @@ class DopamineSystem:
         return Block(zi, zi, jnp.zeros((self.spec.n_events,), jnp.float32), jnp.zeros((), jnp.int32))
 
     def train_step(self, st: DopamineState, params: DopamineParams, trials_per_segment: int | None = None):
-        """One step with learning and auto-reset (§2.1-2.3); unchanged once the segment's trials are done."""
+        """One step with learning and auto-reset (§2.1-2.3); unchanged once the segment's trials are done
+        (the segment's length is the system's own; trials_per_segment is the engine's GroupSystem argument)."""
         s = self.spec
         active = st.trials_done < self.tps
         learn_events = active & (s.condition == "intrinsic")  # the other conditions use no prediction
