@@ -77,7 +77,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
             configs=("configs/ch4_smoke.toml", "configs/ch4_full.toml")),
     _record("ch4_calibration", "chapter 4's object layout (models.md §3.1): trials to 95% of one expert per candidate",
             "ch4_calibration", "CalibrationConfig", "imjax.analysis.calibration:write_report",
-            configs=("configs/ch4_calibration_smoke.toml", "configs/ch4_calibration.toml"),
+            configs=("configs/ch4_calibration_smoke.toml", "configs/ch4_calibration.toml", "configs/ch4_calibration_b.toml"),
             policy="imjax.experiments.ch4_calibration:policy"),
     _record("ch5", "chapter 5 (models.md §4): decoupled (DS) vs coupled (CS) goal and expert selection on the iCub",
             "ch5", "Ch5Config", "imjax.analysis.ch5_report:write_report",
