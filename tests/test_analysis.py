@@ -70,7 +70,8 @@ def test_ch5_report_from_known_metrics(tmp_path):
     assert "over 2 calls (1.0 + 2.0 s)" in text and "Kruskal-Wallis DS vs CS: H = " in text
     assert "| DS | 0 | left | left | left | left |" in text and "| CS | 2 | right | right | left | left |" in text
     assert "DS goal 1 0/3, goal 2 0/3, goal 3 0/3, goal 4 0/3; CS goal 1 3/0, goal 2 3/0, goal 3 0/3, goal 4 0/3." in text
-    for name in ("test_success.png", "score_boxplot.png", "expert_selection_goal1.png", "steps_per_trial.png"):
+    for name in ("test_success.png", "score_boxplot.png", "expert_selection_goal1.png", "steps_per_trial.png",
+                 "arm_per_sphere.png"):
         assert (tmp_path / "figures" / name).exists() and f"![{name}](figures/{name})" in text
     assert "scene_eye" not in text  # renders are listed only where they were made
 

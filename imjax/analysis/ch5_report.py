@@ -164,6 +164,31 @@ def figure_expert_selection_goal1(a: Analysis, fig_dir: Path) -> str:
         {int(e) + 1: int((sel[-100:] == e).sum()) for e in np.unique(sel[-100:])})
 
 
+def figure_arm_per_sphere(a: Analysis, fig_dir: Path) -> None:
+    """Which arm each system uses for each sphere at the end (as the study's fig. 5.5): per goal, the
+    replications using the right and the left arm, stacked, one bar per system; each goal's side named."""
+    labels = [f"goal {g + 1}\n({ARM_NAMES[same_side_arm(c)]} side)" for g, c in enumerate(a.run.cfg.world.sphere_centres)]
+    width = 0.8 / len(a.systems)
+    fig, ax = plt.subplots(figsize=(1.8 * a.n_goals + 2.5, 4.2))
+    for k, s in enumerate(a.systems):
+        x = np.arange(a.n_goals) + (k - (len(a.systems) - 1) / 2) * width
+        rows = [r for r in a.rows if r["system"] == s]
+        right = np.array([sum(r[f"arm_goal{g + 1}"] == "right" for r in rows) for g in range(a.n_goals)])
+        left = len(rows) - right
+        ax.bar(x, right, width, color="tab:orange", edgecolor="k", label="right arm" if k == 0 else None)
+        ax.bar(x, left, width, bottom=right, color="tab:blue", edgecolor="k", label="left arm" if k == 0 else None)
+        for xi in x:
+            ax.text(xi, len(rows) + 0.3, s, ha="center", fontsize=8)
+    ax.set_xticks(range(a.n_goals))
+    ax.set_xticklabels(labels, fontsize=8)
+    ax.set_ylabel("replications")
+    ax.yaxis.set_major_locator(plt.MaxNLocator(integer=True))
+    ax.set_ylim(0, max(len(v) for v in a.idx.values()) + 2.5)
+    ax.set_title("Arm used for each sphere at the end of training", fontsize=10)
+    ax.legend(fontsize=8, loc="upper right", ncol=2)
+    save_figure(fig, fig_dir / "arm_per_sphere.png")
+
+
 def figure_steps_per_trial(a: Analysis, fig_dir: Path) -> None:
     """Mean steps per training trial over training, per system."""
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -210,6 +235,8 @@ def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[st
                 ("score_boxplot.png", "Scores per system (the table above)."),
                 ("expert_selection_goal1.png", f"Expert selected for goal 1 over training: {history_note}."),
                 ("steps_per_trial.png", "Mean steps per training trial (numbers: stats.json)."),
+                ("arm_per_sphere.png", "The arm each system uses for each sphere at the end (the table above), as "
+                                       "the study's fig. 5.5."),
                 ("scene_eye.png", "The scene from the right-eye camera (neck at zero, 57° vertical field of view: the two "
                                   "upper spheres are in view, the two lower ones below it)."),
                 ("scene_outside.png", "The scene from outside, both arms at mid-range: the four spheres (radius 4 cm).")]
@@ -230,4 +257,5 @@ def write_report(run: SavedRun) -> str:
     figure_score_boxplot(a, fig_dir)
     history_note = figure_expert_selection_goal1(a, fig_dir) if "DS" in a.systems else "no DS replication"
     figure_steps_per_trial(a, fig_dir)
+    figure_arm_per_sphere(a, fig_dir)
     return write_markdown(run_dir, markdown(a, fig_dir, history_note, study_table_lines(by_layout, comparison)))
