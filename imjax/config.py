@@ -143,6 +143,14 @@ def to_dict(obj) -> dict:
     return out
 
 
+def flatten(d: dict, prefix: str = "") -> dict:
+    """Nested tables as one level of dotted keys: {"a": {"b": 1}} -> {"a.b": 1}."""
+    out = {}
+    for k, v in d.items():
+        out.update(flatten(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+    return out
+
+
 def _thaw(x):
     if isinstance(x, tuple):
         return [_thaw(v) for v in x]

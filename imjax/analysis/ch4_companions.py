@@ -21,17 +21,10 @@ from imjax.analysis.score_plots import score_bars  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 
 
-def _flat(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
-    return out
-
-
 def config_differences(cfg, other) -> list[str]:
     """The dotted config keys in which two runs differ (engine settings, which do not change the numbers,
     left out)."""
-    a, b = _flat(cfgmod.to_dict(cfg)), _flat(cfgmod.to_dict(other))
+    a, b = cfgmod.flatten(cfgmod.to_dict(cfg)), cfgmod.flatten(cfgmod.to_dict(other))
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k) and not k.startswith("engine."))
 
 

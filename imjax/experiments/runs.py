@@ -51,17 +51,7 @@ def load_sweep(path: Path):
     if "base" not in data:
         raise ConfigError(f"{path}: missing key 'base' (the config file the sweep starts from)")
     base = (Path(path).parent / data["base"]).resolve()
-    axes = data.get("axes", {})
-    flat = {}
-
-    def walk(prefix, d):
-        for k, v in d.items():
-            if isinstance(v, dict):
-                walk(prefix + k + ".", v)
-            else:
-                flat[prefix + k] = v
-    walk("", axes)
-    return config_from_dict(cfgmod.read_toml(base), flat, source=str(path))
+    return config_from_dict(cfgmod.read_toml(base), cfgmod.flatten(data.get("axes", {})), source=str(path))
 
 
 def run_sweep(path: Path, args) -> Path:
