@@ -29,6 +29,7 @@ from imjax.analysis.ch4_scores import (  # noqa: E402
     lr_label,
     pooled_scores,
     score_table,
+    selection_fractions,
     table_rows,
 )
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
@@ -280,11 +281,6 @@ def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
     save_figure(fig, fig_dir / "boxplot_reaching.png", 120)
 
 
-def _selection_fractions(metrics) -> np.ndarray:
-    sel = metrics["train_selections"].astype(float)
-    return sel / np.maximum(sel.sum(axis=2, keepdims=True), 1)
-
-
 def curve_groups(a: Analysis) -> dict[str, list[str]]:
     """The conditions of each curves figure: the PE family, the PEI family, and TD and RND."""
     groups = {f: [c for c in a.conditions if family_of(c) == f] for f in ("PE", "PEI")}
@@ -298,7 +294,7 @@ def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
     one legend for the figure."""
     metrics, learnable = a.run.metrics, list(a.run.cfg.world.learnable_tasks)
     impossible = [t for t in range(metrics["test_success"].shape[2]) if t not in learnable]
-    sel_frac = _selection_fractions(metrics)
+    sel_frac = selection_fractions(metrics["train_selections"])
     for name, cs in curve_groups(a).items():
         fig, axes = plt.subplots(len(cs), 2, figsize=(11, 2.3 * len(cs) + 1.0), squeeze=False, sharex=True)
         for (ax_s, ax_p), c in zip(axes, cs):
@@ -335,7 +331,7 @@ def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
 def figure_td_condition(a: Analysis, fig_dir: Path) -> None:
     """The TD condition: test success, selection frequency and mean TD signal of every task."""
     metrics, learnable = a.run.metrics, list(a.run.cfg.world.learnable_tasks)
-    sel_frac = _selection_fractions(metrics)
+    sel_frac = selection_fractions(metrics["train_selections"])
     idx = a.rows_of("TD", NO_LR)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for task in range(metrics["test_success"].shape[2]):

@@ -41,6 +41,12 @@ def learnable_success(cfg, metrics) -> np.ndarray:
     return metrics["test_success"][:, :, list(cfg.world.learnable_tasks)].mean(axis=2)
 
 
+def selection_fractions(selections: np.ndarray) -> np.ndarray:
+    """[replications, tests, tasks] training selections per task -> the share of each block's selections."""
+    sel = selections.astype(float)
+    return sel / np.maximum(sel.sum(axis=2, keepdims=True), 1)
+
+
 def best_lrs(rows, conditions) -> dict[str, int]:
     """For each condition, the index of the learning rate with the lowest mean score (ties: higher final
     success; the first such index)."""

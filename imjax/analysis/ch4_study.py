@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from imjax.analysis.ch4_scores import lr_label, pooled_scores
+from imjax.analysis.ch4_scores import family_of, lr_label, pooled_scores, selection_fractions
 from imjax.analysis.stats import kruskal_dunn, mann_whitney
 from imjax.analysis.study_table import NOT_MEASURED, Finding, Measured, not_measured, verdict_of
 
@@ -46,7 +46,7 @@ def _mean(a, c) -> str:
 
 
 def _family(a, family: str) -> list[str]:
-    return [c for c in a.conditions if c.split("-")[0] == family and c not in ("TD", "RND")]
+    return [c for c in a.conditions if family_of(c) == family]
 
 
 def _faster(a, x, y) -> bool:
@@ -266,8 +266,7 @@ def _normalised_entropy(p: np.ndarray) -> float:
 def _selection_shares(a, c) -> np.ndarray:
     """[tests, tasks] share of the training selections per block, mean over the condition's best-η
     replications."""
-    sel = a.run.metrics["train_selections"][a.rows_of(c, a.best[c])].astype(float)
-    return (sel / np.maximum(sel.sum(axis=2, keepdims=True), 1)).mean(axis=0)
+    return selection_fractions(a.run.metrics["train_selections"][a.rows_of(c, a.best[c])]).mean(axis=0)
 
 
 def _tp_selection_sequence(a) -> Measured:
