@@ -45,6 +45,7 @@ class Analysis(NamedTuple):
     summary: dict[str, dict]
     test: dict
     x_trials: np.ndarray
+    arm_counts: dict[str, list[dict[str, int]]]  # system -> per goal, its replications using each arm at the end
 
 
 def analyse(run: SavedRun) -> Analysis:
@@ -67,8 +68,11 @@ def analyse(run: SavedRun) -> Analysis:
                    "median_score": float(np.median(score[idx[s]])), "reached_fraction": float(reached[idx[s]].mean()),
                    "mean_final_success": float(final[idx[s]].mean()),
                    "mean_steps_per_trial": float(steps[idx[s]].mean())} for s in systems}
+    arm_counts = {s: [{name: sum(rows[i][f"arm_goal{g + 1}"] == name for i in idx[s]) for name in ARM_NAMES}
+                      for g in range(n_goals)] for s in systems}
     return Analysis(run, cap, n_goals, score, final, systems, idx, rows, summary,
-                    kruskal_dunn({s: score[idx[s]] for s in systems}), (np.arange(metrics["test_success"].shape[1]) + 1) * tps)
+                    kruskal_dunn({s: score[idx[s]] for s in systems}), (np.arange(metrics["test_success"].shape[1]) + 1) * tps,
+                    arm_counts)
 
 
 def write_numbers(a: Analysis, run_dir: Path, comparison: list[dict]) -> None:
@@ -101,10 +105,9 @@ def goal_labels(a: Analysis, system: str) -> list[str]:
     """'goal 1 (R side; arm R 16 / L 4)': each goal's sphere side, and the arms the system's replications
     use for it at the end."""
     out = []
-    for g, centre in enumerate(a.run.cfg.world.sphere_centres):
-        arms = [r[f"arm_goal{g + 1}"] for r in a.rows if r["system"] == system]
+    for g, (centre, counts) in enumerate(zip(a.run.cfg.world.sphere_centres, a.arm_counts[system])):
         side = ARM_NAMES[same_side_arm(centre)][0].upper()
-        out.append(f"goal {g + 1} ({side} side; arm R {arms.count('right')} / L {arms.count('left')})")
+        out.append(f"goal {g + 1} ({side} side; arm R {counts['right']} / L {counts['left']})")
     return out
 
 
@@ -172,13 +175,12 @@ def figure_arm_per_sphere(a: Analysis, fig_dir: Path) -> None:
     fig, ax = plt.subplots(figsize=(1.8 * a.n_goals + 2.5, 4.2))
     for k, s in enumerate(a.systems):
         x = np.arange(a.n_goals) + (k - (len(a.systems) - 1) / 2) * width
-        rows = [r for r in a.rows if r["system"] == s]
-        right = np.array([sum(r[f"arm_goal{g + 1}"] == "right" for r in rows) for g in range(a.n_goals)])
-        left = len(rows) - right
+        right = np.array([c["right"] for c in a.arm_counts[s]])
+        left = np.array([c["left"] for c in a.arm_counts[s]])
         ax.bar(x, right, width, color="tab:orange", edgecolor="k", label="right arm" if k == 0 else None)
         ax.bar(x, left, width, bottom=right, color="tab:blue", edgecolor="k", label="left arm" if k == 0 else None)
         for xi in x:
-            ax.text(xi, len(rows) + 0.3, s, ha="center", fontsize=8)
+            ax.text(xi, len(a.idx[s]) + 0.3, s, ha="center", fontsize=8)
     ax.set_xticks(range(a.n_goals))
     ax.set_xticklabels(labels, fontsize=8)
     ax.set_ylabel("replications")
@@ -224,8 +226,8 @@ def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[st
         L.append(f"| {r['system']} | {r['rep']} | " + " | ".join(r[f"arm_goal{g}"] for g in goals) + " |")
 
     def arm_counts(system):  # "goal 1 16/4, ..." (right/left) over the system's replications
-        arms = [[r[f"arm_goal{g}"] for r in a.rows if r["system"] == system] for g in goals]
-        return ", ".join(f"goal {g} " + "/".join(str(x.count(name)) for name in ARM_NAMES) for g, x in zip(goals, arms))
+        return ", ".join(f"goal {g} " + "/".join(str(c[name]) for name in ARM_NAMES)
+                         for g, c in zip(goals, a.arm_counts[system]))
 
     L += ["", "Right arm / left arm per goal: " + "; ".join(f"{s} {arm_counts(s)}" for s in a.systems) + ".", "",
           "## Figures", ""]

@@ -34,12 +34,11 @@ def ds_arm_choice(a) -> list[dict]:
     """Per goal: its side (same-side arm), the DS replications that use each arm at the end, and whether
     most use the opposite arm."""
     out = []
-    for g, centre in enumerate(a.run.cfg.world.sphere_centres):
-        arms = [r[f"arm_goal{g + 1}"] for r in a.rows if r["system"] == "DS"]
+    n = len(a.idx["DS"])
+    for g, (centre, counts) in enumerate(zip(a.run.cfg.world.sphere_centres, a.arm_counts["DS"])):
         same = ARM_NAMES[same_side_arm(centre)]
-        opposite = sum(x != same for x in arms)
-        out.append({"goal": g + 1, "same_side": same, "n": len(arms), "opposite": opposite,
-                    "mostly_opposite": opposite > len(arms) / 2})
+        opposite = n - counts[same]
+        out.append({"goal": g + 1, "same_side": same, "n": n, "opposite": opposite, "mostly_opposite": opposite > n / 2})
     return out
 
 
