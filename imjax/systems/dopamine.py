@@ -221,14 +221,6 @@ class DopamineSystem:
         return Action(o_e, o_e_noisy, o_a, o_a_noisy, (2.0 * o_e_noisy - 1.0) * self.spec.eye_range,
                       (2.0 * o_a_noisy[:2] - 1.0) * self.spec.joint_range, grasp)
 
-    def planned(self, world: eye_arm.EyeArmState, action: Action):
-        """The displacements the step will execute (§2.3): the eye's (clipped to the table) and the hand's,
-        FK(q + Δq) − FK(q) with the joints clipped."""
-        x0, x1, y0, y1 = self.spec.world.table
-        eye = jnp.clip(world.eye + action.eye_delta, jnp.asarray([x0, y0]), jnp.asarray([x1, y1])) - world.eye
-        hand = arm2d.hand_position(arm2d.move(world.q, action.joint_delta)) - arm2d.hand_position(world.q)
-        return eye, hand
-
     def event_inputs(self, sens, eye_move, hand_move) -> jnp.ndarray:
         """[n_events, EVENT_FEATURES]: fovea on food (food offset, eye move), [fovea on the distractor,]
         touch (hand − food, hand move)."""
@@ -276,12 +268,14 @@ class DopamineSystem:
         key, k_act, k_eval, k_reset = jax.random.split(jax.random.wrap_key_data(st.key), 4)
         sens, x_eye, x_arm = self.features(st.world)
         act = self.act(k_act, st.eye, st.arm, x_eye, x_arm, params)
-        feat_p = self.event_inputs(sens, *self.planned(st.world, act))
-        p_now = self._predictions(st.pred_w, st.pred_b, feat_p)  # P_t, made before the step
+        world, moved = eye_arm.step(st.world, act.eye_delta, act.joint_delta, act.grasp, s.world)
+        # P_t from the pre-step sensors and the displacements the step executed (§2.3): a prediction made
+        # before the step, as it reads nothing of the step's outcome
+        feat_p = self.event_inputs(sens, moved.eye, moved.hand)
+        p_now = self._predictions(st.pred_w, st.pred_b, feat_p)
         # the previous step's predictor update: δ = A_t + γ_p P_t − P_{t-1}, with a_{t-1}
         w, b = self._predictor_update(st.pred_w, st.pred_b, st.pending.feat, self.events(sens), p_now,
                                       st.pending.prediction, False, params, learn_events & st.pending.valid)
-        world, _ = eye_arm.step(st.world, act.eye_delta, act.joint_delta, act.grasp, s.world)
         sens2, x_eye2, x_arm2 = self.features(world)
         achieved = self.events(sens2)  # A_{t+1}
         reward = reinforcement(s.condition, world.eaten, params.reward_eat, achieved, p_now, act.grasp,
@@ -299,7 +293,8 @@ class DopamineSystem:
         # this step's predictor update where the trial ends: P_{t+1} = 0 at a world event; at the time-out
         # the prediction of one extra evaluation-only step (§2.3)
         extra = self.act(k_eval, eye, arm, x_eye2, x_arm2, params)
-        p_extra = self._predictions(w, b, self.event_inputs(sens2, *self.planned(world, extra)))
+        _, extra_moved = eye_arm.step(world, extra.eye_delta, extra.joint_delta, extra.grasp, s.world)  # not taken
+        p_extra = self._predictions(w, b, self.event_inputs(sens2, extra_moved.eye, extra_moved.hand))
         w, b = self._predictor_update(w, b, feat_p, achieved, p_extra, p_now, event_end, params, learn_events & done)
         pending = Pending(feat_p, p_now, ~done)
         blk = st.block
