@@ -56,8 +56,7 @@ def _label(cell) -> str:
 
 def write_numbers(a: Analysis, run_dir: Path) -> None:
     rows = [{"setup": r["setup"], "condition": r["condition"], "reward_eat": r["reward_eat"], "rep": r["rep"],
-             **{f"final_{m}": float(a.final[(r["setup"], r["condition"], r["reward_eat"])][m][n])
-                for m in TEST_MEASURES}}
+             **{f"final_{m}": float(a.final[c][m][n]) for m in TEST_MEASURES}}
             for c, idx in a.cells.items() for n, r in enumerate(a.run.table[i] for i in idx)]
     io.write_csv(run_dir / "scores.csv", rows)
     io.write_json(run_dir / "stats.json", {

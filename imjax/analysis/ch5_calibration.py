@@ -33,7 +33,7 @@ def summarise(cfg, table: list[dict], successes: np.ndarray) -> list[dict]:
     """One row per candidate: its centre and, per arm, the median/min/max trials to the threshold and the
     final block's success. successes [rows, blocks, block_trials] 0/1 per training trial."""
     rate = successes.mean(axis=2)
-    score = trials_to_threshold(rate * cfg.block_trials, cfg.block_trials, cfg.threshold, cfg.max_trials)
+    score = trials_to_threshold(successes.sum(axis=2), cfg.block_trials, cfg.threshold, cfg.max_trials)
     out: dict[int, dict] = {}
     for i, row in enumerate(table):
         c = out.setdefault(row["candidate"], {"candidate": row["candidate"], "x": row["x"], "y": row["y"], "z": row["z"]})

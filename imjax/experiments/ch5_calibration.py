@@ -55,10 +55,9 @@ def grid(cfg: Ch5CalibrationConfig) -> list[tuple[float, float, float]]:
     return [(x, y, z) for x, y, z in itertools.product(cfg.x, cfg.y, cfg.z)]
 
 
-def reachable_by_both(cfg: Ch5CalibrationConfig, centres) -> list[bool]:
+def reachable_by_both(cfg: Ch5CalibrationConfig, world, centres) -> list[bool]:
     """Whether each arm's fingertip gets inside each sphere in one of cfg.reach_samples uniform random
     configurations of the joint box (models.md §4.1: each sphere reachable by both arms)."""
-    world = ch5.world_of(cfg)
     rng = np.random.default_rng(cfg.seed)
     lo, hi = np.asarray(world.lo), np.asarray(world.hi)
     q = rng.uniform(lo, hi, size=(cfg.reach_samples, lo.size)).astype(np.float32)
@@ -68,18 +67,18 @@ def reachable_by_both(cfg: Ch5CalibrationConfig, centres) -> list[bool]:
     return list(np.all(d < cfg.world.sphere_radius, axis=0))
 
 
-def candidates(cfg: Ch5CalibrationConfig) -> list[tuple[float, float, float]]:
-    """The grid's centres that both arms reach."""
+def candidates(cfg: Ch5CalibrationConfig, world) -> list[tuple[float, float, float]]:
+    """The grid's centres that both arms of the world reach."""
     g = grid(cfg)
-    return [c for c, ok in zip(g, reachable_by_both(cfg, g)) if ok]
+    return [c for c, ok in zip(g, reachable_by_both(cfg, world, g)) if ok]
 
 
 def build_plan(cfg: Ch5CalibrationConfig) -> Plan:
     """Two groups (right arm, left arm): every candidate × replication, the one-goal CS on that arm."""
-    cands = candidates(cfg)
+    world = ch5.world_of(cfg)
+    cands = candidates(cfg, world)
     if not cands:
         raise ConfigError("ch5_calibration: no candidate of the grid is reachable by both arms")
-    world = ch5.world_of(cfg)
     p = cfg.protocol
     systems = {arm: ge.GoalExpertSystem(ge.GoalExpertSpec(goal_arms=(i,), decoupled=False, experts_per_arm=1,
                                                           max_steps=p.max_steps, pei_window=cfg.learning.pei_window),
