@@ -28,19 +28,20 @@ def scene_model(centres=icub_reach.SPHERE_CENTRES, radius=icub_reach.SPHERE_RADI
     return spec.compile()
 
 
-def project(glcam, points: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates (u right, v down) of world points in a rendered image, and whether each is in
-    front of the camera: the perspective of a mono render's camera (mjvGLCamera, the average of the scene's
-    two: position, forward and up axes, symmetric frustum of half-height frustum_top at frustum_near; the
-    width follows the aspect)."""
-    pos, fwd, up = (np.asarray(x, float) for x in (glcam.pos, glcam.forward, glcam.up))
-    right = np.cross(fwd, up)
-    d = np.asarray(points, float) - pos
-    x, y, z = d @ right, d @ up, d @ fwd
-    tan_half = glcam.frustum_top / glcam.frustum_near
-    u = (1 + x / (z * tan_half * width / height)) * width / 2
-    v = (1 - y / (z * tan_half)) * height / 2
-    return np.stack([u, v], axis=1), z > 0
+def camera_of(glcam) -> tuple[np.ndarray, np.ndarray, float]:
+    """A mono render's camera (mjvGLCamera, the average of the scene's two) as the (position, orientation:
+    columns image right, image up, backwards, vertical field of view in degrees) of icub_eye.project: its
+    frustum is symmetric, of half-height frustum_top at frustum_near, the width following the aspect."""
+    fwd, up = np.asarray(glcam.forward, float), np.asarray(glcam.up, float)
+    fovy = 2 * np.degrees(np.arctan(glcam.frustum_top / glcam.frustum_near))
+    return np.asarray(glcam.pos, float), np.stack([np.cross(fwd, up), up, -fwd], axis=1), fovy
+
+
+def _project(glcam, points, width: int, height: int):
+    """Pixel coordinates of world points in the render, and whether each is in front of the camera."""
+    position, orientation, fovy = camera_of(glcam)
+    uv, depth = icub_eye.project(position, orientation, np.asarray(points), (width, height), fovy)
+    return uv, depth > 0
 
 
 def _label(ax, image, uv, front, texts, colour="white") -> None:
@@ -69,9 +70,9 @@ def _shot(r, model, data, camera, out_path: Path, title: str, centres) -> Path:
     h, w = image.shape[:2]
     fig, ax = plt.subplots(figsize=(w / 100 + 0.4, h / 100 + 0.7))
     ax.imshow(image)
-    _label(ax, image, *project(glcam, np.asarray(centres), w, h), sphere_texts(centres))
+    _label(ax, image, *_project(glcam, centres, w, h), sphere_texts(centres))
     hands = [data.xpos[model.body(f"{side}_hand").id] for side in icub_arms.SIDES]
-    _label(ax, image, *project(glcam, np.asarray(hands), w, h), [f"{name} arm" for name in icub_reach.ARM_NAMES], "yellow")
+    _label(ax, image, *_project(glcam, hands, w, h), [f"{name} arm" for name in icub_reach.ARM_NAMES], "yellow")
     ax.set_axis_off()
     ax.set_title(title, fontsize=9)
     save_figure(fig, out_path, 100)
