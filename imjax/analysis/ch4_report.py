@@ -368,10 +368,8 @@ def figure_ranking(a: Analysis, fig_dir: Path) -> None:
 def beside_the_run(a: Analysis) -> dict:
     """What the report sets beside the run (report_with.toml, ch4_companions): the study-vs-imjax rows over
     this layout and the others, their notes, and the PEI-mode run's analysis and numbers."""
-    comp = a.run.companions
-    others = {label: analyse(r) for label, r in comp.get("layouts", {}).items()}
-    layouts = {comp.get("layout", "A" if others else "this run"): a, **others}
-    pei_runs = list(comp.get("pei_modes", {}).values())
+    layouts = study_table.by_layout(a, analyse)
+    pei_runs = list(a.run.companions.get("pei_modes", {}).values())
     pei = analyse(pei_runs[0]) if pei_runs else None
     return {"comparison": study_table.compare(ch4_study.FINDINGS, layouts),
             "notes": {k: ch4_companions.layout_note(x, a) for k, x in layouts.items()},

@@ -83,12 +83,6 @@ def write_numbers(a: Analysis, run_dir: Path, comparison: list[dict]) -> None:
                                            "study_vs_imjax": comparison})
 
 
-def layouts(a: Analysis) -> dict[str, Analysis]:
-    """This run and the runs on other sphere layouts that report_with.toml names, by label."""
-    others = {label: analyse(r) for label, r in a.run.companions.get("layouts", {}).items()}
-    return {a.run.companions.get("layout", "A" if others else "this run"): a, **others}
-
-
 def layout_note(a: Analysis) -> str:
     spheres = ", ".join(f"({x:g}, {y:g}, {z:g})" for x, y, z in a.run.cfg.world.sphere_centres)
     return f"`{a.run.run_dir.name}`, spheres at {spheres} m;"
@@ -252,7 +246,7 @@ def write_report(run: SavedRun) -> str:
     """Every output of a chapter-5 run directory; returns report.md's text."""
     run_dir, fig_dir = output_dirs(run)
     a = analyse(run)
-    by_layout = layouts(a)
+    by_layout = study_table.by_layout(a, analyse)
     comparison = study_table.compare(ch5_study.FINDINGS, by_layout)
     write_numbers(a, run_dir, comparison)
     figure_test_success(a, fig_dir)

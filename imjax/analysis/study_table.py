@@ -57,6 +57,15 @@ def holds_on(verdicts: dict[str, str]) -> str:
     return out
 
 
+def by_layout(analysis, analyse: Callable[[Any], Any]) -> dict[str, Any]:
+    """The run's analysis and those of the runs on other layouts that its report_with.toml names
+    (``[layouts]``, analysed with `analyse`), by label; the run's own label is ``layout`` there, else "A"
+    beside others and "this run" alone."""
+    companions = analysis.run.companions
+    others = {label: analyse(run) for label, run in companions.get("layouts", {}).items()}
+    return {companions.get("layout", "A" if others else "this run"): analysis, **others}
+
+
 def compare(findings: list[Finding], analyses: dict[str, Any]) -> list[dict]:
     """Every finding measured on every layout's analysis: rows for stats.json and the markdown."""
     rows = []
