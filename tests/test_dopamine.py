@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from imjax.envs.eye_arm import EyeArmParams, EyeArmState, sensors
+from imjax.envs.eye_arm import EyeArmParams, EyeArmState, geometry, sensors
 from imjax.systems import dopamine as d
 
 
@@ -12,32 +12,32 @@ def _sens(q=(90.0, 90.0), eye=(-4.0, 3.0), food=(-4.0, 4.0), distractor=False):
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     s = EyeArmState(f(q), f(eye), f(food), jnp.asarray(False), f((0, 0)), jnp.asarray(0), jnp.asarray(False),
                     jnp.asarray(False))
-    return sensors(s, EyeArmParams(distractor=distractor))
+    return sensors(s, EyeArmParams(distractor=distractor), geometry())
 
 
 def test_input_sizes_are_the_studys():
     s = _sens()
-    assert d.eye_features(s, "copies", False).shape == (98,)
-    assert d.eye_features(_sens(distractor=True), "copies", True).shape == (196,)
-    assert d.arm_features(jnp.asarray([90.0, 90.0]), s, "copies", "zero").shape == (4802,)
+    assert d.eye_features(s, False, False).shape == (98,)
+    assert d.eye_features(_sens(distractor=True), False, True).shape == (196,)
+    assert d.arm_features(jnp.asarray([90.0, 90.0]), s, False, False).shape == (4802,)
     assert d.event_features(jnp.zeros(2), jnp.zeros(2)).shape == (d.EVENT_FEATURES,) == (2450,)
 
 
 def test_the_touch_flag_selects_a_copy_or_is_an_rbf_dimension():
     x = jnp.asarray([1.0, 2.0])
-    np.testing.assert_allclose(d.with_flag(x, True, "copies"), [0, 0, 1, 2])
-    np.testing.assert_allclose(d.with_flag(x, False, "copies"), [1, 2, 0, 0])
+    np.testing.assert_allclose(d.with_flag(x, True, False), [0, 0, 1, 2])
+    np.testing.assert_allclose(d.with_flag(x, False, False), [1, 2, 0, 0])
     # two centres 1 apart: s = 0.5 / sqrt(2 ln 2), the other centre at exp(-1 / (2 s²)) = 2^-4
-    np.testing.assert_allclose(d.with_flag(x, True, "rbf"), [0.0625, 0.125, 1, 2], rtol=1e-5)
+    np.testing.assert_allclose(d.with_flag(x, True, True), [0.0625, 0.125, 1, 2], rtol=1e-5)
 
 
 def test_an_unseen_object_and_a_hand_off_the_retina_give_zeros():
     s = _sens(q=(0.0, 0.0), eye=(-7.0, 0.0), food=(-1.0, 1.0))  # the hand at (8, 0): 15 from the fovea
     assert not bool(s.hand_seen)
-    assert float(jnp.abs(d.arm_features(jnp.asarray([0.0, 0.0]), s, "copies", "zero")).sum()) == 0.0
-    assert float(d.arm_features(jnp.asarray([0.0, 0.0]), s, "copies", "clip").sum()) > 0.0
+    assert float(jnp.abs(d.arm_features(jnp.asarray([0.0, 0.0]), s, False, False)).sum()) == 0.0
+    assert float(d.arm_features(jnp.asarray([0.0, 0.0]), s, False, True).sum()) > 0.0
     hidden = s._replace(food_seen=jnp.asarray(False))
-    assert float(jnp.abs(d.eye_features(hidden, "copies", False)).sum()) == 0.0
+    assert float(jnp.abs(d.eye_features(hidden, False, False)).sum()) == 0.0
 
 
 def test_one_predictor_td_update_by_hand():
@@ -76,7 +76,7 @@ def _params(reward_eat=15.0):
 
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return d.DopamineParams(actor_critic.ExpertParams(f(0.9), f(0.02), f(0.2)), f(0.02), f(0.2), f(0.7), f(0.00008),
-                            f(reward_eat), f(0.0001))
+                            f(reward_eat), f(0.0001), geometry(), d.codings())
 
 
 def test_in_the_intrinsic_condition_foveation_rises_and_a_run_is_deterministic():

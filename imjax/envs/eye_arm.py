@@ -23,33 +23,50 @@ CARRY_MODES = ("rigid", "snap")
 
 @dataclass(frozen=True)
 class EyeArmParams:
-    """The world's sizes and the [D] choices of models.md §2.1 and §2.5 (static: they shape the program)."""
+    """The world's fixed sizes (models.md §2.1; static: they shape the program)."""
 
     table: tuple[float, float, float, float] = (-7.0, 0.0, 0.0, 4.0)  # x0, x1, y0, y1
-    mouth: tuple[float, float, float, float] = (-4.0, -3.0, -1.3, -0.7)  # x0, x1, y0, y1 [D]
     food_radius: float = 0.15
     distractor: bool = False  # set-up 2: a distractor fixed at the table's centre
     distractor_radius: float = 0.2
     eye_max_step: float = 8.0  # |Δx|, |Δy| of the fovea per step
     retina_half: float = 7.0  # the retina: a 14 × 14 square centred on the fovea
-    fovea_radius: float = 0.5  # [D] the fovea sensor: food overlaps a disk of this radius at e
-    hand_radius: float = 0.10  # [D] the touch sensor: food within hand_radius + food_radius of the hand
-    carry: str = "rigid"  # [D] held food keeps its offset to the hand ("rigid") or sits at its centre ("snap")
     max_steps: int = 40
     start_candidates: int = 32  # rejection sampling of the trial start (a fixed count, traceable)
-
-    def __post_init__(self):
-        if self.carry not in CARRY_MODES:
-            raise ValueError(f"carry: one of {CARRY_MODES}, got {self.carry!r}")
 
     @property
     def distractor_centre(self) -> tuple[float, float]:
         x0, x1, y0, y1 = self.table
         return ((x0 + x1) / 2, (y0 + y1) / 2)
 
-    @property
-    def touch_distance(self) -> float:
-        return self.hand_radius + self.food_radius
+
+# The [D] sizes of §2.1 that §2.5's sensitivity map varies, at their defaults (the one place they live)
+HAND_RADIUS = 0.10  # the touch sensor: food within hand_radius + food_radius of the hand's centre
+FOVEA_RADIUS = 0.5  # the fovea sensor: food overlaps a disk of this radius at e
+MOUTH = (-4.0, -3.0, -1.3, -0.7)  # x0, x1, y0, y1
+CARRY = "rigid"  # held food keeps its offset to the hand ("rigid") or sits at its centre ("snap")
+
+
+class Geometry(NamedTuple):
+    """The [D] choices of §2.1 / §2.5 as traced arrays, so that a sensitivity sweep's variants share one
+    program (a vmapped axis like any other number)."""
+
+    hand_radius: jnp.ndarray  # []
+    fovea_radius: jnp.ndarray  # []
+    mouth: jnp.ndarray  # [4] x0, x1, y0, y1
+    snap: jnp.ndarray  # [] bool: held food snaps to the hand's centre (else it keeps its offset)
+
+
+def geometry(hand_radius: float = HAND_RADIUS, fovea_radius: float = FOVEA_RADIUS, mouth=MOUTH,
+             carry: str = CARRY) -> Geometry:
+    if carry not in CARRY_MODES:
+        raise ValueError(f"carry: one of {CARRY_MODES}, got {carry!r}")
+    f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return Geometry(f(hand_radius), f(fovea_radius), f(mouth), jnp.asarray(carry == "snap"))
+
+
+def touch_distance(params: EyeArmParams, geom: Geometry) -> jnp.ndarray:
+    return geom.hand_radius + params.food_radius
 
 
 class EyeArmState(NamedTuple):
@@ -83,7 +100,7 @@ class Sensors(NamedTuple):
 
 
 def _inside(p: jnp.ndarray, rect) -> jnp.ndarray:
-    x0, x1, y0, y1 = rect
+    x0, x1, y0, y1 = (rect[i] for i in range(4))
     return (p[..., 0] >= x0) & (p[..., 0] <= x1) & (p[..., 1] >= y0) & (p[..., 1] <= y1)
 
 
@@ -96,7 +113,7 @@ def _near(a: jnp.ndarray, b: jnp.ndarray, distance: float) -> jnp.ndarray:
     return jnp.sum(d * d, axis=-1) <= distance * distance
 
 
-def sensors(state: EyeArmState, params: EyeArmParams) -> Sensors:
+def sensors(state: EyeArmState, params: EyeArmParams, geom: Geometry) -> Sensors:
     hand = arm2d.hand_position(state.q)
     food_offset = state.food - state.eye
     hand_offset = hand - state.eye
@@ -104,13 +121,13 @@ def sensors(state: EyeArmState, params: EyeArmParams) -> Sensors:
         distractor = jnp.asarray(params.distractor_centre, jnp.float32)
         d_offset = distractor - state.eye
         d_seen = _on_retina(d_offset, params)
-        d_fovea = _near(distractor, state.eye, params.fovea_radius + params.distractor_radius)
+        d_fovea = _near(distractor, state.eye, geom.fovea_radius + params.distractor_radius)
     else:
         d_offset, d_seen, d_fovea = jnp.zeros(2), jnp.asarray(False), jnp.asarray(False)
     return Sensors(food_offset, _on_retina(food_offset, params), d_offset, d_seen, hand_offset,
                    _on_retina(hand_offset, params), hand - state.food,
-                   _near(state.food, state.eye, params.fovea_radius + params.food_radius), d_fovea,
-                   _near(hand, state.food, params.touch_distance))
+                   _near(state.food, state.eye, geom.fovea_radius + params.food_radius), d_fovea,
+                   _near(hand, state.food, touch_distance(params, geom)))
 
 
 def _uniform_in(u: jnp.ndarray, rect) -> jnp.ndarray:
@@ -123,7 +140,7 @@ def _first(ok: jnp.ndarray, candidates: jnp.ndarray) -> jnp.ndarray:
     return candidates[jnp.where(jnp.any(ok), jnp.argmax(ok), ok.shape[0] - 1)]
 
 
-def reset(key: jax.Array, params: EyeArmParams) -> EyeArmState:
+def reset(key: jax.Array, params: EyeArmParams, geom: Geometry) -> EyeArmState:
     """A trial's start (models.md §2.1): food uniform on the table; joint angles uniform over the joint box
     among those whose hand is on the table and does not touch the food; the eye uniform on the table
     among the positions that do not foveate the food (rejection sampling over start_candidates draws)."""
@@ -132,9 +149,9 @@ def reset(key: jax.Array, params: EyeArmParams) -> EyeArmState:
     n = params.start_candidates
     q = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * jax.random.uniform(k_arm, (n, 2))
     hand = arm2d.hand_position(q)
-    q = _first(_inside(hand, params.table) & ~_near(hand, food, params.touch_distance), q)
+    q = _first(_inside(hand, params.table) & ~_near(hand, food, touch_distance(params, geom)), q)
     eyes = _uniform_in(jax.random.uniform(k_eye, (n, 2)), params.table)
-    eye = _first(~_near(food, eyes, params.fovea_radius + params.food_radius), eyes)
+    eye = _first(~_near(food, eyes, geom.fovea_radius + params.food_radius), eyes)
     false = jnp.asarray(False)
     return EyeArmState(q, eye, food, false, jnp.zeros(2), jnp.asarray(0, jnp.int32), false, false)
 
@@ -148,23 +165,23 @@ class Moved(NamedTuple):
 
 
 def step(state: EyeArmState, eye_delta: jnp.ndarray, joint_delta: jnp.ndarray, grasp: jnp.ndarray,
-         params: EyeArmParams) -> tuple[EyeArmState, Moved]:
+         params: EyeArmParams, geom: Geometry) -> tuple[EyeArmState, Moved]:
     """One step (models.md §2.1). eye_delta in units (clipped to ±eye_max_step), joint_delta in degrees,
     grasp the thresholded grasp output."""
     x0, x1, y0, y1 = params.table
     eye_delta = jnp.clip(eye_delta, -params.eye_max_step, params.eye_max_step)
     eye = jnp.clip(state.eye + eye_delta, jnp.asarray([x0, y0]), jnp.asarray([x1, y1]))
     hand_before = arm2d.hand_position(state.q)
-    touching = _near(hand_before, state.food, params.touch_distance)
+    touching = _near(hand_before, state.food, touch_distance(params, geom))
     grasp = jnp.asarray(grasp, bool)
     takes = grasp & ~state.held & touching
     held = grasp & (state.held | touching)
-    grip_now = state.food - hand_before if params.carry == "rigid" else jnp.zeros(2)
+    grip_now = jnp.where(geom.snap, 0.0, state.food - hand_before)
     grip = jnp.where(takes, grip_now, state.grip)
     q = arm2d.move(state.q, joint_delta)
     hand = arm2d.hand_position(q)
     food = jnp.where(held, hand + grip, state.food)
-    eaten = held & _inside(food, params.mouth)
+    eaten = held & _inside(food, geom.mouth)
     fallen = ~held & ~_inside(food, params.table)
     new = EyeArmState(q, eye, food, held, grip, state.steps + 1, eaten, fallen)
     return new, Moved(eye - state.eye, hand - hand_before)

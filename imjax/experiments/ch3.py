@@ -6,6 +6,13 @@ vmapped group (their programs differ: set-up 2 has the distractor's inputs and p
 decides which reinforcements count); Re is traced, so the Re sweep runs inside each group's program.
 Every ``trials_per_segment`` trials each replication is tested (§2.4: TEST_MEASURES of
 systems/dopamine.py over ``test_trials`` trials, learning off, noise on).
+
+``variants`` is §2.5's sensitivity map: each variant is the config's [D] choices with some changed
+("hand_radius=0.25", "carry=snap+grasp_error=noise"; "default" changes none). Every choice is traced
+(envs/eye_arm.Geometry, systems/dopamine.Codings), so all variants run in each group's one program. A
+replication's key does not depend on its variant (common random numbers across variants), nor on the
+position of its Re in the list: the default variant of a sweep repeats the rows of a run with the same
+seed, set-up, condition, Re and replication index.
 """
 
 from __future__ import annotations
@@ -23,6 +30,51 @@ from imjax.envs import eye_arm
 from imjax.systems import dopamine as d
 
 SETUPS = (1, 2)
+HAND_RADIUS_RANGE, FOVEA_RADIUS_RANGE = (0.0, 1.0), (0.0, 2.0)
+DEFAULT_VARIANT = "default"
+# the [D] choices a variant may change (§2.5): name -> (config section, kind)
+VARIANT_FIELDS = {"hand_radius": ("world", HAND_RADIUS_RANGE), "fovea_radius": ("world", FOVEA_RADIUS_RANGE),
+                  "mouth": ("world", "rect"), "carry": ("world", eye_arm.CARRY_MODES),
+                  "off_retina": ("world", d.OFF_RETINA_MODES), "grasp_error": ("learning", d.GRASP_ERRORS),
+                  "touch_flag": ("learning", d.TOUCH_FLAG_MODES)}
+
+
+def _check_mouth(mouth, where: str) -> None:
+    if len(mouth) != 4 or not (mouth[0] < mouth[1] and mouth[2] < mouth[3]):
+        raise ConfigError(f"{where}: x0, x1, y0, y1 with x0 < x1 and y0 < y1, got {tuple(mouth)}")
+
+
+def parse_variant(text: str) -> dict:
+    """A §2.5 variant: "default" (no change) or "name=value" pairs joined by "+", name one of
+    VARIANT_FIELDS (mouth as "x0:x1:y0:y1") -> {name: value}. Errors name the variant and the problem."""
+    if text == DEFAULT_VARIANT:
+        return {}
+    out = {}
+    for part in text.split("+"):
+        name, eq, value = part.partition("=")
+        if not eq or name not in VARIANT_FIELDS:
+            raise ConfigError(f"variants: {text!r}: {part!r} is not name=value with name one of "
+                              f"{sorted(VARIANT_FIELDS)} (or the whole variant {DEFAULT_VARIANT!r})")
+        if name in out:
+            raise ConfigError(f"variants: {text!r} sets {name} twice")
+        kind = VARIANT_FIELDS[name][1]
+        try:
+            if kind == "rect":
+                out[name] = tuple(float(v) for v in value.split(":"))
+                _check_mouth(out[name], f"variants: {text!r}: mouth")
+            elif isinstance(kind, tuple) and isinstance(kind[0], float):
+                out[name] = float(value)
+                if not kind[0] <= out[name] <= kind[1]:
+                    raise ConfigError(f"variants: {text!r}: {name} = {value} is outside [{kind[0]}, {kind[1]}]")
+            elif value in kind:
+                out[name] = value
+            else:
+                raise ConfigError(f"variants: {text!r}: {name} is one of {kind}, got {value!r}")
+        except ValueError as e:
+            if isinstance(e, ConfigError):
+                raise
+            raise ConfigError(f"variants: {text!r}: {name} = {value!r} is not a number") from None
+    return out
 
 
 @dataclass(frozen=True)
@@ -38,12 +90,16 @@ class Ch3Protocol:
 
 @dataclass(frozen=True)
 class Ch3World:
-    hand_radius: float = field(0.10, range=(0.0, 1.0), doc="[D] touch at hand + food radius (§2.1, §2.5: 0.10 / 0 / 0.25)")
-    fovea_radius: float = field(0.5, range=(0.0, 2.0), doc="[D] fovea overlap at fovea + food radius (§2.5)")
-    mouth: tuple[float, float, float, float] = field((-4.0, -3.0, -1.3, -0.7),
-                                                     doc="[D] x0, x1, y0, y1 (§2.5: or y one unit lower)")
-    carry: str = field("rigid", choices=eye_arm.CARRY_MODES, doc="[D] held food keeps its offset, or snaps to the hand")
+    hand_radius: float = field(eye_arm.HAND_RADIUS, range=HAND_RADIUS_RANGE,
+                               doc="[D] touch at hand + food radius (§2.1, §2.5: 0.10 / 0 / 0.25)")
+    fovea_radius: float = field(eye_arm.FOVEA_RADIUS, range=FOVEA_RADIUS_RANGE,
+                                doc="[D] fovea overlap at fovea + food radius (§2.5: 0.5 / 0.25 / 0 / 1.0)")
+    mouth: tuple[float, float, float, float] = field(eye_arm.MOUTH, doc="[D] x0, x1, y0, y1 (§2.5: or y one unit lower)")
+    carry: str = field(eye_arm.CARRY, choices=eye_arm.CARRY_MODES, doc="[D] held food keeps its offset, or snaps to the hand")
     off_retina: str = field("zero", choices=d.OFF_RETINA_MODES, doc="[D] the arm's input with the hand off the retina")
+
+    def validate(self):
+        _check_mouth(self.mouth, "world.mouth")
 
 
 @dataclass(frozen=True)
@@ -72,6 +128,8 @@ class Ch3Config:
     setups: tuple[int, ...] = field(SETUPS, choices=SETUPS, doc="1: food only; 2: with the distractor")
     conditions: tuple[str, ...] = field(d.CONDITIONS, choices=d.CONDITIONS)
     reward_eat: tuple[float, ...] = field((15.0,), range=(0.0, None), doc="Re values, a traced sweep axis (§2.4)")
+    variants: tuple[str, ...] = field((DEFAULT_VARIANT,), doc="§2.5 variants of the [D] choices, a traced axis "
+                                      "('default', or name=value pairs joined by '+': parse_variant)")
     replications: int = field(10, range=(1, None), doc="replications per set-up, condition and Re (§2.4)")
     protocol: Ch3Protocol = field(Ch3Protocol())
     world: Ch3World = field(Ch3World())
@@ -79,25 +137,35 @@ class Ch3Config:
     engine: Ch3Engine = field(Ch3Engine())
 
     def validate(self):
-        for name in ("setups", "conditions", "reward_eat"):
+        for name in ("setups", "conditions", "reward_eat", "variants"):
             values = getattr(self, name)
             if len(set(values)) != len(values):
                 raise ConfigError(f"{name}: each value may appear once")
+        if not self.variants:
+            raise ConfigError("variants: at least one (\"default\" for the config's own choices)")
+        for v in self.variants:
+            parse_variant(v)
 
 
 def spec_of(cfg: Ch3Config, setup: int, condition: str) -> d.DopamineSpec:
-    w = cfg.world
-    world = eye_arm.EyeArmParams(mouth=w.mouth, distractor=setup == 2, fovea_radius=w.fovea_radius,
-                                 hand_radius=w.hand_radius, carry=w.carry, max_steps=cfg.protocol.max_steps)
-    return d.DopamineSpec(world=world, condition=condition, touch_flag=cfg.learning.touch_flag,
-                          off_retina=w.off_retina, grasp_error=cfg.learning.grasp_error)
+    world = eye_arm.EyeArmParams(distractor=setup == 2, max_steps=cfg.protocol.max_steps)
+    return d.DopamineSpec(world=world, condition=condition)
 
 
-def params_of(cfg: Ch3Config, reward_eat: float) -> d.DopamineParams:
-    lc = cfg.learning
+def choices_of(cfg: Ch3Config, variant: str = DEFAULT_VARIANT) -> dict:
+    """The [D] choices of VARIANT_FIELDS for one variant: the config's, with the variant's changes."""
+    sections = {"world": cfg.world, "learning": cfg.learning}
+    return {name: getattr(sections[section], name) for name, (section, _) in VARIANT_FIELDS.items()} | parse_variant(variant)
+
+
+def params_of(cfg: Ch3Config, reward_eat: float, variant: str = DEFAULT_VARIANT) -> d.DopamineParams:
+    lc, c = cfg.learning, choices_of(cfg, variant)
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    geometry = eye_arm.geometry(c["hand_radius"], c["fovea_radius"], c["mouth"], c["carry"])
+    codings = d.codings(c["touch_flag"], c["off_retina"], c["grasp_error"])
     return d.DopamineParams(actor_critic.ExpertParams(f(lc.gamma), f(lc.lr_critic), f(lc.lr_actor)), f(lc.eye_noise),
-                            f(lc.arm_noise), f(lc.predictor_gamma), f(lc.predictor_lr), f(reward_eat), f(lc.grasp_cost))
+                            f(lc.arm_noise), f(lc.predictor_gamma), f(lc.predictor_lr), f(reward_eat), f(lc.grasp_cost),
+                            geometry, codings)
 
 
 def group_name(setup: int, condition: str) -> str:
@@ -107,25 +175,26 @@ def group_name(setup: int, condition: str) -> str:
 def replication_key(cfg: Ch3Config, row: dict) -> jax.Array:
     k = jax.random.fold_in(jax.random.key(cfg.seed), SETUPS.index(row["setup"]))
     k = jax.random.fold_in(k, d.CONDITIONS.index(row["condition"]))
-    return jax.random.fold_in(jax.random.fold_in(k, row["re_index"]), row["rep"])
+    return jax.random.fold_in(jax.random.fold_in(k, round(row["reward_eat"] * 1000)), row["rep"])
 
 
 def build_plan(cfg: Ch3Config) -> Plan:
     p = cfg.protocol
-    rows = [{"setup": s, "condition": c, "reward_eat": re, "re_index": i, "rep": r}
-            for s in cfg.setups for c in cfg.conditions for i, re in enumerate(cfg.reward_eat)
+    rows = [{"setup": s, "condition": c, "reward_eat": re, "variant": v, "rep": r}
+            for s in cfg.setups for c in cfg.conditions for v in cfg.variants for re in cfg.reward_eat
             for r in range(cfg.replications)]
     return grouped_plan(
         "ch3", rows, group_of=lambda row: group_name(row["setup"], row["condition"]),
         system_of=lambda g, members: d.DopamineSystem(spec_of(cfg, members[0]["setup"], members[0]["condition"]),
                                                       p.trials_per_segment),
-        inputs_of=lambda row: params_of(cfg, row["reward_eat"]), key_of=lambda row: replication_key(cfg, row),
+        inputs_of=lambda row: params_of(cfg, row["reward_eat"], row["variant"]), key_of=lambda row: replication_key(cfg, row),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment, test_trials=p.test_trials)
 
 
 def describe(cfg: Ch3Config, plan: Plan) -> str:
+    variants = f" × {len(cfg.variants)} variants" if len(cfg.variants) > 1 else ""
     return (f"[ch3] {plan.n_rows} replications (set-ups {list(cfg.setups)} × {len(cfg.conditions)} conditions × "
-            f"Re {list(cfg.reward_eat)} × {cfg.replications}), {cfg.protocol.trials:,} trials each")
+            f"Re {list(cfg.reward_eat)}{variants} × {cfg.replications}), {cfg.protocol.trials:,} trials each")
 
 
 def compact(cfg: Ch3Config, metrics: dict, table: list[dict]) -> dict:

@@ -17,6 +17,7 @@ from imjax.envs import arm2d, eye_arm
 
 TOUCH_FLAG_MODES = ("copies", "rbf")  # [D] §2.2: the flag selects a grid copy, or is one more RBF dimension
 OFF_RETINA_MODES = ("zero", "clip")  # [D] §2.1: the arm's input when the hand is off the retina
+GRASP_ERRORS = ("binary", "noise")  # [D] §2.2: the grasp unit's o^n in its actor update
 CONDITIONS = ("intrinsic", "extrinsic", "subtasks")
 
 OFFSET_GRID = rbf.RBFGrid((-7.0, -7.0), (7.0, 7.0), (7, 7))  # an object's offset from the fovea (§2.2)
@@ -27,18 +28,33 @@ EVENT_GRID = rbf.RBFGrid((-7.0, -25.0), (7.0, 25.0), (35, 35))
 EVENT_FEATURES = 2 * EVENT_GRID.n_units
 
 
-def flag_weights(flag: jnp.ndarray, mode: str) -> jnp.ndarray:
-    """[2] weights of a grid's two copies: (1 − f, f) ("copies": only the selected copy is active) or the
-    RBF activations of f over the centres {0, 1} ("rbf")."""
+class Codings(NamedTuple):
+    """The [D] input and update codings of §2.2 as traced booleans, so that a sensitivity sweep's variants
+    share one program."""
+
+    flag_rbf: jnp.ndarray  # the touch flag is one more RBF dimension (else it selects a grid copy)
+    off_retina_clip: jnp.ndarray  # hand off the retina: its offset clipped to the retina (else the arm's input is 0)
+    grasp_noise: jnp.ndarray  # the grasp unit's o^n is its noisy sigmoid (else the binary action)
+
+
+def codings(touch_flag: str = "copies", off_retina: str = "zero", grasp_error: str = "binary") -> Codings:
+    for name, value, choices in (("touch_flag", touch_flag, TOUCH_FLAG_MODES), ("off_retina", off_retina, OFF_RETINA_MODES),
+                                 ("grasp_error", grasp_error, GRASP_ERRORS)):
+        if value not in choices:
+            raise ValueError(f"{name}: one of {choices}, got {value!r}")
+    return Codings(jnp.asarray(touch_flag == "rbf"), jnp.asarray(off_retina == "clip"), jnp.asarray(grasp_error == "noise"))
+
+
+def flag_weights(flag: jnp.ndarray, flag_rbf) -> jnp.ndarray:
+    """[2] weights of a grid's two copies: (1 − f, f) (only the selected copy is active) or, with
+    flag_rbf, the RBF activations of f over the centres {0, 1}."""
     f = jnp.asarray(flag, jnp.float32)
-    if mode == "copies":
-        return jnp.stack([1.0 - f, f])
-    return rbf.activations(FLAG_GRID, f[None])
+    return jnp.where(flag_rbf, rbf.activations(FLAG_GRID, f[None]), jnp.stack([1.0 - f, f]))
 
 
-def with_flag(features: jnp.ndarray, flag, mode: str) -> jnp.ndarray:
+def with_flag(features: jnp.ndarray, flag, flag_rbf) -> jnp.ndarray:
     """The grid × binary flag coding (models.md §1.1): the features twice, weighted by flag_weights."""
-    w = flag_weights(flag, mode)
+    w = flag_weights(flag, flag_rbf)
     return jnp.concatenate([w[0] * features, w[1] * features])
 
 
@@ -47,23 +63,22 @@ def seen_features(offset: jnp.ndarray, seen: jnp.ndarray) -> jnp.ndarray:
     return rbf.activations(OFFSET_GRID, offset) * seen.astype(jnp.float32)
 
 
-def eye_features(sens, touch_flag: str, distractor: bool) -> jnp.ndarray:
+def eye_features(sens, flag_rbf, distractor: bool) -> jnp.ndarray:
     """The eye's input (§2.2): the food's offset grid × touch flag (98 units); set-up 2 adds the
     distractor's (196)."""
-    parts = [with_flag(seen_features(sens.food_offset, sens.food_seen), sens.touch, touch_flag)]
+    parts = [with_flag(seen_features(sens.food_offset, sens.food_seen), sens.touch, flag_rbf)]
     if distractor:
-        parts.append(with_flag(seen_features(sens.distractor_offset, sens.distractor_seen), sens.touch, touch_flag))
+        parts.append(with_flag(seen_features(sens.distractor_offset, sens.distractor_seen), sens.touch, flag_rbf))
     return jnp.concatenate(parts)
 
 
-def arm_features(q: jnp.ndarray, sens, touch_flag: str, off_retina: str) -> jnp.ndarray:
+def arm_features(q: jnp.ndarray, sens, flag_rbf, off_retina_clip) -> jnp.ndarray:
     """The arm's input (§2.2): (α, β) on 7 × 7 × the hand's offset from the fovea on 7 × 7 × touch flag
-    (4,802 units). Hand off the retina: every unit 0 ("zero") or the offset clipped to the retina
-    ("clip": the grid clips its inputs)."""
+    (4,802 units). Hand off the retina: every unit 0, or with off_retina_clip the offset clipped to the
+    retina (the grid clips its inputs)."""
     joint = (rbf.activations(ANGLE_GRID, q)[:, None] * rbf.activations(OFFSET_GRID, sens.hand_offset)[None, :]).reshape(-1)
-    if off_retina == "zero":
-        joint = joint * sens.hand_seen.astype(jnp.float32)
-    return with_flag(joint, sens.touch, touch_flag)
+    joint = joint * (sens.hand_seen | off_retina_clip).astype(jnp.float32)
+    return with_flag(joint, sens.touch, flag_rbf)
 
 
 def event_features(offset: jnp.ndarray, planned: jnp.ndarray) -> jnp.ndarray:
@@ -104,7 +119,6 @@ def reinforcement(condition: str, eaten, reward_eat, events, predictions, grasp,
 
 # -- the trial loop (models.md §2.1-2.4) ------------------------------------------------------------
 
-GRASP_ERRORS = ("binary", "noise")  # [D] §2.2: the grasp unit's o^n in its actor update
 REWARD_EVENTS = ("Rf", "Rf_distractor", "Rt")  # segment_metrics' reward_events_per_step
 TEST_MEASURES = ("eaten", "look_trials", "touch_trials", "look_steps", "look_distractor_steps", "touch_steps",
                  "hold_trials", "grasp_steps")  # §2.4, as fractions of test trials or of test steps
@@ -112,23 +126,16 @@ TEST_MEASURES = ("eaten", "look_trials", "touch_trials", "look_steps", "look_dis
 
 @dataclass(frozen=True)
 class DopamineSpec:
-    """Static choices (they shape the program): the world, the condition and the [D] codings."""
+    """Static choices (they shape the program): the world's fixed sizes and the condition."""
 
     world: eye_arm.EyeArmParams = eye_arm.EyeArmParams()
     condition: str = "intrinsic"
-    touch_flag: str = "copies"
-    off_retina: str = "zero"
-    grasp_error: str = "binary"
     eye_range: float = 8.0  # [-8, 8] per step (§2.2)
     joint_range: float = 25.0  # [-25°, 25°] per step (§2.2)
 
     def __post_init__(self):
-        for name, value, choices in (("condition", self.condition, CONDITIONS),
-                                     ("touch_flag", self.touch_flag, TOUCH_FLAG_MODES),
-                                     ("off_retina", self.off_retina, OFF_RETINA_MODES),
-                                     ("grasp_error", self.grasp_error, GRASP_ERRORS)):
-            if value not in choices:
-                raise ValueError(f"{name}: one of {choices}, got {value!r}")
+        if self.condition not in CONDITIONS:
+            raise ValueError(f"condition: one of {CONDITIONS}, got {self.condition!r}")
 
     @property
     def n_events(self) -> int:
@@ -137,7 +144,7 @@ class DopamineSpec:
 
 
 class DopamineParams(NamedTuple):
-    """Traced numbers (§2.2-2.3): the Re sweep is an axis of these."""
+    """Traced numbers (§2.2-2.3): the Re sweep and the §2.5 variants are axes of these."""
 
     expert: actor_critic.ExpertParams  # γ = 0.9, η_c = 0.02, η_a = 0.2
     eye_noise: jnp.ndarray  # 0.02
@@ -146,6 +153,8 @@ class DopamineParams(NamedTuple):
     predictor_lr: jnp.ndarray  # η_p = 0.00008
     reward_eat: jnp.ndarray  # Re
     grasp_cost: jnp.ndarray  # 0.0001
+    geometry: eye_arm.Geometry  # the world's [D] sizes (§2.1, §2.5)
+    codings: Codings  # the [D] codings (§2.2, §2.5)
 
 
 class Pending(NamedTuple):
@@ -199,11 +208,11 @@ class DopamineSystem:
         self.n_arm = 2 * ANGLE_GRID.n_units * OFFSET_GRID.n_units
 
     # -- pieces ------------------------------------------------------------------------------
-    def features(self, world: eye_arm.EyeArmState):
-        s = self.spec
-        sens = eye_arm.sensors(world, s.world)
-        return (sens, eye_features(sens, s.touch_flag, s.world.distractor),
-                arm_features(world.q, sens, s.touch_flag, s.off_retina))
+    def features(self, world: eye_arm.EyeArmState, params: DopamineParams):
+        c = params.codings
+        sens = eye_arm.sensors(world, self.spec.world, params.geometry)
+        return (sens, eye_features(sens, c.flag_rbf, self.spec.world.distractor),
+                arm_features(world.q, sens, c.flag_rbf, c.off_retina_clip))
 
     def act(self, key, eye, arm, x_eye, x_arm, params: DopamineParams) -> Action:
         """Both actors' outputs, noise U[−0.02, 0.02] (eye) and U[−0.2, 0.2] (arm), the remapped commands
@@ -216,8 +225,7 @@ class DopamineSystem:
         noise = jax.random.uniform(k_arm, (3,), minval=-1.0, maxval=1.0) * params.arm_noise
         grasp = o_a[2] + noise[2] > 0.5
         o_a_noisy = actor_critic.noisy_command(o_a, noise)
-        if self.spec.grasp_error == "binary":
-            o_a_noisy = o_a_noisy.at[2].set(grasp.astype(jnp.float32))
+        o_a_noisy = o_a_noisy.at[2].set(jnp.where(params.codings.grasp_noise, o_a_noisy[2], grasp.astype(jnp.float32)))
         return Action(o_e, o_e_noisy, o_a, o_a_noisy, (2.0 * o_e_noisy - 1.0) * self.spec.eye_range,
                       (2.0 * o_a_noisy[:2] - 1.0) * self.spec.joint_range, grasp)
 
@@ -248,7 +256,7 @@ class DopamineSystem:
         k_run, k_test, k_world = jax.random.split(key, 3)
         n = self.spec.n_events
         return DopamineState(jax.random.key_data(k_run), jax.random.key_data(k_test),
-                             eye_arm.reset(k_world, self.spec.world), actor_critic.init(self.n_eye, 2),
+                             eye_arm.reset(k_world, self.spec.world, params.geometry), actor_critic.init(self.n_eye, 2),
                              actor_critic.init(self.n_arm, 3), jnp.zeros((n, EVENT_FEATURES), jnp.float32),
                              jnp.zeros((n,), jnp.float32),
                              Pending(jnp.zeros((n, EVENT_FEATURES), jnp.float32), jnp.zeros((n,), jnp.float32),
@@ -266,9 +274,9 @@ class DopamineSystem:
         active = st.trials_done < self.tps
         learn_events = active & (s.condition == "intrinsic")  # the other conditions use no prediction
         key, k_act, k_eval, k_reset = jax.random.split(jax.random.wrap_key_data(st.key), 4)
-        sens, x_eye, x_arm = self.features(st.world)
+        sens, x_eye, x_arm = self.features(st.world, params)
         act = self.act(k_act, st.eye, st.arm, x_eye, x_arm, params)
-        world, moved = eye_arm.step(st.world, act.eye_delta, act.joint_delta, act.grasp, s.world)
+        world, moved = eye_arm.step(st.world, act.eye_delta, act.joint_delta, act.grasp, s.world, params.geometry)
         # P_t from the pre-step sensors and the displacements the step executed (§2.3): a prediction made
         # before the step, as it reads nothing of the step's outcome
         feat_p = self.event_inputs(sens, moved.eye, moved.hand)
@@ -276,7 +284,7 @@ class DopamineSystem:
         # the previous step's predictor update: δ = A_t + γ_p P_t − P_{t-1}, with a_{t-1}
         w, b = self._predictor_update(st.pred_w, st.pred_b, st.pending.feat, self.events(sens), p_now,
                                       st.pending.prediction, False, params, learn_events & st.pending.valid)
-        sens2, x_eye2, x_arm2 = self.features(world)
+        sens2, x_eye2, x_arm2 = self.features(world, params)
         achieved = self.events(sens2)  # A_{t+1}
         reward = reinforcement(s.condition, world.eaten, params.reward_eat, achieved, p_now, act.grasp,
                                params.grasp_cost)
@@ -293,7 +301,8 @@ class DopamineSystem:
         # this step's predictor update where the trial ends: P_{t+1} = 0 at a world event; at the time-out
         # the prediction of one extra evaluation-only step (§2.3)
         extra = self.act(k_eval, eye, arm, x_eye2, x_arm2, params)
-        _, extra_moved = eye_arm.step(world, extra.eye_delta, extra.joint_delta, extra.grasp, s.world)  # not taken
+        _, extra_moved = eye_arm.step(world, extra.eye_delta, extra.joint_delta, extra.grasp, s.world,  # not taken
+                                      params.geometry)
         p_extra = self._predictions(w, b, self.event_inputs(sens2, extra_moved.eye, extra_moved.hand))
         w, b = self._predictor_update(w, b, feat_p, achieved, p_extra, p_now, event_end, params, learn_events & done)
         pending = Pending(feat_p, p_now, ~done)
@@ -306,7 +315,7 @@ class DopamineSystem:
                       jnp.where(slot, world.steps, blk.steps),
                       blk.reward_events + gate * earned,
                       blk.active_steps + active.astype(jnp.int32))
-        world = jax.tree.map(lambda a, c: jnp.where(done, a, c), eye_arm.reset(k_reset, s.world), world)
+        world = jax.tree.map(lambda a, c: jnp.where(done, a, c), eye_arm.reset(k_reset, s.world, params.geometry), world)
         keep = lambda new, old: jax.tree.map(lambda a, c: jnp.where(active, a, c), new, old)  # noqa: E731
         return st._replace(key=jnp.where(active, jax.random.key_data(key), st.key), world=keep(world, st.world),
                            eye=eye, arm=arm, pred_w=keep(w, st.pred_w), pred_b=keep(b, st.pred_b),
@@ -331,16 +340,16 @@ class DopamineSystem:
         def start(k):
             k_world, k_run = jax.random.split(k)
             zero = jnp.zeros((), jnp.int32)
-            return eye_arm.reset(k_world, s.world), jax.random.key_data(k_run), (zero,) * 6
+            return eye_arm.reset(k_world, s.world, params.geometry), jax.random.key_data(k_run), (zero,) * 6
 
         def step_one(c):
             world, kd, (look, look_d, touch, hold, grasp, steps) = c
             going = ~world.done & ~eye_arm.timed_out(world, s.world)
             k, k_act = jax.random.split(jax.random.wrap_key_data(kd))
-            sens, x_eye, x_arm = self.features(world)
+            sens, x_eye, x_arm = self.features(world, params)
             act = self.act(k_act, st.eye, st.arm, x_eye, x_arm, params)
-            new, _ = eye_arm.step(world, act.eye_delta, act.joint_delta, act.grasp, s.world)
-            sens2 = eye_arm.sensors(new, s.world)
+            new, _ = eye_arm.step(world, act.eye_delta, act.joint_delta, act.grasp, s.world, params.geometry)
+            sens2 = eye_arm.sensors(new, s.world, params.geometry)
             g = going.astype(jnp.int32)
             counts = (look + g * sens2.fovea_food, look_d + g * sens2.fovea_distractor, touch + g * sens2.touch,
                       hold + g * new.held, grasp + g * act.grasp, steps + g)
