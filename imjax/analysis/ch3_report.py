@@ -1,9 +1,11 @@
-"""Chapter-3 outputs (models.md §2.4): final measures per set-up, condition and Re, Kruskal-Wallis with Dunn
-across the conditions, the learning curves, report.md.
+"""Chapter-3 outputs (models.md §2.4-2.5): final measures per set-up, condition, Re and variant,
+Kruskal-Wallis with Dunn across the conditions, the chapter's qualitative findings per variant (the
+sensitivity map of §2.5), the learning curves, report.md.
 
 A replication's final value of a measure is its mean over the last FINAL_TESTS tests [D] (one test is
 50 trials: a single one is noisy). The measures are systems/dopamine.TEST_MEASURES (fractions of test
-trials or steps) and, per training segment, the event reinforcements per step (REWARD_EVENTS).
+trials or steps, from the test's counts) and, per training segment, the fraction of trials eaten and
+the event reinforcements per step (REWARD_EVENTS).
 """
 
 from __future__ import annotations
@@ -17,122 +19,444 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from imjax.analysis import study_table as st  # noqa: E402
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.score_plots import THOUSANDS  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
-from imjax.systems.dopamine import REWARD_EVENTS, TEST_MEASURES  # noqa: E402
+from imjax.systems.dopamine import CONDITIONS, REWARD_EVENTS, TEST_MEASURES, test_fractions  # noqa: E402
 
 FINAL_TESTS = 10  # [D] tests averaged for a replication's final value
+SMOOTH_BLOCKS = 10  # [D] training blocks in the running mean of Rf and Rt
+RISE, FADE = 2.0, 0.5  # [D] "rises then fades": peak ≥ RISE × first value, and last ≤ FADE × peak
+EATS = 0.05  # [D] a median final eaten fraction under this is "does not eat"; the first block above it, "eats"
+GRASP_LOCK = (0.02, 0.98)  # [D] final grasp-on share of test steps: under / over = locked never-on / always-on
+ALPHA = 0.05
+# The study's ordering of the conditions by food eaten [D: this engine's reading of chapter 3, which
+# STUDY_RESULTS.md has not landed]: intrinsic most, sub-tasks less, extrinsic ≈ 0 (§2.5: "as in the study")
+STUDY_ORDER = ("intrinsic", "subtasks", "extrinsic")
+COLOURS = {c: plt.cm.tab10(i) for i, c in enumerate(CONDITIONS)}
+ZOOM_TRIALS = 100_000  # §2.4: the zoom on the first 100,000 trials of intrinsic
+CURVE_POINTS = 200  # [D] points per cell of curves.csv (the tests thinned evenly)
 
 
 class Analysis(NamedTuple):
     run: SavedRun
-    x_trials: np.ndarray  # trials at each test
-    cells: dict[tuple, list[int]]  # (setup, condition, Re) -> table rows
+    x_trials: np.ndarray  # trials at each test (= at each training block's end)
+    measures: dict[str, np.ndarray]  # TEST_MEASURES -> [rows, tests]
+    block_eaten: np.ndarray  # [rows, segments] fraction of the training block's trials eaten
+    rewards: np.ndarray  # [rows, segments, REWARD_EVENTS] received per step
+    cells: dict[tuple, list[int]]  # (setup, condition, Re, variant) -> table rows
     final: dict[tuple, dict]  # cell -> measure -> [replications] final values
-    tests: dict[tuple, dict]  # (setup, Re) -> kruskal_dunn of the final eaten fraction across conditions
+    tests: dict[tuple, dict]  # (setup, Re, variant) -> kruskal_dunn of the final eaten fraction across conditions
+
+    def keys(self, variant=None) -> list[tuple]:
+        """(setup, Re, variant) of the run, in the order of its table (one variant's, if given)."""
+        return [k for k in dict.fromkeys((c[0], c[2], c[3]) for c in self.cells) if variant in (None, k[2])]
+
+    @property
+    def variants(self) -> list[str]:
+        return list(dict.fromkeys(c[3] for c in self.cells))
+
+    def cell_rows(self, key: tuple, condition: str) -> list[int]:
+        return self.cells.get((key[0], condition, key[1], key[2]), [])
 
 
 def analyse(run: SavedRun) -> Analysis:
-    ts = run.metrics["test_success"]  # [rows, tests, measures]
-    k = min(FINAL_TESTS, ts.shape[1])
+    p = run.cfg.protocol
+    measures = test_fractions(run.metrics["test_success"], p.test_trials)
+    k = min(FINAL_TESTS, run.metrics["test_success"].shape[1])
     cells: dict[tuple, list[int]] = {}
     for i, r in enumerate(run.table):
-        cells.setdefault((r["setup"], r["condition"], r["reward_eat"]), []).append(i)
-    final = {c: {m: ts[idx, -k:, j].mean(axis=1) for j, m in enumerate(TEST_MEASURES)} for c, idx in cells.items()}
+        cells.setdefault((r["setup"], r["condition"], r["reward_eat"], r["variant"]), []).append(i)
+    final = {c: {m: measures[m][idx, -k:].mean(axis=1) for m in TEST_MEASURES} for c, idx in cells.items()}
     tests = {}
-    for setup, re in dict.fromkeys((c[0], c[2]) for c in cells):
-        groups = {c[1]: final[c]["eaten"] for c in cells if c[0] == setup and c[2] == re}
-        tests[(setup, re)] = kruskal_dunn(groups)
-    x = (np.arange(ts.shape[1]) + 1) * run.cfg.protocol.trials_per_segment
-    return Analysis(run, x, cells, final, tests)
+    for key in dict.fromkeys((c[0], c[2], c[3]) for c in cells):
+        tests[key] = kruskal_dunn({c[1]: final[c]["eaten"] for c in cells if (c[0], c[2], c[3]) == key})
+    x = (np.arange(run.metrics["test_success"].shape[1]) + 1) * p.trials_per_segment
+    block_eaten = run.metrics["eaten_trials"] / np.float32(p.trials_per_segment)
+    return Analysis(run, x, measures, block_eaten, run.metrics["reward_events_per_step"], cells, final, tests)
 
 
-def _label(cell) -> str:
-    return f"set-up {cell[0]}, {cell[1]}, Re {cell[2]:g}"
+def _label(key: tuple, variant: bool = True) -> str:
+    out = f"set-up {key[0]}, Re {key[1]:g}"
+    return out + (f", {key[2]}" if variant else "")
 
 
-def write_numbers(a: Analysis, run_dir: Path) -> None:
-    rows = [{"setup": r["setup"], "condition": r["condition"], "reward_eat": r["reward_eat"], "rep": r["rep"],
-             **{f"final_{m}": float(a.final[c][m][n]) for m in TEST_MEASURES}}
+def running_mean(y: np.ndarray, n: int = SMOOTH_BLOCKS) -> np.ndarray:
+    """The mean of the last n values at each point (fewer at the start), along the last axis."""
+    c = np.cumsum(np.asarray(y, float), axis=-1)
+    out = c.copy()
+    out[..., n:] = c[..., n:] - c[..., :-n]
+    return out / np.minimum(np.arange(1, y.shape[-1] + 1), n)
+
+
+# -- the chapter's qualitative findings, per variant (§2.5's sensitivity map) ---------------------------
+
+class View(NamedTuple):
+    """One variant's part of an analysis (what a finding measures)."""
+
+    a: Analysis
+    variant: str
+
+
+def _final_median(a: Analysis, key: tuple, condition: str, measure: str = "eaten") -> float:
+    return float(np.median(a.final[(key[0], condition, key[1], key[2])][measure]))
+
+
+def _measure_order(v: View) -> st.Measured:
+    parts, checks_full, checks_bare = [], [], []
+    for key in v.a.keys(v.variant):
+        if any(not v.a.cell_rows(key, c) for c in STUDY_ORDER):
+            continue
+        med = [_final_median(v.a, key, c) for c in STUDY_ORDER]
+        ordered = med[0] > med[1] > med[2]
+        dunn = v.a.tests[key].get("dunn_bonferroni") or {}
+        ps = [dunn.get(a, {}).get(b, 1.0) for a, b in zip(STUDY_ORDER, STUDY_ORDER[1:])]
+        n = len(v.a.cell_rows(key, STUDY_ORDER[0]))
+        checks_bare.append(ordered)
+        checks_full.append(ordered and all(p < ALPHA for p in ps))
+        parts.append(f"{_label(key, False)}: " + ", ".join(f"{c} {m:.2f}" for c, m in zip(STUDY_ORDER, med))
+                     + f" ({'ordered' if ordered else 'not ordered'}; medians, n = {n}; Dunn p "
+                     + ", ".join(f"{p:.2g}" for p in ps) + ")")
+    if not parts:
+        return st.not_measured("needs all three conditions")
+    verdict = (st.REPRODUCED if all(checks_full) else st.PARTLY if any(checks_bare) else st.NOT_REPRODUCED)
+    return st.Measured("; ".join(parts), verdict)
+
+
+def _measure_extrinsic(v: View) -> st.Measured:
+    keys = [k for k in v.a.keys(v.variant) if v.a.cell_rows(k, "extrinsic")]
+    if not keys:
+        return st.not_measured("no extrinsic condition")
+    med = [_final_median(v.a, k, "extrinsic") for k in keys]
+    return st.Measured("; ".join(f"{_label(k, False)}: median {m:.3f}" for k, m in zip(keys, med)),
+                       st.verdict_of([m < EATS for m in med]))
+
+
+def rise_and_fade(y: np.ndarray) -> dict:
+    """Of a curve over training blocks (the median over replications, smoothed): its first value, peak,
+    peak's block and last value, and whether it rose (peak ≥ RISE × first) and faded (last ≤ FADE × peak)."""
+    s = running_mean(y)
+    first, i, last = float(s[0]), int(np.argmax(s)), float(s[-1])
+    peak = float(s[i])
+    return {"first": first, "peak": peak, "peak_block": i, "last": last,
+            "rose": peak > 0 and peak >= RISE * first, "faded": peak > 0 and last <= FADE * peak}
+
+
+def _measure_rise_fade(event: str):
+    def measure(v: View) -> st.Measured:
+        keys = [k for k in v.a.keys(v.variant) if v.a.cell_rows(k, "intrinsic")]
+        if not keys:
+            return st.not_measured("no intrinsic condition")
+        parts, checks = [], []
+        for k in keys:
+            y = np.median(v.a.rewards[v.a.cell_rows(k, "intrinsic"), :, REWARD_EVENTS.index(event)], axis=0)
+            r = rise_and_fade(y)
+            checks += [r["rose"], r["faded"]]
+            parts.append(f"{_label(k, False)}: {r['first']:.3g} → peak {r['peak']:.3g} at "
+                         f"{int(v.a.x_trials[r['peak_block']]):,} trials → {r['last']:.3g}")
+        return st.Measured("; ".join(parts), st.verdict_of(checks))
+    return measure
+
+
+FINDINGS = [
+    st.Finding("order", "eating: intrinsic > sub-tasks > extrinsic", "intrinsic eats most, sub-tasks less, extrinsic "
+               "≈ 0 [D: our reading]; reproduced: ordered medians, Dunn p < 0.05", _measure_order),
+    st.Finding("extrinsic", "extrinsic alone does not learn to eat", f"≈ 0 (§2.5); ours: median < {EATS}",
+               _measure_extrinsic),
+    st.Finding("rf", "intrinsic: Rf rises, then fades", "as the eye learns to foveate, then as the fovea predictor "
+               f"learns (§2.3); ours: peak ≥ {RISE:g} × start, end ≤ {FADE:g} × peak", _measure_rise_fade("Rf")),
+    st.Finding("rt", "intrinsic: Rt rises, then fades", "as the arm learns to touch, then as the touch predictor "
+               "learns", _measure_rise_fade("Rt")),
+]
+
+
+def mechanisms(a: Analysis, cell: tuple) -> dict:
+    """What a cell's replications did (§2.5's mechanisms): final shares, grasps locked never-on / always-on,
+    the first trial at which the median training block ate ≥ EATS, and (intrinsic) when Rf peaked and
+    fell to half its peak."""
+    idx, f = a.cells[cell], a.final[cell]
+    eats = np.nonzero(np.median(a.block_eaten[idx], axis=0) >= EATS)[0]
+    out = {m: float(np.median(f[m])) for m in ("eaten", "look_trials", "touch_trials", "hold_trials", "grasp_steps")}
+    out |= {"grasp_never": int(np.sum(f["grasp_steps"] < GRASP_LOCK[0])),
+            "grasp_always": int(np.sum(f["grasp_steps"] > GRASP_LOCK[1])), "n": len(idx),
+            "first_eating_trial": int(a.x_trials[eats[0]]) if eats.size else None}
+    rf = running_mean(np.median(a.rewards[idx, :, REWARD_EVENTS.index("Rf")], axis=0))
+    if rf.max() > 0:
+        i = int(np.argmax(rf))
+        half = np.nonzero(rf[i:] <= rf[i] / 2)[0]
+        out |= {"rf_peak_trial": int(a.x_trials[i]), "rf_half_trial": int(a.x_trials[i + half[0]]) if half.size else None}
+    return out
+
+
+# -- numbers and figures ------------------------------------------------------------------------------
+
+def write_numbers(a: Analysis, run_dir: Path, rows_by_variant: dict) -> None:
+    rows = [{"setup": r["setup"], "condition": r["condition"], "reward_eat": r["reward_eat"], "variant": r["variant"],
+             "rep": r["rep"], **{f"final_{m}": float(a.final[c][m][n]) for m in TEST_MEASURES}}
             for c, idx in a.cells.items() for n, r in enumerate(a.run.table[i] for i in idx)]
     io.write_csv(run_dir / "scores.csv", rows)
+    step = max(1, len(a.x_trials) // CURVE_POINTS)
+    curves = []
+    for c, idx in a.cells.items():
+        for j in range(step - 1, len(a.x_trials), step):
+            curves.append({"setup": c[0], "condition": c[1], "reward_eat": c[2], "variant": c[3],
+                           "trials": int(a.x_trials[j]),
+                           **{m: float(np.median(a.measures[m][idx, j])) for m in TEST_MEASURES},
+                           "block_eaten": float(np.median(a.block_eaten[idx, j])),
+                           **{e: float(np.median(a.rewards[idx, j, n])) for n, e in enumerate(REWARD_EVENTS)}})
+    io.write_csv(run_dir / "curves.csv", curves)
     io.write_json(run_dir / "stats.json", {
         "final": f"mean of the last {FINAL_TESTS} tests", "measures": list(TEST_MEASURES),
-        "summary": {_label(c): {m: {"mean": float(v.mean()), "median": float(np.median(v))} for m, v in f.items()}
-                    for c, f in a.final.items()},
-        "kruskal_wallis_dunn_eaten": {f"set-up {s}, Re {re:g}": t for (s, re), t in a.tests.items()}})
+        "curves_csv": f"medians over replications at every {step}th test",
+        "summary": {_label((c[0], c[2], c[3])) + f", {c[1]}": {m: {"mean": float(v.mean()), "median": float(np.median(v))}
+                                                             for m, v in f.items()} for c, f in a.final.items()},
+        "kruskal_wallis_dunn_eaten": {_label(k): t for k, t in a.tests.items()},
+        "findings_by_variant": rows_by_variant,
+        "mechanisms": {_label((c[0], c[2], c[3])) + f", {c[1]}": mechanisms(a, c) for c in a.cells}})
 
 
-def figure_curves(a: Analysis, fig_dir: Path) -> None:
-    """Per set-up and Re: % eaten, % of steps foveating the food, touching, grasping, and Rf, Rt per step vs
-    trials, a line per condition (median over replications, interquartile range shaded)."""
-    ts, rew = a.run.metrics["test_success"], a.run.metrics["reward_events_per_step"]
-    panels = [("eaten", "eaten (fraction of test trials)"), ("look_steps", "food in the fovea (of test steps)"),
-              ("touch_steps", "touching (of test steps)"), ("grasp_steps", "grasp on (of test steps)")]
-    keys = list(dict.fromkeys((c[0], c[2]) for c in a.cells))
-    fig, axes = plt.subplots(len(keys), len(panels) + 2, figsize=(3.6 * (len(panels) + 2), 3.0 * len(keys) + 0.8),
+def _band(ax, x, y, colour, label=None):
+    q25, q50, q75 = np.percentile(y, [25, 50, 75], axis=0)
+    ax.plot(x, q50, color=colour, label=label, lw=1.2)
+    ax.fill_between(x, q25, q75, color=colour, alpha=0.15, lw=0)
+
+
+def _finish(ax, title, fraction=True):
+    ax.set_title(title, fontsize=8)
+    if fraction:
+        ax.set_ylim(-0.02, 1.02)
+    ax.xaxis.set_major_formatter(THOUSANDS)
+    ax.tick_params(labelsize=7)
+
+
+def figure_curves(a: Analysis, fig_dir: Path, variant: str) -> None:
+    """Per set-up and Re (one variant): % eaten in tests and in training, % of test steps foveating the food,
+    touching, grasping, and Rf, Rt per step vs trials, a line per condition (median, IQR shaded)."""
+    panels = [("eaten", "eaten (of test trials)"), ("block", "eaten in training (of block trials)"),
+              ("look_steps", "food in the fovea (of test steps)"), ("touch_steps", "touching (of test steps)"),
+              ("grasp_steps", "grasp on (of test steps)"), ("Rf", "Rf received per step (training)"),
+              ("Rt", "Rt received per step (training)")]
+    keys = a.keys(variant)
+    fig, axes = plt.subplots(len(keys), len(panels), figsize=(2.9 * len(panels), 2.6 * len(keys) + 0.9),
                              squeeze=False, sharex=True)
-    for row, (setup, re) in zip(axes, keys):
-        for cell in (c for c in a.cells if c[0] == setup and c[2] == re):
-            idx, colour = a.cells[cell], plt.cm.tab10(["intrinsic", "extrinsic", "subtasks"].index(cell[1]))
-            series = [ts[idx, :, TEST_MEASURES.index(m)] for m, _ in panels]
-            series += [rew[idx, :, REWARD_EVENTS.index("Rf")], rew[idx, :, REWARD_EVENTS.index("Rt")]]
-            for ax, y in zip(row, series):
-                q25, q50, q75 = np.percentile(y, [25, 50, 75], axis=0)
-                ax.plot(a.x_trials, q50, color=colour, label=cell[1])
-                ax.fill_between(a.x_trials, q25, q75, color=colour, alpha=0.15, lw=0)
-        for j, (ax, title) in enumerate(zip(row, [t for _, t in panels] + ["Rf received per step (training)",
-                                                                           "Rt received per step (training)"])):
-            ax.set_title(f"set-up {setup}, Re {re:g}: {title}", fontsize=8)
-            if j < len(panels):
-                ax.set_ylim(-0.02, 1.02)
-            ax.xaxis.set_major_formatter(THOUSANDS)
+    for row, key in zip(axes, keys):
+        for cond in CONDITIONS:
+            idx = a.cell_rows(key, cond)
+            if not idx:
+                continue
+            for ax, (m, _) in zip(row, panels):
+                y = (a.block_eaten[idx] if m == "block" else a.rewards[idx, :, REWARD_EVENTS.index(m)] if m in REWARD_EVENTS
+                     else a.measures[m][idx])
+                _band(ax, a.x_trials, y, COLOURS[cond], cond)
+        for ax, (m, title) in zip(row, panels):
+            _finish(ax, f"{_label(key, False)}\n{title}", fraction=m not in REWARD_EVENTS)
     for ax in axes[-1]:
-        ax.set_xlabel("training trials")
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle("Chapter 3: learning curves per condition (median over replications, IQR shaded)")
+        ax.set_xlabel("training trials", fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"Chapter 3 ({variant}): learning curves per condition (median over replications, IQR shaded)",
+                 fontsize=10)
     save_figure(fig, fig_dir / "curves.png", 100)
 
 
-def figure_final_eaten(a: Analysis, fig_dir: Path) -> None:
+def figure_zoom(a: Analysis, fig_dir: Path, variant: str) -> None:
+    """§2.4's zoom: the intrinsic condition over its first ZOOM_TRIALS trials: looks, touches and holds (% of
+    test trials with one) and the event reinforcements Rf, Rt (and Rf of the distractor) per step."""
+    keys = [k for k in a.keys(variant) if a.cell_rows(k, "intrinsic")]
+    if not keys:
+        return
+    n = int(np.searchsorted(a.x_trials, ZOOM_TRIALS, side="right")) or len(a.x_trials)
+    fig, axes = plt.subplots(len(keys), 2, figsize=(9.5, 2.8 * len(keys) + 0.8), squeeze=False, sharex=True)
+    for (ax_l, ax_r), key in zip(axes, keys):
+        idx, x = a.cell_rows(key, "intrinsic"), a.x_trials[:n]
+        for m, colour in (("look_trials", "tab:blue"), ("touch_trials", "tab:orange"), ("hold_trials", "tab:green"),
+                          ("eaten", "black")):
+            _band(ax_l, x, a.measures[m][idx, :n], colour, m.replace("_trials", "").replace("eaten", "eat"))
+        events = [e for e in REWARD_EVENTS if key[0] == 2 or e != "Rf_distractor"]
+        for e, colour in zip(events, ("tab:blue", "tab:red", "tab:orange")):
+            _band(ax_r, x, a.rewards[idx, :n, REWARD_EVENTS.index(e)], colour, e)
+        _finish(ax_l, f"{_label(key, False)}, intrinsic: test trials with the event")
+        _finish(ax_r, f"{_label(key, False)}, intrinsic: reinforcement per step (training)", fraction=False)
+        ax_l.set_ylabel("fraction of test trials", fontsize=8)
+        ax_r.set_ylabel("per step", fontsize=8)
+        ax_l.legend(fontsize=7, ncol=2)
+        ax_r.legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("training trials", fontsize=8)
+    fig.suptitle(f"Chapter 3 ({variant}): the intrinsic condition's first {int(x[-1]):,} trials", fontsize=10)
+    save_figure(fig, fig_dir / "zoom_intrinsic.png", 110)
+
+
+def figure_final_eaten(a: Analysis, fig_dir: Path, variant: str) -> None:
     """Box plots of the final % eaten per condition, a panel per set-up and Re."""
-    keys = list(dict.fromkeys((c[0], c[2]) for c in a.cells))
-    fig, axes = plt.subplots(1, len(keys), figsize=(4.0 * len(keys) + 0.5, 4.0), squeeze=False, sharey=True)
-    for ax, (setup, re) in zip(axes[0], keys):
-        cells = [c for c in a.cells if c[0] == setup and c[2] == re]
-        ax.boxplot([a.final[c]["eaten"] for c in cells], tick_labels=[c[1] for c in cells])
-        k = a.tests[(setup, re)].get("kruskal")
-        ax.set_title(f"set-up {setup}, Re {re:g}" + (f"\nKruskal-Wallis p = {k['p']:.2g}" if k else ""), fontsize=9)
+    keys = a.keys(variant)
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.6 * len(keys) + 0.6, 4.0), squeeze=False, sharey=True)
+    for ax, key in zip(axes[0], keys):
+        conds = [c for c in CONDITIONS if a.cell_rows(key, c)]
+        ax.boxplot([a.final[(key[0], c, key[1], key[2])]["eaten"] for c in conds], tick_labels=conds)
+        k = a.tests[key].get("kruskal")
+        ax.set_title(_label(key, False) + (f"\nKruskal-Wallis p = {k['p']:.2g}" if k else ""), fontsize=9)
         ax.set_ylim(-0.02, 1.02)
-    axes[0, 0].set_ylabel(f"eaten (fraction of test trials, last {FINAL_TESTS} tests)")
+        ax.tick_params(labelsize=8)
+    axes[0, 0].set_ylabel(f"eaten (fraction of test trials, last {FINAL_TESTS} tests)", fontsize=8)
+    fig.suptitle(f"Chapter 3 ({variant}): final food eaten, one point per replication", fontsize=10)
     save_figure(fig, fig_dir / "final_eaten.png", 110)
+
+
+def figure_eaten_vs_re(a: Analysis, fig_dir: Path, variant: str) -> None:
+    """Final % eaten against Re per condition (median, IQR bars), a panel per set-up: the Re sweep."""
+    setups = list(dict.fromkeys(k[0] for k in a.keys(variant)))
+    res = sorted(dict.fromkeys(k[1] for k in a.keys(variant)))
+    if len(res) < 2:
+        return
+    fig, axes = plt.subplots(1, len(setups), figsize=(4.6 * len(setups), 3.8), squeeze=False, sharey=True)
+    for ax, setup in zip(axes[0], setups):
+        for j, cond in enumerate(CONDITIONS):
+            pts = [(re, a.final[(setup, cond, re, variant)]["eaten"]) for re in res if (setup, cond, re, variant) in a.final]
+            if not pts:
+                continue
+            x = np.array([p[0] for p in pts]) + (j - 1) * 0.4
+            q25, q50, q75 = np.array([np.percentile(p[1], [25, 50, 75]) for p in pts]).T
+            ax.errorbar(x, q50, yerr=[q50 - q25, q75 - q50], marker="o", ms=4, capsize=3, color=COLOURS[cond], label=cond)
+        ax.set_title(f"set-up {setup}", fontsize=9)
+        ax.set_xlabel("reward for eating Re")
+        ax.set_xticks(res)
+        ax.set_ylim(-0.02, 1.02)
+    axes[0, 0].set_ylabel(f"final eaten (last {FINAL_TESTS} tests)")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"Chapter 3 ({variant}): final food eaten vs Re (median, interquartile bars)", fontsize=10)
+    save_figure(fig, fig_dir / "eaten_vs_re.png", 110)
+
+
+def figure_setup2_eye(a: Analysis, fig_dir: Path, variant: str) -> None:
+    """Set-up 2's eye: the share of test steps with the food or the distractor in the fovea, and Rf of each,
+    per condition (Re of the run's first value)."""
+    keys = [k for k in a.keys(variant) if k[0] == 2]
+    if not keys:
+        return
+    key = keys[0]
+    conds = [c for c in CONDITIONS if a.cell_rows(key, c)]
+    fig, axes = plt.subplots(2, len(conds), figsize=(3.8 * len(conds), 5.6), squeeze=False, sharex=True)
+    for j, cond in enumerate(conds):
+        idx = a.cell_rows(key, cond)
+        _band(axes[0, j], a.x_trials, a.measures["look_steps"][idx], "tab:green", "food")
+        _band(axes[0, j], a.x_trials, a.measures["look_distractor_steps"][idx], "tab:gray", "distractor")
+        _band(axes[1, j], a.x_trials, a.rewards[idx, :, REWARD_EVENTS.index("Rf")], "tab:green", "R food (Rf)")
+        _band(axes[1, j], a.x_trials, a.rewards[idx, :, REWARD_EVENTS.index("Rf_distractor")], "tab:gray",
+              "R other (Rf of the distractor)")
+        _finish(axes[0, j], f"{cond}: in the fovea (of test steps)")
+        _finish(axes[1, j], f"{cond}: received per step (training)", fraction=False)
+        axes[1, j].set_xlabel("training trials", fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    axes[1, 0].legend(fontsize=7)
+    fig.suptitle(f"Chapter 3 ({variant}), {_label(key, False)}: the eye with a distractor", fontsize=10)
+    save_figure(fig, fig_dir / "setup2_eye.png", 110)
+
+
+def figure_sensitivity(a: Analysis, fig_dir: Path) -> None:
+    """§2.5's map: a row per variant (its first set-up and Re): % eaten per condition, and the looks,
+    touches, holds and grasps that show where learning stopped."""
+    variants = a.variants
+    panels = [("eaten", "eaten (of test trials)"), ("look_trials", "trials with a look"),
+              ("touch_trials", "trials with a touch"), ("hold_trials", "trials with a hold"),
+              ("grasp_steps", "grasp on (of test steps)")]
+    fig, axes = plt.subplots(len(variants), len(panels), figsize=(2.8 * len(panels), 1.9 * len(variants) + 1.0),
+                             squeeze=False, sharex=True, sharey=True)
+    for row, variant in zip(axes, variants):
+        key = a.keys(variant)[0]
+        for cond in CONDITIONS:
+            idx = a.cell_rows(key, cond)
+            for ax, (m, _) in zip(row, panels):
+                if idx:
+                    _band(ax, a.x_trials, a.measures[m][idx], COLOURS[cond], cond)
+        for j, (ax, (_, title)) in enumerate(zip(row, panels)):
+            _finish(ax, title if row is axes[0] else "")
+            if j == 0:
+                ax.set_ylabel(variant.replace("+", "\n+"), fontsize=7, rotation=0, ha="right", va="center")
+    for ax in axes[-1]:
+        ax.set_xlabel("training trials", fontsize=8)
+    axes[0, 0].legend(fontsize=6)
+    fig.suptitle("Chapter 3, §2.5 sensitivity map: each [D] choice varied alone (median over replications, IQR)",
+                 fontsize=10)
+    save_figure(fig, fig_dir / "sensitivity.png", 90)
+
+
+# -- report.md ----------------------------------------------------------------------------------------
+
+def _map_markdown(rows: list[dict], variants: list[str]) -> list[str]:
+    """The findings, a row per variant (the transpose of study_table.markdown: many variants, few findings)."""
+    L = ["| variant | " + " | ".join(r["finding"] for r in rows) + " |", "|---|" + "---|" * len(rows)]
+    for v in variants:
+        L.append(f"| {v} | " + " | ".join(f"**{r['ours'][v]['verdict']}**: {r['ours'][v]['ours']}".replace("|", "/")
+                                          for r in rows) + " |")
+    L += ["", "Study side: " + "; ".join(f"{r['finding']}: {r['study']}" for r in rows) + ".", ""]
+    return L
+
+
+def _mechanism_markdown(a: Analysis) -> list[str]:
+    L = ["| set-up | Re | variant | condition | n | eaten | look | touch | hold | grasp | grasp never / always on "
+         "| first trial eating ≥ 5% | Rf peak / half | ", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in a.cells:
+        m = mechanisms(a, c)
+        rf = f"{m['rf_peak_trial']:,} / {m['rf_half_trial']:,}" if m.get("rf_half_trial") else (
+            f"{m['rf_peak_trial']:,} / -" if "rf_peak_trial" in m else "-")
+        first = f"{m['first_eating_trial']:,}" if m["first_eating_trial"] else "never"
+        L.append(f"| {c[0]} | {c[2]:g} | {c[3]} | {c[1]} | {m['n']} | {m['eaten']:.2f} | {m['look_trials']:.2f} | "
+                 f"{m['touch_trials']:.2f} | {m['hold_trials']:.2f} | {m['grasp_steps']:.2f} | {m['grasp_never']} / "
+                 f"{m['grasp_always']} | {first} | {rf} |")
+    return L + [""]
 
 
 def write_report(run: SavedRun) -> str:
     run_dir, fig_dir = output_dirs(run)
     a = analyse(run)
-    write_numbers(a, run_dir)
-    figure_curves(a, fig_dir)
-    figure_final_eaten(a, fig_dir)
+    variants = a.variants
+    rows = st.compare(FINDINGS, {v: View(a, v) for v in variants})
+    write_numbers(a, run_dir, rows)
+    main = "default" if "default" in variants else variants[0]
+    for figure in (figure_curves, figure_zoom, figure_final_eaten, figure_eaten_vs_re, figure_setup2_eye):
+        figure(a, fig_dir, main)
     cfg, manifest = run.cfg, run.manifest
     L = ["# Chapter 3: the dopamine model (eye and arm learn to foveate, touch, grasp and eat)", "",
          f"{len(run.table)} replications, {int(a.x_trials[-1]):,} trials each (of {cfg.protocol.trials:,}), a test of "
          f"{cfg.protocol.test_trials} trials every {cfg.protocol.trials_per_segment}. Device: {device_text(manifest)}. "
-         f"{wall_time_text(manifest)} Git commit {manifest.get('git_commit')}.", "",
-         f"## Final measures (mean over replications of each one's mean over its last "
-         f"{min(FINAL_TESTS, len(a.x_trials))} tests)", "",
-         "| set-up | condition | Re | n | " + " | ".join(TEST_MEASURES) + " |",
-         "|---|---|---|---|" + "---|" * len(TEST_MEASURES)]
+         f"{wall_time_text(manifest)} Git commit {manifest.get('git_commit')}.", ""]
+    if len(variants) > 1:
+        figure_sensitivity(a, fig_dir)
+        L += ["## The sensitivity map (§2.5): the chapter's findings per variant", "",
+              "Each variant changes the [D] choices it names and keeps the config's others; every variant runs "
+              "from the same keys (common random numbers).", ""]
+        L += _map_markdown(rows, variants) + ["![sensitivity map](figures/sensitivity.png)", ""]
+    else:
+        L += ["## Study vs imjax: the chapter's qualitative findings", ""]
+        L += st.markdown(rows, {})
+    L += ["## What the replications did (the mechanisms of §2.5)", "",
+          f"Medians over replications of the final values; grasp locked: final grasp-on share of test steps under "
+          f"{GRASP_LOCK[0]} or over {GRASP_LOCK[1]}; Rf peak / half: the training trial at which the median Rf "
+          f"(running mean of {SMOOTH_BLOCKS} blocks) peaked and fell to half its peak.", ""]
+    L += _mechanism_markdown(a)
+    L += [f"## Final measures of {main} (mean over replications of each one's mean over its last "
+          f"{min(FINAL_TESTS, len(a.x_trials))} tests)", "",
+          "| set-up | condition | Re | n | " + " | ".join(TEST_MEASURES) + " |",
+          "|---|---|---|---|" + "---|" * len(TEST_MEASURES)]
     for c, f in a.final.items():
-        cells = " | ".join(f"{f[m].mean():.3f}" for m in TEST_MEASURES)
-        L.append(f"| {c[0]} | {c[1]} | {c[2]:g} | {len(a.cells[c])} | {cells} |")
-    L += ["", "## Kruskal-Wallis across the conditions (final eaten fraction)", ""]
-    for (s, re), t in a.tests.items():
+        if c[3] == main:
+            L.append(f"| {c[0]} | {c[1]} | {c[2]:g} | {len(a.cells[c])} | " + " | ".join(f"{f[m].mean():.3f}"
+                                                                                  for m in TEST_MEASURES) + " |")
+    L += ["", "## Kruskal-Wallis across the conditions (final eaten fraction), Dunn post-hoc (Bonferroni)", ""]
+    for key, t in a.tests.items():
         k = t.get("kruskal")
-        L.append(f"- set-up {s}, Re {re:g}: " + (f"H = {k['H']:.2f}, p = {k['p']:.3g}" if k else f"no test ({t.get('note')})"))
-    L += ["", "![curves](figures/curves.png)", "", "![final eaten](figures/final_eaten.png)", "",
-          "Numbers behind every figure: `scores.csv` and `stats.json`."]
+        dunn = t.get("dunn_bonferroni") or {}
+        pairs = ", ".join(f"{x} vs {y} p = {dunn[x][y]:.3g}" for i, x in enumerate(dunn) for y in list(dunn)[i + 1:])
+        L.append(f"- {_label(key)}: " + (f"H = {k['H']:.2f}, p = {k['p']:.3g}; {pairs}" if k
+                                         else f"no test ({t.get('note')})"))
+    L += ["", "![curves](figures/curves.png)", ""]
+    for name, title in (("zoom_intrinsic", "zoom on intrinsic"), ("final_eaten", "final eaten"),
+                        ("eaten_vs_re", "eaten vs Re"), ("setup2_eye", "set-up 2 eye")):
+        if (fig_dir / f"{name}.png").exists():
+            L += [f"![{title}](figures/{name}.png)", ""]
+    L += ["Numbers behind every figure: `scores.csv` (final values per replication), `curves.csv` (the curves' "
+          "medians), `stats.json` (tests, findings per variant, mechanisms)."]
     return write_markdown(run_dir, L)

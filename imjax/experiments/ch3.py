@@ -198,9 +198,9 @@ def describe(cfg: Ch3Config, plan: Plan) -> str:
 
 
 def compact(cfg: Ch3Config, metrics: dict, table: list[dict]) -> dict:
-    """What the chapter-3 report reads, packed without loss (engine/store.py): the test measures, each
-    training trial's eaten flag and steps, the event reinforcements per step."""
-    parts = store.pack("test_success", metrics["test_success"])
-    for name in ("trial_eaten", "trial_steps", "reward_events_per_step"):
+    """What the chapter-3 report reads, packed without loss (engine/store.py): the test counts, each
+    training segment's trials eaten and steps, the event reinforcements per step."""
+    parts = {}
+    for name in ("test_success", "eaten_trials", "steps", "reward_events_per_step"):
         parts.update(store.pack(name, metrics[name]))
     return parts

@@ -120,8 +120,22 @@ def reinforcement(condition: str, eaten, reward_eat, events, predictions, grasp,
 # -- the trial loop (models.md §2.1-2.4) ------------------------------------------------------------
 
 REWARD_EVENTS = ("Rf", "Rf_distractor", "Rt")  # segment_metrics' reward_events_per_step
-TEST_MEASURES = ("eaten", "look_trials", "touch_trials", "look_steps", "look_distractor_steps", "touch_steps",
-                 "hold_trials", "grasp_steps")  # §2.4, as fractions of test trials or of test steps
+# §2.4: a test's counts, of trials (eaten, with a look, a touch, a hold) and of steps (food or distractor in
+# the fovea, touching, grasp on; all steps); test_fractions turns them into the study's percentages
+TRIAL_COUNTS = ("eaten", "look_trials", "touch_trials", "hold_trials")
+STEP_COUNTS = ("look_steps", "look_distractor_steps", "touch_steps", "grasp_steps")
+TEST_COUNTS = TRIAL_COUNTS + STEP_COUNTS + ("steps",)
+TEST_MEASURES = TRIAL_COUNTS + STEP_COUNTS
+
+
+def test_fractions(counts, trials: int) -> dict:
+    """TEST_MEASURES as fractions of the test's trials or steps, from counts [..., TEST_COUNTS]."""
+    import numpy as np
+
+    c = np.asarray(counts).astype(np.float32)
+    steps = np.maximum(c[..., TEST_COUNTS.index("steps")], 1.0)
+    out = {m: c[..., TEST_COUNTS.index(m)] / np.float32(trials) for m in TRIAL_COUNTS}
+    return out | {m: c[..., TEST_COUNTS.index(m)] / steps for m in STEP_COUNTS}
 
 
 @dataclass(frozen=True)
@@ -166,10 +180,10 @@ class Pending(NamedTuple):
 
 
 class Block(NamedTuple):
-    """One segment's training record (§2.4): per trial eaten, and sums per step of Rf, Rt, R other."""
+    """One segment's training record (§2.4): trials eaten, steps, and the sums over its steps of Rf, Rt,
+    R other."""
 
-    eaten: jnp.ndarray  # [tps] int32
-    steps: jnp.ndarray  # [tps] int32
+    eaten: jnp.ndarray  # [] int32 trials eaten
     reward_events: jnp.ndarray  # [n_events] sums over the segment's steps of max(0, A − P)
     active_steps: jnp.ndarray  # [] int32
 
@@ -264,8 +278,8 @@ class DopamineSystem:
                              jnp.zeros((), jnp.int32), self.block_init())
 
     def block_init(self) -> Block:
-        zi = jnp.zeros((self.tps,), jnp.int32)
-        return Block(zi, zi, jnp.zeros((self.spec.n_events,), jnp.float32), jnp.zeros((), jnp.int32))
+        zi = jnp.zeros((), jnp.int32)
+        return Block(zi, jnp.zeros((self.spec.n_events,), jnp.float32), zi)
 
     def train_step(self, st: DopamineState, params: DopamineParams, trials_per_segment: int | None = None):
         """One step with learning and auto-reset (§2.1-2.3); unchanged once the segment's trials are done
@@ -307,12 +321,10 @@ class DopamineSystem:
         w, b = self._predictor_update(w, b, feat_p, achieved, p_extra, p_now, event_end, params, learn_events & done)
         pending = Pending(feat_p, p_now, ~done)
         blk = st.block
-        slot = (jnp.arange(self.tps) == st.trials_done) & done & active
         # the event reinforcements this condition received (extrinsic: none; sub-tasks: P ≡ 0)
         earned = (jnp.zeros_like(p_now) if s.condition == "extrinsic" else
                   intrinsic(achieved, p_now if s.condition == "intrinsic" else jnp.zeros_like(p_now)))
-        block = Block(jnp.where(slot, world.eaten.astype(jnp.int32), blk.eaten),
-                      jnp.where(slot, world.steps, blk.steps),
+        block = Block(blk.eaten + (world.eaten & active).astype(jnp.int32),
                       blk.reward_events + gate * earned,
                       blk.active_steps + active.astype(jnp.int32))
         world = jax.tree.map(lambda a, c: jnp.where(done, a, c), eye_arm.reset(k_reset, s.world, params.geometry), world)
@@ -323,18 +335,18 @@ class DopamineSystem:
                            block=block)
 
     def segment_metrics(self, st: DopamineState) -> dict:
-        """Each trial's eaten flag and steps; the mean per step of the event reinforcements as REWARD_EVENTS
-        (Rf food, Rf distractor: 0 in set-up 1, Rt), so that both set-ups' rows share one array."""
+        """Trials eaten and steps of the segment; the mean per step of the event reinforcements as
+        REWARD_EVENTS (Rf food, Rf distractor: 0 in set-up 1, Rt), so that both set-ups' rows share one array."""
         b = st.block
         per_step = b.reward_events / jnp.maximum(b.active_steps, 1)
         if not self.spec.world.distractor:
             per_step = jnp.stack([per_step[0], jnp.zeros(()), per_step[1]])
-        return {"trial_eaten": b.eaten, "trial_steps": b.steps, "steps": b.active_steps,
-                "reward_events_per_step": per_step}
+        return {"eaten_trials": b.eaten, "steps": b.active_steps, "reward_events_per_step": per_step}
 
     # -- test --------------------------------------------------------------------------------
     def test(self, st: DopamineState, key, params: DopamineParams, trials: int) -> jnp.ndarray:
-        """TEST_MEASURES over `trials` trials in parallel, learning off, noise on [D] (§2.4)."""
+        """TEST_COUNTS over `trials` trials in parallel, learning off, noise on [D] (§2.4): int32 counts, so
+        that a run's record is exact and small (test_fractions gives the study's percentages)."""
         s = self.spec
 
         def start(k):
@@ -362,8 +374,6 @@ class DopamineSystem:
 
         world, _, (look, look_d, touch, hold, grasp, steps) = jax.lax.while_loop(
             cond, jax.vmap(step_one), jax.vmap(start)(jax.random.split(key, trials)))
-        n_steps = jnp.maximum(steps.sum(), 1)
-        f = lambda x: x.astype(jnp.float32)  # noqa: E731
-        return jnp.stack([f(world.eaten).mean(), f(look > 0).mean(), f(touch > 0).mean(), f(look.sum()) / n_steps,
-                          f(look_d.sum()) / n_steps, f(touch.sum()) / n_steps, f(hold > 0).mean(),
-                          f(grasp.sum()) / n_steps])
+        count = lambda x: jnp.sum(x.astype(jnp.int32))  # noqa: E731
+        return jnp.stack([count(world.eaten), count(look > 0), count(touch > 0), count(hold > 0), count(look),
+                          count(look_d), count(touch), count(grasp), count(steps)])
