@@ -96,8 +96,8 @@ def test_in_the_intrinsic_condition_foveation_rises_and_a_run_is_deterministic()
         return st, before, jax.vmap(lambda x, k: system.test(x, k, p, 50))(st, keys)
 
     st, before, after = run(keys)
-    look = d.TEST_MEASURES.index("look_steps")
-    b, a = float(before[:, look].mean()), float(after[:, look].mean())
+    look_before, look_after = (d.test_fractions(x, 50)["look_steps"] for x in (before, after))
+    b, a = float(look_before.mean()), float(look_after.mean())
     assert b < 0.05 and a > 0.1 and a > 2.5 * b, (before, after)  # measured: 0.038 -> 0.129
     assert (np.asarray(st.trials_done) >= 250).all()
     assert float(st.block.reward_events[:, 0].sum()) > 0  # Rf was earned

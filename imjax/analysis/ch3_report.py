@@ -28,7 +28,7 @@ from imjax.engine.store import SavedRun  # noqa: E402
 from imjax.systems.dopamine import CONDITIONS, REWARD_EVENTS, TEST_MEASURES, test_fractions  # noqa: E402
 
 FINAL_TESTS = 10  # [D] tests averaged for a replication's final value
-SMOOTH_BLOCKS = 10  # [D] training blocks in the running mean of Rf and Rt
+SMOOTH_BLOCKS = 10  # [D] training blocks in the (centred) running mean of Rf and Rt
 RISE, FADE = 2.0, 0.5  # [D] "rises then fades": peak ≥ RISE × first value, and last ≤ FADE × peak
 EATS = 0.05  # [D] a median final eaten fraction under this is "does not eat"; the first block above it, "eats"
 GRASP_LOCK = (0.02, 0.98)  # [D] final grasp-on share of test steps: under / over = locked never-on / always-on
@@ -85,11 +85,12 @@ def _label(key: tuple, variant: bool = True) -> str:
 
 
 def running_mean(y: np.ndarray, n: int = SMOOTH_BLOCKS) -> np.ndarray:
-    """The mean of the last n values at each point (fewer at the start), along the last axis."""
-    c = np.cumsum(np.asarray(y, float), axis=-1)
-    out = c.copy()
-    out[..., n:] = c[..., n:] - c[..., :-n]
-    return out / np.minimum(np.arange(1, y.shape[-1] + 1), n)
+    """The centred mean of n values at each point (the window cut at the ends), along the last axis."""
+    y = np.asarray(y, float)
+    c = np.concatenate([np.zeros(y.shape[:-1] + (1,)), np.cumsum(y, axis=-1)], axis=-1)
+    i = np.arange(y.shape[-1])
+    lo, hi = np.maximum(i - (n - 1) // 2, 0), np.minimum(i + n // 2 + 1, y.shape[-1])
+    return (c[..., hi] - c[..., lo]) / (hi - lo)
 
 
 # -- the chapter's qualitative findings, per variant (§2.5's sensitivity map) ---------------------------
@@ -112,13 +113,17 @@ def _measure_order(v: View) -> st.Measured:
             continue
         med = [_final_median(v.a, key, c) for c in STUDY_ORDER]
         ordered = med[0] > med[1] > med[2]
-        dunn = v.a.tests[key].get("dunn_bonferroni") or {}
-        ps = [dunn.get(a, {}).get(b, 1.0) for a, b in zip(STUDY_ORDER, STUDY_ORDER[1:])]
+        test = v.a.tests[key]
+        kruskal = (test.get("kruskal") or {}).get("p", 1.0)
+        dunn = test.get("dunn_bonferroni") or {}
+        ps = [dunn.get(x, {}).get(y, 1.0) for x, y in zip(STUDY_ORDER, STUDY_ORDER[1:])]
+        extremes = dunn.get(STUDY_ORDER[0], {}).get(STUDY_ORDER[-1], 1.0)
         n = len(v.a.cell_rows(key, STUDY_ORDER[0]))
         checks_bare.append(ordered)
-        checks_full.append(ordered and all(p < ALPHA for p in ps))
+        checks_full.append(ordered and kruskal < ALPHA and extremes < ALPHA)
         parts.append(f"{_label(key, False)}: " + ", ".join(f"{c} {m:.2f}" for c, m in zip(STUDY_ORDER, med))
-                     + f" ({'ordered' if ordered else 'not ordered'}; medians, n = {n}; Dunn p "
+                     + f" ({'ordered' if ordered else 'not ordered'}; medians, n = {n}; Kruskal-Wallis p {kruskal:.2g}; "
+                     f"Dunn p {STUDY_ORDER[0]}-{STUDY_ORDER[-1]} {extremes:.2g}, adjacent "
                      + ", ".join(f"{p:.2g}" for p in ps) + ")")
     if not parts:
         return st.not_measured("needs all three conditions")
@@ -163,7 +168,8 @@ def _measure_rise_fade(event: str):
 
 FINDINGS = [
     st.Finding("order", "eating: intrinsic > sub-tasks > extrinsic", "intrinsic eats most, sub-tasks less, extrinsic "
-               "≈ 0 [D: our reading]; reproduced: ordered medians, Dunn p < 0.05", _measure_order),
+               "≈ 0 [D: our reading]; reproduced: ordered medians, Kruskal-Wallis and Dunn (intrinsic vs extrinsic) "
+               "p < 0.05", _measure_order),
     st.Finding("extrinsic", "extrinsic alone does not learn to eat", f"≈ 0 (§2.5); ours: median < {EATS}",
                _measure_extrinsic),
     st.Finding("rf", "intrinsic: Rf rises, then fades", "as the eye learns to foveate, then as the fovea predictor "
@@ -364,7 +370,7 @@ def figure_sensitivity(a: Analysis, fig_dir: Path) -> None:
               ("grasp_steps", "grasp on (of test steps)")]
     fig, axes = plt.subplots(len(variants), len(panels), figsize=(2.8 * len(panels), 1.9 * len(variants) + 1.0),
                              squeeze=False, sharex=True, sharey=True)
-    for row, variant in zip(axes, variants):
+    for r, (row, variant) in enumerate(zip(axes, variants)):
         key = a.keys(variant)[0]
         for cond in CONDITIONS:
             idx = a.cell_rows(key, cond)
@@ -372,7 +378,7 @@ def figure_sensitivity(a: Analysis, fig_dir: Path) -> None:
                 if idx:
                     _band(ax, a.x_trials, a.measures[m][idx], COLOURS[cond], cond)
         for j, (ax, (_, title)) in enumerate(zip(row, panels)):
-            _finish(ax, title if row is axes[0] else "")
+            _finish(ax, title if r == 0 else "")
             if j == 0:
                 ax.set_ylabel(variant.replace("+", "\n+"), fontsize=7, rotation=0, ha="right", va="center")
     for ax in axes[-1]:
@@ -380,7 +386,8 @@ def figure_sensitivity(a: Analysis, fig_dir: Path) -> None:
     axes[0, 0].legend(fontsize=6)
     fig.suptitle("Chapter 3, §2.5 sensitivity map: each [D] choice varied alone (median over replications, IQR)",
                  fontsize=10)
-    save_figure(fig, fig_dir / "sensitivity.png", 90)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.5 / fig.get_figheight()))
+    save_figure(fig, fig_dir / "sensitivity.png", 90, tight=False)
 
 
 # -- report.md ----------------------------------------------------------------------------------------
@@ -435,7 +442,7 @@ def write_report(run: SavedRun) -> str:
     L += ["## What the replications did (the mechanisms of §2.5)", "",
           f"Medians over replications of the final values; grasp locked: final grasp-on share of test steps under "
           f"{GRASP_LOCK[0]} or over {GRASP_LOCK[1]}; Rf peak / half: the training trial at which the median Rf "
-          f"(running mean of {SMOOTH_BLOCKS} blocks) peaked and fell to half its peak.", ""]
+          f"(centred running mean of {SMOOTH_BLOCKS} blocks) peaked and fell to half its peak.", ""]
     L += _mechanism_markdown(a)
     L += [f"## Final measures of {main} (mean over replications of each one's mean over its last "
           f"{min(FINAL_TESTS, len(a.x_trials))} tests)", "",

@@ -1,0 +1,85 @@
+"""The chapter-3 report's measures (analysis/ch3_report.py) on small arrays worked by hand: test counts as
+fractions, rise-and-fade, the ordering finding per variant, the grasp-lock count, and a sensitivity-map
+report with its figures."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from imjax.analysis import ch3_report as r
+from imjax.analysis import study_table as st
+from imjax.engine.store import SavedRun
+from imjax.experiments import ch3
+from imjax.systems import dopamine as d
+
+
+def test_test_counts_become_the_studys_fractions():
+    counts = np.zeros(len(d.TEST_COUNTS), np.int32)
+    for name, value in (("eaten", 10), ("look_trials", 25), ("look_steps", 300), ("grasp_steps", 1000), ("steps", 1200)):
+        counts[d.TEST_COUNTS.index(name)] = value
+    f = d.test_fractions(counts, 50)
+    assert f["eaten"] == pytest.approx(0.2) and f["look_trials"] == pytest.approx(0.5)
+    assert f["look_steps"] == pytest.approx(0.25) and f["grasp_steps"] == pytest.approx(1000 / 1200)
+    assert set(f) == set(d.TEST_MEASURES)
+
+
+def test_rise_and_fade_by_hand():
+    np.testing.assert_allclose(r.running_mean(np.array([2.0, 4.0, 6.0, 8.0]), 3), [3.0, 4.0, 6.0, 7.0])
+    up_down = np.concatenate([np.linspace(0.01, 0.2, 30), np.linspace(0.2, 0.02, 60)])
+    out = r.rise_and_fade(up_down)
+    assert out["rose"] and out["faded"] and 25 <= out["peak_block"] <= 35
+    flat = r.rise_and_fade(np.full(50, 0.1))
+    assert not flat["rose"] and not flat["faded"]
+    rising = r.rise_and_fade(np.linspace(0.01, 0.3, 50))  # never fades
+    assert rising["rose"] and not rising["faded"]
+
+
+def _run(tmp: Path, eaten: dict, variants=("default", "carry=snap"), reps=6, tests=20) -> SavedRun:
+    """A synthetic run: per (variant, condition) every replication eats `eaten[...]` of its 50 test trials;
+    intrinsic's Rf rises then fades, and one extrinsic replication of each variant grasps at every step."""
+    cfg = ch3.Ch3Config(setups=(1,), variants=variants, replications=reps,
+                        protocol=ch3.Ch3Protocol(trials=tests * 500, trials_per_segment=500, test_trials=50))
+    table = [{"setup": 1, "condition": c, "reward_eat": 15.0, "variant": v, "rep": i}
+             for c in d.CONDITIONS for v in variants for i in range(reps)]
+    n = len(table)
+    counts = np.zeros((n, tests, len(d.TEST_COUNTS)), np.int32)
+    counts[..., d.TEST_COUNTS.index("steps")] = 1000
+    counts[..., d.TEST_COUNTS.index("grasp_steps")] = 500
+    rewards = np.zeros((n, tests, len(d.REWARD_EVENTS)), np.float32)
+    bump = np.concatenate([np.linspace(0.01, 0.3, tests // 2), np.linspace(0.3, 0.01, tests - tests // 2)])
+    for i, row in enumerate(table):
+        counts[i, :, d.TEST_COUNTS.index("eaten")] = round(50 * eaten[(row["variant"], row["condition"])]) + row["rep"] % 2
+        if row["condition"] == "intrinsic":
+            rewards[i, :, d.REWARD_EVENTS.index("Rf")] = bump
+        if row["condition"] == "extrinsic" and row["rep"] == 0:
+            counts[i, :, d.TEST_COUNTS.index("grasp_steps")] = 1000
+    metrics = {"test_success": counts, "eaten_trials": counts[..., 0] * 10, "steps": np.full((n, tests), 20_000),
+               "reward_events_per_step": rewards}
+    return SavedRun(tmp, cfg, metrics, table, {"segments_done": tests, "device": {}}, {})
+
+
+def test_the_ordering_finding_and_the_map_per_variant(tmp_path):
+    eaten = {("default", "intrinsic"): 0.8, ("default", "subtasks"): 0.4, ("default", "extrinsic"): 0.0,
+             ("carry=snap", "intrinsic"): 0.2, ("carry=snap", "subtasks"): 0.4, ("carry=snap", "extrinsic"): 0.0}
+    a = r.analyse(_run(tmp_path, eaten))
+    assert a.variants == ["default", "carry=snap"]
+    assert float(a.final[(1, "intrinsic", 15.0, "default")]["eaten"][0]) == pytest.approx(0.8)
+    rows = {row["key"]: row["ours"] for row in st.compare(r.FINDINGS, {v: r.View(a, v) for v in a.variants})}
+    assert rows["order"]["default"]["verdict"] == st.REPRODUCED  # ordered, separated groups of 6
+    assert rows["order"]["carry=snap"]["verdict"] == st.NOT_REPRODUCED  # sub-tasks beat intrinsic
+    assert rows["extrinsic"]["default"]["verdict"] == st.REPRODUCED
+    assert rows["rf"]["default"]["verdict"] == st.REPRODUCED
+    assert rows["rt"]["default"]["verdict"] == st.NOT_REPRODUCED  # Rt is 0 throughout
+    m = r.mechanisms(a, (1, "extrinsic", 15.0, "default"))
+    assert (m["grasp_never"], m["grasp_always"], m["n"]) == (0, 1, 6) and m["first_eating_trial"] is None
+    assert r.mechanisms(a, (1, "intrinsic", 15.0, "default"))["first_eating_trial"] == 500
+
+
+def test_a_sensitivity_report_writes_its_map_and_figures(tmp_path):
+    eaten = {(v, c): x for v in ("default", "carry=snap") for c, x in zip(d.CONDITIONS, (0.6, 0.0, 0.3))}
+    text = r.write_report(_run(tmp_path, eaten))
+    assert "## The sensitivity map (§2.5)" in text and "| carry=snap | **reproduced**" in text
+    for name in ("curves", "zoom_intrinsic", "final_eaten", "sensitivity"):
+        assert (tmp_path / "figures" / f"{name}.png").exists(), name
+    assert (tmp_path / "curves.csv").read_text().count("\n") == 2 * 3 * 20 + 1
