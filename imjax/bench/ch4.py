@@ -10,31 +10,16 @@ and a plain NumPy loop over one replication (TP-PEI) for the ratio.
 from __future__ import annotations
 
 import os
-import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from imjax.bench import add_common, batch_sizes, write_json
 from imjax.bench.numpy_reference import run_tp_pei
-from imjax.bench.segment_timing import time_training_segment
+from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.engine.runner import device_description
 from imjax.experiments import ch4
 from imjax.kernels import dispatch
-
-
-def empty_loop_seconds(n: int = 20000) -> float:
-    """Cost of one iteration of an (almost) empty lax.while_loop on the default device."""
-    @jax.jit
-    def loop(x):
-        return jax.lax.while_loop(lambda c: c[0] < n, lambda c: (c[0] + 1, c[1] * 1.0000001), (0, x))[1]
-
-    x = jnp.ones(())
-    loop(x).block_until_ready()
-    t0 = time.perf_counter()
-    loop(x).block_until_ready()
-    return (time.perf_counter() - t0) / n
 
 
 def bench_config(trials: int, grouping: str = "auto", steps_per_iteration: int = 1,

@@ -178,11 +178,16 @@ def replication_key(cfg: Ch3Config, row: dict) -> jax.Array:
     return jax.random.fold_in(jax.random.fold_in(k, round(row["reward_eat"] * 1000)), row["rep"])
 
 
-def build_plan(cfg: Ch3Config) -> Plan:
-    p = cfg.protocol
-    rows = [{"setup": s, "condition": c, "reward_eat": re, "variant": v, "rep": r}
+def replication_table(cfg: Ch3Config) -> list[dict]:
+    return [{"setup": s, "condition": c, "reward_eat": re, "variant": v, "rep": r}
             for s in cfg.setups for c in cfg.conditions for v in cfg.variants for re in cfg.reward_eat
             for r in range(cfg.replications)]
+
+
+def build_plan(cfg: Ch3Config, rows: list[dict] | None = None) -> Plan:
+    """The plan of the config's replication table (or of some of its rows, e.g. a bench's batch)."""
+    p = cfg.protocol
+    rows = replication_table(cfg) if rows is None else rows
     return grouped_plan(
         "ch3", rows, group_of=lambda row: group_name(row["setup"], row["condition"]),
         system_of=lambda g, members: d.DopamineSystem(spec_of(cfg, members[0]["setup"], members[0]["condition"]),

@@ -70,6 +70,7 @@ def _record(name: str, summary: str, module: str, config_class: str, report: str
 EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     _record("ch3", "chapter 3 (models.md §2): the dopamine model, an eye and an arm learn to eat from intrinsic "
             "reinforcements", "ch3", "Ch3Config", "imjax.analysis.ch3_report:write_report",
+            bench=("imjax.bench.ch3", "chapter 3: replication-steps/s of the training loop against a plain NumPy loop"),
             configs=("configs/ch3_smoke.toml", "configs/ch3_full.toml")),
     _record("ch4", "chapter 4 (models.md §3): 14 IM signals select among 8 actor-critic experts on a 2-D arm", "ch4",
             "Ch4Config", "imjax.analysis.ch4_report:write_report",
