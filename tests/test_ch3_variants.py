@@ -2,11 +2,13 @@
 row of a mixed batch equals a run whose config makes the same choices directly."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from imjax.config import ConfigError
 from imjax.experiments import ch3
+from imjax.systems import dopamine as d
 
 EVERY_CHOICE = ("hand_radius=0.25+fovea_radius=0.25+mouth=-4:-3:-2.3:-1.7+carry=snap+grasp_error=noise"
                 "+off_retina=clip+touch_flag=rbf")
@@ -25,27 +27,30 @@ def test_variants_parse_and_bad_ones_are_named():
         ch3.Ch3Config(variants=("default", "default")).validate()
 
 
-def _segment(cfg: ch3.Ch3Config):
-    plan = ch3.build_plan(cfg)
-    states = jax.jit(plan.init_fn)(*plan.init_args)
-    states, metrics = jax.jit(plan.segment_fn)(states, plan.inputs, 0)
-    return plan, states, metrics
-
-
 def test_a_traced_variant_equals_the_config_that_makes_its_choices():
-    """One program holds the default and a variant changing every §2.5 choice; the variant's row equals the
-    single row of a config whose fields make those choices (same key: the variant is not in it)."""
-    protocol = ch3.Ch3Protocol(trials=4, trials_per_segment=4, test_trials=2, max_steps=40)
-    base = dict(setups=(1,), conditions=("intrinsic",), replications=1, protocol=protocol)
+    """One program, three rows of one key: the default, a variant changing every §2.5 choice, and the
+    default variant of a config whose fields make those choices. After 300 steps the variant's row equals
+    the direct config's bit for bit, and differs from the default's."""
+    base = dict(setups=(1,), conditions=("intrinsic",), replications=1)
     mixed = ch3.Ch3Config(variants=("default", EVERY_CHOICE), **base)
     direct = ch3.Ch3Config(world=ch3.Ch3World(hand_radius=0.25, fovea_radius=0.25, mouth=(-4.0, -3.0, -2.3, -1.7),
                                               carry="snap", off_retina="clip"),
                            learning=ch3.Ch3Learning(grasp_error="noise", touch_flag="rbf"), **base)
-    plan, states, metrics = _segment(mixed)
-    assert [r["variant"] for r in plan.table] == ["default", EVERY_CHOICE]
-    _, one_states, one_metrics = _segment(direct)
-    g = "setup1-intrinsic"
-    for a, b in zip(jax.tree.leaves((states[g], metrics[g])), jax.tree.leaves((one_states[g], one_metrics[g]))):
-        np.testing.assert_array_equal(np.asarray(a)[1], np.asarray(b)[0])
-    # the variant changed the run: the same key, other arm weights
-    assert not np.array_equal(np.asarray(states[g].arm.actor_w[0]), np.asarray(states[g].arm.actor_w[1]))
+    rows = ch3.replication_table(mixed) + ch3.replication_table(direct)
+    assert [r["variant"] for r in rows] == ["default", EVERY_CHOICE, "default"]
+    assert len({str(jax.random.key_data(ch3.replication_key(mixed, r))) for r in rows}) == 1  # one key
+    system = d.DopamineSystem(ch3.spec_of(mixed, 1, "intrinsic"), trials_per_segment=1000)
+    params = jax.tree.map(lambda *x: jnp.stack(x), *[ch3.params_of(c, r["reward_eat"], r["variant"])
+                                                     for c, r in zip((mixed, mixed, direct), rows)])
+    keys = jnp.stack([jax.random.key_data(ch3.replication_key(mixed, r)) for r in rows])
+
+    @jax.jit
+    def run(keys, params):
+        st = jax.vmap(lambda k, p: system.init(jax.random.wrap_key_data(k), p))(keys, params)
+        return jax.lax.fori_loop(0, 300, lambda _, s: jax.vmap(system.train_step)(s, params), st)
+
+    st = run(keys, params)
+    for leaf in jax.tree.leaves(st):
+        np.testing.assert_array_equal(np.asarray(leaf)[1], np.asarray(leaf)[2])
+    assert not np.array_equal(np.asarray(st.arm.actor_w[0]), np.asarray(st.arm.actor_w[1]))
+    assert int(st.trials_done[1]) >= 7  # 300 steps: at least 7 trials of ≤ 40 steps, so resets were crossed
