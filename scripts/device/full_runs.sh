@@ -9,6 +9,9 @@
 #          the time left covers it (NEED_S, default 240 s); each part comes back only once complete.
 #   CH5=1  results/ch5/ch5_full/config.toml, started or continued until the call's time is nearly spent;
 #          returns $OUT/ch5_run.tgz (to carry into the next call) and, once complete, $OUT/ch5_full.tgz.
+#   CH3BENCH=1 `imjax bench ch3` (batches 1, 64, 360; $OUT/bench_ch3.json), before the runs below.
+#   CH3=1 / CH3S=1 configs/ch3_full.toml / sweeps/ch3_sensitivity.toml, started or continued until the call's
+#          time is nearly spent (resumable_part: the run comes back in pieces, to carry in .carry/).
 # TOTAL: the seconds this call may take (default 585).
 set -u -o pipefail
 T0=$(date +%s)
@@ -28,6 +31,26 @@ ch4_part() {  # NAME COMMAND SOURCE: run one chapter-4 job to runs/NAME, return 
   fi
   echo "$name done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
 }
+resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/NAME until the call's time is
+  # nearly spent; return the whole directory as $OUT/NAME.tgz.part-aa, -ab, … (15 MB pieces: files come back
+  # up to 16 MiB each; carry them into the next call in .carry/, without .whl, which chapter 3 does not need)
+  # and, once complete, $OUT/NAME_done.tgz without metrics.npz and checkpoint.npz (for `imjax report` here)
+  local name=$1 cmd=$2 src=$3
+  if [ ! -d "runs/$name" ] && ls .carry/"$name".tgz.part-* >/dev/null 2>&1; then
+    cat .carry/"$name".tgz.part-* | tar xz -C runs
+  fi
+  python3 -m imjax "$cmd" "$src" --out "runs/$name" --resume --no-report --max-seconds $(( $(left) - 45 )) 2>&1 \
+    | grep -v -i warn | tee -a "$OUT/log_$name.txt" | awk 'NR % 20 == 1 || !/segment/'
+  if grep -q '"complete": true' "runs/$name/manifest.json"; then
+    tar czf "$OUT/${name}_done.tgz" -C runs --exclude metrics.npz --exclude checkpoint.npz "$name"
+  else
+    tar czf - -C runs "$name" | split -b 15m - "$OUT/$name.tgz.part-"
+  fi
+  echo "$name part done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
+}
+[ -n "${CH3BENCH:-}" ] && python3 -m imjax bench ch3 --out "$OUT/bench_ch3.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
+[ -n "${CH3:-}" ] && resumable_part ch3_full run configs/ch3_full.toml
+[ -n "${CH3S:-}" ] && resumable_part ch3_sensitivity sweep sweeps/ch3_sensitivity.toml
 [ -n "${CH4:-}" ] && ch4_part ch4_full run results/ch4/ch4_full/config.toml
 [ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run results/ch4/ch4_full_layout_b/config.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml
