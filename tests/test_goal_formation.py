@@ -54,7 +54,7 @@ def test_a_repeated_event_forms_a_goal_within_15_to_40_presentations_and_10_form
     event = disk(40, 30, radius)
     mem = gf.init(jax.random.key(1), H * W)
     counts = []
-    for n in range(1, 61):
+    for _ in range(60):
         mem, g = _present(mem, event, 1)
         counts.append(bool(gf.formed(mem)[g]))
     first = counts.index(True) + 1
