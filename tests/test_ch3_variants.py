@@ -18,11 +18,11 @@ def test_variants_parse_and_bad_ones_are_named():
     assert ch3.parse_variant("default") == {}
     assert ch3.parse_variant("hand_radius=0+carry=snap") == {"hand_radius": 0.0, "carry": "snap"}
     assert ch3.parse_variant("mouth=-4:-3:-2.3:-1.7")["mouth"] == (-4.0, -3.0, -2.3, -1.7)
-    for bad, words in (("hand_radius=2", "outside"), ("radius=1", "name=value"), ("carry=glue", "one of"),
-                       ("fovea_radius=big", "not a number"), ("mouth=0:-1:0:1", "x0 < x1"),
-                       ("carry=snap+carry=rigid", "twice")):
-        with pytest.raises(ConfigError, match=words):
-            ch3.parse_variant(bad)
+    for bad, words in (("hand_radius=2", "out of range"), ("radius=1", "name=value"), ("carry=glue", "not allowed"),
+                       ("fovea_radius=big", "expected a number"), ("mouth=0:-1:0:1", "x0 < x1"),
+                       ("mouth=1:2:3", "4 items"), ("carry=snap+carry=rigid", "twice")):
+        with pytest.raises(ConfigError, match=words):  # the config's own field rules, the variant named
+            ch3.Ch3Config(variants=(bad,)).validate()
     with pytest.raises(ConfigError, match="each value may appear once"):
         ch3.Ch3Config(variants=("default", "default")).validate()
 

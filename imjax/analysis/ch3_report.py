@@ -199,7 +199,7 @@ def mechanisms(a: Analysis, cell: tuple) -> dict:
 
 # -- numbers and figures ------------------------------------------------------------------------------
 
-def write_numbers(a: Analysis, run_dir: Path, rows_by_variant: dict) -> None:
+def write_numbers(a: Analysis, run_dir: Path, findings: list[dict], mech: dict) -> None:
     rows = [{"setup": r["setup"], "condition": r["condition"], "reward_eat": r["reward_eat"], "variant": r["variant"],
              "rep": r["rep"], **{f"final_{m}": float(a.final[c][m][n]) for m in TEST_MEASURES}}
             for c, idx in a.cells.items() for n, r in enumerate(a.run.table[i] for i in idx)]
@@ -220,8 +220,8 @@ def write_numbers(a: Analysis, run_dir: Path, rows_by_variant: dict) -> None:
         "summary": {_label((c[0], c[2], c[3])) + f", {c[1]}": {m: {"mean": float(v.mean()), "median": float(np.median(v))}
                                                              for m, v in f.items()} for c, f in a.final.items()},
         "kruskal_wallis_dunn_eaten": {_label(k): t for k, t in a.tests.items()},
-        "findings_by_variant": rows_by_variant,
-        "mechanisms": {_label((c[0], c[2], c[3])) + f", {c[1]}": mechanisms(a, c) for c in a.cells}})
+        "findings_by_variant": findings,
+        "mechanisms": {_label((c[0], c[2], c[3])) + f", {c[1]}": m for c, m in mech.items()}})
 
 
 def _band(ax, x, y, colour, label=None):
@@ -402,11 +402,10 @@ def _map_markdown(rows: list[dict], variants: list[str]) -> list[str]:
     return L
 
 
-def _mechanism_markdown(a: Analysis) -> list[str]:
+def _mechanism_markdown(mech: dict) -> list[str]:
     L = ["| set-up | Re | variant | condition | n | eaten | look | touch | hold | grasp | grasp never / always on "
          "| first trial eating ≥ 5% | Rf peak / half | ", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for c in a.cells:
-        m = mechanisms(a, c)
+    for c, m in mech.items():
         rf = f"{m['rf_peak_trial']:,} / {m['rf_half_trial']:,}" if m.get("rf_half_trial") else (
             f"{m['rf_peak_trial']:,} / -" if "rf_peak_trial" in m else "-")
         first = f"{m['first_eating_trial']:,}" if m["first_eating_trial"] else "never"
@@ -421,7 +420,8 @@ def write_report(run: SavedRun) -> str:
     a = analyse(run)
     variants = a.variants
     rows = st.compare(FINDINGS, {v: View(a, v) for v in variants})
-    write_numbers(a, run_dir, rows)
+    mech = {c: mechanisms(a, c) for c in a.cells}
+    write_numbers(a, run_dir, rows, mech)
     main = "default" if "default" in variants else variants[0]
     for figure in (figure_curves, figure_zoom, figure_final_eaten, figure_eaten_vs_re, figure_setup2_eye):
         figure(a, fig_dir, main)
@@ -443,7 +443,7 @@ def write_report(run: SavedRun) -> str:
           f"Medians over replications of the final values; grasp locked: final grasp-on share of test steps under "
           f"{GRASP_LOCK[0]} or over {GRASP_LOCK[1]}; Rf peak / half: the training trial at which the median Rf "
           f"(centred running mean of {SMOOTH_BLOCKS} blocks) peaked and fell to half its peak.", ""]
-    L += _mechanism_markdown(a)
+    L += _mechanism_markdown(mech)
     L += [f"## Final measures of {main} (mean over replications of each one's mean over its last "
           f"{min(FINAL_TESTS, len(a.x_trials))} tests)", "",
           "| set-up | condition | Re | n | " + " | ".join(TEST_MEASURES) + " |",

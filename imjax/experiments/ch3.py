@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 
-from imjax.config import ConfigError, field, require_whole_segments
+from imjax.config import ConfigError, field, override, require_whole_segments
 from imjax.core import actor_critic
 from imjax.engine import store
 from imjax.engine.plan import Plan, grouped_plan
@@ -30,23 +30,25 @@ from imjax.envs import eye_arm
 from imjax.systems import dopamine as d
 
 SETUPS = (1, 2)
-HAND_RADIUS_RANGE, FOVEA_RADIUS_RANGE = (0.0, 1.0), (0.0, 2.0)
 DEFAULT_VARIANT = "default"
-# the [D] choices a variant may change (§2.5): name -> (config section, kind)
-VARIANT_FIELDS = {"hand_radius": ("world", HAND_RADIUS_RANGE), "fovea_radius": ("world", FOVEA_RADIUS_RANGE),
-                  "mouth": ("world", "rect"), "carry": ("world", eye_arm.CARRY_MODES),
-                  "off_retina": ("world", d.OFF_RETINA_MODES), "grasp_error": ("learning", d.GRASP_ERRORS),
-                  "touch_flag": ("learning", d.TOUCH_FLAG_MODES)}
+# the [D] choices a variant may change (§2.5): name -> the config section that holds it
+VARIANT_FIELDS = {"hand_radius": "world", "fovea_radius": "world", "mouth": "world", "carry": "world",
+                  "off_retina": "world", "grasp_error": "learning", "touch_flag": "learning"}
 
 
-def _check_mouth(mouth, where: str) -> None:
-    if len(mouth) != 4 or not (mouth[0] < mouth[1] and mouth[2] < mouth[3]):
-        raise ConfigError(f"{where}: x0, x1, y0, y1 with x0 < x1 and y0 < y1, got {tuple(mouth)}")
+def _value(text: str):
+    """A variant's value as written: a number, numbers joined by ":" (the mouth), or a name."""
+    try:
+        numbers = tuple(float(v) for v in text.split(":"))
+    except ValueError:
+        return text
+    return numbers if len(numbers) > 1 else numbers[0]
 
 
 def parse_variant(text: str) -> dict:
     """A §2.5 variant: "default" (no change) or "name=value" pairs joined by "+", name one of
-    VARIANT_FIELDS (mouth as "x0:x1:y0:y1") -> {name: value}. Errors name the variant and the problem."""
+    VARIANT_FIELDS (mouth as "x0:x1:y0:y1") -> {name: value}. The values are checked by the config's own
+    field rules where they are applied (variant_sections)."""
     if text == DEFAULT_VARIANT:
         return {}
     out = {}
@@ -57,23 +59,7 @@ def parse_variant(text: str) -> dict:
                               f"{sorted(VARIANT_FIELDS)} (or the whole variant {DEFAULT_VARIANT!r})")
         if name in out:
             raise ConfigError(f"variants: {text!r} sets {name} twice")
-        kind = VARIANT_FIELDS[name][1]
-        try:
-            if kind == "rect":
-                out[name] = tuple(float(v) for v in value.split(":"))
-                _check_mouth(out[name], f"variants: {text!r}: mouth")
-            elif isinstance(kind, tuple) and isinstance(kind[0], float):
-                out[name] = float(value)
-                if not kind[0] <= out[name] <= kind[1]:
-                    raise ConfigError(f"variants: {text!r}: {name} = {value} is outside [{kind[0]}, {kind[1]}]")
-            elif value in kind:
-                out[name] = value
-            else:
-                raise ConfigError(f"variants: {text!r}: {name} is one of {kind}, got {value!r}")
-        except ValueError as e:
-            if isinstance(e, ConfigError):
-                raise
-            raise ConfigError(f"variants: {text!r}: {name} = {value!r} is not a number") from None
+        out[name] = _value(value)
     return out
 
 
@@ -90,16 +76,18 @@ class Ch3Protocol:
 
 @dataclass(frozen=True)
 class Ch3World:
-    hand_radius: float = field(eye_arm.HAND_RADIUS, range=HAND_RADIUS_RANGE,
+    hand_radius: float = field(eye_arm.HAND_RADIUS, range=(0.0, 1.0),
                                doc="[D] touch at hand + food radius (§2.1, §2.5: 0.10 / 0 / 0.25)")
-    fovea_radius: float = field(eye_arm.FOVEA_RADIUS, range=FOVEA_RADIUS_RANGE,
+    fovea_radius: float = field(eye_arm.FOVEA_RADIUS, range=(0.0, 2.0),
                                 doc="[D] fovea overlap at fovea + food radius (§2.5: 0.5 / 0.25 / 0 / 1.0)")
     mouth: tuple[float, float, float, float] = field(eye_arm.MOUTH, doc="[D] x0, x1, y0, y1 (§2.5: or y one unit lower)")
     carry: str = field(eye_arm.CARRY, choices=eye_arm.CARRY_MODES, doc="[D] held food keeps its offset, or snaps to the hand")
-    off_retina: str = field("zero", choices=d.OFF_RETINA_MODES, doc="[D] the arm's input with the hand off the retina")
+    off_retina: str = field(d.OFF_RETINA, choices=d.OFF_RETINA_MODES, doc="[D] the arm's input with the hand off the retina")
 
     def validate(self):
-        _check_mouth(self.mouth, "world.mouth")
+        m = self.mouth
+        if not (m[0] < m[1] and m[2] < m[3]):
+            raise ConfigError(f"world.mouth: x0, x1, y0, y1 with x0 < x1 and y0 < y1, got {m}")
 
 
 @dataclass(frozen=True)
@@ -112,8 +100,8 @@ class Ch3Learning:
     predictor_gamma: float = field(0.7, range=(0.0, 1.0), doc="γ_p (§2.3)")
     predictor_lr: float = field(0.00008, range=(0.0, 1.0), doc="η_p (§2.3)")
     grasp_cost: float = field(0.0001, range=(0.0, None))
-    grasp_error: str = field("binary", choices=d.GRASP_ERRORS, doc="[D] the grasp unit's o^n (§2.2)")
-    touch_flag: str = field("copies", choices=d.TOUCH_FLAG_MODES, doc="[D] the touch flag's coding (§2.2)")
+    grasp_error: str = field(d.GRASP_ERROR, choices=d.GRASP_ERRORS, doc="[D] the grasp unit's o^n (§2.2)")
+    touch_flag: str = field(d.TOUCH_FLAG, choices=d.TOUCH_FLAG_MODES, doc="[D] the touch flag's coding (§2.2)")
 
 
 @dataclass(frozen=True)
@@ -144,7 +132,7 @@ class Ch3Config:
         if not self.variants:
             raise ConfigError("variants: at least one (\"default\" for the config's own choices)")
         for v in self.variants:
-            parse_variant(v)
+            variant_sections(self, v)
 
 
 def spec_of(cfg: Ch3Config, setup: int, condition: str) -> d.DopamineSpec:
@@ -152,10 +140,22 @@ def spec_of(cfg: Ch3Config, setup: int, condition: str) -> d.DopamineSpec:
     return d.DopamineSpec(world=world, condition=condition)
 
 
+def variant_sections(cfg: Ch3Config, variant: str) -> dict:
+    """The config's sections that VARIANT_FIELDS names, with the variant's changes, each change checked by
+    the section's own field rules (type, range, choices, validate); errors name the variant."""
+    sections = {"world": cfg.world, "learning": cfg.learning}
+    for name, value in parse_variant(variant).items():
+        try:
+            sections[VARIANT_FIELDS[name]] = override(sections[VARIANT_FIELDS[name]], name, value)
+        except ConfigError as e:
+            raise ConfigError(f"variants: {variant!r}: {e}") from None
+    return sections
+
+
 def choices_of(cfg: Ch3Config, variant: str = DEFAULT_VARIANT) -> dict:
     """The [D] choices of VARIANT_FIELDS for one variant: the config's, with the variant's changes."""
-    sections = {"world": cfg.world, "learning": cfg.learning}
-    return {name: getattr(sections[section], name) for name, (section, _) in VARIANT_FIELDS.items()} | parse_variant(variant)
+    sections = variant_sections(cfg, variant)
+    return {name: getattr(sections[section], name) for name, section in VARIANT_FIELDS.items()}
 
 
 def params_of(cfg: Ch3Config, reward_eat: float, variant: str = DEFAULT_VARIANT) -> d.DopamineParams:

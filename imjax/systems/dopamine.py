@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from imjax.core import actor_critic, rbf
 from imjax.envs import arm2d, eye_arm
@@ -18,6 +19,7 @@ from imjax.envs import arm2d, eye_arm
 TOUCH_FLAG_MODES = ("copies", "rbf")  # [D] §2.2: the flag selects a grid copy, or is one more RBF dimension
 OFF_RETINA_MODES = ("zero", "clip")  # [D] §2.1: the arm's input when the hand is off the retina
 GRASP_ERRORS = ("binary", "noise")  # [D] §2.2: the grasp unit's o^n in its actor update
+TOUCH_FLAG, OFF_RETINA, GRASP_ERROR = TOUCH_FLAG_MODES[0], OFF_RETINA_MODES[0], GRASP_ERRORS[0]  # the defaults
 CONDITIONS = ("intrinsic", "extrinsic", "subtasks")
 
 OFFSET_GRID = rbf.RBFGrid((-7.0, -7.0), (7.0, 7.0), (7, 7))  # an object's offset from the fovea (§2.2)
@@ -37,7 +39,7 @@ class Codings(NamedTuple):
     grasp_noise: jnp.ndarray  # the grasp unit's o^n is its noisy sigmoid (else the binary action)
 
 
-def codings(touch_flag: str = "copies", off_retina: str = "zero", grasp_error: str = "binary") -> Codings:
+def codings(touch_flag: str = TOUCH_FLAG, off_retina: str = OFF_RETINA, grasp_error: str = GRASP_ERROR) -> Codings:
     for name, value, choices in (("touch_flag", touch_flag, TOUCH_FLAG_MODES), ("off_retina", off_retina, OFF_RETINA_MODES),
                                  ("grasp_error", grasp_error, GRASP_ERRORS)):
         if value not in choices:
@@ -130,8 +132,6 @@ TEST_MEASURES = TRIAL_COUNTS + STEP_COUNTS
 
 def test_fractions(counts, trials: int) -> dict:
     """TEST_MEASURES as fractions of the test's trials or steps, from counts [..., TEST_COUNTS]."""
-    import numpy as np
-
     c = np.asarray(counts).astype(np.float32)
     steps = np.maximum(c[..., TEST_COUNTS.index("steps")], 1.0)
     out = {m: c[..., TEST_COUNTS.index(m)] / np.float32(trials) for m in TRIAL_COUNTS}
