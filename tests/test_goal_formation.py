@@ -70,6 +70,7 @@ def test_matching_fires_only_for_the_selected_goals_own_event():
         mem, ga = gf.learn(mem, jnp.asarray(a).reshape(-1))
         mem, gb = gf.learn(mem, jnp.asarray(b).reshape(-1))
     assert int(ga) != int(gb) and bool(gf.formed(mem)[ga]) and bool(gf.formed(mem)[gb])
+    assert int(gf.winner(mem, a)) == int(ga) and int(gf.winner(mem, b)) == int(gb)  # each event's own unit
     none = np.zeros(H * W, np.float32)
     assert bool(gf.matched(mem, ga, a.reshape(-1))) and bool(gf.matched(mem, gb, b.reshape(-1)))
     assert not bool(gf.matched(mem, ga, b.reshape(-1))) and not bool(gf.matched(mem, gb, a.reshape(-1)))

@@ -8,21 +8,13 @@ on 2 × 35 × 35 features trained by TD, one extra evaluation step where a trial
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
-
-def _axis(lo: float, hi: float, k: int):
-    """Centres and width of one RBF axis (models.md §1.1: activation 0.5 half-way between centres)."""
-    return np.linspace(lo, hi, k), ((hi - lo) / (k - 1) / 2) / math.sqrt(2 * math.log(2))
-
-
-def _act(x: float, axis) -> np.ndarray:
-    c, s = axis
-    x = min(max(x, c[0]), c[-1])
-    return np.exp(-((x - c) ** 2) / (2 * s * s))
+from imjax.bench.numpy_reference import hand_position as hand
+from imjax.bench.numpy_reference import rbf_activation as _act
+from imjax.bench.numpy_reference import rbf_axis as _axis
 
 
 def run_intrinsic(n_steps: int, seed: int = 0) -> dict:
@@ -35,10 +27,6 @@ def run_intrinsic(n_steps: int, seed: int = 0) -> dict:
     eye_aw, eye_ab, eye_cw = np.zeros((2, 98)), np.zeros(2), np.zeros(98)
     arm_aw, arm_ab, arm_cw = np.zeros((3, 4802)), np.zeros(3), np.zeros(4802)
     pw, pb = np.zeros((2, 2450)), np.zeros(2)
-
-    def hand(q):
-        a, b = math.radians(q[0]), math.radians(q[0] + q[1])
-        return 4 * np.array([math.cos(a) + math.cos(b), math.sin(a) + math.sin(b)])
 
     def near(a, b, d):
         return float(np.sum((a - b) ** 2)) <= d * d

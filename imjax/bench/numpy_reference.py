@@ -12,13 +12,29 @@ import time
 import numpy as np
 
 
+def rbf_axis(lo: float, hi: float, k: int):
+    """Centres and width of one RBF axis (models.md §1.1: activation 0.5 half-way between centres)."""
+    return np.linspace(lo, hi, k), ((hi - lo) / (k - 1) / 2) / math.sqrt(2 * math.log(2))
+
+
+def rbf_activation(x: float, axis) -> np.ndarray:
+    """The axis' activations for input x, clipped to the axis' range first (§1.1)."""
+    c, s = axis
+    return np.exp(-((min(max(x, c[0]), c[-1]) - c) ** 2) / (2 * s * s))
+
+
+def hand_position(q) -> np.ndarray:
+    """The 2-D arm's hand (models.md §3.1): segments of 4, joint angles in degrees."""
+    a, b = math.radians(q[0]), math.radians(q[0] + q[1])
+    return 4 * np.array([math.cos(a) + math.cos(b), math.sin(a) + math.sin(b)])
+
+
 def run_tp_pei(n_steps: int, seed: int = 0, centres=None, radius: float = 1.0) -> dict:
     rng = np.random.default_rng(seed)
     centres = np.asarray(centres if centres is not None else [(7.021, 2.908), (7.9, 0), (-5.374, 5.374), (5.6, 5.6),
                                                               (10, 3), (-10, 3), (6, 9), (-6, 9)], float)
     n_tasks, k, max_steps, window = 8, 10, 20, 40
-    c = np.linspace(0.0, 180.0, k)
-    s = (180.0 / (k - 1) / 2) / math.sqrt(2 * math.log(2))
+    joint_axis = rbf_axis(0.0, 180.0, k)
     aw = np.zeros((n_tasks, 2, k * k))
     ab = np.zeros((n_tasks, 2))
     cw = np.zeros((n_tasks, k * k))
@@ -29,13 +45,9 @@ def run_tp_pei(n_steps: int, seed: int = 0, centres=None, radius: float = 1.0) -
     gamma, lrc, lra, noise, tau, alpha, lr_p = 0.9, 0.08, 0.8, 0.1, 0.008, 0.35, 0.05
 
     def feats(q):
-        a0 = np.exp(-((np.clip(q[0], 0, 180) - c) ** 2) / (2 * s * s))
-        a1 = np.exp(-((np.clip(q[1], 0, 180) - c) ** 2) / (2 * s * s))
-        return np.outer(a0, a1).ravel()
+        return np.outer(rbf_activation(q[0], joint_axis), rbf_activation(q[1], joint_axis)).ravel()
 
-    def hand(q):
-        a, ab_ = np.deg2rad(q[0]), np.deg2rad(q[0] + q[1])
-        return 4 * np.array([math.cos(a) + math.cos(ab_), math.sin(a) + math.sin(ab_)])
+    hand = hand_position
 
     def start(task):
         while True:

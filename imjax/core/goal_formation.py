@@ -53,9 +53,13 @@ def normalised(event_map: jnp.ndarray) -> jnp.ndarray:
     return _l2(jnp.asarray(event_map, jnp.float32).reshape(-1))
 
 
+def _winner_of(w: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
+    return jnp.argmax(w @ x).astype(jnp.int32)
+
+
 def winner(mem: GoalMemory, event_map: jnp.ndarray) -> jnp.ndarray:
     """The IR-V unit with the largest weighted sum of the normalised map (int32)."""
-    return jnp.argmax(mem.w @ normalised(event_map)).astype(jnp.int32)
+    return _winner_of(mem.w, normalised(event_map))
 
 
 def learn(mem: GoalMemory, event_map: jnp.ndarray, gate=True) -> tuple[GoalMemory, jnp.ndarray]:
@@ -63,7 +67,7 @@ def learn(mem: GoalMemory, event_map: jnp.ndarray, gate=True) -> tuple[GoalMemor
     v learns by the gated Hebbian rule with x_j = 0.7 × the normalised map + v_winner,j. gate False (no
     event this step) leaves the memory unchanged. Returns (memory, winner)."""
     x = normalised(event_map)
-    g = jnp.argmax(mem.w @ x).astype(jnp.int32)
+    g = _winner_of(mem.w, x)
     is_winner = jnp.arange(mem.w.shape[0]) == g
     w = jnp.where(is_winner[:, None], _l2(mem.w + WTA_LR * x[None, :]), mem.w)
     post = MAP_WEIGHT * x + mem.v[g]  # the ER-M activation during learning [D]
