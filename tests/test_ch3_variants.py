@@ -39,8 +39,8 @@ def test_a_traced_variant_equals_the_config_that_makes_its_choices():
     rows = ch3.replication_table(mixed) + ch3.replication_table(direct)
     assert [r["variant"] for r in rows] == ["default", EVERY_CHOICE, "default"]
     assert len({str(jax.random.key_data(ch3.replication_key(mixed, r))) for r in rows}) == 1  # one key
-    system = d.DopamineSystem(ch3.spec_of(mixed, 1, "intrinsic"), trials_per_segment=1000)
-    params = jax.tree.map(lambda *x: jnp.stack(x), *[ch3.params_of(c, r["reward_eat"], r["variant"])
+    system = d.DopamineSystem(ch3.spec_of(mixed, 1), trials_per_segment=1000)
+    params = jax.tree.map(lambda *x: jnp.stack(x), *[ch3.params_of(c, r["condition"], r["reward_eat"], r["variant"])
                                                      for c, r in zip((mixed, mixed, direct), rows)])
     keys = jnp.stack([jax.random.key_data(ch3.replication_key(mixed, r)) for r in rows])
 

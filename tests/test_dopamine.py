@@ -57,11 +57,11 @@ def test_one_predictor_td_update_by_hand():
 
 def test_reinforcement_per_condition_uses_the_prediction_made_before_the_step():
     events, preds = jnp.asarray([1.0, 0.0]), jnp.asarray([0.3, 0.4])  # fovea on: 1 − 0.3; touch off: max(0, −0.4)
-    r = {c: float(d.reinforcement(c, False, 15.0, events, preds, True, 0.0001)) for c in d.CONDITIONS}
+    r = {c: float(d.reinforcement(d.CONDITIONS.index(c), False, 15.0, events, preds, True, 0.0001)) for c in d.CONDITIONS}
     assert r["intrinsic"] == pytest.approx(0.7 - 0.0001)
     assert r["subtasks"] == pytest.approx(1.0 - 0.0001)  # P ≡ 0
     assert r["extrinsic"] == pytest.approx(-0.0001)
-    assert float(d.reinforcement("extrinsic", True, 15.0, events, preds, False, 0.0001)) == 15.0
+    assert float(d.reinforcement(d.EXTRINSIC, True, 15.0, events, preds, False, 0.0001)) == 15.0
 
 
 def test_event_features_code_offset_and_displacement_together():
@@ -75,8 +75,8 @@ def _params(reward_eat=15.0):
     from imjax.core import actor_critic
 
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-    return d.DopamineParams(actor_critic.ExpertParams(f(0.9), f(0.02), f(0.2)), f(0.02), f(0.2), f(0.7), f(0.00008),
-                            f(reward_eat), f(0.0001), geometry(), d.codings())
+    return d.DopamineParams(jnp.asarray(d.INTRINSIC), actor_critic.ExpertParams(f(0.9), f(0.02), f(0.2)), f(0.02),
+                            f(0.2), f(0.7), f(0.00008), f(reward_eat), f(0.0001), geometry(), d.codings())
 
 
 def test_in_the_intrinsic_condition_foveation_rises_and_a_run_is_deterministic():
@@ -84,7 +84,7 @@ def test_in_the_intrinsic_condition_foveation_rises_and_a_run_is_deterministic()
     with the food in the fovea rises (Rf rewards foveating), and the same keys give the same arrays."""
     import jax
 
-    system = d.DopamineSystem(d.DopamineSpec(condition="intrinsic"), trials_per_segment=1000)
+    system = d.DopamineSystem(d.DopamineSpec(), trials_per_segment=1000)
     p = _params()
     keys = jax.random.split(jax.random.key(0), 4)
 

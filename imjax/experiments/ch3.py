@@ -1,9 +1,9 @@
 """Chapter 3 (models.md §2): the dopamine model. An eye and a 2-DoF arm learn to foveate, touch, grasp and
 eat food, driven by the reward of eating plus the temporary intrinsic reinforcements of event predictors.
 
-A run holds set-ups × conditions × eating rewards Re × replications. Each (set-up, condition) is one
-vmapped group (their programs differ: set-up 2 has the distractor's inputs and predictor, the condition
-decides which reinforcements count); Re is traced, so the Re sweep runs inside each group's program.
+A run holds set-ups × conditions × eating rewards Re × replications. Each set-up is one vmapped group
+(set-up 2 has the distractor's inputs and predictor, so its program differs); the condition and Re are
+traced, so the conditions and the Re sweep run inside each group's program.
 Every ``trials_per_segment`` trials each replication is tested (§2.4: TEST_MEASURES of
 systems/dopamine.py over ``test_trials`` trials, learning off, noise on).
 
@@ -135,9 +135,9 @@ class Ch3Config:
             variant_sections(self, v)
 
 
-def spec_of(cfg: Ch3Config, setup: int, condition: str) -> d.DopamineSpec:
+def spec_of(cfg: Ch3Config, setup: int) -> d.DopamineSpec:
     world = eye_arm.EyeArmParams(distractor=setup == 2, max_steps=cfg.protocol.max_steps)
-    return d.DopamineSpec(world=world, condition=condition)
+    return d.DopamineSpec(world=world)
 
 
 def variant_sections(cfg: Ch3Config, variant: str) -> dict:
@@ -158,18 +158,19 @@ def choices_of(cfg: Ch3Config, variant: str = DEFAULT_VARIANT) -> dict:
     return {name: getattr(sections[section], name) for name, section in VARIANT_FIELDS.items()}
 
 
-def params_of(cfg: Ch3Config, reward_eat: float, variant: str = DEFAULT_VARIANT) -> d.DopamineParams:
+def params_of(cfg: Ch3Config, condition: str, reward_eat: float, variant: str = DEFAULT_VARIANT) -> d.DopamineParams:
     lc, c = cfg.learning, choices_of(cfg, variant)
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     geometry = eye_arm.geometry(c["hand_radius"], c["fovea_radius"], c["mouth"], c["carry"])
     codings = d.codings(c["touch_flag"], c["off_retina"], c["grasp_error"])
-    return d.DopamineParams(actor_critic.ExpertParams(f(lc.gamma), f(lc.lr_critic), f(lc.lr_actor)), f(lc.eye_noise),
+    return d.DopamineParams(jnp.asarray(d.CONDITIONS.index(condition), jnp.int32),
+                            actor_critic.ExpertParams(f(lc.gamma), f(lc.lr_critic), f(lc.lr_actor)), f(lc.eye_noise),
                             f(lc.arm_noise), f(lc.predictor_gamma), f(lc.predictor_lr), f(reward_eat), f(lc.grasp_cost),
                             geometry, codings)
 
 
-def group_name(setup: int, condition: str) -> str:
-    return f"setup{setup}-{condition}"
+def group_name(setup: int) -> str:
+    return f"setup{setup}"
 
 
 def replication_key(cfg: Ch3Config, row: dict) -> jax.Array:
@@ -189,10 +190,10 @@ def build_plan(cfg: Ch3Config, rows: list[dict] | None = None) -> Plan:
     p = cfg.protocol
     rows = replication_table(cfg) if rows is None else rows
     return grouped_plan(
-        "ch3", rows, group_of=lambda row: group_name(row["setup"], row["condition"]),
-        system_of=lambda g, members: d.DopamineSystem(spec_of(cfg, members[0]["setup"], members[0]["condition"]),
-                                                      p.trials_per_segment),
-        inputs_of=lambda row: params_of(cfg, row["reward_eat"], row["variant"]), key_of=lambda row: replication_key(cfg, row),
+        "ch3", rows, group_of=lambda row: group_name(row["setup"]),
+        system_of=lambda g, members: d.DopamineSystem(spec_of(cfg, members[0]["setup"]), p.trials_per_segment),
+        inputs_of=lambda row: params_of(cfg, row["condition"], row["reward_eat"], row["variant"]),
+        key_of=lambda row: replication_key(cfg, row),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment, test_trials=p.test_trials)
 
 

@@ -21,6 +21,7 @@ OFF_RETINA_MODES = ("zero", "clip")  # [D] §2.1: the arm's input when the hand 
 GRASP_ERRORS = ("binary", "noise")  # [D] §2.2: the grasp unit's o^n in its actor update
 TOUCH_FLAG, OFF_RETINA, GRASP_ERROR = TOUCH_FLAG_MODES[0], OFF_RETINA_MODES[0], GRASP_ERRORS[0]  # the defaults
 CONDITIONS = ("intrinsic", "extrinsic", "subtasks")
+INTRINSIC, EXTRINSIC, SUBTASKS = range(len(CONDITIONS))  # a condition's index: traced, one program for all
 
 OFFSET_GRID = rbf.RBFGrid((-7.0, -7.0), (7.0, 7.0), (7, 7))  # an object's offset from the fovea (§2.2)
 ANGLE_GRID = rbf.RBFGrid((arm2d.JOINT_LO,) * 2, (arm2d.JOINT_HI,) * 2, (7, 7))  # (α, β)
@@ -107,15 +108,20 @@ def intrinsic(achieved, prediction) -> jnp.ndarray:
     return jnp.maximum(0.0, jnp.asarray(achieved, jnp.float32) - prediction)
 
 
-def reinforcement(condition: str, eaten, reward_eat, events, predictions, grasp, grasp_cost) -> jnp.ndarray:
+def event_reinforcements(condition, events, predictions) -> jnp.ndarray:
+    """[n] the event reinforcements a condition receives (§2.4; condition: its index in CONDITIONS, may be
+    traced): intrinsic max(0, A − P); sub-tasks the same with P ≡ 0; extrinsic none."""
+    c = jnp.asarray(condition)
+    received = intrinsic(events, jnp.where(c == SUBTASKS, 0.0, predictions))
+    return jnp.where(c == EXTRINSIC, 0.0, received)
+
+
+def reinforcement(condition, eaten, reward_eat, events, predictions, grasp, grasp_cost) -> jnp.ndarray:
     """R of one transition (§2.3-2.4). events [n] sensor activations after the step (fovea on food, [fovea
-    on the distractor,] touch), predictions [n] made before it. intrinsic: Re + Σ max(0, A − P) − cost;
-    sub-tasks: the same with P ≡ 0; extrinsic: Re − cost."""
+    on the distractor,] touch), predictions [n] made before it. Re + the event reinforcements of the
+    condition (event_reinforcements) − the grasp cost."""
     base = reward_eat * jnp.asarray(eaten, jnp.float32) - grasp_cost * jnp.asarray(grasp, jnp.float32)
-    if condition == "extrinsic":
-        return base
-    p = jnp.zeros_like(predictions) if condition == "subtasks" else predictions
-    return base + jnp.sum(intrinsic(events, p))
+    return base + jnp.sum(event_reinforcements(condition, events, predictions))
 
 
 
@@ -140,16 +146,12 @@ def test_fractions(counts, trials: int) -> dict:
 
 @dataclass(frozen=True)
 class DopamineSpec:
-    """Static choices (they shape the program): the world's fixed sizes and the condition."""
+    """Static choices (they shape the program): the world's fixed sizes (set-up 2 adds the distractor's
+    inputs and predictor)."""
 
     world: eye_arm.EyeArmParams = eye_arm.EyeArmParams()
-    condition: str = "intrinsic"
     eye_range: float = 8.0  # [-8, 8] per step (§2.2)
     joint_range: float = 25.0  # [-25°, 25°] per step (§2.2)
-
-    def __post_init__(self):
-        if self.condition not in CONDITIONS:
-            raise ValueError(f"condition: one of {CONDITIONS}, got {self.condition!r}")
 
     @property
     def n_events(self) -> int:
@@ -158,8 +160,9 @@ class DopamineSpec:
 
 
 class DopamineParams(NamedTuple):
-    """Traced numbers (§2.2-2.3): the Re sweep and the §2.5 variants are axes of these."""
+    """Traced numbers (§2.2-2.4): the conditions, the Re sweep and the §2.5 variants are axes of these."""
 
+    condition: jnp.ndarray  # int32 index in CONDITIONS
     expert: actor_critic.ExpertParams  # γ = 0.9, η_c = 0.02, η_a = 0.2
     eye_noise: jnp.ndarray  # 0.02
     arm_noise: jnp.ndarray  # 0.2
@@ -286,7 +289,7 @@ class DopamineSystem:
         (the segment's length is the system's own; trials_per_segment is the engine's GroupSystem argument)."""
         s = self.spec
         active = st.trials_done < self.tps
-        learn_events = active & (s.condition == "intrinsic")  # the other conditions use no prediction
+        learn_events = active & (params.condition == INTRINSIC)  # the other conditions use no prediction
         key, k_act, k_eval, k_reset = jax.random.split(jax.random.wrap_key_data(st.key), 4)
         sens, x_eye, x_arm = self.features(st.world, params)
         act = self.act(k_act, st.eye, st.arm, x_eye, x_arm, params)
@@ -300,8 +303,9 @@ class DopamineSystem:
                                       st.pending.prediction, False, params, learn_events & st.pending.valid)
         sens2, x_eye2, x_arm2 = self.features(world, params)
         achieved = self.events(sens2)  # A_{t+1}
-        reward = reinforcement(s.condition, world.eaten, params.reward_eat, achieved, p_now, act.grasp,
+        reward = reinforcement(params.condition, world.eaten, params.reward_eat, achieved, p_now, act.grasp,
                                params.grasp_cost)
+        earned = event_reinforcements(params.condition, achieved, p_now)  # for the record (XLA computes it once)
         event_end = world.done
         done = event_end | eye_arm.timed_out(world, s.world)
         gate = active.astype(jnp.float32)
@@ -321,9 +325,6 @@ class DopamineSystem:
         w, b = self._predictor_update(w, b, feat_p, achieved, p_extra, p_now, event_end, params, learn_events & done)
         pending = Pending(feat_p, p_now, ~done)
         blk = st.block
-        # the event reinforcements this condition received (extrinsic: none; sub-tasks: P ≡ 0)
-        earned = (jnp.zeros_like(p_now) if s.condition == "extrinsic" else
-                  intrinsic(achieved, p_now if s.condition == "intrinsic" else jnp.zeros_like(p_now)))
         block = Block(blk.eaten + (world.eaten & active).astype(jnp.int32),
                       blk.reward_events + gate * earned,
                       blk.active_steps + active.astype(jnp.int32))
