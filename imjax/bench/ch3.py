@@ -1,7 +1,7 @@
 """`imjax bench ch3`: replication-steps per second of the chapter-3 training loop (models.md §2).
 
 For each batch size B, a batch whose (set-up, condition) mix is that of the full run (every 360/B-th row
-of configs/ch3_full.toml's table), one warm-up segment, then one timed segment of --trials trials:
+of configs/ch3_full.toml's table), one warm-up segment, then one timed training segment of --trials trials (no test):
 replication-steps/s = Σ steps / time; sequential step = time / while-loop iterations (the largest step
 count in the batch). Also: compile time, the device's empty while_loop iteration (the loop floor), a
 plain NumPy loop over one replication (set-up 1, intrinsic) for the ratio, and the full run's time
@@ -32,7 +32,7 @@ def bench_batch(full: ch3.Ch3Config, batch: int, trials: int) -> dict:
     cfg = override(cfg, "protocol.trials", trials * 2)
     table = ch3.replication_table(cfg)
     idx = np.linspace(0, len(table) - 1, batch).round().astype(int) if batch < len(table) else np.arange(len(table))
-    sub = ch3.build_plan(cfg, [table[i] for i in idx])
+    sub = ch3.build_plan(cfg, [table[i] for i in idx], test_trials=0)  # the training loop alone
     figures, _ = time_training_segment(sub)
     return {**figures, "groups": {g: len(i) for g, i in sub.groups.items()}}
 

@@ -120,4 +120,4 @@ def run_intrinsic(n_steps: int, seed: int = 0) -> dict:
             q, eye, food, held, grip, pending = q2, eye2, food2, held2, grip2, (fp, p_now)
     seconds = time.perf_counter() - t0
     return {"steps": n_steps, "seconds": seconds, "steps_per_second": n_steps / seconds, "trials": trials,
-            "eaten": eaten_count}
+            "eaten": int(eaten_count)}

@@ -185,16 +185,18 @@ def replication_table(cfg: Ch3Config) -> list[dict]:
             for r in range(cfg.replications)]
 
 
-def build_plan(cfg: Ch3Config, rows: list[dict] | None = None) -> Plan:
-    """The plan of the config's replication table (or of some of its rows, e.g. a bench's batch)."""
+def build_plan(cfg: Ch3Config, rows: list[dict] | None = None, test_trials: int | None = None) -> Plan:
+    """The plan of the config's replication table (or of some of its rows, e.g. a bench's batch; a bench
+    that times the training alone passes test_trials = 0)."""
     p = cfg.protocol
     rows = replication_table(cfg) if rows is None else rows
+    test_trials = p.test_trials if test_trials is None else test_trials
     return grouped_plan(
         "ch3", rows, group_of=lambda row: group_name(row["setup"]),
         system_of=lambda g, members: d.DopamineSystem(spec_of(cfg, members[0]["setup"]), p.trials_per_segment),
         inputs_of=lambda row: params_of(cfg, row["condition"], row["reward_eat"], row["variant"]),
         key_of=lambda row: replication_key(cfg, row),
-        n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment, test_trials=p.test_trials)
+        n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment, test_trials=test_trials)
 
 
 def describe(cfg: Ch3Config, plan: Plan) -> str:
