@@ -43,9 +43,12 @@ def test_one_presentation_by_hand():
     np.testing.assert_array_equal(same.w, w)
 
 
+learn = jax.jit(gf.learn)  # one compilation for the presentations below
+
+
 def _present(mem, event, times):
     for _ in range(times):
-        mem, g = gf.learn(mem, jnp.asarray(event).reshape(-1))
+        mem, g = learn(mem, jnp.asarray(event).reshape(-1))
     return mem, int(g)
 
 
@@ -67,8 +70,8 @@ def test_matching_fires_only_for_the_selected_goals_own_event():
     a, b = disk(20, 20, 5.5), disk(60, 40, 5.5)  # two spheres, disjoint pixels
     mem = gf.init(jax.random.key(2), H * W)
     for _ in range(40):
-        mem, ga = gf.learn(mem, jnp.asarray(a).reshape(-1))
-        mem, gb = gf.learn(mem, jnp.asarray(b).reshape(-1))
+        mem, ga = learn(mem, jnp.asarray(a).reshape(-1))
+        mem, gb = learn(mem, jnp.asarray(b).reshape(-1))
     assert int(ga) != int(gb) and bool(gf.formed(mem)[ga]) and bool(gf.formed(mem)[gb])
     assert int(gf.winner(mem, a)) == int(ga) and int(gf.winner(mem, b)) == int(gb)  # each event's own unit
     none = np.zeros(H * W, np.float32)
