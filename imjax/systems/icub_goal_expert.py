@@ -6,15 +6,15 @@ picks the expert, reinforced by the trial's success; the expert moves its arm. C
 goal selector only; goal g owns expert g, whose arm is fixed by the sphere's side. Experts: 625-unit
 RBF of the arm's 4 joint angles, 4 sigmoid outputs, the motor noise of §1.5. One ``train_step`` is
 one 0.05 s control step with auto-reset: a trial that ends does its updates, draws the next
-goal/expert and resets the arm. What counts as achieving the goal, and what ends a trial, is the
-system's ``outcome`` (default ``touch_outcome``: touching the selected sphere, §4.1; GRAIL's goal
-matching, §5.3, plugs in here).
+goal/expert and resets the arm. Where the goals come from, what counts as achieving one and what ends a
+trial is the system's ``goals`` (a ``Goals``): ``TouchGoals`` for DS and CS (one goal per sphere, achieved
+by touching it, §4.1), GRAIL's goals formed from the eye's events (systems/grail.py, §5.2-5.3) for GRAIL.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -37,10 +37,18 @@ class GoalExpertSpec:
     experts_per_arm: int = 4  # DS: 4 (§4.2; GRAIL's 16 and 32 experts: 8 and 16)
     grid_size: int = 5  # RBF units per joint (§4.2: 5 × 5 × 5 × 5)
     start_candidates: int = 4  # [D] rejection draws for a start touching no sphere (computed every step)
+    goal_units: int = 0  # goal-selector units; 0: one per sphere (DS, CS); GRAIL: its IR-V units (§5.4)
+    signal: str = "PEI"  # the goal selector's IM signal: TP-PEI (§4.2) or TP-PE (§5.5, exp. 3)
+
+    def __post_init__(self):
+        if self.signal not in ("PEI", "PE"):
+            raise ValueError(f"signal must be 'PEI' or 'PE', got {self.signal!r}")
+        if self.goal_units and not self.decoupled:
+            raise ValueError("CS maps each sphere's goal to its own expert: goal_units must be 0")
 
     @property
     def n_goals(self) -> int:
-        return len(self.goal_arms)
+        return self.goal_units or len(self.goal_arms)
 
     @property
     def n_experts(self) -> int:
@@ -53,11 +61,69 @@ class GoalExpertSpec:
         return np.asarray(self.goal_arms, np.int32)
 
 
-def touch_outcome(touches, arm, goal):
-    """(achieved, trial ends) of a step for DS and CS (§4.1): the active arm's fingertip inside the
-    selected sphere; touches [2, n_spheres] of the step's new configuration."""
-    reached = touches[arm, goal]
-    return reached, reached
+class Goals(Protocol):
+    """Where a system's goals come from: what it keeps (``memory``, a pytree per replication), what
+    achieves the selected goal in a step and ends the trial, and which goal a test of each sphere
+    selects. DS and CS: ``TouchGoals``; GRAIL: systems/grail.EventGoals."""
+
+    def init(self, key: jax.Array, n_goals: int) -> Any:
+        """The memory of a fresh replication."""
+
+    def learns(self, memory, goal) -> jnp.ndarray:
+        """Whether a trial of `goal` learns (levels 2-4) and draws its expert from the goal's selector
+        (else uniformly, §5.4: before a goal is formed only exploration happens)."""
+
+    def step(self, memory, touches, arm, goal, key, active) -> tuple:
+        """(achieved, trial ends, memory, record) of a control step: touches [2, n_spheres] of the step's
+        new configuration, arm the moving arm; record: the trial's entries if it ends here (trial_record)."""
+
+    def trial_record(self, n: int) -> dict:
+        """An empty per-trial record of n trials (the block's ``record``)."""
+
+    def next_trial(self, memory, end) -> Any:
+        """The memory when a trial ends (end True) and the next begins."""
+
+    def test_goals(self, memory) -> tuple[jnp.ndarray, jnp.ndarray]:
+        """(goal unit, valid) per sphere [n_spheres]: the goal a test of the sphere selects; a sphere
+        with no valid goal scores 0."""
+
+    def test_step(self, memory, touches, arm, sphere) -> tuple[jnp.ndarray, jnp.ndarray]:
+        """(success, trial ends) of a test step aimed at `sphere`."""
+
+
+@dataclass(frozen=True)
+class TouchGoals:
+    """DS and CS (§4.1): goal g is touching sphere g with the moving arm's fingertip. any_touch_ends: a
+    touch of any sphere ends the trial (chapter 6's world, §5.1), else only the goal's (chapter 5)."""
+
+    any_touch_ends: bool = False
+
+    def init(self, key, n_goals):
+        return ()
+
+    def learns(self, memory, goal):
+        return jnp.array(True)
+
+    def _ends(self, touched, reached):
+        return jnp.any(touched) if self.any_touch_ends else reached
+
+    def step(self, memory, touches, arm, goal, key, active):
+        touched = touches[arm]
+        reached = touched[goal]
+        return reached, self._ends(touched, reached), memory, {}
+
+    def trial_record(self, n):
+        return {}
+
+    def next_trial(self, memory, end):
+        return memory
+
+    def test_goals(self, memory):
+        return None
+
+    def test_step(self, memory, touches, arm, sphere):
+        touched = touches[arm]
+        return touched[sphere], self._ends(touched, touched[sphere])
 
 
 class GoalExpertParams(NamedTuple):
@@ -81,6 +147,7 @@ class Trial(NamedTuple):
     t: jnp.ndarray  # steps done
     noise: jnp.ndarray  # [4] the expert's noise n (§1.5), 0 at trial start
     p_start: jnp.ndarray  # TP prediction at trial start
+    learns: jnp.ndarray  # bool: levels 2-4 learn from this trial (Goals.learns)
 
 
 class Block(NamedTuple):
@@ -92,6 +159,7 @@ class Block(NamedTuple):
     steps: jnp.ndarray  # [trials_per_segment] int32 (steps of each trial)
     signal: jnp.ndarray  # [trials_per_segment] PEI of the goal after the trial
     active_steps: jnp.ndarray  # int32
+    record: dict  # the goals' own per-trial entries (Goals.trial_record)
 
 
 class GoalExpertState(NamedTuple):
@@ -107,19 +175,20 @@ class GoalExpertState(NamedTuple):
     trial: Trial
     trials_done: jnp.ndarray
     block: Block
+    memory: Any  # the goals' memory (Goals.init): () for DS and CS
 
 
 class GoalExpertSystem:
     """Builder of the pure functions of DS or CS on the iCub world."""
 
     def __init__(self, spec: GoalExpertSpec, world: icub_reach.ICubReach, trials_per_segment: int,
-                 outcome=touch_outcome):
-        if spec.n_goals != world.params.n_spheres:
+                 goals: Goals = TouchGoals()):
+        if isinstance(goals, TouchGoals) and spec.n_goals != world.params.n_spheres:
             raise ValueError(f"{spec.n_goals} goals for {world.params.n_spheres} spheres")
         self.spec = spec
         self.world = world
         self.tps = trials_per_segment
-        self.outcome = outcome
+        self.goals = goals
         lo, hi = np.asarray(world.lo[:N_JOINTS]), np.asarray(world.hi[:N_JOINTS])
         if not np.allclose(lo, np.asarray(world.lo[N_JOINTS:])) or not np.allclose(hi, np.asarray(world.hi[N_JOINTS:])):
             raise ValueError("the two arms' joint ranges differ: one RBF grid cannot serve both")
@@ -130,27 +199,30 @@ class GoalExpertSystem:
     def arm_angles(self, q, arm) -> jnp.ndarray:
         return jnp.where(arm == icub_reach.RIGHT, q[:N_JOINTS], q[N_JOINTS:])
 
-    def _draw_expert(self, u, expert_q, goal, params):
+    def _draw_expert(self, u, expert_q, goal, params, learns=True):
+        """CS: the goal's own expert; DS: from the goal's expert selector, or uniformly where the goal
+        does not learn (Goals.learns)."""
         if not self.spec.decoupled:
             return goal
-        return selector.draw_from_uniform(u, indexing.take(expert_q, goal), params.tau_expert)
+        return selector.draw_from_uniform(u, indexing.take(expert_q, goal), params.tau_expert, uniform=~learns)
 
     def _start_candidates(self, key):
         """The start candidates of the trial drawn from `key` (its third subkey, see _new_trial)."""
         return self.world.start_candidates(jax.random.split(key, 3)[2], self.spec.start_candidates)
 
-    def _new_trial(self, key, arms, goal_q, expert_q, tp, params, start=None):
+    def _new_trial(self, key, arms, goal_q, expert_q, tp, params, start=None, memory=()):
         """Goal, expert and start of a new trial. start: (candidates, their touches) if the caller has
         them (train_step tests them in the same kinematics call as its step's touch)."""
         k_goal, k_expert, _ = jax.random.split(key, 3)
         goal = selector.draw(k_goal, goal_q, params.tau_goal)
-        expert = self._draw_expert(jax.random.uniform(k_expert), expert_q, goal, params)
+        learns = self.goals.learns(memory, goal)
+        expert = self._draw_expert(jax.random.uniform(k_expert), expert_q, goal, params, learns)
         if start is None:
             cands = self._start_candidates(key)
             start = (cands, jax.vmap(lambda c: self.world.touching(c, params.spheres))(cands))
         arms = self.world.start_from_candidates(*start, arms, indexing.take(self.expert_arms, expert))
         return arms, Trial(goal, expert, jnp.zeros((), jnp.int32), jnp.zeros((N_JOINTS,), jnp.float32),
-                           predictors.tp_predict(tp, goal))
+                           predictors.tp_predict(tp, goal), learns)
 
     def _noise_step(self, key, noise, competence, expert, params):
         """n ← n + 0.08 (N(0, S_e) - n), S_e = S (1 - d_e) (§1.5)."""
@@ -176,48 +248,51 @@ class GoalExpertSystem:
         goal_q = selector.init(s.n_goals)
         expert_q = jnp.zeros((s.n_goals, s.n_experts), jnp.float32)
         tp = predictors.tp_init(s.n_goals)
-        arms, trial = self._new_trial(k_trial, arms, goal_q, expert_q, tp, params)
+        memory = self.goals.init(jax.random.fold_in(key, 3), s.n_goals)
+        arms, trial = self._new_trial(k_trial, arms, goal_q, expert_q, tp, params, memory=memory)
         return GoalExpertState(
             key=jax.random.key_data(k_run), test_key=jax.random.key_data(k_test), arms=arms,
             experts=actor_critic.init(self.grid.n_units, N_JOINTS, n_experts=s.n_experts),
             competence=jnp.zeros((s.n_experts,), jnp.float32), goal_q=goal_q, expert_q=expert_q, tp=tp,
             history=signals.history_init(s.n_goals, s.pei_window), trial=trial,
-            trials_done=jnp.zeros((), jnp.int32), block=self.block_init())
+            trials_done=jnp.zeros((), jnp.int32), block=self.block_init(), memory=memory)
 
     def block_init(self) -> Block:
         zi = jnp.zeros((self.tps,), jnp.int32)
-        return Block(zi, zi, zi, zi, jnp.zeros((self.tps,), jnp.float32), jnp.zeros((), jnp.int32))
+        return Block(zi, zi, zi, zi, jnp.zeros((self.tps,), jnp.float32), jnp.zeros((), jnp.int32),
+                     self.goals.trial_record(self.tps))
 
     def train_step(self, st: GoalExpertState, params: GoalExpertParams) -> GoalExpertState:
-        """One control step with learning and auto-reset (models.md §1.2-1.5, §4.2-4.3)."""
+        """One control step with learning and auto-reset (models.md §1.2-1.5, §4.2-4.3, §5.4)."""
         s = self.spec
         active = st.trials_done < self.tps
-        gate = active.astype(jnp.float32)
         key, k_noise, k_next = jax.random.split(jax.random.wrap_key_data(st.key), 3)
         tr = st.trial
+        learns = tr.learns.astype(jnp.float32)  # levels 2-4 learn from this trial (Goals.learns)
         arm, feat, expert, o, o_noisy, noise, arms_next = self._act(k_noise, st.arms, tr, st.experts, st.competence,
                                                                     params)
         # one kinematics call: this step's fingertips and the next trial's start candidates
         cands = self._start_candidates(k_next)
         touches = jax.vmap(lambda c: self.world.touching(c, params.spheres))(jnp.concatenate([arms_next.q[None], cands]))
-        reached, ends = self.outcome(touches[0], arm, tr.goal)
+        reached, ends, memory, record = self.goals.step(st.memory, touches[0], arm, tr.goal,
+                                                        jax.random.fold_in(k_noise, 1), active)
         t = tr.t + 1
         timeout = (~ends) & (t >= s.max_steps)
         done = ends | timeout
         feat_next = rbf.activations(self.grid, self.arm_angles(arms_next.q, arm))
         delta = actor_critic.td_error(reached.astype(jnp.float32), actor_critic.value(expert, feat),
                                       actor_critic.value(expert, feat_next), ends, params.expert.gamma)
-        experts = actor_critic.put(st.experts, tr.expert,
-                                   actor_critic.update(expert, feat, o, o_noisy, delta, params.expert, gate))
+        experts = actor_critic.put(st.experts, tr.expert, actor_critic.update(
+            expert, feat, o, o_noisy, delta, params.expert, active.astype(jnp.float32) * learns))
 
-        # end of trial: TP-PEI for the goal selector, success for the expert selector and d_e
+        # end of trial: TP-PEI (or TP-PE) for the goal selector, success for the expert selector and d_e
         end = done & active
-        end_f = end.astype(jnp.float32)
+        end_f = end.astype(jnp.float32) * learns
         outcome = reached.astype(jnp.float32)
-        history = signals.history_push(st.history, tr.goal, jnp.abs(outcome - tr.p_start), end)
-        pei = signals.pei(history, tr.goal, 0)
+        history = signals.history_push(st.history, tr.goal, jnp.abs(outcome - tr.p_start), end & tr.learns)
+        signal = (signals.pei(history, tr.goal, 0) if s.signal == "PEI" else signals.competence_pe(reached, tr.p_start))
         tp = predictors.tp_update(st.tp, tr.goal, outcome, params.predictor_lr, end_f)
-        goal_q = selector.update(st.goal_q, tr.goal, pei, params.alpha_goal, end_f)
+        goal_q = selector.update(st.goal_q, tr.goal, signal, params.alpha_goal, end_f)
         row = selector.update(indexing.take(st.expert_q, tr.goal), tr.expert, outcome, params.alpha_expert,
                               end_f * float(s.decoupled))
         expert_q = indexing.set_at(st.expert_q, tr.goal, row)
@@ -225,54 +300,65 @@ class GoalExpertSystem:
                                      * (outcome - indexing.take(st.competence, tr.expert)))
         b = st.block
         slot = (jnp.arange(self.tps) == st.trials_done) & end
-        block = Block(goal=jnp.where(slot, tr.goal, b.goal), expert=jnp.where(slot, tr.expert, b.expert),
-                      success=jnp.where(slot, reached.astype(jnp.int32), b.success),
-                      steps=jnp.where(slot, t, b.steps), signal=jnp.where(slot, pei, b.signal),
-                      active_steps=b.active_steps + active.astype(jnp.int32))
+        put = lambda value, old: jnp.where(slot, value, old)  # noqa: E731
+        block = Block(goal=put(tr.goal, b.goal), expert=put(tr.expert, b.expert),
+                      success=put(reached.astype(jnp.int32), b.success), steps=put(t, b.steps),
+                      signal=put(signal, b.signal), active_steps=b.active_steps + active.astype(jnp.int32),
+                      record={k: put(v, b.record[k]) for k, v in record.items()})
 
-        fresh_arms, fresh = self._new_trial(k_next, arms_next, goal_q, expert_q, tp, params, (cands, touches[1:]))
-        cont = Trial(tr.goal, tr.expert, t, noise, tr.p_start)
-        trial = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh, cont)
-        arms = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh_arms, arms_next)
         # an idle replication stays as it was
         keep = lambda new, old: jax.tree.map(lambda a, c: jnp.where(active, a, c), new, old)  # noqa: E731
+        memory = keep(self.goals.next_trial(memory, end), st.memory)
+        fresh_arms, fresh = self._new_trial(k_next, arms_next, goal_q, expert_q, tp, params, (cands, touches[1:]),
+                                            memory)
+        cont = Trial(tr.goal, tr.expert, t, noise, tr.p_start, tr.learns)
+        trial = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh, cont)
+        arms = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh_arms, arms_next)
         return st._replace(key=jnp.where(active, jax.random.key_data(key), st.key), arms=keep(arms, st.arms),
                            experts=experts, competence=competence, goal_q=goal_q, expert_q=expert_q, tp=tp,
                            history=history, trial=keep(trial, tr), trials_done=st.trials_done + end.astype(jnp.int32),
-                           block=block)
+                           block=block, memory=memory)
 
     # -- test --------------------------------------------------------------------------------
     def test_success(self, st: GoalExpertState, key, params: GoalExpertParams, trials_per_goal: int) -> jnp.ndarray:
-        """Success rate per goal [n_goals]: trials_per_goal trials of each goal in parallel, learning
-        off; the expert is drawn by the goal's expert selector (DS) [D], noise as in training [D]."""
+        """Success rate per sphere [n_spheres]: trials_per_goal trials aimed at each sphere in parallel,
+        learning off. The goal selected is the sphere's own (DS, CS) or the one Goals.test_goals names
+        (GRAIL, §5.5; a sphere without one scores 0); the expert is drawn by that goal's expert selector
+        (DS) [D], noise as in training [D]."""
         s = self.spec
-        goals = jnp.repeat(jnp.arange(s.n_goals, dtype=jnp.int32), trials_per_goal)
-        keys = jax.random.split(key, goals.shape[0])
+        n_spheres = self.world.params.n_spheres
+        plan = self.goals.test_goals(st.memory)
+        unit, valid = plan if plan is not None else (jnp.arange(n_spheres, dtype=jnp.int32), jnp.ones(n_spheres, bool))
+        spheres = jnp.repeat(jnp.arange(n_spheres, dtype=jnp.int32), trials_per_goal)
+        keys = jax.random.split(key, spheres.shape[0])
 
-        def start(k, goal):
+        def start(k, sphere):
             k_expert, k_start, k_run = jax.random.split(k, 3)
-            expert = self._draw_expert(jax.random.uniform(k_expert), st.expert_q, goal, params)
+            goal = indexing.take(unit, sphere)
+            expert = self._draw_expert(jax.random.uniform(k_expert), st.expert_q, goal, params,
+                                       self.goals.learns(st.memory, goal))
             arms = self.world.random_arm_start(k_start, st.arms, indexing.take(self.expert_arms, expert),
                                                self.spec.start_candidates, params.spheres)
             trial = Trial(goal, expert, jnp.zeros((), jnp.int32), jnp.zeros((N_JOINTS,), jnp.float32),
-                          jnp.zeros(()))
-            return (arms, trial, jnp.array(False), jax.random.key_data(k_run))
+                          jnp.zeros(()), jnp.array(False))
+            return (arms, trial, sphere, jnp.array(False), jnp.array(False), jax.random.key_data(k_run))
 
-        carry = jax.vmap(start)(keys, goals)
+        carry = jax.vmap(start)(keys, spheres)
 
         def step_one(c):
-            arms, trial, reached, kd = c
+            arms, trial, sphere, success, over, kd = c
             k, k_noise = jax.random.split(jax.random.wrap_key_data(kd))
             arm, _, _, _, _, noise, arms_next = self._act(k_noise, arms, trial, st.experts, st.competence, params)
-            going = (~reached) & (trial.t < s.max_steps)
-            hit = self.world.touching(arms_next.q, params.spheres)[arm, trial.goal]
+            going = (~over) & (trial.t < s.max_steps)
+            hit, ends = self.goals.test_step(st.memory, self.world.touching(arms_next.q, params.spheres), arm, sphere)
             arms = jax.tree.map(lambda a, b: jnp.where(going, a, b), arms_next, arms)
             trial = trial._replace(t=trial.t + going.astype(jnp.int32), noise=jnp.where(going, noise, trial.noise))
-            return arms, trial, reached | (going & hit), jax.random.key_data(k)
+            return arms, trial, sphere, success | (going & hit), over | (going & ends), jax.random.key_data(k)
 
         def cond(c):
-            _, trial, reached, _ = c
-            return jnp.any((~reached) & (trial.t < s.max_steps))
+            _, trial, _, _, over, _ = c
+            return jnp.any((~over) & (trial.t < s.max_steps))
 
-        _, _, reached, _ = jax.lax.while_loop(cond, jax.vmap(step_one), carry)
-        return jnp.mean(reached.reshape(s.n_goals, trials_per_goal).astype(jnp.float32), axis=1)
+        success = jax.lax.while_loop(cond, jax.vmap(step_one), carry)[3]
+        rate = jnp.mean(success.reshape(n_spheres, trials_per_goal).astype(jnp.float32), axis=1)
+        return jnp.where(valid, rate, 0.0)
