@@ -2,7 +2,8 @@
 
 ``metrics.npz`` holds every metric array of a run as the segments returned it (large for a full
 run, not committed). ``metrics_compact.npz`` holds the arrays a report needs, packed without loss:
-integer arrays in the smallest unsigned type that holds them, test success (a mean of n test
+integer arrays in the smallest unsigned type that holds them (shifted by their minimum where it is
+negative, e.g. −1 for "none"), test success (a mean of n test
 trials) as counts of successes, the rest as float32. A report is always written from the
 expanded compact arrays, so ``imjax report`` on a fresh clone rebuilds a committed run byte for byte.
 """
@@ -53,8 +54,13 @@ def pack(name: str, x: np.ndarray, trials: int | None = None) -> dict[str, np.nd
     trials: x is a mean of this many 0/1 outcomes (test success): stored as counts when that is exact.
     """
     x = np.asarray(x)
-    if x.dtype.kind in "iu" and x.size and x.min() >= 0:
-        return {name: x.astype(_smallest_uint(x)), f"{name}.dtype": np.asarray(x.dtype.str)}
+    if x.dtype.kind in "iu" and x.size:
+        low = int(x.min())
+        if low >= 0:
+            return {name: x.astype(_smallest_uint(x)), f"{name}.dtype": np.asarray(x.dtype.str)}
+        shifted = x.astype(np.int64) - low
+        return {name: shifted.astype(_smallest_uint(shifted)), f"{name}.dtype": np.asarray(x.dtype.str),
+                f"{name}.offset": np.asarray(low)}
     if trials is not None and x.dtype == np.float32:
         counts = np.rint(x.astype(np.float64) * trials)
         for rule, decode in _fraction_rules(trials).items():
@@ -70,7 +76,8 @@ def unpack(parts) -> dict[str, np.ndarray]:
     for name in (k for k in parts if "." not in k):
         x = np.asarray(parts[name])
         if f"{name}.dtype" in parts:
-            x = x.astype(np.dtype(str(parts[f"{name}.dtype"])))
+            offset = int(parts[f"{name}.offset"]) if f"{name}.offset" in parts else 0
+            x = (x.astype(np.int64) + offset if offset else x).astype(np.dtype(str(parts[f"{name}.dtype"])))
         elif f"{name}.trials" in parts:
             x = _fraction_rules(int(parts[f"{name}.trials"]))[str(parts[f"{name}.rule"])](x)
         out[name] = x

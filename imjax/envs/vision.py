@@ -15,7 +15,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.robots import icub_arms
+from imjax.robots import icub_arms, icub_eye
 
 IMAGE = icub_arms.EYE_RESOLUTION  # (width, height) of the eye's image
 DOWNSAMPLE = 4  # image pixels per map pixel, in each direction
@@ -26,6 +26,14 @@ class Camera(NamedTuple):
     position: jnp.ndarray  # [3] world
     orientation: jnp.ndarray  # [3, 3] columns: image right, image up, backwards (MuJoCo's cam_xmat)
     fovy_deg: float = icub_arms.EYE_FOVY_DEG
+
+
+def eye_camera(neck: dict | None = None) -> Camera:
+    """The right eye of the reduced iCub with the head turned by fixed neck angles (degrees; default
+    icub_eye.VISION_NECK_DEG, the [D] that brings every sphere into view, §5.1)."""
+    model = icub_eye.with_neck(icub_arms.load_model(), **(icub_eye.VISION_NECK_DEG if neck is None else neck))
+    position, orientation = icub_eye.eye_pose(model)
+    return Camera(jnp.asarray(position, jnp.float32), jnp.asarray(orientation, jnp.float32))
 
 
 def pixel_rays(camera: Camera, resolution=IMAGE) -> jnp.ndarray:

@@ -76,7 +76,7 @@ class Ch5Config:
     seed: int = field(0, range=(0, 2**31 - 1))
     systems: tuple[str, ...] = field(SYSTEMS, choices=SYSTEMS)
     replications: int = field(20, range=(1, None), doc="replications per system (§4.4)")
-    experts_per_arm: int = field(4, range=(1, None), doc="DS experts per arm (§4.2: 4 + 4; CS: one per goal)")
+    experts_per_arm: int = field(ge.EXPERTS_PER_ARM, range=(1, None), doc="DS experts per arm (§4.2: 4 + 4; CS: one per goal)")
     protocol: Ch5Protocol = field(Ch5Protocol())
     world: Ch5World = field(Ch5World())
     learning: Ch5Learning = field(Ch5Learning())
@@ -114,12 +114,16 @@ def build_systems(cfg: Ch5Config, world=None) -> dict[str, ge.GoalExpertSystem]:
 
 @dataclass(frozen=True)
 class GoalExpertGroup:
-    """A DS or CS system as the engine's GroupSystem (engine/segment.py): what a chapter-5 segment
-    records (§4.4: each training trial's goal, expert, success, steps and IM signal; the selectors'
-    values at the segment's end) and its test (test_trials trials per goal)."""
+    """A DS, CS or GRAIL system as the engine's GroupSystem (engine/segment.py): what a segment records
+    (§4.4: each training trial's goal, expert, success, steps and IM signal, and the goals' own per-trial
+    entries; the selectors' values and the goals' summary at the segment's end) and its test
+    (test_trials trials per sphere). Groups of one run share array shapes: goal rows and expert columns
+    are zero-padded to goal_rows × expert_columns (goal_rows 0: the system's own), and so are the
+    goals' summary entries named goal_* (one row per goal)."""
 
     system: ge.GoalExpertSystem
-    expert_columns: int  # expert_q padded to this many columns, so that DS and CS rows share one array
+    expert_columns: int
+    goal_rows: int = 0
 
     def init(self, key, params):
         return self.system.init(key, params)
@@ -130,11 +134,21 @@ class GoalExpertGroup:
     def train_step(self, state, params, trials_per_segment):
         return self.system.train_step(state, params)
 
+    def _pad(self, x, columns: int | None = None):
+        """x [n_goals, ...] zero-padded to goal_rows rows (and its last axis to `columns`)."""
+        widths = [(0, max(self.goal_rows - x.shape[0], 0))] + [(0, 0)] * (x.ndim - 1)
+        if columns is not None:
+            widths[-1] = (0, columns - x.shape[-1])
+        return jnp.pad(x, widths)
+
     def segment_metrics(self, state) -> dict:
         b = state.block
+        summary = self.system.goals.summary(state.memory)
         return {"trial_goal": b.goal, "trial_expert": b.expert, "trial_success": b.success, "trial_steps": b.steps,
-                "trial_signal": b.signal, "steps": b.active_steps, "goal_q": state.goal_q,
-                "expert_q": jnp.pad(state.expert_q, ((0, 0), (0, self.expert_columns - state.expert_q.shape[-1])))}
+                "trial_signal": b.signal, "steps": b.active_steps, "goal_q": self._pad(state.goal_q),
+                "expert_q": self._pad(state.expert_q, self.expert_columns),
+                **{f"trial_{k}": v for k, v in b.record.items()},
+                **{k: self._pad(v) if k.startswith("goal_") else v for k, v in summary.items()}}
 
     def test(self, state, key, params, trials):
         return self.system.test_success(state, key, params, trials)

@@ -88,6 +88,10 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
             "ch5_calibration", "Ch5CalibrationConfig", "imjax.analysis.ch5_calibration:write_report",
             configs=("configs/ch5_calibration_smoke.toml", "configs/ch5_calibration.toml"),
             policy="imjax.experiments.ch5_calibration:policy"),
+    _record("ch6", "chapter 6 (models.md §5): GRAIL forms its own goals from what the eye sees, against DS and CS",
+            "ch6", "Ch6Config", "imjax.analysis.ch6_report:write_report",
+            configs=("configs/ch6_exp1_smoke.toml", "configs/ch6_exp2_smoke.toml", "configs/ch6_exp3_smoke.toml",
+                     "configs/ch6_exp1.toml", "configs/ch6_exp2.toml", "configs/ch6_exp3.toml")),
 )}
 
 

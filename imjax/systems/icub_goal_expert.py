@@ -24,6 +24,7 @@ from imjax.core import actor_critic, indexing, predictors, rbf, selector, signal
 from imjax.envs import icub_reach
 
 N_JOINTS = icub_reach.N_ARM_JOINTS
+EXPERTS_PER_ARM = 4  # DS's experts per arm (§4.2: 4 + 4)
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,7 @@ class GoalExpertSpec:
     max_steps: int  # time-out of a trial (§4.1)
     pei_window: int  # T of TP-PEI (§1.4)
     decoupled: bool = True  # DS (True) or CS (False)
-    experts_per_arm: int = 4  # DS: 4 (§4.2; GRAIL's 16 and 32 experts: 8 and 16)
+    experts_per_arm: int = EXPERTS_PER_ARM  # GRAIL's 16 and 32 experts: 8 and 16 (§5.5)
     grid_size: int = 5  # RBF units per joint (§4.2: 5 × 5 × 5 × 5)
     start_candidates: int = 4  # [D] rejection draws for a start touching no sphere (computed every step)
     goal_units: int = 0  # goal-selector units; 0: one per sphere (DS, CS); GRAIL: its IR-V units (§5.4)
@@ -90,6 +91,9 @@ class Goals(Protocol):
     def test_step(self, memory, touches, arm, sphere) -> tuple[jnp.ndarray, jnp.ndarray]:
         """(success, trial ends) of a test step aimed at `sphere`."""
 
+    def summary(self, memory) -> dict:
+        """What a segment records of the memory at its end."""
+
 
 @dataclass(frozen=True)
 class TouchGoals:
@@ -124,6 +128,9 @@ class TouchGoals:
     def test_step(self, memory, touches, arm, sphere):
         touched = touches[arm]
         return touched[sphere], self._ends(touched, touched[sphere])
+
+    def summary(self, memory):
+        return {}
 
 
 class GoalExpertParams(NamedTuple):

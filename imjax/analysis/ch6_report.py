@@ -1,0 +1,408 @@
+"""Chapter-6 outputs (models.md §5.5): scores, one-way ANOVA and Tukey HSD, the goal-formation and
+goal-matching figures, per-sphere success, unit-to-sphere association maps, the arm table, report.md.
+
+``analyse`` reads a run once; each figure is one function of its ``Analysis``; ``markdown`` builds
+report.md. One module serves the three experiments: they differ only in their systems and spheres
+(the config says which). System settings (goal units, experts per arm) come from
+systems/grail.SYSTEMS through the saved config's system names.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import NamedTuple
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy import stats  # noqa: E402
+
+from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
+from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
+from imjax.core.goal_formation import FORMATION_THRESHOLD, MAP_WEIGHT, MATCH_THRESHOLD  # noqa: E402
+from imjax.engine import io  # noqa: E402
+from imjax.engine.store import SavedRun  # noqa: E402
+from imjax.envs.icub_reach import ARM_NAMES, same_side_arm  # noqa: E402
+from imjax.systems.grail import SYSTEMS  # noqa: E402
+
+NONE = "none"  # no goal for the sphere (GRAIL) at the end
+
+
+def anova_tukey(groups: dict[str, np.ndarray]) -> dict:
+    """One-way ANOVA over the groups, then Tukey's HSD for every pair (§5.5 [D]: scipy.stats)."""
+    names = [n for n in groups if len(groups[n])]
+    samples = [np.asarray(groups[n], float) for n in names]
+    if len(names) < 2:
+        return {"groups": names, "anova": None, "tukey_hsd": None, "note": "fewer than two groups: no test"}
+    if all(np.all(s == samples[0][0]) for s in samples):
+        return {"groups": names, "anova": None, "tukey_hsd": None, "note": "all values identical"}
+    f, p = stats.f_oneway(*samples)
+    t = stats.tukey_hsd(*samples)
+    df = [len(names) - 1, sum(map(len, samples)) - len(names)]
+    return {"groups": names, "anova": {"F": float(f), "p": float(p), "df": df},
+            "tukey_hsd": {a: {b: float(t.pvalue[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)}}
+
+
+def sphere_goal(system: str, test_goal: np.ndarray, n_spheres: int) -> np.ndarray:
+    """[n_spheres] the goal unit a test of each sphere selects (−1: none): DS/CS the sphere's own."""
+    return np.asarray(test_goal[:n_spheres]) if SYSTEMS[system].events else np.arange(n_spheres)
+
+
+def learnt_arms(system: str, expert_q: np.ndarray, test_goal: np.ndarray, goal_arms) -> list[str]:
+    """The arm used for each sphere at the end: CS its fixed side; DS and GRAIL the expert that the
+    sphere's goal's selector values most (experts_per_arm right experts first), GRAIL "none" where no
+    goal is formed for the sphere."""
+    if not SYSTEMS[system].decoupled:
+        return [ARM_NAMES[a] for a in goal_arms]
+    per_arm = SYSTEMS[system].experts_per_arm
+    out = []
+    for g in sphere_goal(system, test_goal, len(goal_arms)):
+        out.append(NONE if g < 0 else ARM_NAMES[int(np.argmax(expert_q[g, : 2 * per_arm])) // per_arm])
+    return out
+
+
+def associations(formed: np.ndarray, peaks: np.ndarray) -> np.ndarray:
+    """[n_units] the sphere each formed goal unit is associated with: the sphere whose event it matches
+    (ER-M peak > 0.95, §5.3) with the highest peak; −1 for a unit not formed or matching none."""
+    match = formed[:, None] & (peaks > MATCH_THRESHOLD)
+    return np.where(match.any(axis=1), np.argmax(np.where(match, peaks, -np.inf), axis=1), -1)
+
+
+class Analysis(NamedTuple):
+    run: SavedRun
+    cap: int
+    n_spheres: int
+    score: np.ndarray
+    final: np.ndarray
+    systems: list[str]
+    idx: dict[str, list[int]]
+    rows: list[dict]
+    summary: dict[str, dict]
+    test: dict
+    x_trials: np.ndarray
+    arm_counts: dict[str, list[dict[str, int]]]  # system -> per sphere, replications per arm (and none)
+    units: dict[str, np.ndarray]  # GRAIL system -> [reps, n_units] sphere of each unit at the end (−1 none)
+
+
+def analyse(run: SavedRun) -> Analysis:
+    cfg, m, table = run.cfg, run.metrics, run.table
+    tps = cfg.protocol.trials_per_segment
+    cap = trials_covered(m["test_success"], tps)
+    n_spheres = m["test_success"].shape[2]
+    score, final = trials_to_criterion(m["test_success"], range(n_spheres), tps, cap)
+    systems = list(cfg.systems)
+    idx = {s: [i for i, r in enumerate(table) if r["system"] == s] for s in systems}
+    goal_arms = [same_side_arm(c) for c in cfg.world.sphere_centres]
+    test_goal = m.get("sphere_test_goal", np.zeros(m["test_success"].shape, np.int32))
+    rows = []
+    for i, r in enumerate(table):
+        arms = learnt_arms(r["system"], m["expert_q"][i, -1], test_goal[i, -1], goal_arms)
+        goals = sphere_goal(r["system"], test_goal[i, -1], n_spheres)
+        rows.append({"system": r["system"], "rep": r["rep"], "score": int(score[i]), "final_success": float(final[i]),
+                     **{f"success_sphere{s + 1}": float(m["test_success"][i, -1, s]) for s in range(n_spheres)},
+                     **{f"arm_sphere{s + 1}": arms[s] for s in range(n_spheres)},
+                     **{f"goal_sphere{s + 1}": int(goals[s]) for s in range(n_spheres)}})
+    reached = reached_criterion(score, final, cap)
+    summary = {}
+    for s in systems:
+        k = idx[s]
+        summary[s] = {"n": len(k), "mean_score": float(score[k].mean()), "median_score": float(np.median(score[k])),
+                      "reached_fraction": float(reached[k].mean()), "mean_final_success": float(final[k].mean()),
+                      "final_success_per_sphere": m["test_success"][k, -1].mean(axis=0).round(4).tolist(),
+                      "mean_steps_per_trial": float(m["trial_steps"][k].mean())}
+        if SYSTEMS[s].events:
+            summary[s]["formed_goals_at_end"] = float(m["goal_formed"][k, -1, : SYSTEMS[s].goal_units].sum(axis=1).mean())
+    arm_counts = {s: [{name: sum(rows[i][f"arm_sphere{g + 1}"] == name for i in idx[s]) for name in (*ARM_NAMES, NONE)}
+                      for g in range(n_spheres)] for s in systems}
+    units = {s: np.stack([associations(m["goal_formed"][i, -1, : SYSTEMS[s].goal_units],
+                                       m["goal_erm_peak"][i, -1, : SYSTEMS[s].goal_units]) for i in idx[s]])
+             for s in systems if SYSTEMS[s].events}
+    return Analysis(run, cap, n_spheres, score, final, systems, idx, rows, summary,
+                    anova_tukey({s: score[idx[s]] for s in systems}),
+                    (np.arange(m["test_success"].shape[1]) + 1) * tps, arm_counts, units)
+
+
+def sphere_labels(cfg) -> list[str]:
+    """'sphere 1 (right side)' plus what its schedule does (§5.5 exps 2-3)."""
+    sch = cfg.world.schedule()
+    out = []
+    for k, c in enumerate(cfg.world.sphere_centres):
+        notes = [f"{ARM_NAMES[same_side_arm(c)]} side"]
+        if sch.appears_at[k]:
+            notes.append(f"appears at {sch.appears_at[k]:,}")
+        if sch.active_from[k]:
+            notes.append(f"lights from {sch.active_from[k]:,}")
+        if sch.light_probability[k] < 1:
+            notes.append(f"lights with p = {sch.light_probability[k]:g}")
+        if sch.light_limit[k]:
+            notes.append(f"lights on its first {sch.light_limit[k]} touches")
+        out.append(f"sphere {k + 1} ({', '.join(notes)})")
+    return out
+
+
+def figure_test_success(a: Analysis, fig_dir: Path) -> None:
+    """Test success per sphere (median over replications, interquartile range shaded) and the mean over
+    spheres and replications, vs trials, one panel per system (§5.5: per-goal success vs trials)."""
+    labels = sphere_labels(a.run.cfg)
+    cols = min(3, len(a.systems))
+    rows = -(-len(a.systems) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5.6 * cols, 3.9 * rows + 0.6), sharey=True, squeeze=False)
+    for ax, s in zip(axes.flat, a.systems):
+        ts = a.run.metrics["test_success"][a.idx[s]]
+        for g in range(a.n_spheres):
+            q25, q50, q75 = np.percentile(ts[:, :, g], [25, 50, 75], axis=0)
+            ax.plot(a.x_trials, q50, color=plt.cm.tab10(g), label=labels[g])
+            ax.fill_between(a.x_trials, q25, q75, color=plt.cm.tab10(g), alpha=0.15, lw=0)
+        ax.plot(a.x_trials, ts.mean(axis=(0, 2)), color="k", lw=2, label="mean")
+        ax.axhline(0.95, color="gray", ls=":", lw=0.8)
+        ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10)
+        ax.set_xlabel("training trials")
+        ax.set_ylim(-0.02, 1.02)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("test success")
+    for ax in list(axes.flat)[len(a.systems):]:
+        ax.axis("off")
+    handles, names = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=min(5, len(names)), fontsize=8, frameon=False)
+    fig.suptitle("Test success per sphere (median over replications, IQR shaded)", fontsize=11)
+    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
+    save_figure(fig, fig_dir / "test_success.png", tight=False)
+
+
+def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
+    """Box plots of the scores with every replication's score jittered sideways; ANOVA's p in the title."""
+    fig, ax = plt.subplots(figsize=(1.2 * len(a.systems) + 2.5, 4.2))
+    ax.boxplot([a.score[a.idx[s]] for s in a.systems], tick_labels=a.systems, showfliers=False)
+    jitter = np.random.default_rng(0)
+    for k, s in enumerate(a.systems):
+        ax.scatter(k + 1 + jitter.uniform(-0.12, 0.12, len(a.idx[s])), a.score[a.idx[s]], s=10, alpha=0.6, zorder=3)
+    if (a.score >= a.cap).any():
+        ax.axhline(a.cap, color="gray", ls=":")
+    ax.set_ylim(0, None)
+    ax.set_ylabel(f"trials to 95% mean test success (never: {a.cap:,})")
+    p = a.test["anova"]["p"] if a.test.get("anova") else float("nan")
+    ax.set_title(f"score; one-way ANOVA p = {p:.3g}", fontsize=10)
+    ax.tick_params(axis="x", labelsize=8)
+    save_figure(fig, fig_dir / "score_boxplot.png")
+
+
+def presentations(m: dict, i: int, sphere: int) -> np.ndarray:
+    """The ER-M activation from IR-V (the winner's v over the event's pixels, after learning) at each
+    presentation of `sphere`'s event in replication i's training, in order."""
+    lit = m["trial_lit"][i].reshape(-1) > 0
+    which = m["trial_sphere"][i].reshape(-1)
+    return m["trial_erm_from_irv"][i].reshape(-1)[lit & (which == sphere)]
+
+
+def figure_goal_formation(a: Analysis, fig_dir: Path, system: str) -> str:
+    """§5.5's goal-formation figure from the first replication of `system`: per sphere, across the
+    presentations of its event, the ER-M activation from IR-V, from vision (0.7 × the binary map) and
+    their sum, with the formation (0.25) and matching (0.95) thresholds. Returns the caption's numbers."""
+    m, i = a.run.metrics, a.idx[system][0]
+    fig, axes = plt.subplots(1, a.n_spheres, figsize=(3.6 * a.n_spheres, 3.6), sharey=True, squeeze=False)
+    notes = []
+    for s, ax in enumerate(axes[0]):
+        v = presentations(m, i, s)[:120]
+        k = np.arange(1, v.size + 1)
+        ax.plot(k, v, color="tab:blue", label="from IR-V (v)")
+        ax.plot(k, np.full(v.size, MAP_WEIGHT), color="tab:green", label=f"from vision ({MAP_WEIGHT:g} × map)")
+        ax.plot(k, v + MAP_WEIGHT, color="k", label="total")
+        ax.axhline(FORMATION_THRESHOLD, color="tab:blue", ls=":", lw=1, label=f"formation {FORMATION_THRESHOLD:g}")
+        ax.axhline(MATCH_THRESHOLD, color="k", ls=":", lw=1, label=f"matching {MATCH_THRESHOLD:g}")
+        crossed = np.flatnonzero(v >= FORMATION_THRESHOLD)
+        first = int(crossed[0]) + 1 if crossed.size else None
+        if first:
+            ax.axvline(first, color="gray", lw=0.6)
+        notes.append(f"sphere {s + 1}: {presentations(m, i, s).size} presentations, formed at "
+                     + (f"presentation {first}" if first else "none of them"))
+        ax.set_title(f"sphere {s + 1}" + (f": formed at {first}" if first else ": not formed"), fontsize=9)
+        ax.set_xlabel("presentation of the sphere's event")
+        ax.set_ylim(0, 1.1)
+    axes[0][0].set_ylabel("largest ER-M activation on the event's pixels")
+    handles, names = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=5, fontsize=8, frameon=False)
+    fig.suptitle(f"Goal formation, {system} replication {a.run.table[i]['rep']}", fontsize=10)
+    fig.tight_layout(rect=(0, 0.08, 1, 0.95))
+    save_figure(fig, fig_dir / "goal_formation.png", tight=False)
+    return "; ".join(notes)
+
+
+def figure_goal_matching(a: Analysis, fig_dir: Path, system: str) -> None:
+    """The mismatch example: at the end of the first replication of `system`, the largest ER-M activation
+    when goal unit g is selected and sphere s lights up (v_g + 0.7 × s's map); above 0.95 the goal is
+    matched (§5.3), so a goal matches its own sphere's event and not another's."""
+    m, i = a.run.metrics, a.idx[system][0]
+    n = SYSTEMS[system].goal_units
+    peaks, formed = m["goal_erm_peak"][i, -1, :n], m["goal_formed"][i, -1, :n]
+    fig, ax = plt.subplots(figsize=(1.1 * a.n_spheres + 2.8, 0.42 * n + 1.6))
+    im = ax.imshow(peaks, cmap="viridis", vmin=MAP_WEIGHT, vmax=1.0, aspect="auto")
+    for g in range(n):
+        for s in range(a.n_spheres):
+            hit = peaks[g, s] > MATCH_THRESHOLD
+            ax.text(s, g, f"{peaks[g, s]:.2f}" + (" ✓" if hit else ""), ha="center", va="center", fontsize=7,
+                    color="k" if peaks[g, s] > 0.9 else "w")
+    ax.set_xticks(range(a.n_spheres))
+    ax.set_xticklabels([f"sphere {s + 1}" for s in range(a.n_spheres)], fontsize=8)
+    ax.set_yticks(range(n))
+    ax.set_yticklabels([f"unit {g + 1}" + ("" if formed[g] else " (not formed)") for g in range(n)], fontsize=7)
+    fig.colorbar(im, ax=ax, label="largest ER-M activation")
+    ax.set_title(f"Goal matching, {system} rep {a.run.table[i]['rep']} at the end: ✓ = above {MATCH_THRESHOLD:g}",
+                 fontsize=9)
+    save_figure(fig, fig_dir / "goal_matching.png")
+
+
+def figure_associations(a: Analysis, fig_dir: Path) -> None:
+    """Unit-to-sphere association maps (§5.5): per GRAIL system, each replication's goal units coloured by
+    the sphere they are associated with at the end (white: none)."""
+    systems = list(a.units)
+    fig, axes = plt.subplots(1, len(systems), figsize=(3.4 * len(systems) + 1.2, 3.6), squeeze=False)
+    colours = plt.cm.tab10(np.arange(a.n_spheres))
+    for ax, s in zip(axes[0], systems):
+        u = a.units[s]
+        img = np.ones(u.shape + (3,))
+        for k in range(a.n_spheres):
+            img[u == k] = colours[k, :3]
+        ax.imshow(img, aspect="auto", interpolation="nearest")
+        ax.set_xticks(range(u.shape[1]))
+        ax.set_xticklabels(range(1, u.shape[1] + 1), fontsize=7)
+        ax.set_yticks(range(u.shape[0]))
+        ax.set_yticklabels([a.run.table[i]["rep"] for i in a.idx[s]], fontsize=7)
+        ax.set_xlabel("goal unit")
+        ax.set_title(s, fontsize=10)
+    axes[0][0].set_ylabel("replication")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=colours[k]) for k in range(a.n_spheres)]
+    handles.append(plt.Rectangle((0, 0), 1, 1, facecolor="w", edgecolor="k"))
+    fig.legend(handles, [*sphere_labels(a.run.cfg), "no sphere"], loc="lower center", ncol=3, fontsize=7,
+               frameon=False)
+    fig.suptitle("Goal units associated with each sphere at the end", fontsize=10)
+    fig.tight_layout(rect=(0, 0.16, 1, 0.94))
+    save_figure(fig, fig_dir / "unit_associations.png", tight=False)
+
+
+def figure_replications(a: Analysis, fig_dir: Path) -> None:
+    """Per-replication cases (§5.5, exp. 3): each replication's test success per sphere, one row of panels
+    per system."""
+    reps = max(len(v) for v in a.idx.values())
+    fig, axes = plt.subplots(len(a.systems), reps, figsize=(2.1 * reps + 0.8, 2.0 * len(a.systems) + 0.7),
+                             sharex=True, sharey=True, squeeze=False)
+    for r, s in enumerate(a.systems):
+        for c in range(reps):
+            ax = axes[r, c]
+            if c >= len(a.idx[s]):
+                ax.axis("off")
+                continue
+            i = a.idx[s][c]
+            for g in range(a.n_spheres):
+                ax.plot(a.x_trials, a.run.metrics["test_success"][i, :, g], color=plt.cm.tab10(g), lw=1)
+            ax.set_title(f"{s} rep {a.run.table[i]['rep']}", fontsize=7)
+            ax.tick_params(labelsize=6)
+            ax.set_ylim(-0.05, 1.05)
+        axes[r, 0].set_ylabel("test success", fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("trials", fontsize=7)
+    handles = [plt.Line2D([], [], color=plt.cm.tab10(g)) for g in range(a.n_spheres)]
+    fig.legend(handles, sphere_labels(a.run.cfg), loc="lower center", ncol=min(4, a.n_spheres), fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    save_figure(fig, fig_dir / "replications.png", tight=False)
+
+
+def figure_formed_goals(a: Analysis, fig_dir: Path) -> None:
+    """Formed goal units over training (mean over replications), per GRAIL system."""
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    for s in a.units:
+        formed = a.run.metrics["goal_formed"][a.idx[s], :, : SYSTEMS[s].goal_units].sum(axis=2)
+        ax.plot(a.x_trials, formed.mean(axis=0), label=s)
+    ax.axhline(a.n_spheres, color="gray", ls=":", lw=0.8, label=f"{a.n_spheres} spheres")
+    ax.set_xlabel("training trials")
+    ax.set_ylabel("formed goal units (mean over replications)")
+    ax.legend(fontsize=8)
+    save_figure(fig, fig_dir / "formed_goals.png")
+
+
+def write_numbers(a: Analysis, run_dir: Path) -> None:
+    io.write_csv(run_dir / "scores.csv", a.rows)
+    io.write_json(run_dir / "stats.json", {
+        "criterion": f"first test with mean success over the {a.n_spheres} spheres >= 0.95", "cap": a.cap,
+        "summary": a.summary, "anova_tukey": a.test,
+        "unit_associations": {s: u.tolist() for s, u in a.units.items()}})
+
+
+def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
+    cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
+    spheres = range(1, a.n_spheres + 1)
+    L = ["# Chapter 6: GRAIL, goals formed from the eye's events, against DS and CS", "",
+         f"{len(a.run.table)} replications ({', '.join(f'{s} {len(a.idx[s])}' for s in a.systems)}), {a.cap:,} trials "
+         f"each (of {cfg.protocol.trials:,}), a test every {tps} trials ({cfg.protocol.test_trials_per_goal} test trials "
+         f"per sphere, learning off). Backend: `{cfg.world.backend}`. Device: {device_text(manifest)}. "
+         f"{wall_time_text(manifest)} Git commit {manifest.get('git_commit')}.", "",
+         "Spheres: " + "; ".join(sphere_labels(cfg)) + ". No study numbers for chapter 6 are in "
+         "../shared/STUDY_RESULTS.md, so this report has no study-vs-imjax table; §5.5's expectations are named "
+         "beside the results they concern.", ""]
+    if a.cap < cfg.protocol.trials:
+        L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials.**", ""]
+    L += [f"## Scores (first test with mean success over the {a.n_spheres} spheres ≥ 95%)", "",
+          "| system | n | mean score | median | reached 95% | final success | per sphere | formed goals | steps/trial |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for s in a.systems:
+        x = a.summary[s]
+        L.append(f"| {s} | {x['n']} | {x['mean_score']:,.0f} | {x['median_score']:,.0f} | {x['reached_fraction']:.0%} | "
+                 f"{x['mean_final_success']:.2f} | {' / '.join(f'{v:.2f}' for v in x['final_success_per_sphere'])} | "
+                 f"{x.get('formed_goals_at_end', float('nan')):.1f} | {x['mean_steps_per_trial']:.1f} |")
+    an = a.test.get("anova")
+    L += ["", "One-way ANOVA over the systems' scores: " + (f"F = {an['F']:.3f} (df {an['df'][0]}, {an['df'][1]}), "
+                                                         f"p = {an['p']:.4g}" if an else a.test.get("note", "")), ""]
+    if a.test.get("tukey_hsd"):
+        names = a.test["groups"]
+        L += ["Tukey HSD, p per pair:", "", "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        L += [f"| {r} | " + " | ".join(f"{a.test['tukey_hsd'][r][c]:.3g}" for c in names) + " |" for r in names]
+        L.append("")
+    L += ["## Arm used for each sphere at the end", "",
+          "DS and GRAIL: the arm of the expert that the sphere's goal's selector values most (GRAIL: the goal a test "
+          "of the sphere selects; none: no formed goal matches the sphere); CS: the sphere's side.", "",
+          "| system | " + " | ".join(f"sphere {g} right / left / none" for g in spheres) + " |",
+          "|---|" + "---|" * a.n_spheres]
+    for s in a.systems:
+        L.append(f"| {s} | " + " | ".join(f"{c['right']} / {c['left']} / {c[NONE]}" for c in a.arm_counts[s]) + " |")
+    if a.units:
+        L += ["", "## Goal units associated with each sphere at the end", "",
+              "Per replication, the sphere each of its goal units matches (−: none); §5.5 exp. 3 expects no unit for a "
+              "sphere that lights only on its first 10 touches.", ""]
+        for s, u in a.units.items():
+            counts = {k + 1: int((u == k).any(axis=1).sum()) for k in range(a.n_spheres)}
+            L += [f"- {s}: replications with a unit for each sphere: " + ", ".join(f"sphere {k} {v}/{len(u)}" for k, v in
+                                                                                  counts.items())]
+    L += ["", "## Figures", ""]
+    captions = [("test_success.png", "Test success per sphere (median over replications, interquartile range shaded) and "
+                                     "the mean, vs trials, per system."),
+                ("score_boxplot.png", "Scores per system (the table above)."),
+                ("goal_formation.png", f"Goal formation in a real run: {formation_note}."),
+                ("goal_matching.png", "The mismatch example: a goal unit's pattern plus another sphere's event stays "
+                                      "under the matching threshold; its own sphere's event exceeds it."),
+                ("unit_associations.png", "Unit-to-sphere association maps."),
+                ("formed_goals.png", "Formed goal units over training."),
+                ("replications.png", "Per-replication cases: each replication's test success per sphere.")]
+    for name, caption in captions:
+        if (fig_dir / name).exists():
+            L += [f"![{name}](figures/{name})", "", f"*{caption}* (`figures/{name}`)", ""]
+    return L
+
+
+def write_report(run: SavedRun) -> str:
+    """Every output of a chapter-6 run directory; returns report.md's text."""
+    run_dir, fig_dir = output_dirs(run)
+    a = analyse(run)
+    write_numbers(a, run_dir)
+    figure_test_success(a, fig_dir)
+    figure_score_boxplot(a, fig_dir)
+    formation_note = "no GRAIL system in this run"
+    if a.units:
+        first = next(iter(a.units))
+        formation_note = figure_goal_formation(a, fig_dir, first)
+        figure_goal_matching(a, fig_dir, first)
+        figure_associations(a, fig_dir)
+        figure_formed_goals(a, fig_dir)
+    if len(a.systems) <= 3:
+        figure_replications(a, fig_dir)
+    return write_markdown(run_dir, markdown(a, fig_dir, formation_note))

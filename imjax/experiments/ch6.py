@@ -1,0 +1,157 @@
+"""Chapter 6 (models.md §5): GRAIL, which forms its own goals from the events its eye sees, against DS and
+CS, which are given one goal per sphere.
+
+Every system is a chapter-5 GoalExpertSystem: DS and CS with TouchGoals (a touch of any sphere ends the
+trial, §5.1), the GRAIL family with systems/grail.EventGoals and the settings of systems/grail.SYSTEMS
+(goal units, experts per arm, IM signal). One vmapped group per system, all in one while_loop; a test every
+``trials_per_segment`` trials (§5.5). The three experiments of §5.5 are configs of this module
+(configs/ch6_exp*.toml): they differ in systems, trials and the spheres' schedule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from imjax.config import ConfigError, field
+from imjax.engine import store
+from imjax.engine.plan import Plan, grouped_plan
+from imjax.envs import icub_reach
+from imjax.experiments import ch5
+from imjax.robots import icub_eye
+from imjax.systems import grail
+from imjax.systems import icub_goal_expert as ge
+
+SYSTEMS = grail.SYSTEMS
+NAMES = tuple(SYSTEMS)
+
+
+@dataclass(frozen=True)
+class Ch6World(ch5.Ch5World):
+    neck_pitch: float = field(icub_eye.VISION_NECK_DEG["pitch"], range=(-40.0, 22.0),
+                              doc="[D] the eye's fixed neck pitch (degrees, §5.1)")
+    neck_yaw: float = field(icub_eye.VISION_NECK_DEG["yaw"], range=(-50.0, 50.0), doc="[D] the fixed neck yaw")
+    appears_at: tuple[int, ...] = field((), range=(0, None),
+                                        doc="per sphere, the trial from which it is there (§5.5 exp. 2); () all 0")
+    active_from: tuple[int, ...] = field((), range=(0, None), doc="per sphere, the trial from which a touch lights it")
+    light_probability: tuple[float, ...] = field((), range=(0.0, 1.0),
+                                                 doc="per sphere, the chance a touch lights it (§5.5 exp. 3)")
+    light_limit: tuple[int, ...] = field((), range=(0, None), doc="per sphere, it lights only its first K times (0: always)")
+
+    def validate(self):
+        super().validate()
+        n = len(self.sphere_centres)
+        for name in ("appears_at", "active_from", "light_probability", "light_limit"):
+            if getattr(self, name) and len(getattr(self, name)) != n:
+                raise ConfigError(f"world.{name}: one entry per sphere ({n}), got {len(getattr(self, name))}")
+
+    def schedule(self) -> icub_reach.SphereSchedule:
+        always = icub_reach.SphereSchedule.always(len(self.sphere_centres))
+        return icub_reach.SphereSchedule(self.appears_at or always.appears_at, self.active_from or always.active_from,
+                                         self.light_probability or always.light_probability,
+                                         self.light_limit or always.light_limit)
+
+
+@dataclass(frozen=True)
+class Ch6Learning(ch5.Ch5Learning):
+    tau_goal_pe: float = field(0.01, range=(1e-6, None), doc="goal-selector τ with the TP-PE signal (§5.4)")
+
+
+@dataclass(frozen=True)
+class Ch6Config:
+    experiment: str = field("ch6", choices=("ch6",))
+    seed: int = field(0, range=(0, 2**31 - 1))
+    systems: tuple[str, ...] = field(("GRAIL", "DS", "CS", "GRAIL4G", "GRAIL16Ex", "GRAIL32Ex"), choices=NAMES)
+    replications: int = field(10, range=(1, None), doc="replications per system (§5.5)")
+    protocol: ch5.Ch5Protocol = field(ch5.Ch5Protocol(trials=40_000))
+    world: Ch6World = field(Ch6World())
+    learning: Ch6Learning = field(Ch6Learning())
+    engine: ch5.Ch5Engine = field(ch5.Ch5Engine())
+
+    def validate(self):
+        if len(set(self.systems)) != len(self.systems):
+            raise ConfigError("systems: each system may appear once")
+        given = [s for s in self.systems if not SYSTEMS[s].events]
+        if given and self.world.schedule() != icub_reach.SphereSchedule.always(len(self.world.sphere_centres)):
+            raise ConfigError(f"systems {given}: DS and CS are given one goal per sphere, all there and lit by every "
+                              "touch (§5.5 exp. 1); a sphere schedule is for the GRAIL systems only")
+
+
+def params_of(cfg: Ch6Config, system: str) -> ge.GoalExpertParams:
+    """ch5's numbers; the goal selector's τ is tau_goal_pe for a TP-PE system (§5.4)."""
+    p = ch5.params_of(cfg)
+    if SYSTEMS[system].signal == "PE":
+        p = p._replace(tau_goal=jnp.asarray(cfg.learning.tau_goal_pe, jnp.float32))
+    return p
+
+
+def world_of(cfg: Ch6Config) -> icub_reach.ICubReach:
+    w = cfg.world
+    return icub_reach.ICubReach(icub_reach.WorldParams(
+        tau_v=w.tau_v, max_velocity=w.max_velocity, backend=w.backend, sphere_centres=w.sphere_centres,
+        sphere_radius=w.sphere_radius, sphere_schedule=w.schedule()))
+
+
+def event_maps(cfg: Ch6Config):
+    """[n_spheres, 60, 80] bool: each sphere's event map through the config's eye (§5.1)."""
+    w = cfg.world
+    return grail.eye_maps(w.sphere_centres, w.sphere_radius, {"pitch": w.neck_pitch, "yaw": w.neck_yaw})
+
+
+def build_systems(cfg: Ch6Config, world=None) -> dict[str, ge.GoalExpertSystem]:
+    world = world if world is not None else world_of(cfg)
+    p = cfg.protocol
+    events = grail.EventGoals(event_maps(cfg), world.params.sphere_schedule) if any(
+        SYSTEMS[s].events for s in cfg.systems) else None
+    out = {}
+    for name in cfg.systems:
+        s = SYSTEMS[name]
+        spec = ge.GoalExpertSpec(goal_arms=world.params.same_side_arms(), max_steps=p.max_steps,
+                                 pei_window=cfg.learning.pei_window, decoupled=s.decoupled,
+                                 experts_per_arm=s.experts_per_arm, goal_units=s.goal_units, signal=s.signal)
+        goals = events if s.events else ge.TouchGoals(any_touch_ends=True)
+        out[name] = ge.GoalExpertSystem(spec, world, p.trials_per_segment, goals)
+    return out
+
+
+def replication_key(seed: int, system: str, rep: int) -> jax.Array:
+    return jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), NAMES.index(system)), rep)
+
+
+def build_plan(cfg: Ch6Config) -> Plan:
+    """One group per system, each of cfg.replications replications; goal rows and expert columns padded
+    to the largest system's, so that every group's metrics share one array."""
+    systems = build_systems(cfg)
+    rows = max(s.spec.n_goals for s in systems.values())
+    columns = max(s.spec.n_experts for s in systems.values())
+    p = cfg.protocol
+    return grouped_plan(
+        "ch6", [{"system": name, "rep": r} for name in cfg.systems for r in range(cfg.replications)],
+        group_of=lambda row: row["system"], system_of=lambda g, _: ch5.GoalExpertGroup(systems[g], columns, rows),
+        inputs_of=lambda row: params_of(cfg, row["system"]),
+        key_of=lambda row: replication_key(cfg.seed, row["system"], row["rep"]),
+        n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
+        test_trials=p.test_trials_per_goal)
+
+
+def describe(cfg: Ch6Config, plan: Plan) -> str:
+    """The line `imjax run` prints before the run."""
+    return (f"[ch6] {plan.n_rows} replications ({', '.join(cfg.systems)}), {cfg.protocol.trials:,} trials each, "
+            f"{len(cfg.world.sphere_centres)} spheres, backend {cfg.world.backend}")
+
+
+COMPACT_TRIALS = ("trial_goal", "trial_expert", "trial_success", "trial_steps", "trial_sphere", "trial_lit",
+                  "trial_winner", "trial_erm_from_irv")
+COMPACT_SEGMENTS = ("expert_q", "goal_q", "goal_formed", "goal_erm_peak", "sphere_test_goal", "sphere_lit_count")
+
+
+def compact(cfg: Ch6Config, metrics: dict, table: list[dict]) -> dict:
+    """What the chapter-6 report reads, packed without loss (engine/store.py): test success per sphere,
+    each training trial's record, and the selectors' values and level 1's summary per segment."""
+    parts = store.pack("test_success", metrics["test_success"], cfg.protocol.test_trials_per_goal)
+    for name in COMPACT_TRIALS + COMPACT_SEGMENTS:
+        if name in metrics:
+            parts.update(store.pack(name, metrics[name]))
+    return parts

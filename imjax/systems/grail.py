@@ -1,0 +1,139 @@
+"""GRAIL (models.md §5): the chapter-5 decoupled system whose goals it forms itself from what its eye sees.
+
+``EventGoals`` is the ``Goals`` of systems/icub_goal_expert.py that makes a GoalExpertSystem GRAIL:
+- a fingertip of the moving arm touching a present sphere ends the trial (§5.1); the touch lights the
+  sphere as its schedule says (envs/icub_reach.light_spheres: from when, with what probability, for how
+  many touches), and the spheres that light up make the step's event map (envs/vision.event_map);
+- the event is first matched against the selected goal (the goal-matching signal, §5.3: the reward of
+  the expert, the expert selector's reinforcement and the predictor's teaching input), then presented
+  to level 1, which learns from it (core/goal_formation.learn, §5.2) [D: match, then learn];
+- a goal unit not yet formed does not learn at levels 2-4 and its trials draw the expert uniformly
+  (§5.4: "before any goal is formed, selections have no effect except which expert explores") [D];
+- a test of sphere s selects, among the formed goals whose pattern matches s's event, the one whose
+  pattern is closest to it (cosine) [D]; none: the sphere scores 0 (§5.5).
+GRAIL4G and 16 or 32 experts are GoalExpertSpec settings (goal_units, experts_per_arm), not other code.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from imjax.core import goal_formation, indexing
+from imjax.envs import icub_reach, vision
+from imjax.systems import icub_goal_expert as ge
+
+
+class SystemSetting(NamedTuple):
+    """One chapter-6 system: GRAIL's goals from events or DS/CS's given goals, and its sizes."""
+
+    events: bool  # GRAIL (goals formed from events, §5.2-5.4) or DS/CS (one goal per sphere, true touch)
+    decoupled: bool  # DS and GRAIL: expert selection per goal; CS: goal g's own expert
+    goal_units: int  # GRAIL's goal units (IR-V units); 0: one per sphere
+    experts_per_arm: int
+    signal: str  # the goal selector's IM signal: "PEI" or "PE" (§5.4, exp. 3)
+
+
+N, M_PER_ARM = goal_formation.N_GOALS, ge.EXPERTS_PER_ARM  # §5.4: 10 goal units, 8 experts (half per arm)
+SYSTEMS = {
+    "GRAIL": SystemSetting(True, True, N, M_PER_ARM, "PEI"),
+    "GRAIL_PE": SystemSetting(True, True, N, M_PER_ARM, "PE"),  # exp. 3
+    "GRAIL4G": SystemSetting(True, True, 4, M_PER_ARM, "PEI"),  # exp. 1: 4 goal units
+    "GRAIL16Ex": SystemSetting(True, True, N, 2 * M_PER_ARM, "PEI"),  # exp. 1: 16 experts
+    "GRAIL32Ex": SystemSetting(True, True, N, 4 * M_PER_ARM, "PEI"),  # exp. 1: 32 experts
+    "DS": SystemSetting(False, True, 0, M_PER_ARM, "PEI"),
+    "CS": SystemSetting(False, False, 0, M_PER_ARM, "PEI"),
+}
+
+
+class EventMemory(NamedTuple):
+    goals: goal_formation.GoalMemory  # level 1: IR-V and ER-M weights
+    spheres: icub_reach.SphereState  # present, lit this step, times lit
+    trials: jnp.ndarray  # int32: training trials finished since the run's start (the schedule's clock)
+
+
+class EventGoals:
+    """GRAIL's goals from the event maps of the world's spheres (see the module's docstring).
+
+    maps: [n_spheres, 60, 80] bool, each sphere's event map (vision.sphere_maps of the eye camera);
+    schedule: the spheres' SphereSchedule.
+    """
+
+    def __init__(self, maps, schedule: icub_reach.SphereSchedule):
+        self.images = jnp.asarray(maps, bool)  # [n_spheres, 60, 80]
+        self.maps = self.images.reshape(self.images.shape[0], -1)  # [n_spheres, n_pixels]
+        self.schedule = schedule
+
+    @property
+    def n_spheres(self) -> int:
+        return int(self.maps.shape[0])
+
+    def init(self, key, n_goals):
+        spheres = icub_reach.spheres_at_trial(icub_reach.spheres_init(self.n_spheres), self.schedule, jnp.int32(0))
+        return EventMemory(goal_formation.init(key, int(self.maps.shape[1]), n_goals), spheres,
+                           jnp.zeros((), jnp.int32))
+
+    def learns(self, memory: EventMemory, goal):
+        return indexing.take(goal_formation.formed(memory.goals).astype(jnp.float32), goal) > 0
+
+    def step(self, memory: EventMemory, touches, arm, goal, key, active):
+        """The step's touch, lighting, event map, goal matching and level-1 learning (§5.1-5.3)."""
+        touched = touches[arm] & memory.spheres.present
+        u = jax.random.uniform(key, (self.n_spheres,))
+        spheres = icub_reach.light_spheres(memory.spheres, self.schedule, touched, u, memory.trials)
+        event = jnp.any(spheres.lit)
+        event_map = vision.event_map(self.images, spheres.lit).reshape(-1)
+        achieved = goal_formation.matched(memory.goals, goal, event_map)
+        goals, winner = goal_formation.learn(memory.goals, event_map, gate=event & active)
+        from_irv = jnp.max(jnp.where(event_map > 0, indexing.take(goals.v, winner), 0.0))
+        record = {"sphere": jnp.where(jnp.any(touched), jnp.argmax(touched), -1).astype(jnp.int32),
+                  "lit": event.astype(jnp.int32), "winner": jnp.where(event, winner, -1).astype(jnp.int32),
+                  "erm_from_irv": jnp.where(event, from_irv, 0.0)}
+        return achieved, jnp.any(touched), EventMemory(goals, spheres, memory.trials), record
+
+    def trial_record(self, n):
+        zi = jnp.zeros((n,), jnp.int32)
+        return {"sphere": zi, "lit": zi, "winner": zi, "erm_from_irv": jnp.zeros((n,), jnp.float32)}
+
+    def next_trial(self, memory: EventMemory, end):
+        trials = memory.trials + end.astype(jnp.int32)
+        spheres = icub_reach.spheres_at_trial(memory.spheres, self.schedule, trials)
+        return EventMemory(memory.goals, jax.tree.map(lambda a, b: jnp.where(end, a, b), spheres, memory.spheres),
+                           trials)
+
+    def erm_peaks(self, memory: EventMemory) -> jnp.ndarray:
+        """[n_goals, n_spheres]: the largest ER-M activation when goal g is selected and sphere s lights up
+        (max_j v_gj + 0.7 m_sj, §5.3); goal g matches s's event where it exceeds 0.95."""
+        maps = self.maps.astype(jnp.float32)
+        return jax.vmap(lambda g: jax.vmap(lambda m: jnp.max(goal_formation.erm_activation(memory.goals, g, m)))(maps))(
+            jnp.arange(memory.goals.v.shape[0]))
+
+    def test_goals(self, memory: EventMemory):
+        v = memory.goals.v
+        maps = self.maps.astype(jnp.float32)
+        usable = goal_formation.formed(memory.goals)[:, None] & (self.erm_peaks(memory) > goal_formation.MATCH_THRESHOLD)
+        norms = jnp.linalg.norm(v, axis=1)[:, None] * jnp.linalg.norm(maps, axis=1)[None, :]
+        cosine = (v @ maps.T) / jnp.where(norms > 0, norms, 1.0)
+        unit = jnp.argmax(jnp.where(usable, cosine, -jnp.inf), axis=0).astype(jnp.int32)
+        return unit, jnp.any(usable, axis=0)
+
+    def test_step(self, memory: EventMemory, touches, arm, sphere):
+        touched = touches[arm] & memory.spheres.present
+        return touched[sphere], jnp.any(touched)
+
+    def summary(self, memory: EventMemory) -> dict:
+        """What a segment records of level 1 at its end (goal_*: one row per goal): the formed goals, each
+        (goal, sphere) pair's ER-M peak, the goal a test of each sphere selects (−1: none), the times
+        each sphere lit up so far."""
+        unit, valid = self.test_goals(memory)
+        return {"goal_formed": goal_formation.formed(memory.goals), "goal_erm_peak": self.erm_peaks(memory),
+                "sphere_test_goal": jnp.where(valid, unit, -1), "sphere_lit_count": memory.spheres.lit_count}
+
+
+def eye_maps(centres, radius: float, neck: dict | None = None) -> np.ndarray:
+    """[n_spheres, 60, 80] bool: each sphere's event map seen by the right eye with the neck at `neck`
+    (default robots/icub_eye.VISION_NECK_DEG); every sphere present, so one hides what lies behind it [D]."""
+    return np.asarray(vision.sphere_maps(vision.eye_camera(neck), jnp.asarray(centres, jnp.float32), radius))
