@@ -90,6 +90,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
             policy="imjax.experiments.ch5_calibration:policy"),
     _record("ch6", "chapter 6 (models.md §5): GRAIL forms its own goals from what the eye sees, against DS and CS",
             "ch6", "Ch6Config", "imjax.analysis.ch6_report:write_report",
+            bench=("imjax.bench.ch6", "chapter 6: GRAIL's level 1 and training loop against chapter 5's DS, in one call"),
             configs=("configs/ch6_exp1_smoke.toml", "configs/ch6_exp2_smoke.toml", "configs/ch6_exp3_smoke.toml",
                      "configs/ch6_exp1.toml", "configs/ch6_exp2.toml", "configs/ch6_exp3.toml")),
 )}

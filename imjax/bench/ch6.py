@@ -1,0 +1,94 @@
+"""`imjax bench ch6`: the chapter-6 training loop (models.md §5) against chapter 5's DS, in one call.
+
+- level 1 alone (systems/grail.EventGoals.step: the touch's lighting, the event map, goal matching and
+  goal formation) at each batch size: B steps per iteration of a jitted fori_loop, every step an event
+  (the costly case), µs per sequential step;
+- the GRAIL and the DS training loops on the chapter-6 world (a touch of any sphere ends a trial) at each
+  batch size: replication-steps/s over one timed segment, sequential step, compile time; GRAIL's cost as
+  a ratio to DS's measured in the same call; the empty while_loop iteration (the loop floor).
+"""
+
+from __future__ import annotations
+
+import time
+
+import jax
+import jax.numpy as jnp
+
+from imjax.bench import add_common, batch_sizes, write_json
+from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
+from imjax.engine.runner import device_description
+from imjax.experiments import ch5, ch6
+from imjax.systems import grail
+
+
+def level1_step_seconds(goals: grail.EventGoals, batch: int, steps: int) -> dict:
+    """`steps` sequential EventGoals steps of `batch` replications, each touching a sphere (an event)."""
+    memory = jax.vmap(lambda k: goals.init(k, grail.N))(jax.random.split(jax.random.key(0), batch))
+    n = goals.n_spheres
+
+    @jax.jit
+    def loop(mem):
+        def body(i, carry):
+            mem, hits = carry
+            touches = jnp.zeros((2, n), bool).at[0, i % n].set(True)
+            achieved, _, mem, _ = jax.vmap(goals.step, in_axes=(0, None, None, None, 0, None))(
+                mem, touches, 0, i % grail.N, jax.random.split(jax.random.fold_in(jax.random.key(1), i), batch),
+                jnp.array(True))
+            return mem, hits + jnp.sum(achieved)
+        return jax.lax.fori_loop(0, steps, body, (mem, jnp.zeros((), jnp.int32)))
+
+    t0 = time.perf_counter()
+    jax.block_until_ready(loop(memory))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    jax.block_until_ready(loop(memory))
+    seconds = time.perf_counter() - t0
+    return {"batch": batch, "steps": steps, "seconds": seconds, "compile_seconds": compile_s,
+            "sequential_step_seconds": seconds / steps, "replication_steps_per_second": batch * steps / seconds}
+
+
+def training_loop(system: str, batch: int, trials: int, max_steps: int) -> dict:
+    """One warm-up and one timed segment of `trials` trials (at most max_steps steps) of one system."""
+    cfg = ch6.Ch6Config(systems=(system,), replications=batch,
+                        protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
+                                                 max_steps=max_steps))
+    figures, rows = time_training_segment(ch6.build_plan(cfg))
+    return {**figures, "system": system, "trials_per_segment": trials, "max_steps": max_steps,
+            "mean_steps_per_trial": float(rows["trial_steps"].mean())}
+
+
+def add_arguments(p) -> None:
+    add_common(p, "1,64,512", 50, "trials of each timed training segment")
+    p.add_argument("--level1-steps", type=int, default=500, help="steps of the level-1 loop (default: %(default)s)")
+    p.add_argument("--max-steps", type=int, default=800, help="time-out of the timed training trials (default: %(default)s)")
+
+
+def main(args) -> dict:
+    batches = batch_sizes(args.batches)
+    dev = device_description(jax.local_devices())
+    print(f"device: {dev}", flush=True)
+    cfg = ch6.Ch6Config()
+    goals = grail.EventGoals(ch6.event_maps(cfg), cfg.world.schedule())
+    floor = empty_loop_seconds()
+    out = {"device": dev, "jax": jax.__version__, "empty_loop_iteration_seconds": floor, "level1": [], "training": []}
+    print(f"empty while_loop iteration: {floor * 1e9:.0f} ns", flush=True)
+    for b in batches:
+        r = level1_step_seconds(goals, b, args.level1_steps)
+        out["level1"].append(r)
+        print(f"level 1 (lighting, event map, matching, formation) batch {b:5d}: sequential step "
+              f"{r['sequential_step_seconds'] * 1e6:8.1f} µs | {r['replication_steps_per_second']:>12,.0f} "
+              f"replication-steps/s | compile {r['compile_seconds']:.1f} s", flush=True)
+    for b in batches:
+        pair = {name: training_loop(name, b, args.trials, args.max_steps) for name in ("DS", "GRAIL")}
+        pair["GRAIL"]["ratio_step_vs_ds"] = pair["GRAIL"]["sequential_step_seconds"] / pair["DS"]["sequential_step_seconds"]
+        for name, r in pair.items():
+            r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
+            out["training"].append(r)
+            print(f"{name:5s} training loop batch {b:5d}: {r['replication_steps_per_second']:>12,.0f} replication-steps/s | "
+                  f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs "
+                  f"({r['sequential_step_vs_empty_loop']:.1f}× the empty loop) | compile {r['compile_seconds']:.1f} s | "
+                  f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
+        print(f"GRAIL / DS sequential step at batch {b}: {pair['GRAIL']['ratio_step_vs_ds']:.2f}×", flush=True)
+    write_json(args.out, out)
+    return out

@@ -1,0 +1,49 @@
+"""Chapter 6 on the engine (experiments/ch6.py, models.md §5.5): a smoke run of experiment 2's schedule
+(sphere 3 lights only from trial 20, sphere 4 appears at trial 40) through `imjax run` and its report; the
+schedule holds in the recorded trials, and the same seed gives identical arrays."""
+
+import json
+
+import numpy as np
+
+from imjax.config import dumps_toml, to_dict
+from imjax.engine import io, store
+from imjax.experiments import registry
+from imjax.experiments.runs import report, run_config
+
+
+class Args:
+    resume, overwrite, max_segments, max_seconds, no_progress, no_report = False, False, None, None, True, True
+
+    def __init__(self, out):
+        self.out = out
+
+
+def test_a_chapter_6_smoke_run_keeps_the_schedule_and_reports(tmp_path):
+    cfg = registry.load_config("configs/ch6_exp2_smoke.toml", {"replications": 1, "protocol.test_trials_per_goal": 2})
+    path = tmp_path / "ch6.toml"
+    io.write_text(path, dumps_toml(to_dict(cfg)))
+    run_config(path, Args(tmp_path / "a"))
+    run_config(path, Args(tmp_path / "b"))
+    a, b = (store.read_metrics(tmp_path / d / store.METRICS) for d in "ab")
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)  # same seed: identical arrays
+
+    trial = np.arange(60).reshape(3, 20)  # the run's trial index of each record (3 segments of 20)
+    sphere, lit = a["trial_sphere"][0], a["trial_lit"][0] > 0
+    assert not np.any(sphere[trial < 40] == 3)  # sphere 4 is not there before trial 40
+    assert not np.any(lit[trial < 20] & (sphere[trial < 20] == 2))  # sphere 3 lights only from trial 20
+    assert np.all(lit[sphere >= 0] | (sphere[sphere >= 0] == 2))  # every other touch lit its sphere
+    assert a["test_success"].shape == (1, 3, 4) and a["goal_erm_peak"].shape == (1, 3, 10, 4)
+
+    text = report(tmp_path / "a")
+    assert "# Chapter 6" in text and "sphere 4 (left side, appears at 40)" in text
+    stats = json.loads((tmp_path / "a" / "stats.json").read_text())
+    assert stats["summary"]["GRAIL"]["n"] == 1
+    for name in ("test_success", "goal_formation", "goal_matching", "unit_associations", "replications"):
+        assert (tmp_path / "a" / "figures" / f"{name}.png").exists(), name
+    assert (tmp_path / "a" / store.COMPACT).exists()
+    compact = store.read_metrics(tmp_path / "a" / store.COMPACT)
+    for name in compact:
+        np.testing.assert_array_equal(compact[name], a[name], err_msg=name)  # packed without loss
