@@ -41,6 +41,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                         "call began, judged by the longest segment so far (default: no limit)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
     p.add_argument("--no-report", action="store_true", help="skip the report at the end")
+    d = p.add_argument_group("many processes (jax.distributed; README.md, \"Many hosts\")")
+    d.add_argument("--distributed", action="store_true",
+                   help="one run over several processes: each gets its share of the replications, process 0 writes "
+                        "the run directory; the three options below default to what JAX detects (e.g. SLURM's variables)")
+    d.add_argument("--coordinator", default=None, metavar="HOST:PORT", help="process 0's address and a free port")
+    d.add_argument("--num-processes", type=_positive_int, default=None, help="how many processes take part")
+    d.add_argument("--process-id", type=int, default=None, help="this process's index, 0 … num-processes − 1")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -87,6 +94,10 @@ def _bench(which: str, options: list[str]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if getattr(args, "distributed", False):  # before anything imports a module that touches a device
+        from imjax.engine.distributed import initialize
+
+        initialize(args.coordinator, args.num_processes, args.process_id)
     try:
         if args.command == "list":
             from imjax.bench import BENCHES

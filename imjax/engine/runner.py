@@ -1,8 +1,10 @@
-"""The segment loop: sharded over local devices, checkpointed, resumable, with a manifest.
+"""The segment loop: sharded over the devices, checkpointed, resumable, with a manifest.
 
 The replication axis of every group is padded to a multiple of the device count and sharded over
 a 1-D mesh ("rep") with ``shard_map``: each device runs its own while_loop on its replications,
-with no communication inside a segment. Python acts only at segment boundaries.
+with no communication inside a segment. Python acts only at segment boundaries. Under
+``jax.distributed`` the mesh spans every process's devices (engine/distributed.py): each process
+checkpoints its own share, and process 0 writes the run directory.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from imjax.engine import io, store
+from imjax.engine import distributed, io, store
 from imjax.engine.plan import Plan
 from imjax.engine.progress import Progress
 from imjax.engine.segment import pad_rows
@@ -121,7 +123,7 @@ class SegmentRunner:
 
     def __init__(self, plan: Plan, devices=None):
         self.plan = plan
-        self.devices = list(devices) if devices is not None else jax.local_devices()
+        self.devices = list(devices) if devices is not None else jax.devices()
         n = len(self.devices)
         self.mesh = Mesh(np.array(self.devices), (AXIS,))
         self.sizes = {g: len(idx) for g, idx in plan.groups.items()}
@@ -130,8 +132,9 @@ class SegmentRunner:
         self.init_args = ({g: pad_rows(init_inputs[g], self.sizes[g], n) for g in plan.groups},
                           {g: pad_rows(keys[g], self.sizes[g], n) for g in plan.groups})
         shard = NamedSharding(self.mesh, P(AXIS))
-        self.inputs = jax.device_put(self.inputs, shard)
-        self.init_args = jax.device_put(self.init_args, shard)
+        # from the host: with several processes each takes its devices' rows of the same arrays
+        self.inputs = jax.device_put(jax.device_get(self.inputs), shard)
+        self.init_args = jax.device_put(jax.device_get(self.init_args), shard)
         self._init = jax.jit(jax.shard_map(plan.init_fn, mesh=self.mesh, in_specs=(P(AXIS), P(AXIS)),
                                            out_specs=P(AXIS), check_vma=False))
         self._segment = jax.jit(
@@ -165,7 +168,7 @@ class SegmentRunner:
 
     def rows_of(self, metrics_by_group) -> dict[str, np.ndarray]:
         """Group-wise metrics (padded) -> name -> [n_rows, ...] in table order, on the host."""
-        host = jax.device_get(metrics_by_group)
+        host = distributed.to_host(metrics_by_group)
         out: dict[str, np.ndarray] = {}
         for g, idx in self.plan.groups.items():
             for name, arr in host[g].items():
@@ -185,16 +188,18 @@ def _fingerprint(plan: Plan, config_text: str | None) -> str:
 
 def save_checkpoint(path: Path, state, metrics_list: list[dict], segments_done: int, fingerprint: str,
                     calls: list[float] | None = None):
-    """The state, the metrics of every segment done and, in `calls`, the wall seconds of each call so far
-    (this one up to now): a call killed later still counts its time up to here."""
-    leaves = jax.tree.leaves(jax.device_get(state))
-    arrays = {f"state_{i}": np.asarray(x) for i, x in enumerate(leaves)}
+    """The state (this process's share of it), the metrics of every segment done and, in `calls`, the wall
+    seconds of each call so far (this one up to now): a call killed later still counts its time up to here.
+    With several processes the file it replaces is kept as the previous generation."""
+    arrays = {f"state_{i}": x for i, x in enumerate(distributed.local_leaves(state))}
     if metrics_list:
         for name in metrics_list[0]:
             arrays[f"metric_{name}"] = np.stack([m[name] for m in metrics_list], axis=1)
     arrays["segments_done"] = np.asarray(segments_done)
     arrays["fingerprint"] = np.asarray(fingerprint)
     arrays["calls_seconds"] = np.asarray(calls or [], np.float64)
+    if distributed.multi() and path.exists():
+        os.replace(path, distributed.previous(path))
     io.write_npz(path, arrays)
 
 
@@ -205,31 +210,59 @@ class Checkpoint(NamedTuple):
     calls: list  # wall seconds of the calls before (the last one up to its last checkpoint)
 
 
+def checkpoint_segments(path: Path) -> int:
+    """The segments a checkpoint file holds (0 where there is none)."""
+    if not path.exists():
+        return 0
+    with np.load(path) as z:
+        return int(z["segments_done"])
+
+
+def find_checkpoint(path: Path) -> Path | None:
+    """The checkpoint to resume from: this process's file, or with several processes the generation
+    (latest or previous) at the last segment that every process has; None to start afresh."""
+    if not distributed.multi():
+        return path if path.exists() else None
+    files = [f for f in (path, distributed.previous(path)) if f.exists()]
+    common = distributed.common_segment(max((checkpoint_segments(f) for f in files), default=0))
+    if common == 0:
+        return None
+    for f in files:
+        if checkpoint_segments(f) == common:
+            return f
+    raise RunDirectoryError(f"{path}: no checkpoint of this process at segment {common}, the last one every "
+                            "process has; cannot resume")
+
+
 def load_checkpoint(path: Path, state_like, fingerprint: str) -> Checkpoint:
     with np.load(path) as z:
         if str(z["fingerprint"]) != fingerprint:
             raise RunDirectoryError(f"{path}: checkpoint belongs to another config; refusing to resume")
-        treedef = jax.tree.structure(state_like)
-        n = treedef.num_leaves
+        n = jax.tree.structure(state_like).num_leaves
         leaves = [z[f"state_{i}"] for i in range(n)]
         segments_done = int(z["segments_done"])
         names = [k[len("metric_"):] for k in z.files if k.startswith("metric_")]
         metrics_list = [{name: z[f"metric_{name}"][:, s] for name in names} for s in range(segments_done)]
         calls = z["calls_seconds"].tolist() if "calls_seconds" in z.files else []
-    return Checkpoint(jax.tree.unflatten(treedef, leaves), metrics_list, segments_done, calls)
+    return Checkpoint(distributed.from_local_leaves(state_like, leaves), metrics_list, segments_done, calls)
 
 
-def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool, config_text: str | None = None) -> None:
+def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool, config_text: str | None = None,
+                    check_only: bool = False) -> None:
     """Refuse to reuse a finished or foreign run directory unless asked; overwrite empties it (the report,
     its figures and every file of the run it replaces go), resume refuses a directory of another config
-    before anything in it changes. Either way, temporary files left by a write that was killed go."""
+    before anything in it changes. Either way, temporary files left by a write that was killed go.
+    check_only: the refusals alone, nothing changed (every process checks; process 0 then prepares)."""
     if run_dir.exists() and not run_dir.is_dir():
         raise RunDirectoryError(f"{run_dir} is a file, not a run directory")
     if run_dir.exists() and any(run_dir.iterdir()):
         if overwrite:
-            if not any((run_dir / n).exists() for n in (*store.RUN_FILES, CHECKPOINT, store.METRICS, store.COMPACT)):
+            if not any((run_dir / n).exists() for n in (*store.RUN_FILES, CHECKPOINT, store.METRICS, store.COMPACT)) \
+                    and not any(run_dir.glob("checkpoint.p*.npz")):
                 raise RunDirectoryError(f"{run_dir} is not a run directory (no config.toml, manifest.json or "
                                         "metrics); refusing to empty it for --overwrite")
+            if check_only:
+                return
             for entry in run_dir.iterdir():
                 shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
         elif not resume:
@@ -239,7 +272,11 @@ def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool, config_text: s
                 and (run_dir / "config.toml").read_text() != config_text:
             raise RunDirectoryError(f"{run_dir} holds a run of another config (its config.toml differs); "
                                     "refusing to resume (pass --overwrite to replace it)")
+        if check_only:
+            return
         io.remove_temporaries(run_dir)
+    if check_only:
+        return
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
         probe = run_dir / ".imjax-write-test"
@@ -262,23 +299,29 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     """
     t_start = time.perf_counter()
     fingerprint = _fingerprint(plan, config_text)
+    main = distributed.is_main()
+    progress = progress and main
     if run_dir is not None:
         run_dir = Path(run_dir)
-        prepare_run_dir(run_dir, resume, overwrite, config_text)
+        prepare_run_dir(run_dir, resume, overwrite, config_text, check_only=True)  # every process refuses alike
+        distributed.barrier("imjax-run-dir-checked")
+        if main:
+            prepare_run_dir(run_dir, resume, overwrite, config_text)
+        distributed.barrier("imjax-run-dir-ready")
     runner = SegmentRunner(plan, devices)
     state = runner.initial_state()
     metrics_list: list[dict] = []
     start = 0
     earlier_calls: list[float] = []
-    ckpt = run_dir / CHECKPOINT if run_dir is not None else None
-    if resume and ckpt is not None and ckpt.exists():
-        host_state, metrics_list, start, earlier_calls = load_checkpoint(ckpt, state, fingerprint)
+    ckpt = distributed.checkpoint_path(run_dir, CHECKPOINT) if run_dir is not None else None
+    found = find_checkpoint(ckpt) if resume and ckpt is not None else None
+    if found is not None:
         # each leaf placed as the initial state's (on one device, init's outputs come out replicated): the
         # resumed call lowers to the same program, so the compilation cache serves it
-        state = jax.device_put(host_state, jax.tree.map(lambda x: x.sharding, state))
+        state, metrics_list, start, earlier_calls = load_checkpoint(found, state, fingerprint)
         if progress:
             print(f"[{plan.name}] resuming from segment {start}/{plan.n_segments}", flush=True)
-    if run_dir is not None and config_text is not None:
+    if run_dir is not None and config_text is not None and main:
         io.write_text(run_dir / "config.toml", config_text)
     if progress:
         print(f"[{plan.name}] compiling the segment program: {len(plan.groups)} group(s), {plan.n_rows} replications "
@@ -324,8 +367,9 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         "segment_loop_seconds_this_call": loop_seconds, "wall_seconds_this_call": time.perf_counter() - t_start,
         "complete": segments_done == plan.n_segments, **({"stopped_by_criterion": True} if stopped_by_criterion else {}),
         "config_fingerprint": fingerprint, "engine": plan.engine,
+        **({"processes": distributed.processes()} if distributed.multi() else {}),
     }
-    if run_dir is not None:
+    if run_dir is not None and main:
         # the calls before this one, as the checkpoint it resumed from counted them (a killed call too)
         manifest["calls"] = earlier_calls + [manifest["wall_seconds_this_call"]]
         manifest["wall_seconds_total"] = float(sum(manifest["calls"]))

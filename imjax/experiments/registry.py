@@ -92,7 +92,8 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
             "ch6", "Ch6Config", "imjax.analysis.ch6_report:write_report",
             bench=("imjax.bench.ch6", "chapter 6: GRAIL's level 1 and training loop against chapter 5's DS, in one call"),
             configs=("configs/ch6_exp1_smoke.toml", "configs/ch6_exp2_smoke.toml", "configs/ch6_exp3_smoke.toml",
-                     "configs/ch6_goal_formation.toml", "configs/ch6_exp1.toml", "configs/ch6_exp2.toml", "configs/ch6_exp3.toml")),
+                     "configs/ch6_goal_formation.toml", "configs/ch6_exp1.toml", "configs/ch6_exp2.toml",
+                     "configs/ch6_exp3.toml")),
 )}
 
 

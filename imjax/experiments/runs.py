@@ -8,7 +8,7 @@ import numpy as np
 
 from imjax import config as cfgmod
 from imjax.config import ConfigError
-from imjax.engine import run, store
+from imjax.engine import distributed, run, store
 from imjax.engine.store import SavedRun
 from imjax.experiments import registry
 from imjax.experiments.registry import config_from_dict, load_config
@@ -22,7 +22,8 @@ def _default_out(cfg, name: str) -> Path:
 
 def run_config(path: Path, args, cfg=None, name: str | None = None, command: str = "run") -> Path:
     """`imjax run` / `imjax sweep`: the experiment's plan through the engine, then its compact metrics and
-    its report (unless --no-report), or the command that continues a run stopped early."""
+    its report (unless --no-report), or the command that continues a run stopped early. In one of several
+    processes (`imjax run --distributed`, engine/distributed.py) process 0 alone writes the outputs."""
     cfg = cfg if cfg is not None else load_config(path)
     experiment = registry.get(cfg.experiment)
     out = args.out or _default_out(cfg, name or Path(path).stem)
@@ -32,6 +33,8 @@ def run_config(path: Path, args, cfg=None, name: str | None = None, command: str
     res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=cfgmod.dumps_toml(cfgmod.to_dict(cfg)),
               progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
               seed=cfg.seed, checkpoint_every=policy.checkpoint_every, should_stop=policy.should_stop)
+    if not distributed.is_main():
+        return out
     if res.finished:
         store.write_compact(out, experiment.resolve("compact")(cfg, res.metrics, plan.table))
         if not args.no_report:
