@@ -285,7 +285,8 @@ def figure_replications(a: Analysis, fig_dir: Path) -> None:
     """Per-replication cases (§5.5, exp. 3): each replication's test success per sphere, one row of panels
     per system."""
     reps = max(len(v) for v in a.idx.values())
-    fig, axes = plt.subplots(len(a.systems), reps, figsize=(2.1 * reps + 0.8, 2.0 * len(a.systems) + 0.7),
+    width = max(2.1 * reps + 0.8, 6.5)
+    fig, axes = plt.subplots(len(a.systems), reps, figsize=(width, 2.0 * len(a.systems) + 0.9),
                              sharex=True, sharey=True, squeeze=False)
     for r, s in enumerate(a.systems):
         for c in range(reps):
@@ -303,8 +304,9 @@ def figure_replications(a: Analysis, fig_dir: Path) -> None:
     for ax in axes[-1]:
         ax.set_xlabel("trials", fontsize=7)
     handles = [plt.Line2D([], [], color=plt.cm.tab10(g)) for g in range(a.n_spheres)]
-    fig.legend(handles, sphere_labels(a.run.cfg), loc="lower center", ncol=min(4, a.n_spheres), fontsize=7, frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    ncol = min(a.n_spheres, 4 if width > 9 else 2)
+    fig.legend(handles, sphere_labels(a.run.cfg), loc="lower center", ncol=ncol, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.1 if ncol >= a.n_spheres else 0.16, 1, 1))
     save_figure(fig, fig_dir / "replications.png", tight=False)
 
 
