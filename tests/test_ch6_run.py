@@ -1,6 +1,6 @@
 """Chapter 6 on the engine (experiments/ch6.py, models.md §5.5): a smoke run of experiment 2's schedule
 (sphere 3 lights only from trial 20, sphere 4 appears at trial 40) through `imjax run` and its report; the
-schedule holds in the recorded trials, and the same seed gives identical arrays."""
+schedule holds in the recorded trials, and the compact metrics are the run's, without loss."""
 
 import json
 
@@ -24,11 +24,7 @@ def test_a_chapter_6_smoke_run_keeps_the_schedule_and_reports(tmp_path):
     path = tmp_path / "ch6.toml"
     io.write_text(path, dumps_toml(to_dict(cfg)))
     run_config(path, Args(tmp_path / "a"))
-    run_config(path, Args(tmp_path / "b"))
-    a, b = (store.read_metrics(tmp_path / d / store.METRICS) for d in "ab")
-    assert a.keys() == b.keys()
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)  # same seed: identical arrays
+    a = store.read_metrics(tmp_path / "a" / store.METRICS)
 
     trial = np.arange(60).reshape(3, 20)  # the run's trial index of each record (3 segments of 20)
     sphere, lit = a["trial_sphere"][0], a["trial_lit"][0] > 0

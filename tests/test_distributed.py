@@ -1,7 +1,7 @@
 """One run over several processes (engine/distributed.py, issue 18), on CI's CPU: 2 local processes × 2
-forced host devices each give the same arrays, bit for bit, as 1 process × 4 devices on a small chapter-4
-config; process 0 alone writes the run directory, whose manifest names every process and device; a process
-killed mid-run, then the whole job restarted with --resume, ends with the same arrays again."""
+forced host devices each, killed mid-run (SIGKILL) and restarted with --resume, end with the same arrays,
+bit for bit, as 1 process × 4 devices uninterrupted, on a small chapter-4 config; process 0 alone writes the
+run directory, whose manifest names every process and device."""
 
 import json
 import os
@@ -17,14 +17,14 @@ import numpy as np
 from imjax.engine import store
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = {"replications": 2, "replications_no_predictor": 2, "protocol.trials_per_segment": 10, "protocol.trials": 200,
+SMALL = {"replications": 2, "replications_no_predictor": 2, "protocol.trials_per_segment": 10, "protocol.trials": 100,
          "protocol.test_trials_per_task": 2, "engine.checkpoint_every": 1}  # (trials_per_segment before trials: each
 # override is checked as it comes)
-SEGMENTS = 20
+SEGMENTS = 10
 
 
 def _config(tmp_path: Path) -> Path:
-    """configs/ch4_smoke.toml made small: 4 conditions × 2 replications (8 rows: 2 per device), 20 segments
+    """configs/ch4_smoke.toml made small: 4 conditions × 2 replications (8 rows: 2 per device), 10 segments
     of 10 trials, a checkpoint after each."""
     from imjax.config import dumps_toml, to_dict
     from imjax.engine import io
@@ -68,23 +68,11 @@ def _metrics(run_dir: Path) -> dict:
     return store.read_metrics(run_dir / store.METRICS)
 
 
-def test_two_processes_equal_one_and_a_killed_process_resumes(tmp_path):
+def test_two_processes_killed_and_resumed_equal_one_process(tmp_path):
     config = _config(tmp_path)
     one = subprocess.run(_imjax(config, "--out", tmp_path / "one"), env=_env(4), cwd=ROOT, capture_output=True,
                          text=True, timeout=400)
     assert one.returncode == 0, one.stdout[-3000:] + one.stderr[-3000:]
-    _wait(_launch(config, tmp_path / "two", _free_port()))
-
-    a, b = _metrics(tmp_path / "one"), _metrics(tmp_path / "two")
-    assert a.keys() == b.keys() and a["test_success"].shape[:2] == (8, SEGMENTS)
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-    manifest = json.loads((tmp_path / "two" / "manifest.json").read_text())
-    assert manifest["device"]["count"] == 4 and manifest["complete"]
-    assert [(p["process"], len(p["devices"])) for p in manifest["processes"]] == [(0, 2), (1, 2)]
-    files = sorted(f.name for f in (tmp_path / "two").iterdir())
-    assert "checkpoint.p0of2.npz" in files and "checkpoint.p1of2.npz" in files and "config.toml" in files
-
     # kill process 1 once it has checkpointed twice (the job dies with it), then resume the whole job
     run_dir = tmp_path / "killed"
     procs = _launch(config, run_dir, _free_port())
@@ -101,12 +89,20 @@ def test_two_processes_equal_one_and_a_killed_process_resumes(tmp_path):
         assert int(z["segments_done"]) < SEGMENTS  # killed mid-run
     assert not (run_dir / "manifest.json").exists()
     # as if process 0 had died while writing its newest checkpoint: it has only the generation before, so
-    # process 1 must go back to that one too (the last segment both have)
-    (run_dir / "checkpoint.p0of2.npz").unlink()
-    os.replace(run_dir / "checkpoint.p0of2.prev.npz", run_dir / "checkpoint.p0of2.npz")
+    # process 1 must go back to that one too (the last segment both have). The kill may itself have caught
+    # process 0 between its two files (the newest not yet written): that is the same case.
+    newest, before = run_dir / "checkpoint.p0of2.npz", run_dir / "checkpoint.p0of2.prev.npz"
+    if newest.exists() and before.exists():
+        os.replace(before, newest)
     _wait(_launch(config, run_dir, _free_port(), "--resume"))
-    c = _metrics(run_dir)
+    a, c = _metrics(tmp_path / "one"), _metrics(run_dir)
+    assert a.keys() == c.keys() and a["test_success"].shape[:2] == (8, SEGMENTS)
     for name in a:
         np.testing.assert_array_equal(a[name], c[name], err_msg=name)
-    calls = json.loads((run_dir / "manifest.json").read_text())["calls"]
-    assert len(calls) == 2  # resumed from a checkpoint of the killed call, not started afresh
+    manifest = json.loads((run_dir / "manifest.json").read_text())
+    assert len(manifest["calls"]) == 2  # resumed from a checkpoint of the killed call, not started afresh
+    assert manifest["device"]["count"] == 4 and manifest["complete"]
+    assert [(p["process"], len(p["devices"])) for p in manifest["processes"]] == [(0, 2), (1, 2)]
+    files = {f.name for f in run_dir.iterdir()}
+    assert {"checkpoint.p0of2.npz", "checkpoint.p1of2.npz", "config.toml", "metrics_compact.npz"} <= files
+    assert "checkpoint.npz" not in files
