@@ -17,14 +17,14 @@ import numpy as np
 from imjax.engine import store
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = {"replications": 2, "replications_no_predictor": 2, "protocol.trials_per_segment": 10, "protocol.trials": 100,
+SMALL = {"conditions": ["RND"], "replications_no_predictor": 8, "protocol.trials_per_segment": 10, "protocol.trials": 100,
          "protocol.test_trials_per_task": 2, "engine.checkpoint_every": 1}  # (trials_per_segment before trials: each
 # override is checked as it comes)
 SEGMENTS = 10
 
 
 def _config(tmp_path: Path) -> Path:
-    """configs/ch4_smoke.toml made small: 4 conditions × 2 replications (8 rows: 2 per device), 10 segments
+    """configs/ch4_smoke.toml made small: the random selector × 8 replications (2 per device), 10 segments
     of 10 trials, a checkpoint after each."""
     from imjax.config import dumps_toml, to_dict
     from imjax.engine import io
