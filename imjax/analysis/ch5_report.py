@@ -17,8 +17,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from imjax.analysis import ch5_study, study_table  # noqa: E402
-from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
-from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
+from imjax.analysis.run_info import device_text, figure_lines, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
+from imjax.analysis.score_plots import score_boxplot, success_bands  # noqa: E402
+from imjax.analysis.scores import reached_criterion, system_scores  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
@@ -51,11 +52,7 @@ class Analysis(NamedTuple):
 def analyse(run: SavedRun) -> Analysis:
     cfg, metrics, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
-    cap = trials_covered(metrics["test_success"], tps)
-    n_goals = metrics["test_success"].shape[2]
-    score, final = trials_to_criterion(metrics["test_success"], range(n_goals), tps, cap)
-    systems = list(cfg.systems)
-    idx = {s: [i for i, r in enumerate(table) if r["system"] == s] for s in systems}
+    cap, n_goals, score, final, systems, idx = system_scores(cfg, metrics, table)
     goal_arms = [same_side_arm(c) for c in cfg.world.sphere_centres]
     rows = []
     for i, r in enumerate(table):
@@ -110,16 +107,9 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     and replications, vs trials, one panel per system; each goal labelled with its side and its arms."""
     fig, axes = plt.subplots(1, len(a.systems), figsize=(6.5 * len(a.systems), 4.6), sharey=True, squeeze=False)
     for ax, s in zip(axes[0], a.systems):
-        ts = a.run.metrics["test_success"][a.idx[s]]
-        for g, label in enumerate(goal_labels(a, s)):
-            q25, q50, q75 = np.percentile(ts[:, :, g], [25, 50, 75], axis=0)
-            ax.plot(a.x_trials, q50, color=plt.cm.tab10(g), label=label)
-            ax.fill_between(a.x_trials, q25, q75, color=plt.cm.tab10(g), alpha=0.15, lw=0)
-        ax.plot(a.x_trials, ts.mean(axis=(0, 2)), color="k", lw=2, label="mean over goals and replications")
-        ax.axhline(0.95, color="gray", ls=":", lw=0.8)
+        success_bands(ax, a.x_trials, a.run.metrics["test_success"][a.idx[s]], goal_labels(a, s),
+                      "mean over goals and replications")
         ax.set_title(f"{s}: test success ({len(a.idx[s])} replications)")
-        ax.set_xlabel("training trials")
-        ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=7, loc="best")
     axes[0][0].set_ylabel("test success (median, IQR shaded)")
     save_figure(fig, fig_dir / "test_success.png")
@@ -128,13 +118,7 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
 def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
     """Box plots of the scores with every replication's score jittered sideways."""
     fig, ax = plt.subplots(figsize=(5, 4.2))
-    ax.boxplot([a.score[a.idx[s]] for s in a.systems], tick_labels=a.systems, showfliers=False)
-    jitter = np.random.default_rng(0)
-    for k, s in enumerate(a.systems):
-        ax.scatter(k + 1 + jitter.uniform(-0.12, 0.12, len(a.idx[s])), a.score[a.idx[s]], s=10, alpha=0.6, zorder=3)
-    if (a.score >= a.cap).any():
-        ax.axhline(a.cap, color="gray", ls=":")
-    ax.set_ylim(0, None)
+    score_boxplot(ax, a.systems, [a.score[a.idx[s]] for s in a.systems], a.cap)
     ax.set_ylabel(f"trials to 95% (never: {a.cap:,})")
     p = a.test["kruskal"]["p"] if a.test.get("kruskal") else float("nan")
     ax.set_title(f"score; Kruskal-Wallis p = {p:.3g}")
@@ -236,10 +220,7 @@ def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[st
                 ("scene_eye.png", "The scene from the right-eye camera (neck at zero, 57° vertical field of view: the two "
                                   "upper spheres are in view, the two lower ones below it)."),
                 ("scene_outside.png", "The scene from outside, both arms at mid-range: the four spheres (radius 4 cm).")]
-    for name, caption in captions:
-        if (fig_dir / name).exists():
-            L += [f"![{name}](figures/{name})", "", f"*{caption}* (`figures/{name}`)", ""]
-    return L
+    return L + figure_lines(fig_dir, captions)
 
 
 def write_report(run: SavedRun) -> str:

@@ -19,8 +19,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
-from imjax.analysis.scores import reached_criterion, trials_covered, trials_to_criterion  # noqa: E402
+from imjax.analysis.run_info import device_text, figure_lines, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
+from imjax.analysis.score_plots import score_boxplot, success_bands  # noqa: E402
+from imjax.analysis.scores import reached_criterion, system_scores  # noqa: E402
 from imjax.core.goal_formation import FORMATION_THRESHOLD, MAP_WEIGHT, MATCH_THRESHOLD  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
@@ -89,11 +90,7 @@ class Analysis(NamedTuple):
 def analyse(run: SavedRun) -> Analysis:
     cfg, m, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
-    cap = trials_covered(m["test_success"], tps)
-    n_spheres = m["test_success"].shape[2]
-    score, final = trials_to_criterion(m["test_success"], range(n_spheres), tps, cap)
-    systems = list(cfg.systems)
-    idx = {s: [i for i, r in enumerate(table) if r["system"] == s] for s in systems}
+    cap, n_spheres, score, final, systems, idx = system_scores(cfg, m, table)
     goal_arms = [same_side_arm(c) for c in cfg.world.sphere_centres]
     test_goal = m.get("sphere_test_goal", np.zeros(m["test_success"].shape, np.int32))
     rows = []
@@ -150,16 +147,8 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     rows = -(-len(a.systems) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(5.6 * cols, 3.9 * rows + 0.6), sharey=True, squeeze=False)
     for ax, s in zip(axes.flat, a.systems):
-        ts = a.run.metrics["test_success"][a.idx[s]]
-        for g in range(a.n_spheres):
-            q25, q50, q75 = np.percentile(ts[:, :, g], [25, 50, 75], axis=0)
-            ax.plot(a.x_trials, q50, color=plt.cm.tab10(g), label=labels[g])
-            ax.fill_between(a.x_trials, q25, q75, color=plt.cm.tab10(g), alpha=0.15, lw=0)
-        ax.plot(a.x_trials, ts.mean(axis=(0, 2)), color="k", lw=2, label="mean")
-        ax.axhline(0.95, color="gray", ls=":", lw=0.8)
+        success_bands(ax, a.x_trials, a.run.metrics["test_success"][a.idx[s]], labels, "mean")
         ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10)
-        ax.set_xlabel("training trials")
-        ax.set_ylim(-0.02, 1.02)
     for ax in axes[:, 0]:
         ax.set_ylabel("test success")
     for ax in list(axes.flat)[len(a.systems):]:
@@ -174,13 +163,7 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
 def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
     """Box plots of the scores with every replication's score jittered sideways; ANOVA's p in the title."""
     fig, ax = plt.subplots(figsize=(1.2 * len(a.systems) + 2.5, 4.2))
-    ax.boxplot([a.score[a.idx[s]] for s in a.systems], tick_labels=a.systems, showfliers=False)
-    jitter = np.random.default_rng(0)
-    for k, s in enumerate(a.systems):
-        ax.scatter(k + 1 + jitter.uniform(-0.12, 0.12, len(a.idx[s])), a.score[a.idx[s]], s=10, alpha=0.6, zorder=3)
-    if (a.score >= a.cap).any():
-        ax.axhline(a.cap, color="gray", ls=":")
-    ax.set_ylim(0, None)
+    score_boxplot(ax, a.systems, [a.score[a.idx[s]] for s in a.systems], a.cap)
     ax.set_ylabel(f"trials to 95% mean test success (never: {a.cap:,})")
     p = a.test["anova"]["p"] if a.test.get("anova") else float("nan")
     ax.set_title(f"score; one-way ANOVA p = {p:.3g}", fontsize=10)
@@ -385,10 +368,7 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
                 ("unit_associations.png", "Unit-to-sphere association maps."),
                 ("formed_goals.png", "Formed goal units over training."),
                 ("replications.png", "Per-replication cases: each replication's test success per sphere.")]
-    for name, caption in captions:
-        if (fig_dir / name).exists():
-            L += [f"![{name}](figures/{name})", "", f"*{caption}* (`figures/{name}`)", ""]
-    return L
+    return L + figure_lines(fig_dir, captions)
 
 
 def write_report(run: SavedRun) -> str:

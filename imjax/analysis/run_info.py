@@ -50,3 +50,12 @@ def write_markdown(run_dir: Path, lines: list[str]) -> str:
     text = "\n".join(lines) + "\n"
     io.write_text(Path(run_dir) / "report.md", text)
     return text
+
+
+def figure_lines(fig_dir: Path, captions: list[tuple[str, str]]) -> list[str]:
+    """report.md's lines for each (file, caption) whose figure exists: the image, its caption and path."""
+    lines = []
+    for name, caption in captions:
+        if (Path(fig_dir) / name).exists():
+            lines += [f"![{name}](figures/{name})", "", f"*{caption}* (`figures/{name}`)", ""]
+    return lines

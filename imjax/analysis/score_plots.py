@@ -1,5 +1,6 @@
-"""Plot pieces the chapter-4 figures share: bars of mean trials to 95% ± SD with the final success at the
-foot of a bar that not every replication got to the top of, the capped score axis, thousands on an axis."""
+"""Plot pieces the chapters' figures share: bars of mean trials to 95% ± SD with the final success at the
+foot of a bar that not every replication got to the top of, the capped score axis, thousands on an axis,
+box plots of scores with every replication shown, and per-goal test-success bands."""
 
 from __future__ import annotations
 
@@ -31,3 +32,30 @@ def score_axis(ax, cap: int) -> None:
     ax.axhline(cap, color="gray", ls=":")
     ax.set_ylim(0, 1.1 * cap)
     ax.yaxis.set_major_formatter(THOUSANDS)
+
+
+def score_boxplot(ax, names: list[str], samples: list[np.ndarray], cap: int) -> None:
+    """Box plots of each group's scores with every replication's score jittered sideways; the cap dotted
+    where a replication never reached the criterion."""
+    ax.boxplot(samples, tick_labels=names, showfliers=False)
+    jitter = np.random.default_rng(0)
+    for k, x in enumerate(samples):
+        ax.scatter(k + 1 + jitter.uniform(-0.12, 0.12, len(x)), x, s=10, alpha=0.6, zorder=3)
+    if any((np.asarray(x) >= cap).any() for x in samples):
+        ax.axhline(cap, color="gray", ls=":")
+    ax.set_ylim(0, None)
+
+
+def success_bands(ax, x: np.ndarray, success: np.ndarray, labels: list[str], mean_label: str) -> None:
+    """success [reps, tests, goals]: each goal's median over replications (interquartile range shaded),
+    the mean over goals and replications in black, the 95% criterion dotted."""
+    import matplotlib.pyplot as plt
+
+    for g, label in enumerate(labels):
+        q25, q50, q75 = np.percentile(success[:, :, g], [25, 50, 75], axis=0)
+        ax.plot(x, q50, color=plt.cm.tab10(g), label=label)
+        ax.fill_between(x, q25, q75, color=plt.cm.tab10(g), alpha=0.15, lw=0)
+    ax.plot(x, success.mean(axis=(0, 2)), color="k", lw=2, label=mean_label)
+    ax.axhline(0.95, color="gray", ls=":", lw=0.8)
+    ax.set_xlabel("training trials")
+    ax.set_ylim(-0.02, 1.02)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 
@@ -38,3 +40,25 @@ def trials_to_threshold(successes: np.ndarray, block_trials: int, threshold: flo
     hit = rate >= threshold
     first = np.where(hit.any(axis=1), hit.argmax(axis=1), -1)
     return np.where(first >= 0, (first + 1) * block_trials, cap)
+
+
+class SystemScores(NamedTuple):
+    """Chapters 5-6: every replication's score over all goals, with the rows of each system."""
+
+    cap: int  # trials the metrics cover
+    n_goals: int
+    score: np.ndarray  # [rows] trials to 95% mean test success (cap: never)
+    final: np.ndarray  # [rows] final mean test success
+    systems: list  # in the config's order
+    idx: dict  # system -> its rows in the replication table
+
+
+def system_scores(cfg, metrics: dict, table: list[dict]) -> SystemScores:
+    """The scores of a run whose replication table has a "system" column (chapters 5 and 6, §4.4, §5.5)."""
+    tps = cfg.protocol.trials_per_segment
+    cap = trials_covered(metrics["test_success"], tps)
+    n_goals = metrics["test_success"].shape[2]
+    score, final = trials_to_criterion(metrics["test_success"], range(n_goals), tps, cap)
+    systems = list(cfg.systems)
+    return SystemScores(cap, n_goals, score, final, systems,
+                        {s: [i for i, r in enumerate(table) if r["system"] == s] for s in systems})
