@@ -34,7 +34,7 @@ BACKGROUND = ("tests/test_ch5_learning.py",
               "tests/test_engine.py::test_sharded_equals_unsharded_and_the_scaling_bench",
               "tests/test_kernels.py::test_segment_kernel_lowers_for_the_gpu",
               "tests/test_cli.py::test_merge_of_parts_equals_the_whole_run",
-              "tests/test_grail.py", "tests/test_ch6_run.py")
+              "tests/test_grail.py")
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _WORKER_ENV = "IMJAX_TEST_BACKGROUND_WORKER"
 background = {}
