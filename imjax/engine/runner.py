@@ -223,12 +223,12 @@ def find_checkpoint(path: Path) -> Path | None:
     (latest or previous) at the last segment that every process has; None to start afresh."""
     if not distributed.multi():
         return path if path.exists() else None
-    files = [f for f in (path, distributed.previous(path)) if f.exists()]
-    common = distributed.common_segment(max((checkpoint_segments(f) for f in files), default=0))
+    held = {f: checkpoint_segments(f) for f in (path, distributed.previous(path)) if f.exists()}
+    common = distributed.common_segment(max(held.values(), default=0))
     if common == 0:
         return None
-    for f in files:
-        if checkpoint_segments(f) == common:
+    for f, segments in held.items():
+        if segments == common:
             return f
     raise RunDirectoryError(f"{path}: no checkpoint of this process at segment {common}, the last one every "
                             "process has; cannot resume")

@@ -97,10 +97,12 @@ def params_of(cfg: Ch5Config) -> ge.GoalExpertParams:
         competence_smoothing=f(lc.competence_smoothing))
 
 
-def world_of(cfg: Ch5Config) -> icub_reach.ICubReach:
+def world_of(cfg: Ch5Config, schedule: icub_reach.SphereSchedule | None = None) -> icub_reach.ICubReach:
+    """The world of cfg.world; schedule: the spheres' (None: every sphere there, lit by every touch)."""
     w = cfg.world
     return icub_reach.ICubReach(icub_reach.WorldParams(tau_v=w.tau_v, max_velocity=w.max_velocity, backend=w.backend,
-                                                       sphere_centres=w.sphere_centres, sphere_radius=w.sphere_radius))
+                                                       sphere_centres=w.sphere_centres, sphere_radius=w.sphere_radius,
+                                                       sphere_schedule=schedule))
 
 
 def build_systems(cfg: Ch5Config, world=None) -> dict[str, ge.GoalExpertSystem]:

@@ -88,10 +88,7 @@ def params_of(cfg: Ch6Config, system: str) -> ge.GoalExpertParams:
 
 
 def world_of(cfg: Ch6Config) -> icub_reach.ICubReach:
-    w = cfg.world
-    return icub_reach.ICubReach(icub_reach.WorldParams(
-        tau_v=w.tau_v, max_velocity=w.max_velocity, backend=w.backend, sphere_centres=w.sphere_centres,
-        sphere_radius=w.sphere_radius, sphere_schedule=w.schedule()))
+    return ch5.world_of(cfg, cfg.world.schedule())
 
 
 def event_maps(cfg: Ch6Config):

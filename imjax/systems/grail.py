@@ -111,10 +111,12 @@ class EventGoals:
         return jax.vmap(lambda g: jax.vmap(lambda m: jnp.max(goal_formation.erm_activation(memory.goals, g, m)))(maps))(
             jnp.arange(memory.goals.v.shape[0]))
 
-    def test_goals(self, memory: EventMemory):
+    def test_goals(self, memory: EventMemory, peaks=None):
+        """peaks: erm_peaks(memory) where the caller has them."""
         v = memory.goals.v
         maps = self.maps.astype(jnp.float32)
-        usable = goal_formation.formed(memory.goals)[:, None] & (self.erm_peaks(memory) > goal_formation.MATCH_THRESHOLD)
+        peaks = self.erm_peaks(memory) if peaks is None else peaks
+        usable = goal_formation.formed(memory.goals)[:, None] & (peaks > goal_formation.MATCH_THRESHOLD)
         norms = jnp.linalg.norm(v, axis=1)[:, None] * jnp.linalg.norm(maps, axis=1)[None, :]
         cosine = (v @ maps.T) / jnp.where(norms > 0, norms, 1.0)
         unit = jnp.argmax(jnp.where(usable, cosine, -jnp.inf), axis=0).astype(jnp.int32)
@@ -128,8 +130,9 @@ class EventGoals:
         """What a segment records of level 1 at its end (goal_*: one row per goal): the formed goals, each
         (goal, sphere) pair's ER-M peak, the goal a test of each sphere selects (−1: none), the times
         each sphere lit up so far."""
-        unit, valid = self.test_goals(memory)
-        return {"goal_formed": goal_formation.formed(memory.goals), "goal_erm_peak": self.erm_peaks(memory),
+        peaks = self.erm_peaks(memory)
+        unit, valid = self.test_goals(memory, peaks)
+        return {"goal_formed": goal_formation.formed(memory.goals), "goal_erm_peak": peaks,
                 "sphere_test_goal": jnp.where(valid, unit, -1), "sphere_lit_count": memory.spheres.lit_count}
 
 
