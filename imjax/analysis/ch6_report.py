@@ -154,9 +154,11 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     for ax in list(axes.flat)[len(a.systems):]:
         ax.axis("off")
     handles, names = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=min(5, len(names)), fontsize=8, frameon=False)
+    ncol = min(len(names), 5 if cols > 1 else 2)  # one panel: two columns, so that the legend fits its width
+    fig.legend(handles, names, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
     fig.suptitle("Test success per sphere (median over replications, IQR shaded)", fontsize=11)
-    fig.tight_layout(rect=(0, 0.07, 1, 0.97))
+    legend_rows = -(-len(names) // ncol)
+    fig.tight_layout(rect=(0, 0.035 * legend_rows / rows + 0.045, 1, 0.97))
     save_figure(fig, fig_dir / "test_success.png", tight=False)
 
 
@@ -165,8 +167,9 @@ def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
     fig, ax = plt.subplots(figsize=(1.2 * len(a.systems) + 2.5, 4.2))
     score_boxplot(ax, a.systems, [a.score[a.idx[s]] for s in a.systems], a.cap)
     ax.set_ylabel(f"trials to 95% mean test success (never: {a.cap:,})")
-    p = a.test["anova"]["p"] if a.test.get("anova") else float("nan")
-    ax.set_title(f"score; one-way ANOVA p = {p:.3g}", fontsize=10)
+    an = a.test.get("anova")
+    ax.set_title(f"score; one-way ANOVA p = {an['p']:.3g}" if an else f"score ({a.test.get('note', 'no test')})",
+                 fontsize=10)
     ax.tick_params(axis="x", labelsize=8)
     save_figure(fig, fig_dir / "score_boxplot.png")
 
@@ -302,6 +305,7 @@ def figure_formed_goals(a: Analysis, fig_dir: Path) -> None:
     ax.axhline(a.n_spheres, color="gray", ls=":", lw=0.8, label=f"{a.n_spheres} spheres")
     ax.set_xlabel("training trials")
     ax.set_ylabel("formed goal units (mean over replications)")
+    ax.set_ylim(0, max(SYSTEMS[s].goal_units for s in a.units) + 0.5)
     ax.legend(fontsize=8)
     save_figure(fig, fig_dir / "formed_goals.png")
 
