@@ -17,24 +17,23 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs",
                   float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 
-# -- a second worker for the chapter-5 and sharded tests ------------------------------------------------
+# -- a second worker for the long-running tests -------------------------------------------------------
 # The suite is compile-bound and one process keeps about one of CI's two cores busy. On a whole-suite run
 # (plain `pytest`, no -k/-m/file arguments) the tests in BACKGROUND run in a second pytest process started
 # at the beginning, while this one runs the rest; tests/test_zz_background.py then waits for it and
-# fails with its output if any of its tests failed. They share no compiled program with the others (MJX
-# programs, a forced-4-device subprocess, the kernel lowered for a GPU, the merge's own condition sets),
-# so nothing is compiled twice; the split keeps both processes near 5 minutes on CI's 2 cores.
+# fails with its output if any of its tests failed. The worker takes the tests whose time goes into
+# running programs (learning runs, MJX's trials, the forced-4-device subprocess) and share no compiled
+# program with the others; this process, whose tests mostly compile, compiles without LLVM's
+# optimisations (MAIN_XLA_FLAGS). The split keeps both processes near 5.5 minutes on CI's 2 cores.
 # pytest-xdist, which spreads tests by count, was slower here (docs/decisions.md).
 BACKGROUND = ("tests/test_ch5_learning.py",
               "tests/test_ch5_calibration.py::test_a_smoke_calibration_runs_and_reports",
               "tests/test_dopamine.py::test_a_chapter_3_run_of_both_setups_reports",
               "tests/test_dopamine.py::test_in_the_intrinsic_condition_foveation_rises_and_a_run_is_deterministic",
-              "tests/test_ch5_system.py", "tests/test_icub_world.py",
-              "tests/test_icub_model.py", "tests/test_golden.py::test_arrays_equal_the_golden_file[ch5]",
+              "tests/test_ch5_system.py", "tests/test_icub_world.py", "tests/test_icub_model.py",
               "tests/test_engine.py::test_sharded_equals_unsharded_and_the_scaling_bench",
-              "tests/test_kernels.py::test_segment_kernel_lowers_for_the_gpu",
-              "tests/test_cli.py::test_merge_of_parts_equals_the_whole_run",
-              "tests/test_grail.py")
+              "tests/test_grail.py", "tests/test_ch6_run.py")
+MAIN_XLA_FLAGS = "--xla_backend_optimization_level=0"
 _ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _WORKER_ENV = "IMJAX_TEST_BACKGROUND_WORKER"
 background = {}
@@ -55,8 +54,13 @@ def pytest_configure(config):
         log = tempfile.NamedTemporaryFile(prefix="imjax-background-tests-", suffix=".log", delete=False)
         background["log"] = log.name
         background["process"] = subprocess.Popen(
-            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *BACKGROUND], cwd=_ROOT,
+            [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--durations=20", *BACKGROUND], cwd=_ROOT,
             stdout=log, stderr=subprocess.STDOUT, env={**os.environ, _WORKER_ENV: "1"})
+        # this process's tests are compile-bound (many small programs, each run for a few segments): LLVM's
+        # optimisation off cuts their compile time by a quarter. The worker keeps XLA's default: its tests
+        # run long (learning runs, MJX), which take 2.5 times as long unoptimised. Same arrays, bit for bit
+        # (the golden tests run here). Set before JAX starts its backend (test modules import after this).
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {MAIN_XLA_FLAGS}".strip()
 
 
 def pytest_collection_modifyitems(config, items):
