@@ -175,9 +175,12 @@ class DopamineParams(NamedTuple):
 
 
 class Pending(NamedTuple):
-    """The event predictors' update for the previous step, applied once this step's prediction is made."""
+    """The event predictors' update for the previous step, applied once this step's prediction is made.
+    a_{t-1} is carried as its inputs (4 numbers per predictor) and recomputed: the same numbers as carrying
+    its 2,450 features, for a fifth less state to read and write each step."""
 
-    feat: jnp.ndarray  # [n_events, EVENT_FEATURES] a_{t-1}
+    offset: jnp.ndarray  # [n_events, 2] the offsets of a_{t-1}'s inputs (event_arguments)
+    planned: jnp.ndarray  # [n_events, 2] the planned displacements
     prediction: jnp.ndarray  # [n_events] P_{t-1}
     valid: jnp.ndarray  # [] bool: a step of this trial is pending
 
@@ -246,14 +249,18 @@ class DopamineSystem:
         return Action(o_e, o_e_noisy, o_a, o_a_noisy, (2.0 * o_e_noisy - 1.0) * self.spec.eye_range,
                       (2.0 * o_a_noisy[:2] - 1.0) * self.spec.joint_range, grasp)
 
-    def event_inputs(self, sens, eye_move, hand_move) -> jnp.ndarray:
-        """[n_events, EVENT_FEATURES]: fovea on food (food offset, eye move), [fovea on the distractor,]
-        touch (hand − food, hand move)."""
-        rows = [event_features(sens.food_offset, eye_move)]
-        if self.spec.world.distractor:
-            rows.append(event_features(sens.distractor_offset, eye_move))
-        rows.append(event_features(sens.hand_minus_food, hand_move))
-        return jnp.stack(rows)
+    def event_arguments(self, sens, eye_move, hand_move) -> tuple[jnp.ndarray, jnp.ndarray]:
+        """The predictors' inputs ([n_events, 2] offsets, [n_events, 2] planned displacements): fovea on food
+        (food offset, eye move), [fovea on the distractor (its offset, eye move),] touch (hand − food, hand
+        move)."""
+        offsets = [sens.food_offset] + ([sens.distractor_offset] if self.spec.world.distractor else []) \
+            + [sens.hand_minus_food]
+        planned = [eye_move] * (len(offsets) - 1) + [hand_move]
+        return jnp.stack(offsets), jnp.stack(planned)
+
+    def event_inputs(self, offsets, planned) -> jnp.ndarray:
+        """[n_events, EVENT_FEATURES]: each predictor's features of its inputs (event_arguments)."""
+        return jax.vmap(event_features)(offsets, planned)
 
     def events(self, sens) -> jnp.ndarray:
         """[n_events] the sensors' binary activations."""
@@ -276,8 +283,8 @@ class DopamineSystem:
                              eye_arm.reset(k_world, self.spec.world, params.geometry), actor_critic.init(self.n_eye, 2),
                              actor_critic.init(self.n_arm, 3), jnp.zeros((n, EVENT_FEATURES), jnp.float32),
                              jnp.zeros((n,), jnp.float32),
-                             Pending(jnp.zeros((n, EVENT_FEATURES), jnp.float32), jnp.zeros((n,), jnp.float32),
-                                     jnp.asarray(False)),
+                             Pending(jnp.zeros((n, 2), jnp.float32), jnp.zeros((n, 2), jnp.float32),
+                                     jnp.zeros((n,), jnp.float32), jnp.asarray(False)),
                              jnp.zeros((), jnp.int32), self.block_init())
 
     def block_init(self) -> Block:
@@ -296,10 +303,12 @@ class DopamineSystem:
         world, moved = eye_arm.step(st.world, act.eye_delta, act.joint_delta, act.grasp, s.world, params.geometry)
         # P_t from the pre-step sensors and the displacements the step executed (§2.3): a prediction made
         # before the step, as it reads nothing of the step's outcome
-        feat_p = self.event_inputs(sens, moved.eye, moved.hand)
+        args_p = self.event_arguments(sens, moved.eye, moved.hand)
+        feat_p = self.event_inputs(*args_p)
         p_now = self._predictions(st.pred_w, st.pred_b, feat_p)
         # the previous step's predictor update: δ = A_t + γ_p P_t − P_{t-1}, with a_{t-1}
-        w, b = self._predictor_update(st.pred_w, st.pred_b, st.pending.feat, self.events(sens), p_now,
+        feat_prev = self.event_inputs(st.pending.offset, st.pending.planned)
+        w, b = self._predictor_update(st.pred_w, st.pred_b, feat_prev, self.events(sens), p_now,
                                       st.pending.prediction, False, params, learn_events & st.pending.valid)
         sens2, x_eye2, x_arm2 = self.features(world, params)
         achieved = self.events(sens2)  # A_{t+1}
@@ -321,9 +330,10 @@ class DopamineSystem:
         extra = self.act(k_eval, eye, arm, x_eye2, x_arm2, params)
         _, extra_moved = eye_arm.step(world, extra.eye_delta, extra.joint_delta, extra.grasp, s.world,  # not taken
                                       params.geometry)
-        p_extra = self._predictions(w, b, self.event_inputs(sens2, extra_moved.eye, extra_moved.hand))
+        p_extra = self._predictions(w, b, self.event_inputs(*self.event_arguments(sens2, extra_moved.eye,
+                                                                                  extra_moved.hand)))
         w, b = self._predictor_update(w, b, feat_p, achieved, p_extra, p_now, event_end, params, learn_events & done)
-        pending = Pending(feat_p, p_now, ~done)
+        pending = Pending(*args_p, p_now, ~done)
         blk = st.block
         block = Block(blk.eaten + (world.eaten & active).astype(jnp.int32),
                       blk.reward_events + gate * earned,
