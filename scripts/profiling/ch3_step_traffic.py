@@ -36,12 +36,12 @@ def main() -> None:
     batch = int(sys.argv[1]) if len(sys.argv) > 1 else 64
     tb_per_s = float(sys.argv[2]) if len(sys.argv) > 2 else 3.35
     cfg = load_config("configs/ch3_full.toml")
-    rows = len(ch3.replication_table(cfg))
+    table = ch3.replication_table(cfg)
     steps = cfg.protocol.trials * cfg.protocol.max_steps  # the sequential steps of one replication, at most
     total = 0.0
     for setup in cfg.setups:
         t = traffic(cfg, setup, batch)
-        group = sum(r["setup"] == setup for r in ch3.replication_table(cfg))
+        group = sum(r["setup"] == setup for r in table)
         floor = t["bytes_per_replication_step"] * group / (tb_per_s * 1e12)
         fused = 2 * t["state_bytes_per_replication"] * group / (tb_per_s * 1e12)
         total += floor
@@ -50,7 +50,7 @@ def main() -> None:
               f"{t['flops_per_replication_step'] / 1e3:,.0f} kFLOP; its {group} replications (state "
               f"{t['state_bytes_per_replication'] * group / 1e6:.0f} MB): {floor * 1e6:.0f} µs per step at {tb_per_s} "
               f"TB/s (one read and write of the state: {fused * 1e6:.0f} µs)")
-    print(f"full run ({rows} replications, ≤ {steps:,} sequential steps each, the set-ups' groups one after "
+    print(f"full run ({len(table)} replications, ≤ {steps:,} sequential steps each, the set-ups' groups one after "
           f"the other): {steps * total / 60:.0f} min of memory traffic, if none of it stays in the GPU's L2 cache")
 
 
