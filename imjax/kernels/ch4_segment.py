@@ -182,7 +182,7 @@ def _weights_to_tiles(system: CoupledArmSystem, w, kind):
     b, n, width = w.shape
     r, c = weight_tile(system)
     if not system.predictors.wide:
-        return _pad_last(w, c)
+        return lanes.pad_last(w, c)
     ns, na = (g.n_units for g in _split_grid(system.spec.state_action_grid, 2))
     sa = jnp.pad(w.reshape(b, n, ns, na), ((0, 0), (0, 0), (0, r - ns), (0, c - na)))
     first = min(width, system.spec.state_grid.n_units)  # SP's units (TP: unit 0) in column 0
@@ -200,7 +200,7 @@ def _weights_from_tiles(system: CoupledArmSystem, tiles, kind, width: int):
     ns, na = (g.n_units for g in _split_grid(system.spec.state_action_grid, 2))
     t = tiles.reshape(b, n, r, c)
     first = min(width, system.spec.state_grid.n_units)
-    col0 = _pad_last(t[:, :, :first, 0], width)
+    col0 = lanes.pad_last(t[:, :, :first, 0], width)
     is_sa = ((kind == KIND_SAP) | (kind == KIND_KB))[:, None, None]
     return jnp.where(is_sa, t[:, :, :ns, :na].reshape(b, n, ns * na), col0)
 
@@ -233,13 +233,8 @@ class KernelParams(NamedTuple):
     cy: jnp.ndarray  # [B, 8]
 
 
-def _pad_last(a, n):
-    return jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, n - a.shape[-1])])
 
 
-def _columns(*cols, n):
-    """[B] columns -> [B, n] (zero-filled on the right)."""
-    return _pad_last(jnp.stack(cols, axis=-1), n)
 
 
 def to_kernel(system: CoupledArmSystem, st, inputs) -> tuple[KernelState, KernelParams]:
@@ -248,22 +243,22 @@ def to_kernel(system: CoupledArmSystem, st, inputs) -> tuple[KernelState, Kernel
     e, tr, pt = st.experts, st.trial, st.trial.pred
     f32 = jnp.float32
     state = KernelState(
-        actor_w=_pad_last(e.actor_w, FEATURE_LANES).reshape(b, -1), actor_b=e.actor_b.reshape(b, -1),
-        critic_w=_pad_last(e.critic_w, FEATURE_LANES).reshape(b, -1),
+        actor_w=lanes.pad_last(e.actor_w, FEATURE_LANES).reshape(b, -1), actor_b=e.actor_b.reshape(b, -1),
+        critic_w=lanes.pad_last(e.critic_w, FEATURE_LANES).reshape(b, -1),
         weights=_weights_to_tiles(system, st.predictor, inputs.params.predictor.kind),
-        history=_pad_last(st.history.errors, HISTORY_LANES).reshape(b, -1), history_count=st.history.count,
+        history=lanes.pad_last(st.history.errors, HISTORY_LANES).reshape(b, -1), history_count=st.history.count,
         selector_q=st.selector_q,
-        trial_f=_columns(tr.q[:, 0], tr.q[:, 1], tr.td_sum, pt.p_prev, pt.p_last, pt.p_start, pt.kb_error_sum, n=N_TRIAL),
-        trial_i=_columns(tr.task, tr.t, pt.steps, st.trials_done, st.block.steps, n=N_TRIAL),
-        key=st.key, inputs=_pad_last(jnp.swapaxes(pt.inputs, 1, 2), TRIAL_SLOTS).reshape(b, -1),
-        preds=_pad_last(pt.preds, TRIAL_SLOTS), selections=st.block.selections, successes=st.block.successes,
+        trial_f=lanes.columns(tr.q[:, 0], tr.q[:, 1], tr.td_sum, pt.p_prev, pt.p_last, pt.p_start, pt.kb_error_sum, n=N_TRIAL),
+        trial_i=lanes.columns(tr.task, tr.t, pt.steps, st.trials_done, st.block.steps, n=N_TRIAL),
+        key=st.key, inputs=lanes.pad_last(jnp.swapaxes(pt.inputs, 1, 2), TRIAL_SLOTS).reshape(b, -1),
+        preds=lanes.pad_last(pt.preds, TRIAL_SLOTS), selections=st.block.selections, successes=st.block.successes,
         signal_sum=st.block.signal_sum, prediction_sum=st.block.prediction_sum)
     p = inputs.params
     bc = lambda x: jnp.broadcast_to(jnp.asarray(x, f32), (b,))  # noqa: E731
     params = KernelParams(
-        floats=_columns(*(bc(x) for x in (p.expert.gamma, p.expert.lr_critic, p.expert.lr_actor, p.noise, p.tau, p.alpha,
+        floats=lanes.columns(*(bc(x) for x in (p.expert.gamma, p.expert.lr_critic, p.expert.lr_actor, p.noise, p.tau, p.alpha,
                                           p.predictor.lr, p.predictor.gamma, inputs.layout.radius)), n=N_FLOAT_PARAMS),
-        ints=_columns(p.signal, p.pei_mode, p.predictor.kind, p.predictor.td_rule.astype(jnp.int32), n=N_INT_PARAMS),
+        ints=lanes.columns(p.signal, p.pei_mode, p.predictor.kind, p.predictor.td_rule.astype(jnp.int32), n=N_INT_PARAMS),
         cx=inputs.layout.centres[..., 0], cy=inputs.layout.centres[..., 1])
     return state, params
 
@@ -290,28 +285,12 @@ def from_kernel(system: CoupledArmSystem, ks: KernelState, st, kind):
         trial=trial, trials_done=i[:, 3], block=block)
 
 
-def _lane(v, j):
-    """v[j] of a small vector (static or traced j) as a reduction (no slicing in Triton)."""
-    return jnp.sum(jnp.where(lax.iota(jnp.int32, v.shape[0]) == j, v, jnp.zeros_like(v)))
 
 
-def _vector(*xs):
-    """[len(xs)] from scalars (no stack in Triton): a chain of wheres over the lane index."""
-    lane = lax.iota(jnp.int32, len(xs))
-    out = jnp.zeros((len(xs),), jnp.asarray(xs[0]).dtype) + xs[-1]
-    for j in range(len(xs) - 2, -1, -1):
-        out = jnp.where(lane == j, xs[j], out)
-    return out
 
 
-def _traced_index(zero):
-    """idx(i): i as an int32 index derived from a traced zero (a Python int as a ref index does not vmap,
-    and a constant one leaves constants in the vmapped loop body, which jax's while discharge refuses)."""
-    return lambda i: zero + i
 
 
-def _row_mask(k, n):
-    return (lax.iota(jnp.int32, n) == k).astype(jnp.float32)
 
 
 class _Carry(NamedTuple):
@@ -453,7 +432,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
         placeholder = jnp.zeros((), jnp.float32)
 
         def step(c: _Carry, active=None) -> _Carry:
-            idx = _traced_index(c.t * 0)
+            idx = lanes.traced_index(c.t * 0)
 
             def keep(new, old):  # a ref write of a replication that has finished leaves the old value
                 return new if active is None else jnp.where(active, new, old)
@@ -462,7 +441,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
             u0 = threefry.uniform_at(s1, s2, jnp.uint32(STEP_NOISE))
             u1 = threefry.uniform_at(s1, s2, jnp.uint32(STEP_NOISE + 1))
             k = c.task
-            m8 = _row_mask(k, 8)
+            m8 = lanes.row_mask(k, 8)
 
             # expert acts; the arm moves (§1.2, §3.1)
             feat = c.feat
@@ -474,9 +453,9 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
                 actor_w, critic_w = jnp.sum(m8[:, None, None] * c.aw, axis=0), jnp.sum(m8[:, None] * c.cw, axis=0)
             expert = actor_critic.ExpertState(actor_w, jnp.sum(m8[:, None] * c.ab, axis=0), critic_w)
             o = lanes.actor_output(expert, feat)
-            o_noisy = actor_critic.noisy_command(o, noise * (2.0 * _vector(u0, u1) - 1.0))
+            o_noisy = actor_critic.noisy_command(o, noise * (2.0 * lanes.vector(u0, u1) - 1.0))
             dq = arm2d.command_to_delta(o_noisy, s.max_delta)
-            dq0, dq1 = _lane(dq, 0), _lane(dq, 1)
+            dq0, dq1 = lanes.lane(dq, 0), lanes.lane(dq, 1)
             qn0 = jnp.clip(c.q0 + dq0, arm2d.JOINT_LO, arm2d.JOINT_HI)
             qn1 = jnp.clip(c.q1 + dq1, arm2d.JOINT_LO, arm2d.JOINT_HI)
             reached = lanes.hand_touches(qn0, qn1, *c.centre, radius)
@@ -520,7 +499,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
             ends = done.astype(jnp.float32)
             pred = jax.nn.sigmoid(y0)
             slot = lax.iota(jnp.int32, TRIAL_SLOTS)
-            x_new = _vector(*x_cur)
+            x_new = lanes.vector(*x_cur)
             inp = jnp.where((slot == c.p_steps)[None, :], x_new[:, None], c.inp)
             prd = jnp.where(slot == c.p_steps, pred, c.prd)
             # predictors.predictor_td_error: δ_p = A + γ_p P_t - P_{t-1}, P_t = 0 when terminal (§1.4)
@@ -540,8 +519,8 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
                 def delta_rule_row():  # Σ_t (outcome - P_t) a_t over the trial (§1.4 [D])
                     def add(j, acc):
                         xj = jnp.sum(jnp.where((slot == j)[None, :], inp, 0.0), axis=1)
-                        fj = predictor_features(kind, *(_lane(xj, d) for d in range(4)), offset=off)
-                        return acc + (outcome - _lane(prd, j)) * fj
+                        fj = predictor_features(kind, *(lanes.lane(xj, d) for d in range(4)), offset=off)
+                        return acc + (outcome - lanes.lane(prd, j)) * fj
                     return lax.fori_loop(0, c.p_steps + 1, add, zero_row)
 
                 row_td = lax.cond(uses_td_rule, td_row, lambda: zero_row)
@@ -595,7 +574,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
                 cand = STEP_TRIAL + TRIAL_START + 2 * lax.iota(jnp.uint32, 16)
                 ua, ub = threefry.uniform_at(s1, s2, cand), threefry.uniform_at(s1, s2, cand + 1)
                 task_new = selector.draw_from_uniform(u2, sq, tau, sig == SIGNAL_RND)
-                centre = (_lane(cx, task_new), _lane(cy, task_new))
+                centre = (lanes.lane(cx, task_new), lanes.lane(cy, task_new))
                 qa, qb = lanes.start_from_uniform(ua, ub, *centre, radius)
                 first_unit = (lax.iota(jnp.int32, rows)[:, None] == 0) & (lax.iota(jnp.int32, tile_c)[None, :] == 0)
                 p0 = jnp.sum(jnp.where(first_unit, w_ref[task_new, idx(0)], 0.0))
@@ -635,7 +614,7 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
                 p_last=tf[4], p_start=tf[5], kb_sum=tf[6], task=ti[0], t=ti[1], p_steps=ti[2], done_trials=ti[3],
                 b_steps=ti[4], k1=ins.key[0], k2=ins.key[1], inp=ins.inputs[...].reshape(4, TRIAL_SLOTS),
                 prd=ins.preds[...], feat=lanes.grid_features(s.state_grid, (tf[0], tf[1]), FEATURE_LANES),
-                x_prev=tuple(_lane(x_last, j) for j in range(4)), centre=(_lane(cx, ti[0]), _lane(cy, ti[0])),
+                x_prev=tuple(lanes.lane(x_last, j) for j in range(4)), centre=(lanes.lane(cx, ti[0]), lanes.lane(cy, ti[0])),
                 bs=ins.selections[...], bk=ins.successes[...], bg=ins.signal_sum[...],
                 bp=ins.prediction_sum[...])
 
@@ -649,10 +628,10 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
             outs.history_count[...] = c.hc
             outs.selector_q[...] = c.sq
             z = jnp.zeros((), jnp.float32)
-            outs.trial_f[...] = _vector(c.q0, c.q1, c.td_sum, c.p_prev, c.p_last, c.p_start, c.kb_sum, z)
+            outs.trial_f[...] = lanes.vector(c.q0, c.q1, c.td_sum, c.p_prev, c.p_last, c.p_start, c.kb_sum, z)
             zi = jnp.zeros((), jnp.int32)
-            outs.trial_i[...] = _vector(c.task, c.t, c.p_steps, c.done_trials, c.b_steps, zi, zi, zi)
-            outs.key[...] = _vector(c.k1, c.k2)
+            outs.trial_i[...] = lanes.vector(c.task, c.t, c.p_steps, c.done_trials, c.b_steps, zi, zi, zi)
+            outs.key[...] = lanes.vector(c.k1, c.k2)
             outs.inputs[...] = c.inp.reshape(-1)
             outs.preds[...] = c.prd
             outs.selections[...] = c.bs

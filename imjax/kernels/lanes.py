@@ -1,5 +1,5 @@
-"""Per-lane forms of the chapter-4 building blocks for Pallas' Triton backend (models.md §1.1-1.2):
-arrays padded to power-of-two lane counts, every value computed from the lane index, no slicing or
+"""Per-lane forms of the fused kernels' building blocks (chapters 3 and 4) for Pallas' Triton backend
+(models.md §1.1-1.2): arrays padded to power-of-two lane counts, every value computed from the lane index, no slicing or
 concatenation (docs/fused_segment_kernel.md). Padding lanes hold 0, so sums over lanes equal the
 reference's sums over units (to float rounding: the order of the additions differs).
 """
@@ -20,16 +20,14 @@ def padded(n: int) -> int:
     return 1 << max(0, math.ceil(math.log2(n)))
 
 
-def grid_features(grid: rbf.RBFGrid, xs, lanes: int | None = None, offset=0) -> jnp.ndarray:
-    """[lanes] activations of the grid's units (§1.1) in the reference order (row-major unit index =
-    offset + lane), 0 on units ≥ n_units. xs: the input's coordinates as scalars (one per dimension);
-    offset (int, may be traced) selects a chunk of the units.
+def grid_at(grid: rbf.RBFGrid, xs, unit) -> jnp.ndarray:
+    """Activations of the grid's units numbered `unit` (an int32 array of any shape, row-major unit
+    indices as rbf.activations orders them) for the input xs (one scalar per dimension), 0 where
+    unit ≥ n_units (§1.1).
 
-    Each lane's unit index is split into per-dimension indices by // and %, and its activation is the
+    Each unit index is split into per-dimension indices by // and %, and its activation is the
     product of the per-dimension Gaussians, as rbf.activations' outer product gives it.
     """
-    lanes = padded(grid.n_units) if lanes is None else lanes
-    unit = jax.lax.iota(jnp.int32, lanes) + offset
     act = (unit < grid.n_units).astype(jnp.float32)
     stride = grid.n_units
     for x, a, b, k, s in zip(xs, grid.lo, grid.hi, grid.sizes, grid.widths()):
@@ -38,6 +36,14 @@ def grid_features(grid: rbf.RBFGrid, xs, lanes: int | None = None, offset=0) -> 
         centre = a + index.astype(jnp.float32) * jnp.float32((b - a) / (k - 1))
         act = act * jnp.exp(-((jnp.clip(x, a, b) - centre) ** 2) / (2.0 * s * s))
     return act
+
+
+def grid_features(grid: rbf.RBFGrid, xs, lanes: int | None = None, offset=0) -> jnp.ndarray:
+    """[lanes] activations of the grid's units (§1.1) in the reference order (row-major unit index =
+    offset + lane), 0 on units ≥ n_units. xs: the input's coordinates as scalars (one per dimension);
+    offset (int, may be traced) selects a chunk of the units."""
+    lanes = padded(grid.n_units) if lanes is None else lanes
+    return grid_at(grid, xs, jax.lax.iota(jnp.int32, lanes) + offset)
 
 
 def lane_dot(w, feat) -> jnp.ndarray:
@@ -118,3 +124,38 @@ def actor_output(expert: actor_critic.ExpertState, feat) -> jnp.ndarray:
 def value(expert: actor_critic.ExpertState, feat) -> jnp.ndarray:
     """V = w · a (§1.2)."""
     return lane_dot(expert.critic_w, feat)
+
+
+def lane(v, j):
+    """v[j] of a small vector (static or traced j) as a reduction (no slicing in Triton)."""
+    return jnp.sum(jnp.where(jax.lax.iota(jnp.int32, v.shape[0]) == j, v, jnp.zeros_like(v)))
+
+
+def vector(*xs):
+    """[len(xs)] from scalars (no stack in Triton): a chain of wheres over the lane index."""
+    index = jax.lax.iota(jnp.int32, len(xs))
+    out = jnp.zeros((len(xs),), jnp.asarray(xs[0]).dtype) + xs[-1]
+    for j in range(len(xs) - 2, -1, -1):
+        out = jnp.where(index == j, xs[j], out)
+    return out
+
+
+def traced_index(zero):
+    """idx(i): i as an int32 index derived from a traced zero (a Python int as a ref index does not vmap,
+    and a constant one leaves constants in the vmapped loop body, which jax's while discharge refuses)."""
+    return lambda i: zero + i
+
+
+def row_mask(k, n):
+    """[n] float one-hot of row k."""
+    return (jax.lax.iota(jnp.int32, n) == k).astype(jnp.float32)
+
+
+def pad_last(a, n):
+    """a with its last axis zero-padded to n."""
+    return jnp.pad(a, [(0, 0)] * (a.ndim - 1) + [(0, n - a.shape[-1])])
+
+
+def columns(*cols, n):
+    """[B] columns -> [B, n] (zero-filled on the right)."""
+    return pad_last(jnp.stack(cols, axis=-1), n)
