@@ -41,6 +41,12 @@ def split2(k1, k2):
     return threefry2x32(k1, k2, zero, zero), threefry2x32(k1, k2, zero, zero + jnp.uint32(1))
 
 
+def split_at(k1, k2, i: int):
+    """jax.random.split(key, n)[i] of the raw key (k1, k2) for any n > i: (k1', k2'), scalars or arrays."""
+    zero = jnp.zeros_like(k1)
+    return threefry2x32(k1, k2, zero, zero + jnp.uint32(i))
+
+
 def split(key, n: int):
     """[n, 2] raw keys: jax.random.split(key, n) for the raw key data key [2] (uint32)."""
     i = lax.iota(jnp.uint32, n)
