@@ -27,6 +27,7 @@ from imjax.core import actor_critic
 from imjax.engine import store
 from imjax.engine.plan import Plan, grouped_plan
 from imjax.envs import eye_arm
+from imjax.kernels import dispatch
 from imjax.systems import dopamine as d
 
 SETUPS = (1, 2)
@@ -107,6 +108,11 @@ class Ch3Learning:
 @dataclass(frozen=True)
 class Ch3Engine:
     checkpoint_every: int = field(20, range=(1, None), doc="segments between checkpoints")
+    step_kernel: str = field("auto", choices=dispatch.STEP_KERNELS,
+                             doc="[D] xla: the training loop as one lax.while_loop of vmapped steps (XLA); pallas: "
+                                 "each set-up's training segment as one Pallas kernel, one program per replication "
+                                 "(imjax/kernels/ch3_segment.py; off the GPU in interpret mode, for tests); auto: "
+                                 "pallas on a GPU, xla elsewhere")
 
 
 @dataclass(frozen=True)
@@ -191,12 +197,17 @@ def build_plan(cfg: Ch3Config, rows: list[dict] | None = None, test_trials: int 
     p = cfg.protocol
     rows = replication_table(cfg) if rows is None else rows
     test_trials = p.test_trials if test_trials is None else test_trials
+    step_kernel = dispatch.resolve_step_kernel(cfg.engine.step_kernel, jax.default_backend())
+    trainer_of = None
+    if step_kernel == "pallas":
+        trainer_of = lambda systems: dispatch.ch3_pallas_trainer(systems, p.trials_per_segment)  # noqa: E731
     return grouped_plan(
         "ch3", rows, group_of=lambda row: group_name(row["setup"]),
         system_of=lambda g, members: d.DopamineSystem(spec_of(cfg, members[0]["setup"]), p.trials_per_segment),
         inputs_of=lambda row: params_of(cfg, row["condition"], row["reward_eat"], row["variant"]),
         key_of=lambda row: replication_key(cfg, row),
-        n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment, test_trials=test_trials)
+        n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment, test_trials=test_trials,
+        trainer_of=trainer_of, engine={"step_kernel": step_kernel})
 
 
 def describe(cfg: Ch3Config, plan: Plan) -> str:

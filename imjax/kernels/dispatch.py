@@ -1,9 +1,9 @@
-"""Which engine a chapter-4 run uses: the step kernel (XLA loop or the Pallas segment kernel) and the
+"""Which engine a run uses: the step kernel (XLA loop or a Pallas segment kernel) and, in chapter 4, the
 grouping of its replications, resolved from the config's "auto" on the backend at hand."""
 
 from __future__ import annotations
 
-from imjax.kernels import ch4_segment
+from imjax.kernels import ch3_segment, ch4_segment
 from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
 from imjax.systems.predictor_families import KINDS
 
@@ -12,12 +12,19 @@ GROUPINGS = ("auto", "single", "width", "family")
 WIDE_FAMILIES = ("sap", "kb")  # predictors over the 10×10×5×5 state-action grid
 
 
+def resolve_step_kernel(step_kernel: str, backend: str, supported: bool = True) -> str:
+    """The step kernel that "auto" stands for: the Pallas kernel on a GPU where it supports the shapes, the XLA
+    loop elsewhere (a CPU runs a kernel only in interpret mode, for tests)."""
+    if step_kernel == "auto":
+        return "pallas" if backend == "gpu" and supported else "xla"
+    return step_kernel
+
+
 def resolve_engine(step_kernel: str, grouping: str, spec: ArmTaskSpec, backend: str) -> tuple[str, str]:
     """(step kernel, grouping) that "auto" stands for on this backend: on a GPU the Pallas kernel
     where it supports the shapes, with width groups; on a CPU the XLA loop, one group per family."""
-    if step_kernel == "auto":
-        supported = not ch4_segment.unsupported(CoupledArmSystem(spec, tuple(KINDS)))
-        step_kernel = "pallas" if backend == "gpu" and supported else "xla"
+    step_kernel = resolve_step_kernel(step_kernel, backend,
+                                      not ch4_segment.unsupported(CoupledArmSystem(spec, tuple(KINDS))))
     if grouping == "auto":
         grouping = "family" if backend == "cpu" else ("width" if step_kernel == "pallas" else "single")
     return step_kernel, grouping
@@ -40,5 +47,14 @@ def pallas_trainer(systems: dict[str, CoupledArmSystem], trials_per_segment: int
 
     def train(states, inputs):
         return {g: ch4_segment.train_segment(systems[g], st, inputs[g], trials_per_segment) for g, st in states.items()}
+
+    return train
+
+
+def ch3_pallas_trainer(systems: dict, trials_per_segment: int):
+    """The engine's trainer that runs each chapter-3 group's training in one kernel (kernels/ch3_segment.py)."""
+
+    def train(states, inputs):
+        return {g: ch3_segment.train_segment(systems[g], st, inputs[g], trials_per_segment) for g, st in states.items()}
 
     return train

@@ -9,7 +9,8 @@
 #          the time left covers it (NEED_S, default 240 s); each part comes back only once complete.
 #   CH5=1  results/ch5/ch5_full/config.toml, started or continued until the call's time is nearly spent;
 #          returns $OUT/ch5_run.tgz (to carry into the next call) and, once complete, $OUT/ch5_full.tgz.
-#   CH3BENCH=1 `imjax bench ch3` (batches 1, 64, 360; $OUT/bench_ch3.json), before the runs below.
+#   CH3BENCH=1 `imjax bench ch3 --step-kernel xla,pallas` (batches 1, 64, 360: the XLA loop and the Pallas kernel on
+#          the same replications, their ratio and agreement; $OUT/bench_ch3.json), before the runs below.
 #   CH3=1 / CH3S=1 configs/ch3_full.toml / sweeps/ch3_sensitivity.toml, started or continued until the call's
 #          time is nearly spent (resumable_part: the run comes back in pieces, to carry in .carry/).
 #   CH6E1=1 / CH6E2=1 / CH6E3=1 configs/ch6_exp1.toml / _exp2 / _exp3, the same way (carry .whl too: MJX).
@@ -54,7 +55,7 @@ resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/
   fi
   echo "$name part done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
 }
-[ -n "${CH3BENCH:-}" ] && python3 -m imjax bench ch3 --out "$OUT/bench_ch3.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
+[ -n "${CH3BENCH:-}" ] && python3 -m imjax bench ch3 --step-kernel xla,pallas --out "$OUT/bench_ch3.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
 [ -n "${CH3:-}" ] && resumable_part ch3_full run configs/ch3_full.toml
 [ -n "${CH3S:-}" ] && resumable_part ch3_sensitivity sweep sweeps/ch3_sensitivity.toml
 [ -n "${CH6BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch6 ${CH6BENCH_ARGS:-} --out "$OUT/bench_ch6.json" 2>&1 \

@@ -1,0 +1,105 @@
+"""The chapter-3 Pallas segment kernel (imjax/kernels/ch3_segment.py) against the XLA step it fuses
+(systems/dopamine.py): the same trajectories (integers equal, floats to rounding) in interpret mode on the
+CPU, from states that take every branch of the step; and both set-ups' kernels lower for the GPU."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from imjax.engine.segment import train_until_done
+from imjax.envs import arm2d
+from imjax.experiments import ch3
+from imjax.kernels import ch3_segment
+from imjax.systems import dopamine as d
+
+from .test_kernels import _gpu_module_text
+
+CFG = ch3.Ch3Config()
+# per replication: condition, the §2.5 variant, and how its first trial starts
+ROWS = (("intrinsic", "default", "holding at the mouth"),
+        ("intrinsic", "touch_flag=rbf+off_retina=clip+grasp_error=noise+carry=snap", "holding at the mouth"),
+        ("extrinsic", "default", "letting go off the table"),
+        ("subtasks", "default", "a normal start"))
+
+
+def _joints_for(x, y):
+    """(α, β) in degrees whose hand is at (x, y): the two-link arm's inverse kinematics (elbow β ≥ 0)."""
+    length = arm2d.SEGMENT_LENGTH
+    beta = np.arccos((x * x + y * y - 2 * length ** 2) / (2 * length ** 2))
+    alpha = np.arctan2(y, x) % (2 * np.pi) - np.arctan2(length * np.sin(beta), length + length * np.cos(beta))
+    return np.degrees([alpha, beta]).astype(np.float32)
+
+
+def _start(system, trials):
+    """A group's state and params whose first trials hold food at the mouth (grasp always on: it may be eaten),
+    let it go off the table (grasp always off: it falls) or start normally; later trials start normally."""
+    params = jax.tree.map(lambda *x: jnp.stack(x), *[ch3.params_of(CFG, c, 15.0, v) for c, v, _ in ROWS])
+    st = jax.vmap(system.init)(jax.random.split(jax.random.key(3), len(ROWS)), params)
+    q = _joints_for(-3.5, -1.2)  # the hand just above the mouth's centre
+    hand = np.asarray(arm2d.hand_position(jnp.asarray(q)))
+    assert np.allclose(hand, [-3.5, -1.2], atol=1e-4) and ((q >= 0) & (q <= 180)).all()
+    world, arm = st.world, st.arm
+    for r, (_, _, start) in enumerate(ROWS):
+        if start == "a normal start":
+            continue
+        world = world._replace(q=world.q.at[r].set(q), food=world.food.at[r].set(hand), held=world.held.at[r].set(True))
+        arm = arm._replace(actor_b=arm.actor_b.at[r, 2].set(5.0 if start == "holding at the mouth" else -5.0))
+    return st._replace(world=world, arm=arm), params
+
+
+def _xla_segment(system, st, params, trials):
+    step = lambda c: {"g": jax.vmap(system.train_step, in_axes=(0, 0, None))(c["g"], params, trials)}  # noqa: E731
+    return train_until_done({"g": st}, step, trials)["g"]
+
+
+def _assert_same(ref, got):
+    for path, a in jax.tree_util.tree_flatten_with_path(ref)[0]:
+        a, b = np.asarray(a), np.asarray(_at(got, path))
+        name = jax.tree_util.keystr(path)
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6, err_msg=name)
+        else:
+            np.testing.assert_array_equal(b, a, err_msg=name)
+
+
+def _at(tree, path):
+    for key in path:
+        tree = getattr(tree, key.name)
+    return tree
+
+
+def test_the_kernel_equals_the_xla_step_in_both_setups():
+    """Three trials per replication: eating, falling, time-outs (the evaluation-only extra step), the
+    distractor (set-up 2), the §2.5 codings; the kernel's segment equals the XLA loop's, and the branches
+    were taken (food eaten, a trial ended at its first step)."""
+    trials = 3
+    for setup in ch3.SETUPS:
+        system = d.DopamineSystem(ch3.spec_of(CFG, setup), trials)
+        st, params = _start(system, trials)
+        ref = jax.jit(lambda s, p: _xla_segment(system, s, p, trials))(st, params)
+        got = jax.jit(lambda s, p: ch3_segment.train_segment(system, s, p, trials, interpret=True))(st, params)
+        _assert_same(ref, got)
+        blk = ref.block
+        assert int(blk.eaten[:2].sum()) >= 1  # held at the mouth: eaten
+        assert int(blk.active_steps[2]) <= 1 + 2 * 40  # let go off the table: its first trial fell at once
+        assert float(jnp.abs(ref.pred_w[:2]).max()) > 0 and float(jnp.abs(ref.pred_w[2:]).max()) == 0.0
+
+
+def test_the_kernel_lowers_for_the_gpu():
+    for setup in ch3.SETUPS:
+        system = d.DopamineSystem(ch3.spec_of(CFG, setup), 500)
+        params = jax.tree.map(lambda *x: jnp.stack(x), *[ch3.params_of(CFG, "intrinsic", 15.0)] * 2)
+        st = jax.vmap(system.init)(jax.random.split(jax.random.key(0), 2), params)
+        text = _gpu_module_text(lambda s, p, system=system: ch3_segment.train_segment(system, s, p, 500, interpret=False),
+                                st, params)
+        assert "triton" in text.lower()
+
+
+def test_auto_is_the_kernel_on_a_gpu_only():
+    from imjax.kernels import dispatch
+
+    assert dispatch.resolve_step_kernel("auto", "gpu") == "pallas"
+    assert dispatch.resolve_step_kernel("auto", "cpu") == "xla"
+    assert dispatch.resolve_step_kernel("xla", "gpu") == "xla"
+    plan = ch3.build_plan(CFG, ch3.replication_table(CFG)[:2])
+    assert plan.engine["step_kernel"] == ("pallas" if jax.default_backend() == "gpu" else "xla")
