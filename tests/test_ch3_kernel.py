@@ -70,14 +70,16 @@ def _at(tree, path):
 
 def test_the_kernel_equals_the_xla_step_in_both_setups():
     """Three trials per replication: eating, falling, time-outs (the evaluation-only extra step), the
-    distractor (set-up 2), the §2.5 codings; the kernel's segment equals the XLA loop's, and the branches
-    were taken (food eaten, a trial ended at its first step)."""
+    distractor (set-up 2), the §2.5 codings, two row chunks (8: the default, 16: the event grids' last
+    chunk half padding); the kernel's segment equals the XLA loop's, and the branches were taken (food
+    eaten, a trial ended at its first step)."""
     trials = 3
-    for setup in ch3.SETUPS:
+    for setup, layout in zip(ch3.SETUPS, (ch3_segment.KernelLayout(), ch3_segment.KernelLayout(1, 16))):
         system = d.DopamineSystem(ch3.spec_of(CFG, setup), trials)
         st, params = _start(system, trials)
         ref = jax.jit(lambda s, p: _xla_segment(system, s, p, trials))(st, params)
-        got = jax.jit(lambda s, p: ch3_segment.train_segment(system, s, p, trials, interpret=True))(st, params)
+        got = jax.jit(lambda s, p: ch3_segment.train_segment(system, s, p, trials, interpret=True, layout=layout))(
+            st, params)
         _assert_same(ref, got)
         blk = ref.block
         assert int(blk.eaten[:2].sum()) >= 1  # held at the mouth: eaten
@@ -86,13 +88,24 @@ def test_the_kernel_equals_the_xla_step_in_both_setups():
 
 
 def test_the_kernel_lowers_for_the_gpu():
-    for setup in ch3.SETUPS:
+    for setup, layout in zip(ch3.SETUPS, (ch3_segment.KernelLayout(), ch3_segment.KernelLayout(4, 16))):
         system = d.DopamineSystem(ch3.spec_of(CFG, setup), 500)
         params = jax.tree.map(lambda *x: jnp.stack(x), *[ch3.params_of(CFG, "intrinsic", 15.0)] * 2)
         st = jax.vmap(system.init)(jax.random.split(jax.random.key(0), 2), params)
-        text = _gpu_module_text(lambda s, p, system=system: ch3_segment.train_segment(system, s, p, 500, interpret=False),
-                                st, params)
+        text = _gpu_module_text(lambda s, p, system=system, layout=layout: ch3_segment.train_segment(
+            system, s, p, 500, interpret=False, layout=layout), st, params)
         assert "triton" in text.lower()
+
+
+def test_kernel_layouts_parse_and_bad_ones_are_refused():
+    import pytest
+
+    assert ch3_segment.KernelLayout.parse("4,16") == ch3_segment.KernelLayout(4, 16)
+    assert ch3_segment.KernelLayout.parse("2").text() == "2,8"
+    for bad, words in (("3", "num_warps = 3"), ("1,12", "row_chunk = 12"), ("1,128", "row_chunk = 128"),
+                       ("a,b", "expected WARPS")):
+        with pytest.raises(ValueError, match=words):
+            ch3_segment.KernelLayout.parse(bad)
 
 
 def test_auto_is_the_kernel_on_a_gpu_only():

@@ -27,7 +27,7 @@ from imjax.core import actor_critic
 from imjax.engine import store
 from imjax.engine.plan import Plan, grouped_plan
 from imjax.envs import eye_arm
-from imjax.kernels import dispatch
+from imjax.kernels import ch3_segment, dispatch
 from imjax.systems import dopamine as d
 
 SETUPS = (1, 2)
@@ -207,7 +207,8 @@ def build_plan(cfg: Ch3Config, rows: list[dict] | None = None, test_trials: int 
         inputs_of=lambda row: params_of(cfg, row["condition"], row["reward_eat"], row["variant"]),
         key_of=lambda row: replication_key(cfg, row),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment, test_trials=test_trials,
-        trainer_of=trainer_of, engine={"step_kernel": step_kernel})
+        trainer_of=trainer_of, engine={"step_kernel": step_kernel,
+                                       **({"kernel_layout": ch3_segment.LAYOUT.text()} if step_kernel == "pallas" else {})})
 
 
 def describe(cfg: Ch3Config, plan: Plan) -> str:

@@ -27,6 +27,7 @@ kernel's padded arrays, runs the kernel (interpret mode on a CPU) and converts b
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import jax
@@ -44,11 +45,48 @@ TILE = 64  # lanes of a tile's axis: the 7 × 7 grids' 49 units, the 35-unit axe
 EYE_PART = 2 * TILE  # an object's eye input: two flag copies of the 7 × 7 offset grid
 ARM_OUTPUTS = 4  # rows of the arm's weight tiles: Δα, Δβ, grasp (actor), V (critic)
 N_WORLD_F, N_INTS, N_PENDING, N_BIAS, N_FLOAT_PARAMS, N_INT_PARAMS = 8, 8, 16, 8, 16, 8
-ROW_CHUNK = 8  # tile rows read and written at once (docs/fused_segment_kernel.md: registers per program)
-NUM_WARPS = 1
+
 # the per-axis grids of the event predictors' 2-D grid (models.md §2.3): offset rows, planned columns
 EVENT_OFFSET_AXIS = rbf.RBFGrid(d.EVENT_GRID.lo[:1], d.EVENT_GRID.hi[:1], d.EVENT_GRID.sizes[:1])
 EVENT_PLANNED_AXIS = rbf.RBFGrid(d.EVENT_GRID.lo[1:], d.EVENT_GRID.hi[1:], d.EVENT_GRID.sizes[1:])
+
+
+class KernelLayout(NamedTuple):
+    """How the kernel maps onto the GPU (speed only: every layout gives the same arrays): warps per program,
+    tile rows read and written at once (a power of two dividing 64)."""
+
+    num_warps: int = 1
+    row_chunk: int = 8
+
+    @classmethod
+    def parse(cls, text: str) -> KernelLayout:
+        """'WARPS[,CHUNK]', e.g. '4,16'."""
+        try:
+            layout = cls(*(int(v) for v in text.split(",")))
+        except (ValueError, TypeError):
+            raise ValueError(f"kernel layout {text!r}: expected WARPS[,CHUNK]") from None
+        return layout.checked(f"kernel layout {text!r}: ")
+
+    def checked(self, context: str = "") -> KernelLayout:
+        if self.num_warps < 1 or self.num_warps & (self.num_warps - 1):
+            raise ValueError(f"{context}num_warps = {self.num_warps} must be a power of two")
+        if self.row_chunk < 1 or TILE % self.row_chunk or self.row_chunk & (self.row_chunk - 1):
+            raise ValueError(f"{context}row_chunk = {self.row_chunk} must be a power of two dividing {TILE}")
+        return self
+
+    def text(self) -> str:
+        return f"{self.num_warps},{self.row_chunk}"
+
+
+# the layout in force (registers per program, counted for sm_90 on the CPU: docs/fused_segment_kernel.md); a
+# chapter-3 group has at most a few hundred replications, so occupancy does not bind and the GPU decides
+LAYOUT_ENV = "IMJAX_CH3_KERNEL_LAYOUT"
+LAYOUT = KernelLayout()
+if os.environ.get(LAYOUT_ENV):  # a layout chosen without editing the code (scripts/device/full_runs.sh)
+    try:
+        LAYOUT = KernelLayout.parse(os.environ[LAYOUT_ENV])
+    except ValueError as e:
+        raise ValueError(f"{LAYOUT_ENV}: {e}") from None
 
 
 class KernelState(NamedTuple):
@@ -206,7 +244,7 @@ def _first(ok, n: int):
     return jnp.where(jnp.max(ok) > 0, jnp.min(jnp.where(ok > 0, lane, n)), n - 1)
 
 
-def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: int = ROW_CHUNK):
+def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: int):
     """The kernel body for one program (refs: KernelState, KernelParams, then KernelState out)."""
     spec = system.spec
     wp = spec.world
@@ -351,54 +389,62 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
         def arm_products(q0, q1, sens, cw, outputs, zf, extra=None):
             """Σ W_j · x over the flag copies with a non-zero weight, for the outputs j listed; with
             extra = (coefficients [4], x2's (q0, q1, offset activations, copy weights), need): the update
-            W_j += c_j · x written back, and Σ W_j(new) · x2 for the actor rows where `need`."""
+            W_j += c_j · x written back, and Σ W_j(new) · x2 for the actor rows where `need`. The copies are
+            a loop (one body in the program, not two)."""
             off = lanes.grid_features(d.OFFSET_GRID, sens.hand, TILE)
-            sums = [zf] * len(outputs)
-            idx = lanes.traced_index(jnp.zeros((), jnp.int32))
-            for f in range(2):
-                active = cw[f] != 0.0
+
+            def per_copy(f, sums):
+                weight = jnp.where(f == 0, cw[0], cw[1])
+                active = weight != 0.0
                 if extra is not None:
                     coef, (q20, q21, off2, cw2), need = extra
-                    active = active | (need & (cw2[f] != 0.0))
+                    weight2 = jnp.where(f == 0, cw2[0], cw2[1])
+                    active = active | (need & (weight2 != 0.0))
 
-                def chunk(i, acc, f=f):
-                    x = arm_chunk(q0, q1, off, cw[f], i)
+                def chunk(i, acc):
+                    x = arm_chunk(q0, q1, off, weight, i)
                     if extra is None:
-                        return tuple(a + jnp.sum(arm_ref[idx(j), idx(f), i] * x) for a, j in zip(acc, outputs))
-                    x2 = arm_chunk(q20, q21, off2, cw2[f], i)
+                        return tuple(a + jnp.sum(arm_ref[idx(j), f, i] * x) for a, j in zip(acc, outputs))
+                    x2 = arm_chunk(q20, q21, off2, weight2, i)
                     out = []
                     for a, j in zip(acc, outputs):
-                        w = arm_ref[idx(j), idx(f), i] + coef[j] * x
-                        arm_ref[idx(j), idx(f), i] = w
+                        w = arm_ref[idx(j), f, i] + coef[j] * x
+                        arm_ref[idx(j), f, i] = w
                         out.append(a + jnp.sum(w * x2))
                     return tuple(out)
 
-                start = tuple(sums)
-                sums = list(lax.cond(active, lambda chunk=chunk, start=start: over_chunks(arm_chunks, chunk, start),
-                                     lambda start=start: start))
-            return sums
+                return lax.cond(active, lambda: over_chunks(arm_chunks, chunk, sums), lambda: sums)
 
-        def predictor_pass(e, feats, zf, coef=None, dot_with=None):
-            """Predictor e's tiles: Σ W · a(feats) (coef None), or W += coef · a(feats) written back and
-            Σ W(new) · a(dot_with)."""
             idx = lanes.traced_index(jnp.zeros((), jnp.int32))
-            total = zf
-            for g in range(2):
-                (ox, px) = feats[0][g], feats[1][g]
+            return list(lax.fori_loop(idx(0), idx(2), per_copy, tuple([zf] * len(outputs))))
 
-                def chunk(i, acc, g=g, ox=ox, px=px):
+        def predictor_sweep(args, zf, coef=None, dot_args=None):
+            """Over the predictors e and their two grids g (one loop body): with coef None, [4] Σ W_e · a(args_e);
+            else W_e += coef_e · a(args_e) written back ([4] coef) and, with dot_args, [4] Σ W_e(new) · a(dot_args_e)."""
+            inputs, dot_inputs = _grid_inputs(args), _grid_inputs(dot_args) if dot_args is not None else None
+            lane4 = lax.iota(jnp.int32, 4)
+            idx = lanes.traced_index(jnp.zeros((), jnp.int32))
+
+            def per_grid(k, acc):  # k = 2e + g
+                e = k // 2
+                ox, px = lanes.lane(inputs[0], k), lanes.lane(inputs[1], k)
+                if coef is not None:
+                    c_e = lanes.lane(coef, e)
+                if dot_inputs is not None:
+                    dx, dp = lanes.lane(dot_inputs[0], k), lanes.lane(dot_inputs[1], k)
+
+                def chunk(i, total):
                     a = event_chunk(ox, px, i)
-                    w = pw_ref[idx(e), idx(g), i]
+                    w = pw_ref[e, k % 2, i]
                     if coef is None:
-                        return acc + jnp.sum(w * a)
-                    w = w + coef * a
-                    pw_ref[idx(e), idx(g), i] = w
-                    if dot_with is None:
-                        return acc
-                    return acc + jnp.sum(w * event_chunk(dot_with[0][g], dot_with[1][g], i))
+                        return total + jnp.sum(w * a)
+                    w = w + c_e * a
+                    pw_ref[e, k % 2, i] = w
+                    return total if dot_inputs is None else total + jnp.sum(w * event_chunk(dx, dp, i))
 
-                total = total + over_chunks(event_chunks, chunk, zf)
-            return total
+                return acc + jnp.where(lane4 == e, over_chunks(event_chunks, chunk, zf), 0.0)
+
+            return lax.fori_loop(idx(0), idx(2 * n_ev), per_grid, zf + jnp.zeros((4,), jnp.float32))
 
         def step(c):
             w: _World = c["world"]
@@ -420,8 +466,9 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
             # P_t of each predictor from the pre-step sensors and the executed displacements (§2.3)
             args_p = event_args(sens, moved_eye, moved_hand)
             pb = c["pred_b"]
-            p_now = [jax.nn.sigmoid(pb[e] + lax.cond(learns, lambda e=e: predictor_pass(e, args_p[e], zf),
-                                                     lambda: zf)) for e in range(n_ev)]
+            zero4 = zf + jnp.zeros((4,), jnp.float32)
+            dots = lax.cond(learns, lambda: predictor_sweep(args_p, zf), lambda: zero4)
+            p_now = [jax.nn.sigmoid(pb[e] + lanes.lane(dots, e)) for e in range(n_ev)]
 
             sens2 = sensors(w2, fovea_r, touch_r)
             fw2 = flag_weights(sens2.touch, flag_rbf)
@@ -472,24 +519,21 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
             a_now = events(sens)
             pend = c["pending"]
             valid = c["valid"] > 0
-            new_pb, p_extra = [], []
+            coefs = []
             for e in range(n_ev):
                 p_prev = lanes.lane(pend, 5 * e + 4)
-                args_prev = ((lanes.lane(pend, 5 * e), lanes.lane(pend, 5 * e + 1)),
-                             (lanes.lane(pend, 5 * e + 2), lanes.lane(pend, 5 * e + 3)))
-                coef = jnp.where(valid, p_lr * (a_now[e] + p_gamma * p_now[e] - p_prev), 0.0)
-                extra_dot = lax.cond(learns & (valid | need_extra),
-                                     lambda e=e, coef=coef, args_prev=args_prev: predictor_pass(
-                                         e, args_prev, zf, coef, args_x[e]),
-                                     lambda: zf)
-                b_e = jnp.where(learns, pb[e] + coef, pb[e])
-                new_pb.append(b_e)
-                p_extra.append(jax.nn.sigmoid(b_e + extra_dot))
-            for e in range(n_ev):
-                coef_end = p_lr * (achieved[e] + p_gamma * (not_end * p_extra[e]) - p_now[e])
-                lax.cond(learns & done, lambda e=e, coef_end=coef_end: predictor_pass(e, args_p[e], zf, coef_end),
-                         lambda: zf)
-                new_pb[e] = jnp.where(learns & done, new_pb[e] + coef_end, new_pb[e])
+                coefs.append(jnp.where(valid, p_lr * (a_now[e] + p_gamma * p_now[e] - p_prev), 0.0))
+            coef_prev = lanes.vector(*coefs, *([zf] * (4 - n_ev)))
+            args_prev = tuple(((lanes.lane(pend, 5 * e), lanes.lane(pend, 5 * e + 1)),
+                               (lanes.lane(pend, 5 * e + 2), lanes.lane(pend, 5 * e + 3))) for e in range(n_ev))
+            extra_dots = lax.cond(learns & (valid | need_extra),
+                                  lambda: predictor_sweep(args_prev, zf, coef_prev, args_x), lambda: zero4)
+            new_pb = [jnp.where(learns, pb[e] + coefs[e], pb[e]) for e in range(n_ev)]
+            p_extra = [jax.nn.sigmoid(new_pb[e] + lanes.lane(extra_dots, e)) for e in range(n_ev)]
+            coef_end = [p_lr * (achieved[e] + p_gamma * (not_end * p_extra[e]) - p_now[e]) for e in range(n_ev)]
+            lax.cond(learns & done, lambda: predictor_sweep(args_p, zf, lanes.vector(*coef_end, *([zf] * (4 - n_ev)))),
+                     lambda: zero4)
+            new_pb = [jnp.where(learns & done, new_pb[e] + coef_end[e], new_pb[e]) for e in range(n_ev)]
 
             pending = _pending_vector(args_p, p_now)
             block_f = c["block_f"] + lanes.vector(*earned, *([jnp.float32(0.0)] * (4 - n_ev)))
@@ -529,6 +573,15 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
     return kernel
 
 
+def _grid_inputs(args):
+    """The event grids' inputs, one lane per (predictor e, grid g) at 2e + g: ([8] offsets, [8] planned
+    displacements) from args' ((offset x, y), (planned x, y)) per predictor (grid 0 pairs the x's, 1 the y's)."""
+    offsets = [o[g] for o, _ in args for g in range(2)]
+    planned = [p[g] for _, p in args for g in range(2)]
+    pad = [offsets[0] * 0.0] * (8 - len(offsets))
+    return lanes.vector(*offsets, *pad), lanes.vector(*planned, *pad)
+
+
 def _pending_vector(args_p, p_now):
     """Pending's numbers (offset x, y, planned x, y, P per predictor) as the [16] lanes of KernelState.pending."""
     values = [v for (o, p), pn in zip(args_p, p_now) for v in (*o, *p, pn)]
@@ -536,10 +589,11 @@ def _pending_vector(args_p, p_now):
 
 
 def segment_call(system: d.DopamineSystem, trials_per_segment: int, interpret: bool = False,
-                 row_chunk: int = ROW_CHUNK, num_warps: int = NUM_WARPS):
-    """(KernelState, KernelParams) -> KernelState after the segment's training (one pallas_call)."""
-    if TILE % row_chunk or row_chunk & (row_chunk - 1):
-        raise ValueError(f"row_chunk = {row_chunk}: a power of two that divides {TILE}")
+                 layout: KernelLayout | None = None):
+    """(KernelState, KernelParams) -> KernelState after the segment's training (one pallas_call; layout:
+    default LAYOUT)."""
+    layout = (LAYOUT if layout is None else layout).checked()
+    row_chunk = layout.row_chunk
     kernel = make_kernel(system, trials_per_segment, row_chunk)
     n_ev = system.spec.n_events
     views = {"arm_w": (ARM_OUTPUTS, 2, TILE // row_chunk, row_chunk, TILE),
@@ -555,19 +609,20 @@ def segment_call(system: d.DopamineSystem, trials_per_segment: int, interpret: b
             kernel, grid=(b,), in_specs=[spec(a) for a in (*ks_in, *kp)], out_specs=[spec(a) for a in ks_in],
             out_shape=[jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ks_in],
             input_output_aliases={i: i for i in range(len(ks_in))}, interpret=interpret,
-            compiler_params=pltriton.CompilerParams(num_warps=num_warps))(*ks_in, *kp)
+            compiler_params=pltriton.CompilerParams(num_warps=layout.num_warps))(*ks_in, *kp)
         return KernelState(*(o.reshape(a.shape) for o, a in zip(out, ks)))
 
     return call
 
 
 def train_segment(system: d.DopamineSystem, states: d.DopamineState, params: d.DopamineParams,
-                  trials_per_segment: int, interpret: bool | None = None) -> d.DopamineState:
+                  trials_per_segment: int, interpret: bool | None = None,
+                  layout: KernelLayout | None = None) -> d.DopamineState:
     """A group's training segment (the reference: train_until_done over DopamineSystem.train_step)."""
     if interpret is None:
         interpret = jax.default_backend() != "gpu"
     ks, kp = to_kernel(system, states, params)
-    ks = segment_call(system, trials_per_segment, interpret)(ks, kp)
+    ks = segment_call(system, trials_per_segment, interpret, layout)(ks, kp)
     return from_kernel(system, ks, states)
 
 

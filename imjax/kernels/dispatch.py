@@ -51,10 +51,11 @@ def pallas_trainer(systems: dict[str, CoupledArmSystem], trials_per_segment: int
     return train
 
 
-def ch3_pallas_trainer(systems: dict, trials_per_segment: int):
+def ch3_pallas_trainer(systems: dict, trials_per_segment: int, layout: ch3_segment.KernelLayout | None = None):
     """The engine's trainer that runs each chapter-3 group's training in one kernel (kernels/ch3_segment.py)."""
 
     def train(states, inputs):
-        return {g: ch3_segment.train_segment(systems[g], st, inputs[g], trials_per_segment) for g, st in states.items()}
+        return {g: ch3_segment.train_segment(systems[g], st, inputs[g], trials_per_segment, layout=layout)
+                for g, st in states.items()}
 
     return train
