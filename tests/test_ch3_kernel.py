@@ -6,7 +6,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.engine.segment import train_until_done
 from imjax.envs import arm2d
 from imjax.experiments import ch3
 from imjax.kernels import ch3_segment
@@ -30,61 +29,67 @@ def _joints_for(x, y):
     return np.degrees([alpha, beta]).astype(np.float32)
 
 
-def _start(system, trials):
-    """A group's state and params whose first trials hold food at the mouth (grasp always on: it may be eaten),
-    let it go off the table (grasp always off: it falls) or start normally; later trials start normally."""
-    params = jax.tree.map(lambda *x: jnp.stack(x), *[ch3.params_of(CFG, c, 15.0, v) for c, v, _ in ROWS])
-    st = jax.vmap(system.init)(jax.random.split(jax.random.key(3), len(ROWS)), params)
+def _crafted(state):
+    """A group's state whose first trials hold food at the mouth (grasp always on: it may be eaten), let it go
+    off the table (grasp always off: it falls) or start normally, by ROWS; later trials start normally."""
     q = _joints_for(-3.5, -1.2)  # the hand just above the mouth's centre
     hand = np.asarray(arm2d.hand_position(jnp.asarray(q)))
     assert np.allclose(hand, [-3.5, -1.2], atol=1e-4) and ((q >= 0) & (q <= 180)).all()
-    world, arm = st.world, st.arm
+    world, arm = state.world, state.arm
     for r, (_, _, start) in enumerate(ROWS):
         if start == "a normal start":
             continue
         world = world._replace(q=world.q.at[r].set(q), food=world.food.at[r].set(hand), held=world.held.at[r].set(True))
         arm = arm._replace(actor_b=arm.actor_b.at[r, 2].set(5.0 if start == "holding at the mouth" else -5.0))
-    return st._replace(world=world, arm=arm), params
+    return state._replace(world=world, arm=arm)
 
 
-def _xla_segment(system, st, params, trials):
-    step = lambda c: {"g": jax.vmap(system.train_step, in_axes=(0, 0, None))(c["g"], params, trials)}  # noqa: E731
-    return train_until_done({"g": st}, step, trials)["g"]
+def _at(tree, path):
+    """The leaf of tree at a tree_flatten_with_path path (sequence, dict and attribute keys)."""
+    for key in path:
+        tree = tree[key.idx] if hasattr(key, "idx") else tree[key.key] if hasattr(key, "key") else getattr(tree, key.name)
+    return tree
 
 
-def _assert_same(ref, got):
-    for path, a in jax.tree_util.tree_flatten_with_path(ref)[0]:
-        a, b = np.asarray(a), np.asarray(_at(got, path))
+def test_the_kernel_equals_the_xla_loop_in_both_setups(monkeypatch):
+    """One 3-trial training segment of both set-ups' groups through the engine (the plan's trainer):
+    eating, falling, time-outs (the evaluation-only extra step), the distractor (set-up 2), the four
+    conditions, the §2.5 codings, row chunks 8 (set-up 1) and 16 (set-up 2: the event grids' last chunk
+    half padding). The kernel's states and metrics equal the XLA loop's (integers exactly, floats to
+    rounding), and the branches were taken (food eaten, a trial ended at its first step)."""
+    from imjax.engine.runner import SegmentRunner
+
+    trials = 3
+    layouts = {"setup1": ch3_segment.KernelLayout(), "setup2": ch3_segment.KernelLayout(1, 16)}
+    monkeypatch.setattr(ch3_segment, "train_segment", _with_layouts(ch3_segment.train_segment, layouts))
+    rows = [{"setup": s, "condition": c, "reward_eat": 15.0, "variant": v, "rep": 0} for s in ch3.SETUPS for c, v, _ in ROWS]
+    runs = []
+    for kernel in ("xla", "pallas"):
+        cfg = ch3.Ch3Config(protocol=ch3.Ch3Protocol(trials=trials, trials_per_segment=trials, test_trials=0),
+                            engine=ch3.Ch3Engine(step_kernel=kernel))
+        runner = SegmentRunner(ch3.build_plan(cfg, rows))
+        state = {g: _crafted(st) for g, st in runner.initial_state().items()}
+        runs.append(runner.segment(state, 0))
+    (ref, m_ref), (got, m_got) = runs
+    for path, a in jax.tree_util.tree_flatten_with_path((ref, m_ref))[0]:
+        a, b = np.asarray(a), np.asarray(_at((got, m_got), path))
         name = jax.tree_util.keystr(path)
         if a.dtype.kind == "f":
             np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6, err_msg=name)
         else:
             np.testing.assert_array_equal(b, a, err_msg=name)
+    for g, blk in ((g, st.block) for g, st in ref.items()):
+        assert int(blk.eaten[:2].sum()) >= 1, g  # held at the mouth: eaten
+        assert int(blk.active_steps[2]) <= 1 + 2 * 40, g  # let go off the table: its first trial fell at once
+        assert float(jnp.abs(ref[g].pred_w[:2]).max()) > 0 and float(jnp.abs(ref[g].pred_w[2:]).max()) == 0.0
 
 
-def _at(tree, path):
-    for key in path:
-        tree = getattr(tree, key.name)
-    return tree
-
-
-def test_the_kernel_equals_the_xla_step_in_both_setups():
-    """Three trials per replication: eating, falling, time-outs (the evaluation-only extra step), the
-    distractor (set-up 2), the §2.5 codings, two row chunks (8: the default, 16: the event grids' last
-    chunk half padding); the kernel's segment equals the XLA loop's, and the branches were taken (food
-    eaten, a trial ended at its first step)."""
-    trials = 3
-    for setup, layout in zip(ch3.SETUPS, (ch3_segment.KernelLayout(), ch3_segment.KernelLayout(1, 16))):
-        system = d.DopamineSystem(ch3.spec_of(CFG, setup), trials)
-        st, params = _start(system, trials)
-        ref = jax.jit(lambda s, p: _xla_segment(system, s, p, trials))(st, params)
-        got = jax.jit(lambda s, p: ch3_segment.train_segment(system, s, p, trials, interpret=True, layout=layout))(
-            st, params)
-        _assert_same(ref, got)
-        blk = ref.block
-        assert int(blk.eaten[:2].sum()) >= 1  # held at the mouth: eaten
-        assert int(blk.active_steps[2]) <= 1 + 2 * 40  # let go off the table: its first trial fell at once
-        assert float(jnp.abs(ref.pred_w[:2]).max()) > 0 and float(jnp.abs(ref.pred_w[2:]).max()) == 0.0
+def _with_layouts(train_segment, layouts):
+    """train_segment with the layout chosen by the group's set-up (its number of predictors)."""
+    def train(system, states, params, trials, interpret=None, layout=None):
+        group = "setup2" if system.spec.world.distractor else "setup1"
+        return train_segment(system, states, params, trials, interpret, layouts[group])
+    return train
 
 
 def test_the_kernel_lowers_for_the_gpu():

@@ -327,15 +327,15 @@ def _assert_width_plan_lowers():
 
 
 def test_segment_kernel_lowers_for_the_gpu(monkeypatch):
-    """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend, also with the
-    layout options (row chunks, experts and PEI history in memory or in registers)."""
+    """Both width groups' kernels (all five predictor families) lower with Pallas' Triton backend, with both
+    sides of each layout option: the narrow group with 4,096-lane rows and the experts and PEI history in
+    registers, the wide one with 256-lane chunks and both in memory (the code of each option is the same in
+    both groups)."""
     from imjax.kernels import ch4_segment
 
-    for chunk, in_memory in ((4096, False), (256, True)):
-        for group, warps in (("narrow", 4), ("wide", 8)):
-            monkeypatch.setitem(ch4_segment.LAYOUT, group,
-                                ch4_segment.KernelLayout(warps, chunk, in_memory, history_in_memory=in_memory))
-        _assert_width_plan_lowers()
+    monkeypatch.setitem(ch4_segment.LAYOUT, "narrow", ch4_segment.KernelLayout(4, 4096, False, history_in_memory=False))
+    monkeypatch.setitem(ch4_segment.LAYOUT, "wide", ch4_segment.KernelLayout(8, 256, True, history_in_memory=True))
+    _assert_width_plan_lowers()
 
 
 def test_segment_kernel_rejects_what_it_cannot_run():

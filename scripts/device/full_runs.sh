@@ -10,7 +10,8 @@
 #   CH5=1  results/ch5/ch5_full/config.toml, started or continued until the call's time is nearly spent;
 #          returns $OUT/ch5_run.tgz (to carry into the next call) and, once complete, $OUT/ch5_full.tgz.
 #   CH3BENCH=1 `imjax bench ch3 --step-kernel xla,pallas` (batches 1, 64, 360: the XLA loop and the Pallas kernel on
-#          the same replications, their ratio and agreement; $OUT/bench_ch3.json), before the runs below;
+#          the same replications, their ratio and agreement; $OUT/bench_ch3.json; more arguments in
+#          CH3BENCH_ARGS, e.g. "--batches 64,360"), before the runs below;
 #          CH3LAYOUTS="4,8 2,16" then times the kernel at batch 360 with each of those layouts
 #          (IMJAX_CH3_KERNEL_LAYOUT = WARPS,CHUNK; $OUT/bench_ch3_layout_W_C.json).
 #   CH3=1 / CH3S=1 configs/ch3_full.toml / sweeps/ch3_sensitivity.toml, started or continued until the call's
@@ -57,7 +58,7 @@ resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/
   fi
   echo "$name part done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
 }
-[ -n "${CH3BENCH:-}" ] && python3 -m imjax bench ch3 --step-kernel xla,pallas --out "$OUT/bench_ch3.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
+[ -n "${CH3BENCH:-}" ] && python3 -m imjax bench ch3 --step-kernel xla,pallas ${CH3BENCH_ARGS:-} --out "$OUT/bench_ch3.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
 for layout in ${CH3LAYOUTS:-}; do
   IMJAX_CH3_KERNEL_LAYOUT=$layout python3 -m imjax bench ch3 --step-kernel pallas --batches 360 --numpy-steps 200 \
     --out "$OUT/bench_ch3_layout_${layout/,/_}.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
