@@ -19,6 +19,9 @@
 #   CH6E1=1 / CH6E2=1 / CH6E3=1 configs/ch6_exp1.toml / _exp2 / _exp3, the same way (carry .whl too: MJX).
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
 # TOTAL: the seconds this call may take (default 585).
+# JAXCACHE=1: JAX's persistent compilation cache in /tmp/jax_cache, started from .carry/jax_cache.tgz if it was
+#          carried, returned as $OUT/jax_cache.tgz (under 15 MB) so that the next call of a resumed run need
+#          not compile its kernels again (the cache keys name the device kind: an H200's entries miss on an H100).
 set -u -o pipefail
 T0=$(date +%s)
 TOTAL=${TOTAL:-585}
@@ -26,6 +29,11 @@ left() { echo $(( TOTAL - ($(date +%s) - T0) )); }
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:/tmp/site
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT" runs
 nvidia-smi -L | tee -a "$OUT/log.txt"
+if [ -n "${JAXCACHE:-}" ]; then
+  export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=1
+  mkdir -p /tmp/jax_cache
+  [ -f .carry/jax_cache.tgz ] && tar xzf .carry/jax_cache.tgz -C /tmp
+fi
 python3 -c "import jax, numpy; print('jax', jax.__version__, 'numpy', numpy.__version__, jax.devices())" | tee -a "$OUT/log.txt"
 ch4_part() {  # NAME COMMAND SOURCE: run one chapter-4 job to runs/NAME, return it as $OUT/NAME.tgz once complete
   local name=$1 cmd=$2 src=$3
@@ -84,5 +92,9 @@ if [ -n "${CH5:-}" ]; then
     tar czf "$OUT/ch5_run.tgz" -C runs ch5_full
   fi
   echo "ch5 part done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
+fi
+if [ -n "${JAXCACHE:-}" ]; then
+  tar czf /tmp/jax_cache.tgz -C /tmp jax_cache
+  [ "$(stat -c %s /tmp/jax_cache.tgz)" -lt 15000000 ] && cp /tmp/jax_cache.tgz "$OUT/"
 fi
 ls -la "$OUT"
