@@ -52,53 +52,62 @@ def _at(tree, path):
 
 
 def test_the_kernel_equals_the_xla_loop_in_both_setups(monkeypatch):
-    """One 3-trial training segment of both set-ups' groups through the engine (the plan's trainer):
-    eating, falling, time-outs (the evaluation-only extra step), the distractor (set-up 2), the four
-    conditions, the §2.5 codings, row chunks 8 (set-up 1) and 16 (set-up 2: the event grids' last chunk
-    half padding). The kernel's states and metrics equal the XLA loop's (integers exactly, floats to
-    rounding), and the branches were taken (food eaten, a trial ended at its first step)."""
+    """One 3-trial training segment of both set-ups' groups through the engine (the plan's trainer: both
+    groups in one launch): eating, falling, time-outs (the evaluation-only extra step), the distractor
+    (set-up 2), the four conditions, the §2.5 codings, row chunks 8 (the default) and 16 (the event grids'
+    last chunk half padding). The kernel's states and metrics equal the XLA loop's (integers exactly, floats
+    to rounding), and the branches were taken (food eaten, a trial ended at its first step)."""
     from imjax.engine.runner import SegmentRunner
 
     trials = 3
-    layouts = {"setup1": ch3_segment.KernelLayout(), "setup2": ch3_segment.KernelLayout(1, 16)}
-    monkeypatch.setattr(ch3_segment, "train_segment", _with_layouts(ch3_segment.train_segment, layouts))
     rows = [{"setup": s, "condition": c, "reward_eat": 15.0, "variant": v, "rep": 0} for s in ch3.SETUPS for c, v, _ in ROWS]
-    runs = []
-    for kernel in ("xla", "pallas"):
+
+    def segment(kernel):
         cfg = ch3.Ch3Config(protocol=ch3.Ch3Protocol(trials=trials, trials_per_segment=trials, test_trials=0),
                             engine=ch3.Ch3Engine(step_kernel=kernel))
         runner = SegmentRunner(ch3.build_plan(cfg, rows))
-        state = {g: _crafted(st) for g, st in runner.initial_state().items()}
-        runs.append(runner.segment(state, 0))
-    (ref, m_ref), (got, m_got) = runs
-    for path, a in jax.tree_util.tree_flatten_with_path((ref, m_ref))[0]:
-        a, b = np.asarray(a), np.asarray(_at((got, m_got), path))
-        name = jax.tree_util.keystr(path)
-        if a.dtype.kind == "f":
-            np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6, err_msg=name)
-        else:
-            np.testing.assert_array_equal(b, a, err_msg=name)
+        return runner.segment({g: _crafted(st) for g, st in runner.initial_state().items()}, 0)
+
+    ref, m_ref = segment("xla")
+    for layout in (ch3_segment.KernelLayout(), ch3_segment.KernelLayout(1, 16)):
+        monkeypatch.setattr(ch3_segment, "LAYOUT", layout)
+        got, m_got = segment("pallas")
+        for path, a in jax.tree_util.tree_flatten_with_path((ref, m_ref))[0]:
+            a, b = np.asarray(a), np.asarray(_at((got, m_got), path))
+            name = f"{layout.text()}: {jax.tree_util.keystr(path)}"
+            if a.dtype.kind == "f":
+                np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-6, err_msg=name)
+            else:
+                np.testing.assert_array_equal(b, a, err_msg=name)
     for g, blk in ((g, st.block) for g, st in ref.items()):
         assert int(blk.eaten[:2].sum()) >= 1, g  # held at the mouth: eaten
         assert int(blk.active_steps[2]) <= 1 + 2 * 40, g  # let go off the table: its first trial fell at once
         assert float(jnp.abs(ref[g].pred_w[:2]).max()) > 0 and float(jnp.abs(ref[g].pred_w[2:]).max()) == 0.0
 
 
-def _with_layouts(train_segment, layouts):
-    """train_segment with the layout chosen by the group's set-up (its number of predictors)."""
-    def train(system, states, params, trials, interpret=None, layout=None):
-        group = "setup2" if system.spec.world.distractor else "setup1"
-        return train_segment(system, states, params, trials, interpret, layouts[group])
-    return train
+def test_groups_whose_specs_differ_beyond_the_distractor_are_refused():
+    import pytest
+
+    from imjax.envs import eye_arm
+
+    one = d.DopamineSystem(ch3.spec_of(CFG, 1), 3)
+    other = d.DopamineSystem(d.DopamineSpec(world=eye_arm.EyeArmParams(max_steps=20)), 3)
+    assert ch3_segment.shared_spec([one, d.DopamineSystem(ch3.spec_of(CFG, 2), 3)]) == one.spec
+    with pytest.raises(ValueError, match="differ only in the distractor"):
+        ch3_segment.shared_spec([one, other])
 
 
 def test_the_kernel_lowers_for_the_gpu():
-    for setup, layout in zip(ch3.SETUPS, (ch3_segment.KernelLayout(), ch3_segment.KernelLayout(4, 16))):
-        system = d.DopamineSystem(ch3.spec_of(CFG, setup), 500)
-        params = jax.tree.map(lambda *x: jnp.stack(x), *[ch3.params_of(CFG, "intrinsic", 15.0)] * 2)
-        st = jax.vmap(system.init)(jax.random.split(jax.random.key(0), 2), params)
-        text = _gpu_module_text(lambda s, p, system=system, layout=layout: ch3_segment.train_segment(
-            system, s, p, 500, interpret=False, layout=layout), st, params)
+    """Both set-ups' groups in one launch lower with Pallas' Triton backend, in two layouts."""
+    systems, states, params = {}, {}, {}
+    for setup in ch3.SETUPS:
+        g = ch3.group_name(setup)
+        systems[g] = d.DopamineSystem(ch3.spec_of(CFG, setup), 500)
+        params[g] = jax.tree.map(lambda *x: jnp.stack(x), *[ch3.params_of(CFG, "intrinsic", 15.0)] * 2)
+        states[g] = jax.vmap(systems[g].init)(jax.random.split(jax.random.key(0), 2), params[g])
+    for layout in (ch3_segment.KernelLayout(), ch3_segment.KernelLayout(4, 16)):
+        text = _gpu_module_text(lambda s, p, layout=layout: ch3_segment.train_groups(
+            systems, s, p, 500, interpret=False, layout=layout), states, params)
         assert "triton" in text.lower()
 
 

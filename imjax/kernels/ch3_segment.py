@@ -21,12 +21,15 @@ only where an intrinsic trial times out. Random numbers are the reference's stre
 (`imjax.kernels.threefry`), so a kernel trajectory equals the reference's until float rounding (the
 order of sums, exp) tips a discrete event.
 
-`train_segment(system, states, params, trials)` converts a group's batched `DopamineState` to the
-kernel's padded arrays, runs the kernel (interpret mode on a CPU) and converts back.
+`train_groups(systems, states, params, trials)` converts each group's batched `DopamineState` to the
+kernel's padded arrays (a layout both set-ups share: set-up 1 leaves the distractor's eye lanes and
+predictor slot at 0, and whether a replication has the distractor is one of its numbers), runs all the
+groups' replications in one kernel launch (interpret mode on a CPU) and converts back.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from typing import NamedTuple
 
@@ -43,6 +46,11 @@ from imjax.systems import dopamine as d
 
 TILE = 64  # lanes of a tile's axis: the 7 × 7 grids' 49 units, the 35-unit axes of the event grids
 EYE_PART = 2 * TILE  # an object's eye input: two flag copies of the 7 × 7 offset grid
+EYE_LANES = 2 * EYE_PART  # food and distractor (zeros in set-up 1)
+# the kernel's predictor slots: fovea on food, fovea on the distractor (set-up 2 only), touch; a set-up's
+# predictors (systems/dopamine.py order) by slot
+N_SLOTS = 3
+SLOTS = {False: (0, 2), True: (0, 1, 2)}
 ARM_OUTPUTS = 4  # rows of the arm's weight tiles: Δα, Δβ, grasp (actor), V (critic)
 N_WORLD_F, N_INTS, N_PENDING, N_BIAS, N_FLOAT_PARAMS, N_INT_PARAMS = 8, 8, 16, 8, 16, 8
 
@@ -93,36 +101,39 @@ class KernelState(NamedTuple):
     """A group's replication state as padded [B, ...] arrays (the kernel's in/out buffers)."""
 
     arm_w: jnp.ndarray  # [B, 4, 2, 64, 64] (output, flag copy, angle unit, offset unit)
-    pred_w: jnp.ndarray  # [B, n_events, 2, 64, 64] (predictor, x / y grid, offset unit, planned unit)
-    eye_w: jnp.ndarray  # [B, 4, E] actor rows 0-1, critic row 2, row 3 zero; lanes (object, flag copy, unit)
-    bias: jnp.ndarray  # [B, 8]: eye actor 0-1, arm actor 2-4, predictors 5-7
+    pred_w: jnp.ndarray  # [B, 3, 2, 64, 64] (predictor slot, x / y grid, offset unit, planned unit)
+    eye_w: jnp.ndarray  # [B, 4, 256] actor rows 0-1, critic row 2, row 3 zero; lanes (object, flag copy, unit)
+    bias: jnp.ndarray  # [B, 8]: eye actor 0-1, arm actor 2-4, predictor slots 5-7
     world_f: jnp.ndarray  # [B, 8]: α, β, eye x, y, food x, y, grip x, y
     ints: jnp.ndarray  # [B, 8] int32: held, steps, eaten, fallen, pending valid, trials done, block eaten, block steps
-    pending: jnp.ndarray  # [B, 16]: per predictor e, slots 5e..5e+4: offset x, y, planned x, y, P_{t-1}
-    block_f: jnp.ndarray  # [B, 4]: the segment's event reinforcements per predictor
+    pending: jnp.ndarray  # [B, 16]: per predictor slot e, lanes 5e..5e+4: offset x, y, planned x, y, P_{t-1}
+    block_f: jnp.ndarray  # [B, 4]: the segment's event reinforcements per predictor slot
     key: jnp.ndarray  # [B, 2] uint32
 
 
 class KernelParams(NamedTuple):
     floats: jnp.ndarray  # [B, 16]: γ, η_c, η_a, eye noise, arm noise, γ_p, η_p, Re, grasp cost, hand r, fovea r, mouth ×4
-    ints: jnp.ndarray  # [B, 8] int32: condition, snap, flag rbf, off-retina clip, grasp noise
-
-
-def eye_lanes(system: d.DopamineSystem) -> int:
-    """E: the eye input's lanes (one object: 128; with the distractor: 256)."""
-    return EYE_PART * (2 if system.spec.world.distractor else 1)
+    ints: jnp.ndarray  # [B, 8] int32: condition, snap, flag rbf, off-retina clip, grasp noise, distractor (set-up 2)
 
 
 def _eye_to_lanes(w, parts: int):
-    """[..., parts · 2 · 49] (reference order) -> [..., parts · 2 · 64]."""
+    """[..., parts · 2 · 49] (reference order) -> [..., 256] (the distractor's lanes 0 in set-up 1)."""
     n = d.OFFSET_GRID.n_units
     w = w.reshape(*w.shape[:-1], parts, 2, n)
-    return lanes.pad_last(w, TILE).reshape(*w.shape[:-3], parts * EYE_PART)
+    return lanes.pad_last(lanes.pad_last(w, TILE).reshape(*w.shape[:-3], parts * EYE_PART), EYE_LANES)
 
 
 def _eye_from_lanes(w, parts: int):
     n = d.OFFSET_GRID.n_units
+    w = w[..., :parts * EYE_PART]
     return w.reshape(*w.shape[:-1], parts, 2, TILE)[..., :n].reshape(*w.shape[:-1], parts * 2 * n)
+
+
+def _to_slots(x, slots, axis: int = 1):
+    """A set-up's per-predictor array [B, n_events, ...] -> [B, 3, ...] by slot (zeros elsewhere)."""
+    shape = list(x.shape)
+    shape[axis] = N_SLOTS
+    return jnp.zeros(shape, x.dtype).at[(slice(None),) * axis + (jnp.asarray(slots),)].set(x)
 
 
 def _tiles(w, n_rows: int, n_cols: int, lead: int):
@@ -139,28 +150,29 @@ def _untiles(t, n_rows: int, n_cols: int):
 
 
 def to_kernel(system: d.DopamineSystem, st: d.DopamineState, params: d.DopamineParams):
-    """Batched DopamineState + DopamineParams -> (KernelState, KernelParams)."""
+    """Batched DopamineState + DopamineParams -> (KernelState, KernelParams), in the layout both set-ups share."""
     b = st.trials_done.shape[0]
-    n_ev = system.spec.n_events
-    parts = 2 if system.spec.world.distractor else 1
+    distractor = system.spec.world.distractor
+    slots = SLOTS[distractor]
+    parts = 2 if distractor else 1
     na, no = d.ANGLE_GRID.n_units, d.OFFSET_GRID.n_units
     ne_r, ne_c = d.EVENT_GRID.sizes
     f32, i32 = jnp.float32, jnp.int32
     eye = jnp.concatenate([_eye_to_lanes(st.eye.actor_w, parts), _eye_to_lanes(st.eye.critic_w, parts)[:, None],
-                           jnp.zeros((b, 1, parts * EYE_PART), f32)], axis=1)
+                           jnp.zeros((b, 1, EYE_LANES), f32)], axis=1)
     arm = jnp.concatenate([_tiles(st.arm.actor_w, na, no, 2), _tiles(st.arm.critic_w, na, no, 2)[:, None]], axis=1)
-    pred_w = _tiles(st.pred_w, ne_r, ne_c, 2)
     w, p, blk = st.world, st.pending, st.block
+    pred_b = _to_slots(st.pred_b, slots)
     bias = lanes.columns(*(st.eye.actor_b[:, j] for j in range(2)), *(st.arm.actor_b[:, j] for j in range(3)),
-                         *(st.pred_b[:, e] for e in range(n_ev)), n=N_BIAS)
-    pend = lanes.pad_last(jnp.concatenate([p.offset, p.planned, p.prediction[..., None]], axis=-1).reshape(b, -1),
-                          N_PENDING)
+                         *(pred_b[:, e] for e in range(N_SLOTS)), n=N_BIAS)
+    pend = jnp.concatenate([p.offset, p.planned, p.prediction[..., None]], axis=-1)
     state = KernelState(
-        arm_w=arm, pred_w=pred_w, eye_w=eye, bias=bias,
+        arm_w=arm, pred_w=_to_slots(_tiles(st.pred_w, ne_r, ne_c, 2), slots), eye_w=eye, bias=bias,
         world_f=jnp.concatenate([w.q, w.eye, w.food, w.grip], axis=-1),
         ints=lanes.columns(*(x.astype(i32) for x in (w.held, w.steps, w.eaten, w.fallen, p.valid, st.trials_done,
                                                        blk.eaten, blk.active_steps)), n=N_INTS),
-        pending=pend, block_f=lanes.pad_last(blk.reward_events, 4), key=st.key)
+        pending=lanes.pad_last(_to_slots(pend, slots).reshape(b, -1), N_PENDING),
+        block_f=lanes.pad_last(_to_slots(blk.reward_events, slots), 4), key=st.key)
     bc = lambda x: jnp.broadcast_to(jnp.asarray(x, f32), (b,))  # noqa: E731
     g, c, e = params.geometry, params.codings, params.expert
     floats = lanes.columns(*(bc(x) for x in (e.gamma, e.lr_critic, e.lr_actor, params.eye_noise, params.arm_noise,
@@ -168,15 +180,17 @@ def to_kernel(system: d.DopamineSystem, st: d.DopamineState, params: d.DopamineP
                                              params.grasp_cost, g.hand_radius, g.fovea_radius)),
                            *(g.mouth[:, j] for j in range(4)), n=N_FLOAT_PARAMS)
     ints = lanes.columns(*(jnp.broadcast_to(jnp.asarray(x, i32), (b,)) for x in
-                           (params.condition, g.snap, c.flag_rbf, c.off_retina_clip, c.grasp_noise)), n=N_INT_PARAMS)
+                           (params.condition, g.snap, c.flag_rbf, c.off_retina_clip, c.grasp_noise, distractor)),
+                         n=N_INT_PARAMS)
     return state, KernelParams(floats, ints)
 
 
 def from_kernel(system: d.DopamineSystem, ks: KernelState, st: d.DopamineState) -> d.DopamineState:
     """The kernel's arrays -> the batched DopamineState (st gives the test keys)."""
     b = st.trials_done.shape[0]
-    n_ev = system.spec.n_events
-    parts = 2 if system.spec.world.distractor else 1
+    distractor = system.spec.world.distractor
+    slots = jnp.asarray(SLOTS[distractor])
+    parts = 2 if distractor else 1
     na, no = d.ANGLE_GRID.n_units, d.OFFSET_GRID.n_units
     ne_r, ne_c = d.EVENT_GRID.sizes
     eye = actor_critic.ExpertState(_eye_from_lanes(ks.eye_w[:, :2], parts), ks.bias[:, 0:2],
@@ -185,11 +199,11 @@ def from_kernel(system: d.DopamineSystem, ks: KernelState, st: d.DopamineState) 
     i, wf = ks.ints, ks.world_f
     world = st.world._replace(q=wf[:, 0:2], eye=wf[:, 2:4], food=wf[:, 4:6], grip=wf[:, 6:8], held=i[:, 0] > 0,
                               steps=i[:, 1], eaten=i[:, 2] > 0, fallen=i[:, 3] > 0)
-    pend = ks.pending[:, :5 * n_ev].reshape(b, n_ev, 5)
+    pend = ks.pending[:, :5 * N_SLOTS].reshape(b, N_SLOTS, 5)[:, slots]
     pending = d.Pending(pend[..., 0:2], pend[..., 2:4], pend[..., 4], i[:, 4] > 0)
-    block = d.Block(i[:, 6], ks.block_f[:, :n_ev], i[:, 7])
-    return st._replace(key=ks.key, world=world, eye=eye, arm=arm, pred_w=_untiles(ks.pred_w, ne_r, ne_c),
-                       pred_b=ks.bias[:, 5:5 + n_ev], pending=pending, trials_done=i[:, 5], block=block)
+    block = d.Block(i[:, 6], ks.block_f[:, slots], i[:, 7])
+    return st._replace(key=ks.key, world=world, eye=eye, arm=arm, pred_w=_untiles(ks.pred_w[:, slots], ne_r, ne_c),
+                       pred_b=ks.bias[:, 5 + slots], pending=pending, trials_done=i[:, 5], block=block)
 
 
 # -- the world in scalars (envs/eye_arm.py, models.md §2.1) ----------------------------------------
@@ -244,13 +258,12 @@ def _first(ok, n: int):
     return jnp.where(jnp.max(ok) > 0, jnp.min(jnp.where(ok > 0, lane, n)), n - 1)
 
 
-def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: int):
-    """The kernel body for one program (refs: KernelState, KernelParams, then KernelState out)."""
-    spec = system.spec
+def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
+    """The kernel body for one program (refs: KernelState, KernelParams, then KernelState out); whether a
+    replication has the distractor (set-up 2) is its own number, so both set-ups run in one launch."""
     wp = spec.world
-    n_ev = spec.n_events
-    distractor = wp.distractor
-    n_eye = eye_lanes(system)
+    n_ev = N_SLOTS
+    n_eye = EYE_LANES
     rows = row_chunk
     arm_chunks = -(-d.ANGLE_GRID.n_units // rows)  # chunks of tile rows that hold units
     event_chunks = -(-EVENT_OFFSET_AXIS.n_units // rows)
@@ -261,18 +274,15 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
     def over_chunks(n, body, init):
         return lax.fori_loop(0, n, body, init)
 
-    def sensors(w: _World, fovea_r, touch_r) -> _Sensors:
+    def sensors(w: _World, fovea_r, touch_r, distractor) -> _Sensors:
+        """eye_arm.sensors; the distractor's seen and fovea flags False without it (set-up 1)."""
         hx, hy = _hand(w.q0, w.q1)
         on_retina = lambda x, y: (jnp.abs(x) <= wp.retina_half) & (jnp.abs(y) <= wp.retina_half)  # noqa: E731
         food = (w.f0 - w.e0, w.f1 - w.e1)
         hand = (hx - w.e0, hy - w.e1)
-        if distractor:
-            dist = (jnp.float32(dc[0]) - w.e0, jnp.float32(dc[1]) - w.e1)
-            d_seen = on_retina(*dist)
-            d_fovea = _near(jnp.float32(dc[0]), jnp.float32(dc[1]), w.e0, w.e1, fovea_r + wp.distractor_radius)
-        else:
-            false = jnp.zeros((), jnp.bool_)
-            dist, d_seen, d_fovea = (jnp.float32(0.0), jnp.float32(0.0)), false, false
+        dist = (jnp.float32(dc[0]) - w.e0, jnp.float32(dc[1]) - w.e1)
+        d_seen = distractor & on_retina(*dist)
+        d_fovea = distractor & _near(jnp.float32(dc[0]), jnp.float32(dc[1]), w.e0, w.e1, fovea_r + wp.distractor_radius)
         return _Sensors(food, on_retina(*food), dist, d_seen, hand, on_retina(*hand), (hx - w.f0, hy - w.f1),
                         _near(w.f0, w.f1, w.e0, w.e1, fovea_r + wp.food_radius), d_fovea,
                         _near(hx, hy, w.f0, w.f1, touch_r))
@@ -359,7 +369,8 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
         gamma, lr_c, lr_a, eye_noise, arm_noise, p_gamma, p_lr, reward_eat, grasp_cost, hand_r, fovea_r = pf[:11]
         mouth = tuple(pf[11:15])
         condition = par.ints[0]
-        snap, flag_rbf, clip, grasp_noise = (par.ints[j] > 0 for j in range(1, 5))
+        snap, flag_rbf, clip, grasp_noise, distractor = (par.ints[j] > 0 for j in range(1, 6))
+        live = (True, distractor, True)  # the predictor slots this replication has
         learns = condition == d.INTRINSIC  # the other conditions leave the predictors at 0
         touch_r = hand_r + wp.food_radius
         arm_ref, pw_ref = outs.arm_w, outs.pred_w  # aliased to the inputs: read and written in place
@@ -378,13 +389,11 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
             return o_e_n, o_a_n, eye_d, joint_d, grasp
 
         def event_args(sens: _Sensors, eye_move, hand_move):
-            """DopamineSystem.event_arguments as a tuple of (offset (x, y), planned (x, y)) per predictor."""
-            objects = [sens.food] + ([sens.distractor] if distractor else [])
-            return tuple((o, eye_move) for o in objects) + ((sens.hand_minus_food, hand_move),)
+            """DopamineSystem.event_arguments as a tuple of (offset (x, y), planned (x, y)) per predictor slot."""
+            return ((sens.food, eye_move), (sens.distractor, eye_move), (sens.hand_minus_food, hand_move))
 
         def events(sens: _Sensors):
-            rows_ = [sens.fovea_food] + ([sens.fovea_distractor] if distractor else []) + [sens.touch]
-            return [r.astype(jnp.float32) for r in rows_]
+            return [r.astype(jnp.float32) for r in (sens.fovea_food, sens.fovea_distractor, sens.touch)]
 
         def arm_products(q0, q1, sens, cw, outputs, zf, extra=None):
             """Σ W_j · x over the flag copies with a non-zero weight, for the outputs j listed; with
@@ -425,7 +434,7 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
             lane4 = lax.iota(jnp.int32, 4)
             idx = lanes.traced_index(jnp.zeros((), jnp.int32))
 
-            def per_grid(k, acc):  # k = 2e + g
+            def per_grid(k, acc):  # k = 2e + g; slot 1 (the distractor's) only where there is one
                 e = k // 2
                 ox, px = lanes.lane(inputs[0], k), lanes.lane(inputs[1], k)
                 if coef is not None:
@@ -442,7 +451,8 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
                     pw_ref[e, k % 2, i] = w
                     return total if dot_inputs is None else total + jnp.sum(w * event_chunk(dx, dp, i))
 
-                return acc + jnp.where(lane4 == e, over_chunks(event_chunks, chunk, zf), 0.0)
+                total = lax.cond((e != 1) | distractor, lambda: over_chunks(event_chunks, chunk, zf), lambda: zf)
+                return acc + jnp.where(lane4 == e, total, 0.0)
 
             return lax.fori_loop(idx(0), idx(2 * n_ev), per_grid, zf + jnp.zeros((4,), jnp.float32))
 
@@ -450,7 +460,7 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
             w: _World = c["world"]
             k_next, k_act, k_eval, k_reset = (threefry.split_at(c["k1"], c["k2"], i) for i in range(4))
             zf = c["trials_done"].astype(jnp.float32) * 0.0  # a traced 0.0: what a cond's untaken branch returns
-            sens = sensors(w, fovea_r, touch_r)
+            sens = sensors(w, fovea_r, touch_r, distractor)
             fw = flag_weights(sens.touch, flag_rbf)
             x_eye = eye_features(sens, fw)
             cw = arm_copy_weights(sens, fw, clip)
@@ -470,7 +480,7 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
             dots = lax.cond(learns, lambda: predictor_sweep(args_p, zf), lambda: zero4)
             p_now = [jax.nn.sigmoid(pb[e] + lanes.lane(dots, e)) for e in range(n_ev)]
 
-            sens2 = sensors(w2, fovea_r, touch_r)
+            sens2 = sensors(w2, fovea_r, touch_r, distractor)
             fw2 = flag_weights(sens2.touch, flag_rbf)
             x_eye2 = eye_features(sens2, fw2)
             cw2 = arm_copy_weights(sens2, fw2, clip)
@@ -522,7 +532,7 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
             coefs = []
             for e in range(n_ev):
                 p_prev = lanes.lane(pend, 5 * e + 4)
-                coefs.append(jnp.where(valid, p_lr * (a_now[e] + p_gamma * p_now[e] - p_prev), 0.0))
+                coefs.append(jnp.where(valid & live[e], p_lr * (a_now[e] + p_gamma * p_now[e] - p_prev), 0.0))
             coef_prev = lanes.vector(*coefs, *([zf] * (4 - n_ev)))
             args_prev = tuple(((lanes.lane(pend, 5 * e), lanes.lane(pend, 5 * e + 1)),
                                (lanes.lane(pend, 5 * e + 2), lanes.lane(pend, 5 * e + 3))) for e in range(n_ev))
@@ -530,7 +540,8 @@ def make_kernel(system: d.DopamineSystem, trials_per_segment: int, row_chunk: in
                                   lambda: predictor_sweep(args_prev, zf, coef_prev, args_x), lambda: zero4)
             new_pb = [jnp.where(learns, pb[e] + coefs[e], pb[e]) for e in range(n_ev)]
             p_extra = [jax.nn.sigmoid(new_pb[e] + lanes.lane(extra_dots, e)) for e in range(n_ev)]
-            coef_end = [p_lr * (achieved[e] + p_gamma * (not_end * p_extra[e]) - p_now[e]) for e in range(n_ev)]
+            coef_end = [jnp.where(live[e], p_lr * (achieved[e] + p_gamma * (not_end * p_extra[e]) - p_now[e]), 0.0)
+                        for e in range(n_ev)]
             lax.cond(learns & done, lambda: predictor_sweep(args_p, zf, lanes.vector(*coef_end, *([zf] * (4 - n_ev)))),
                      lambda: zero4)
             new_pb = [jnp.where(learns & done, new_pb[e] + coef_end[e], new_pb[e]) for e in range(n_ev)]
@@ -588,25 +599,24 @@ def _pending_vector(args_p, p_now):
     return lanes.vector(*values, *([jnp.float32(0.0)] * (N_PENDING - len(values))))
 
 
-def segment_call(system: d.DopamineSystem, trials_per_segment: int, interpret: bool = False,
+def segment_call(spec: d.DopamineSpec, trials_per_segment: int, interpret: bool = False,
                  layout: KernelLayout | None = None):
     """(KernelState, KernelParams) -> KernelState after the segment's training (one pallas_call; layout:
     default LAYOUT)."""
     layout = (LAYOUT if layout is None else layout).checked()
     row_chunk = layout.row_chunk
-    kernel = make_kernel(system, trials_per_segment, row_chunk)
-    n_ev = system.spec.n_events
+    kernel = make_kernel(spec, trials_per_segment, row_chunk)
     views = {"arm_w": (ARM_OUTPUTS, 2, TILE // row_chunk, row_chunk, TILE),
-             "pred_w": (n_ev, 2, TILE // row_chunk, row_chunk, TILE)}
+             "pred_w": (N_SLOTS, 2, TILE // row_chunk, row_chunk, TILE)}
 
-    def spec(a):
+    def block(a):
         return pl.BlockSpec((None, *a.shape[1:]), lambda i: (i,) + (0,) * (a.ndim - 1))
 
     def call(ks: KernelState, kp: KernelParams) -> KernelState:
         b = ks.key.shape[0]
         ks_in = [a.reshape(b, *views[f]) if f in views else a for f, a in zip(ks._fields, ks)]
         out = pl.pallas_call(
-            kernel, grid=(b,), in_specs=[spec(a) for a in (*ks_in, *kp)], out_specs=[spec(a) for a in ks_in],
+            kernel, grid=(b,), in_specs=[block(a) for a in (*ks_in, *kp)], out_specs=[block(a) for a in ks_in],
             out_shape=[jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ks_in],
             input_output_aliases={i: i for i in range(len(ks_in))}, interpret=interpret,
             compiler_params=pltriton.CompilerParams(num_warps=layout.num_warps))(*ks_in, *kp)
@@ -615,14 +625,36 @@ def segment_call(system: d.DopamineSystem, trials_per_segment: int, interpret: b
     return call
 
 
+def shared_spec(systems) -> d.DopamineSpec:
+    """The spec the groups' kernel is built for: the systems' own, which may differ only in the distractor
+    (a replication's number in the kernel); otherwise a ValueError naming the difference."""
+    specs = {dataclasses.replace(s.spec, world=dataclasses.replace(s.spec.world, distractor=False)) for s in systems}
+    if len(specs) != 1:
+        raise ValueError(f"the chapter-3 kernel runs groups whose specs differ only in the distractor, got {specs}")
+    return specs.pop()
+
+
+def train_groups(systems: dict, states: dict, params: dict, trials_per_segment: int, interpret: bool | None = None,
+                 layout: KernelLayout | None = None) -> dict:
+    """Every group's training segment in one launch (both set-ups' replications side by side: one wave of
+    programs instead of one per group); the reference: train_until_done over DopamineSystem.train_step."""
+    if interpret is None:
+        interpret = jax.default_backend() != "gpu"
+    groups = list(states)
+    parts = [to_kernel(systems[g], states[g], params[g]) for g in groups]
+    ks = KernelState(*(jnp.concatenate(x) for x in zip(*(k for k, _ in parts))))
+    kp = KernelParams(*(jnp.concatenate(x) for x in zip(*(p for _, p in parts))))
+    ks = segment_call(shared_spec([systems[g] for g in groups]), trials_per_segment, interpret, layout)(ks, kp)
+    out, start = {}, 0
+    for g in groups:
+        n = states[g].trials_done.shape[0]
+        out[g] = from_kernel(systems[g], KernelState(*(a[start:start + n] for a in ks)), states[g])
+        start += n
+    return out
+
+
 def train_segment(system: d.DopamineSystem, states: d.DopamineState, params: d.DopamineParams,
                   trials_per_segment: int, interpret: bool | None = None,
                   layout: KernelLayout | None = None) -> d.DopamineState:
-    """A group's training segment (the reference: train_until_done over DopamineSystem.train_step)."""
-    if interpret is None:
-        interpret = jax.default_backend() != "gpu"
-    ks, kp = to_kernel(system, states, params)
-    ks = segment_call(system, trials_per_segment, interpret, layout)(ks, kp)
-    return from_kernel(system, ks, states)
-
-
+    """One group's training segment (train_groups of that group alone)."""
+    return train_groups({"g": system}, {"g": states}, {"g": params}, trials_per_segment, interpret, layout)["g"]

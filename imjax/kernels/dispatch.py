@@ -52,10 +52,11 @@ def pallas_trainer(systems: dict[str, CoupledArmSystem], trials_per_segment: int
 
 
 def ch3_pallas_trainer(systems: dict, trials_per_segment: int, layout: ch3_segment.KernelLayout | None = None):
-    """The engine's trainer that runs each chapter-3 group's training in one kernel (kernels/ch3_segment.py)."""
+    """The engine's trainer that runs every chapter-3 group's training in one kernel launch
+    (kernels/ch3_segment.py); the groups' specs are checked here, before any compute."""
+    ch3_segment.shared_spec(systems.values())
 
     def train(states, inputs):
-        return {g: ch3_segment.train_segment(systems[g], st, inputs[g], trials_per_segment, layout=layout)
-                for g, st in states.items()}
+        return ch3_segment.train_groups(systems, states, inputs, trials_per_segment, layout=layout)
 
     return train
