@@ -395,61 +395,46 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         def events(sens: _Sensors):
             return [r.astype(jnp.float32) for r in (sens.fovea_food, sens.fovea_distractor, sens.touch)]
 
-        def arm_products(q0, q1, sens, cw, outputs, zf, extra=None):
-            """Σ W_j · x over the flag copies with a non-zero weight, for the outputs j listed; with
-            extra = (coefficients [4], x2's (q0, q1, offset activations, copy weights), need): the update
-            W_j += c_j · x written back, and Σ W_j(new) · x2 for the actor rows where `need`. The copies are
-            a loop (one body in the program, not two)."""
+        def arm_products(q0, q1, sens, cw, outputs, zf, coef=None):
+            """Σ W_j · x over the flag copies with a non-zero weight, for the outputs j listed; with coef ([4]
+            per output), the update W_j += c_j · x written back instead. The copies are a loop (one body in
+            the program, not two)."""
             off = lanes.grid_features(d.OFFSET_GRID, sens.hand, TILE)
 
             def per_copy(f, sums):
                 weight = jnp.where(f == 0, cw[0], cw[1])
-                active = weight != 0.0
-                if extra is not None:
-                    coef, (q20, q21, off2, cw2), need = extra
-                    weight2 = jnp.where(f == 0, cw2[0], cw2[1])
-                    active = active | (need & (weight2 != 0.0))
 
                 def chunk(i, acc):
                     x = arm_chunk(q0, q1, off, weight, i)
-                    if extra is None:
+                    if coef is None:
                         return tuple(a + jnp.sum(arm_ref[idx(j), f, i] * x) for a, j in zip(acc, outputs))
-                    x2 = arm_chunk(q20, q21, off2, weight2, i)
-                    out = []
-                    for a, j in zip(acc, outputs):
-                        w = arm_ref[idx(j), f, i] + coef[j] * x
-                        arm_ref[idx(j), f, i] = w
-                        out.append(a + jnp.sum(w * x2))
-                    return tuple(out)
+                    for j in outputs:
+                        arm_ref[idx(j), f, i] = arm_ref[idx(j), f, i] + coef[j] * x
+                    return acc
 
-                return lax.cond(active, lambda: over_chunks(arm_chunks, chunk, sums), lambda: sums)
+                return lax.cond(weight != 0.0, lambda: over_chunks(arm_chunks, chunk, sums), lambda: sums)
 
             idx = lanes.traced_index(jnp.zeros((), jnp.int32))
             return list(lax.fori_loop(idx(0), idx(2), per_copy, tuple([zf] * len(outputs))))
 
-        def predictor_sweep(args, zf, coef=None, dot_args=None):
-            """Over the predictors e and their two grids g (one loop body): with coef None, [4] Σ W_e · a(args_e);
-            else W_e += coef_e · a(args_e) written back ([4] coef) and, with dot_args, [4] Σ W_e(new) · a(dot_args_e)."""
-            inputs, dot_inputs = _grid_inputs(args), _grid_inputs(dot_args) if dot_args is not None else None
+        def predictor_sweep(args, zf, coef=None):
+            """Over the predictor slots e and their two grids g (one loop body; slot 1, the distractor's, only where
+            there is one): with coef None, [4] Σ W_e · a(args_e); else W_e += coef_e · a(args_e) written back."""
+            inputs = _grid_inputs(args)
             lane4 = lax.iota(jnp.int32, 4)
             idx = lanes.traced_index(jnp.zeros((), jnp.int32))
 
-            def per_grid(k, acc):  # k = 2e + g; slot 1 (the distractor's) only where there is one
+            def per_grid(k, acc):  # k = 2e + g
                 e = k // 2
                 ox, px = lanes.lane(inputs[0], k), lanes.lane(inputs[1], k)
-                if coef is not None:
-                    c_e = lanes.lane(coef, e)
-                if dot_inputs is not None:
-                    dx, dp = lanes.lane(dot_inputs[0], k), lanes.lane(dot_inputs[1], k)
+                c_e = None if coef is None else lanes.lane(coef, e)
 
                 def chunk(i, total):
                     a = event_chunk(ox, px, i)
-                    w = pw_ref[e, k % 2, i]
                     if coef is None:
-                        return total + jnp.sum(w * a)
-                    w = w + c_e * a
-                    pw_ref[e, k % 2, i] = w
-                    return total if dot_inputs is None else total + jnp.sum(w * event_chunk(dx, dp, i))
+                        return total + jnp.sum(pw_ref[e, k % 2, i] * a)
+                    pw_ref[e, k % 2, i] = pw_ref[e, k % 2, i] + c_e * a
+                    return total
 
                 total = lax.cond((e != 1) | distractor, lambda: over_chunks(event_chunks, chunk, zf), lambda: zf)
                 return acc + jnp.where(lane4 == e, total, 0.0)
@@ -497,7 +482,6 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             need_extra = learns & done & ~event_end
 
             # the experts' TD updates (§1.2) with V_{t-1} from the old weights at x, V_t at x2
-            off2 = lanes.grid_features(d.OFFSET_GRID, sens2.hand, TILE)
             (v_arm2,) = arm_products(w2.q0, w2.q1, sens2, cw2, (3,), zf)
             v_eye2 = lanes.lane_dot(jnp.sum(jnp.where(lax.iota(jnp.int32, 4)[:, None] == 2, ew, 0.0), axis=0), x_eye2)
             not_end = (~event_end).astype(jnp.float32)
@@ -513,10 +497,12 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             eb_new = tuple(eb[j] + lr_a * d_eye * g_eye[j] for j in range(2))
             arm_coef = [lr_a * d_arm * g for g in g_arm] + [lr_c * d_arm]
             ab_new = tuple(ab[j] + lr_a * d_arm * g_arm[j] for j in range(3))
-            y_extra = arm_products(w.q0, w.q1, sens, cw, (0, 1, 2, 3), zf,
-                                   extra=(arm_coef, (w2.q0, w2.q1, off2, cw2), need_extra))
+            arm_products(w.q0, w.q1, sens, cw, (0, 1, 2, 3), zf, coef=arm_coef)
 
-            # the evaluation-only extra step (§2.3): P_{t+1} where a trial times out
+            # the evaluation-only extra step (§2.3): P_{t+1} where an intrinsic trial times out, from the
+            # updated experts (its arm products read the arm's new weights; elsewhere its result is unused)
+            y_extra = lax.cond(need_extra, lambda: arm_products(w2.q0, w2.q1, sens2, cw2, (0, 1, 2), zf),
+                               lambda: [zf] * 3)
             ew_e = [lanes.lane_dot(jnp.sum(jnp.where(row4 == j, ew_new, 0.0), axis=0), x_eye2) for j in range(2)]
             o_e_x = [jax.nn.sigmoid(eb_new[j] + ew_e[j]) for j in range(2)]
             o_a_x = [jax.nn.sigmoid(ab_new[j] + y_extra[j]) for j in range(3)]
@@ -536,8 +522,8 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             coef_prev = lanes.vector(*coefs, *([zf] * (4 - n_ev)))
             args_prev = tuple(((lanes.lane(pend, 5 * e), lanes.lane(pend, 5 * e + 1)),
                                (lanes.lane(pend, 5 * e + 2), lanes.lane(pend, 5 * e + 3))) for e in range(n_ev))
-            extra_dots = lax.cond(learns & (valid | need_extra),
-                                  lambda: predictor_sweep(args_prev, zf, coef_prev, args_x), lambda: zero4)
+            lax.cond(learns & valid, lambda: predictor_sweep(args_prev, zf, coef_prev), lambda: zero4)
+            extra_dots = lax.cond(need_extra, lambda: predictor_sweep(args_x, zf), lambda: zero4)
             new_pb = [jnp.where(learns, pb[e] + coefs[e], pb[e]) for e in range(n_ev)]
             p_extra = [jax.nn.sigmoid(new_pb[e] + lanes.lane(extra_dots, e)) for e in range(n_ev)]
             coef_end = [jnp.where(live[e], p_lr * (achieved[e] + p_gamma * (not_end * p_extra[e]) - p_now[e]), 0.0)
