@@ -71,6 +71,13 @@ for layout in ${CH3LAYOUTS:-}; do
   IMJAX_CH3_KERNEL_LAYOUT=$layout python3 -m imjax bench ch3 --step-kernel pallas --batches 360 --numpy-steps 200 \
     --out "$OUT/bench_ch3_layout_${layout/,/_}.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
 done
+# the chapter-3 runs use the Pallas kernel on a GPU (engine.step_kernel = auto): not where this call's bench saw it
+# take other steps than the XLA loop on the same replications
+if [ -f "$OUT/bench_ch3.json" ] && ! python3 -c "import json, sys; c = json.load(open(sys.argv[1]))['comparisons']; \
+    sys.exit(0 if all(x['same_steps'] and x['same_eaten'] for x in c) else 1)" "$OUT/bench_ch3.json"; then
+  echo "chapter-3 runs skipped: the kernel and the XLA loop disagree in bench_ch3.json" | tee -a "$OUT/log.txt"
+  CH3= CH3S=
+fi
 [ -n "${CH3:-}" ] && resumable_part ch3_full run configs/ch3_full.toml
 [ -n "${CH3S:-}" ] && resumable_part ch3_sensitivity sweep sweeps/ch3_sensitivity.toml
 [ -n "${CH6BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch6 ${CH6BENCH_ARGS:-} --out "$OUT/bench_ch6.json" 2>&1 \
