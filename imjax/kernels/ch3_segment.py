@@ -39,7 +39,7 @@ from jax import lax
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
-from imjax.core import actor_critic, rbf
+from imjax.core import actor_critic, indexing, rbf
 from imjax.envs import arm2d
 from imjax.kernels import lanes, threefry
 from imjax.systems import dopamine as d
@@ -234,13 +234,6 @@ class _Sensors(NamedTuple):
     touch: jnp.ndarray
 
 
-def _hand(q0, q1):
-    """arm2d.hand_position of (α, β) in degrees as two scalars (or arrays of one shape)."""
-    a = jnp.deg2rad(q0)
-    ab = a + jnp.deg2rad(q1)
-    return arm2d.SEGMENT_LENGTH * (jnp.cos(a) + jnp.cos(ab)), arm2d.SEGMENT_LENGTH * (jnp.sin(a) + jnp.sin(ab))
-
-
 def _near(ax, ay, bx, by, distance):
     dx, dy = ax - bx, ay - by
     return dx * dx + dy * dy <= distance * distance
@@ -249,13 +242,6 @@ def _near(ax, ay, bx, by, distance):
 def _inside(x, y, rect):
     x0, x1, y0, y1 = rect
     return (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
-
-
-def _first(ok, n: int):
-    """The index of the first true lane of ok [n] (the last lane if none is)."""
-    lane = lax.iota(jnp.int32, n)
-    ok = ok.astype(jnp.int32)
-    return jnp.where(jnp.max(ok) > 0, jnp.min(jnp.where(ok > 0, lane, n)), n - 1)
 
 
 def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
@@ -276,7 +262,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
 
     def sensors(w: _World, fovea_r, touch_r, distractor) -> _Sensors:
         """eye_arm.sensors; the distractor's seen and fovea flags False without it (set-up 1)."""
-        hx, hy = _hand(w.q0, w.q1)
+        hx, hy = lanes.hand_xy(w.q0, w.q1)
         on_retina = lambda x, y: (jnp.abs(x) <= wp.retina_half) & (jnp.abs(y) <= wp.retina_half)  # noqa: E731
         food = (w.f0 - w.e0, w.f1 - w.e1)
         hand = (hx - w.e0, hy - w.e1)
@@ -292,7 +278,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         x0, x1, y0, y1 = table
         ex = jnp.clip(w.e0 + jnp.clip(eye_d[0], -wp.eye_max_step, wp.eye_max_step), x0, x1)
         ey = jnp.clip(w.e1 + jnp.clip(eye_d[1], -wp.eye_max_step, wp.eye_max_step), y0, y1)
-        hbx, hby = _hand(w.q0, w.q1)
+        hbx, hby = lanes.hand_xy(w.q0, w.q1)
         touching = _near(hbx, hby, w.f0, w.f1, touch_r)
         takes = grasp & ~w.held & touching
         held = grasp & (w.held | touching)
@@ -300,7 +286,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         g1 = jnp.where(takes, jnp.where(snap, 0.0, w.f1 - hby), w.g1)
         q0 = jnp.clip(w.q0 + joint_d[0], arm2d.JOINT_LO, arm2d.JOINT_HI)
         q1 = jnp.clip(w.q1 + joint_d[1], arm2d.JOINT_LO, arm2d.JOINT_HI)
-        hx, hy = _hand(q0, q1)
+        hx, hy = lanes.hand_xy(q0, q1)
         f0 = jnp.where(held, hx + g0, w.f0)
         f1 = jnp.where(held, hy + g1, w.f1)
         eaten = held & _inside(f0, f1, mouth)
@@ -319,22 +305,19 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         even = 2 * lax.iota(jnp.uint32, n)
         ca = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * threefry.uniform_at(*ka, even)
         cb = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * threefry.uniform_at(*ka, even + 1)
-        hx, hy = _hand(ca, cb)
-        pick = _first(_inside(hx, hy, table) & ~_near(hx, hy, fx, fy, touch_r), n)
+        hx, hy = lanes.hand_xy(ca, cb)
+        pick = lanes.first_true(_inside(hx, hy, table) & ~_near(hx, hy, fx, fy, touch_r))
         cx = x0 + (x1 - x0) * threefry.uniform_at(*ke, even)
         cy = y0 + (y1 - y0) * threefry.uniform_at(*ke, even + 1)
-        pick_e = _first(~_near(fx, fy, cx, cy, fovea_r + wp.food_radius), n)
-        lane = lax.iota(jnp.int32, n)
-        at = lambda v, j: jnp.sum(jnp.where(lane == j, v, 0.0))  # noqa: E731
+        pick_e = lanes.first_true(~_near(fx, fy, cx, cy, fovea_r + wp.food_radius))
+        at = lanes.lane
         return _World(at(ca, pick), at(cb, pick), at(cx, pick_e), at(cy, pick_e), fx, fy, zf, zf, zf > 0.0,
                       zf.astype(jnp.int32))
 
     def flag_weights(touch, flag_rbf):
         """dopamine.flag_weights: (1 − f, f), or the RBF activations of f over the centres {0, 1}."""
         f = touch.astype(jnp.float32)
-        s = d.FLAG_GRID.widths()[0]
-        r0 = jnp.exp(-((f - 0.0) ** 2) / (2.0 * s * s))
-        r1 = jnp.exp(-((f - 1.0) ** 2) / (2.0 * s * s))
+        r0, r1 = (lanes.grid_at(d.FLAG_GRID, (f,), jnp.int32(u)) for u in range(2))
         return jnp.where(flag_rbf, r0, 1.0 - f), jnp.where(flag_rbf, r1, f)
 
     def eye_features(sens: _Sensors, fw):
@@ -450,8 +433,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             x_eye = eye_features(sens, fw)
             cw = arm_copy_weights(sens, fw, clip)
             ew, eb, ab = c["eye_w"], c["eye_b"], c["arm_b"]
-            eye_rows = [lanes.lane_dot(jnp.sum(jnp.where(lax.iota(jnp.int32, 4)[:, None] == j, ew, 0.0), axis=0), x_eye)
-                        for j in range(3)]
+            eye_rows = [lanes.lane_dot(indexing.take(ew, j), x_eye) for j in range(3)]
             y0, y1, y2, v_arm = arm_products(w.q0, w.q1, sens, cw, (0, 1, 2, 3), zf)
             o_e = [jax.nn.sigmoid(eb[j] + eye_rows[j]) for j in range(2)]
             o_a = [jax.nn.sigmoid(ab[j] + y) for j, y in enumerate((y0, y1, y2))]
@@ -483,7 +465,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
 
             # the experts' TD updates (§1.2) with V_{t-1} from the old weights at x, V_t at x2
             (v_arm2,) = arm_products(w2.q0, w2.q1, sens2, cw2, (3,), zf)
-            v_eye2 = lanes.lane_dot(jnp.sum(jnp.where(lax.iota(jnp.int32, 4)[:, None] == 2, ew, 0.0), axis=0), x_eye2)
+            v_eye2 = lanes.lane_dot(indexing.take(ew, 2), x_eye2)
             not_end = (~event_end).astype(jnp.float32)
             d_eye = reward + gamma * (not_end * v_eye2) - eye_rows[2]
             d_arm = reward + gamma * (not_end * v_arm2) - v_arm
@@ -503,7 +485,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             # updated experts (its arm products read the arm's new weights; elsewhere its result is unused)
             y_extra = lax.cond(need_extra, lambda: arm_products(w2.q0, w2.q1, sens2, cw2, (0, 1, 2), zf),
                                lambda: [zf] * 3)
-            ew_e = [lanes.lane_dot(jnp.sum(jnp.where(row4 == j, ew_new, 0.0), axis=0), x_eye2) for j in range(2)]
+            ew_e = [lanes.lane_dot(indexing.take(ew_new, j), x_eye2) for j in range(2)]
             o_e_x = [jax.nn.sigmoid(eb_new[j] + ew_e[j]) for j in range(2)]
             o_a_x = [jax.nn.sigmoid(ab_new[j] + y_extra[j]) for j in range(3)]
             _, _, eye_dx, joint_dx, grasp_x = act(*k_eval, o_e_x, o_a_x)

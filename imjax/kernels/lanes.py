@@ -51,13 +51,27 @@ def lane_dot(w, feat) -> jnp.ndarray:
     return jnp.sum(w * feat, axis=-1)
 
 
+def hand_xy(alpha, beta):
+    """arm2d.hand_position with the joint angles (degrees) as separate values (scalars or arrays of one
+    shape) -> (x, y), so that no [..., 2] array is sliced."""
+    a = jnp.deg2rad(alpha)
+    ab = a + jnp.deg2rad(beta)
+    return arm2d.SEGMENT_LENGTH * (jnp.cos(a) + jnp.cos(ab)), arm2d.SEGMENT_LENGTH * (jnp.sin(a) + jnp.sin(ab))
+
+
+def first_true(ok):
+    """The index of the first true lane of ok [n] (the last lane if none is): argmax without argmax."""
+    n = ok.shape[0]
+    lane = jax.lax.iota(jnp.int32, n)
+    ok = ok.astype(jnp.int32)
+    return jnp.where(jnp.max(ok) > 0, jnp.min(jnp.where(ok > 0, lane, n)), n - 1)
+
+
 def hand_touches(alpha, beta, cx, cy, radius):
     """arm2d.touches with the joint angles (degrees) and the object's centre as separate values
     (scalars or arrays of one shape), so that no [..., 2] array is sliced (§3.1)."""
-    a = jnp.deg2rad(alpha)
-    ab = a + jnp.deg2rad(beta)
-    dx = arm2d.SEGMENT_LENGTH * (jnp.cos(a) + jnp.cos(ab)) - cx
-    dy = arm2d.SEGMENT_LENGTH * (jnp.sin(a) + jnp.sin(ab)) - cy
+    hx, hy = hand_xy(alpha, beta)
+    dx, dy = hx - cx, hy - cy
     return dx * dx + dy * dy <= radius * radius
 
 
@@ -66,11 +80,8 @@ def start_from_uniform(ua, ub, cx, cy, radius):
     candidate whose hand does not touch the object, the last if all do -> (α, β) scalars."""
     ca = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * ua
     cb = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * ub
-    ok = (~hand_touches(ca, cb, cx, cy, radius)).astype(jnp.int32)
-    n = ua.shape[0]
-    lane = jax.lax.iota(jnp.int32, n)
-    pick = jnp.where(jnp.max(ok) > 0, jnp.min(jnp.where(ok > 0, lane, n)), n - 1)
-    return jnp.sum(jnp.where(lane == pick, ca, 0.0)), jnp.sum(jnp.where(lane == pick, cb, 0.0))
+    pick = first_true(~hand_touches(ca, cb, cx, cy, radius))
+    return lane(ca, pick), lane(cb, pick)
 
 
 def history_push_row(row, count, k, error, gate, size: int):
