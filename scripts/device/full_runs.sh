@@ -16,6 +16,7 @@
 #          (IMJAX_CH3_KERNEL_LAYOUT = WARPS,CHUNK; $OUT/bench_ch3_layout_W_C.json).
 #   CH3=1 / CH3S=1 configs/ch3_full.toml / sweeps/ch3_sensitivity.toml, started or continued until the call's
 #          time is nearly spent (resumable_part: the run comes back in pieces, to carry in .carry/).
+#   CH5CAL=1 configs/ch5_calibration.toml (issue 16's per-arm sphere calibration), the same way (carry .whl: MJX).
 #   CH6E1=1 / CH6E2=1 / CH6E3=1 configs/ch6_exp1.toml / _exp2 / _exp3, the same way (carry .whl too: MJX).
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
 # TOTAL: the seconds this call may take (default 585).
@@ -82,6 +83,7 @@ fi
 [ -n "${CH3S:-}" ] && resumable_part ch3_sensitivity sweep sweeps/ch3_sensitivity.toml
 [ -n "${CH6BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch6 ${CH6BENCH_ARGS:-} --out "$OUT/bench_ch6.json" 2>&1 \
   | grep -v -i warn | tee -a "$OUT/log.txt"
+[ -n "${CH5CAL:-}" ] && need_mujoco && resumable_part ch5_calibration run configs/ch5_calibration.toml
 for e in 1 2 3; do
   v=CH6E$e; [ -n "${!v:-}" ] && need_mujoco && resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml"
 done
