@@ -23,11 +23,17 @@ class ObjectLayout(NamedTuple):
     radius: jnp.ndarray
 
 
+def hand_xy(alpha, beta):
+    """hand = 4 (cos α, sin α) + 4 (cos(α+β), sin(α+β)) with (α, β) in degrees as separate values (scalars
+    or arrays of one shape) -> (x, y); the kernels call it so that no [..., 2] array is sliced."""
+    a = jnp.deg2rad(alpha)
+    ab = a + jnp.deg2rad(beta)
+    return SEGMENT_LENGTH * (jnp.cos(a) + jnp.cos(ab)), SEGMENT_LENGTH * (jnp.sin(a) + jnp.sin(ab))
+
+
 def hand_position(q_deg: jnp.ndarray) -> jnp.ndarray:
-    """hand = 4 (cos α, sin α) + 4 (cos(α+β), sin(α+β)), q_deg = (α, β) in degrees -> [2]."""
-    a = jnp.deg2rad(q_deg[..., 0])
-    ab = a + jnp.deg2rad(q_deg[..., 1])
-    return SEGMENT_LENGTH * jnp.stack([jnp.cos(a) + jnp.cos(ab), jnp.sin(a) + jnp.sin(ab)], axis=-1)
+    """hand_xy of q_deg = (α, β) in degrees -> [2]."""
+    return jnp.stack(hand_xy(q_deg[..., 0], q_deg[..., 1]), axis=-1)
 
 
 def command_to_delta(command: jnp.ndarray, max_delta: float) -> jnp.ndarray:

@@ -262,7 +262,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
 
     def sensors(w: _World, fovea_r, touch_r, distractor) -> _Sensors:
         """eye_arm.sensors; the distractor's seen and fovea flags False without it (set-up 1)."""
-        hx, hy = lanes.hand_xy(w.q0, w.q1)
+        hx, hy = arm2d.hand_xy(w.q0, w.q1)
         on_retina = lambda x, y: (jnp.abs(x) <= wp.retina_half) & (jnp.abs(y) <= wp.retina_half)  # noqa: E731
         food = (w.f0 - w.e0, w.f1 - w.e1)
         hand = (hx - w.e0, hy - w.e1)
@@ -278,7 +278,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         x0, x1, y0, y1 = table
         ex = jnp.clip(w.e0 + jnp.clip(eye_d[0], -wp.eye_max_step, wp.eye_max_step), x0, x1)
         ey = jnp.clip(w.e1 + jnp.clip(eye_d[1], -wp.eye_max_step, wp.eye_max_step), y0, y1)
-        hbx, hby = lanes.hand_xy(w.q0, w.q1)
+        hbx, hby = arm2d.hand_xy(w.q0, w.q1)
         touching = _near(hbx, hby, w.f0, w.f1, touch_r)
         takes = grasp & ~w.held & touching
         held = grasp & (w.held | touching)
@@ -286,7 +286,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         g1 = jnp.where(takes, jnp.where(snap, 0.0, w.f1 - hby), w.g1)
         q0 = jnp.clip(w.q0 + joint_d[0], arm2d.JOINT_LO, arm2d.JOINT_HI)
         q1 = jnp.clip(w.q1 + joint_d[1], arm2d.JOINT_LO, arm2d.JOINT_HI)
-        hx, hy = lanes.hand_xy(q0, q1)
+        hx, hy = arm2d.hand_xy(q0, q1)
         f0 = jnp.where(held, hx + g0, w.f0)
         f1 = jnp.where(held, hy + g1, w.f1)
         eaten = held & _inside(f0, f1, mouth)
@@ -305,7 +305,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         even = 2 * lax.iota(jnp.uint32, n)
         ca = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * threefry.uniform_at(*ka, even)
         cb = arm2d.JOINT_LO + (arm2d.JOINT_HI - arm2d.JOINT_LO) * threefry.uniform_at(*ka, even + 1)
-        hx, hy = lanes.hand_xy(ca, cb)
+        hx, hy = arm2d.hand_xy(ca, cb)
         pick = lanes.first_true(_inside(hx, hy, table) & ~_near(hx, hy, fx, fy, touch_r))
         cx = x0 + (x1 - x0) * threefry.uniform_at(*ke, even)
         cy = y0 + (y1 - y0) * threefry.uniform_at(*ke, even + 1)

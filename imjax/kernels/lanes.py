@@ -51,14 +51,6 @@ def lane_dot(w, feat) -> jnp.ndarray:
     return jnp.sum(w * feat, axis=-1)
 
 
-def hand_xy(alpha, beta):
-    """arm2d.hand_position with the joint angles (degrees) as separate values (scalars or arrays of one
-    shape) -> (x, y), so that no [..., 2] array is sliced."""
-    a = jnp.deg2rad(alpha)
-    ab = a + jnp.deg2rad(beta)
-    return arm2d.SEGMENT_LENGTH * (jnp.cos(a) + jnp.cos(ab)), arm2d.SEGMENT_LENGTH * (jnp.sin(a) + jnp.sin(ab))
-
-
 def first_true(ok):
     """The index of the first true lane of ok [n] (the last lane if none is): argmax without argmax."""
     n = ok.shape[0]
@@ -70,7 +62,7 @@ def first_true(ok):
 def hand_touches(alpha, beta, cx, cy, radius):
     """arm2d.touches with the joint angles (degrees) and the object's centre as separate values
     (scalars or arrays of one shape), so that no [..., 2] array is sliced (§3.1)."""
-    hx, hy = hand_xy(alpha, beta)
+    hx, hy = arm2d.hand_xy(alpha, beta)
     dx, dy = hx - cx, hy - cy
     return dx * dx + dy * dy <= radius * radius
 
