@@ -5,7 +5,8 @@
 #          IMJAX_CH4_KERNEL_LAYOUT; returns $OUT/ch4_full.tgz: the run directory without metrics.npz and
 #          checkpoint.npz (config, manifest, replications, metrics_compact.npz) for `imjax report` here.
 #   CH4B=1 the same on layout B (results/ch4/ch4_full_layout_b/config.toml): $OUT/ch4_full_layout_b.tgz.
-#   PEI=1  sweeps/ch4_pei_modes.toml at full scale: $OUT/ch4_pei_modes.tgz. A chapter-4 part starts only when
+#   PEI=1  sweeps/ch4_pei_modes.toml at full scale: $OUT/ch4_pei_modes.tgz (land the three with
+#          scripts/device/land_ch4.sh DIR). A chapter-4 part starts only when
 #          the time left covers it (NEED_S, default 240 s); each part comes back only once complete.
 #   CH5=1  results/ch5/ch5_full/config.toml, started or continued until the call's time is nearly spent;
 #          returns $OUT/ch5_run.tgz (to carry into the next call) and, once complete, $OUT/ch5_full.tgz.
