@@ -29,14 +29,29 @@ RUNS = _committed_runs()
 INPUTS = {"config.toml", "manifest.json", "replications.json", "metrics_compact.npz"}
 
 
+def _copy_inputs(run_dir: Path, copy: Path) -> None:
+    """The run's input files, and where it names runs to set beside it (report_with.toml), that file and
+    those runs' inputs at the same relative places."""
+    import tomllib
+
+    copy.mkdir(parents=True)
+    for name in INPUTS:
+        shutil.copy(run_dir / name, copy / name)
+    with_file = run_dir / "report_with.toml"
+    if with_file.exists():
+        shutil.copy(with_file, copy / with_file.name)
+        for table in tomllib.loads(with_file.read_text()).values():
+            for rel in table.values() if isinstance(table, dict) else ():
+                _copy_inputs((run_dir / rel).resolve(), (copy / rel).resolve())
+
+
 @pytest.mark.parametrize("run_dir", RUNS, ids=[str(p.relative_to(RESULTS)) for p in RUNS])
 def test_report_rebuilds_the_committed_outputs(run_dir, tmp_path, capsys):
     copy = tmp_path / run_dir.name
-    copy.mkdir()
-    for name in INPUTS:
-        shutil.copy(run_dir / name, copy / name)
+    _copy_inputs(run_dir, copy)
     assert main(["report", str(copy)]) == 0, capsys.readouterr().err
-    written = sorted(p.relative_to(copy) for p in copy.rglob("*") if p.is_file() and p.name not in INPUTS)
+    written = sorted(p.relative_to(copy) for p in copy.rglob("*")
+                     if p.is_file() and p.name not in INPUTS and p.name != "report_with.toml")
     assert written, "the report wrote nothing"
     for rel in written:
         assert (run_dir / rel).read_bytes() == (copy / rel).read_bytes(), f"{rel} differs from the committed file"
@@ -44,7 +59,7 @@ def test_report_rebuilds_the_committed_outputs(run_dir, tmp_path, capsys):
 
 # committed before compact metrics existed, their metrics.npz stayed on the device machine: they
 # rebuild once rerun there (scripts/device/full_runs.sh); no other run may be committed without them
-WITHOUT_COMPACT_METRICS = {"ch4/ch4_full", "ch5/ch5_full"}
+WITHOUT_COMPACT_METRICS = {"ch5/ch5_full"}
 
 
 def test_every_committed_run_has_compact_metrics():

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 from imjax import config as cfgmod  # noqa: E402
 from imjax.analysis.ch4_scores import pooled_scores  # noqa: E402
 from imjax.analysis.run_info import save_figure  # noqa: E402
-from imjax.analysis.score_plots import score_bars  # noqa: E402
+from imjax.analysis.score_plots import FINAL_NOTE, score_bars  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 
 
@@ -72,7 +72,8 @@ def figure_pei_modes(a, fig_dir: Path) -> None:
     ax.set_xticks(range(len(groups)))
     ax.set_xticklabels(list(groups))
     ax.set_ylabel("trials to 95% (every η pooled; cap dotted)")
-    ax.set_title("PEI as |progress|, the printed signed formula and its positive part: mean ± SD")
+    ax.set_title("PEI as |progress|, the printed signed formula and its positive part: mean ± SD\n"
+                 f"({FINAL_NOTE})", fontsize=10)
     ax.set_ylim(0, 1.25 * a.cap)  # room for the legend above the cap
     ax.legend(fontsize=8, ncol=len(modes) + 1, loc="upper left")
     save_figure(fig, fig_dir / "pei_modes.png", 120)

@@ -33,7 +33,7 @@ from imjax.analysis.ch4_scores import (  # noqa: E402
     table_rows,
 )
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
-from imjax.analysis.score_plots import THOUSANDS, score_axis, score_bars  # noqa: E402
+from imjax.analysis.score_plots import FINAL_NOTE, THOUSANDS, score_axis, score_bars  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
 from imjax.engine import io  # noqa: E402
@@ -85,6 +85,21 @@ class Analysis(NamedTuple):
     @property
     def predictor_conditions(self) -> list[str]:
         return [c for c in self.conditions if c not in NO_PREDICTOR]
+
+    @property
+    def panel_width(self) -> float:
+        """Inches per family panel: room for each bar's two- or three-line label."""
+        return max(6.5, 0.8 * max(len(self.family_with_references(f)) for f in self.families))
+
+    @property
+    def families(self) -> list[str]:
+        """PE and PEI, those of them with a predictor condition in the run (one panel each)."""
+        return [f for f in ("PE", "PEI") if any(family_of(c) == f for c in self.predictor_conditions)] or ["PE"]
+
+
+def tick(c: str) -> str:
+    """A condition's axis label: its PEI mode, where it names one (``PEI-TP:signed``), on a line of its own."""
+    return c.replace(":", "\n")
 
 
 def analyse(run: SavedRun) -> Analysis:
@@ -151,14 +166,15 @@ def write_numbers(a: Analysis, run_dir: Path, beside: dict) -> None:
 
 def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
     """Mean trials to 95% per condition at its best η, PE and PEI panels (+ TD, RND)."""
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=True)
-    for ax, sig in zip(axes, ("PE", "PEI")):
+    fig, axes = plt.subplots(1, len(a.families), figsize=(a.panel_width * len(a.families), 4.8), sharey=True, squeeze=False)
+    for ax, sig in zip(axes[0], a.families):
         cs = a.family_with_references(sig)
         score_bars(ax, cs, a.summary, a.cap)
         ax.set_xticks(range(len(cs)))
-        ax.set_xticklabels([f"{c}\n" + ("(no η)" if c in NO_PREDICTOR else f"(η={a.label(c)})") for c in cs], fontsize=7)
+        ax.set_xticklabels([f"{tick(c)}\n" + ("(no η)" if c in NO_PREDICTOR else f"(η={a.label(c)})") for c in cs],
+                           fontsize=7)
         ax.set_title(f"{sig} signals: mean trials to 95% ± SD (best η)")
-    axes[0].set_ylabel("trials (final success printed where not every replication reached 95%)", fontsize=8)
+    axes[0, 0].set_ylabel(f"trials ({FINAL_NOTE})", fontsize=8)
     save_figure(fig, fig_dir / "trials_to_95_by_condition.png", 120)
 
 
@@ -168,8 +184,8 @@ def figure_study_pooled_by_family(a: Analysis, fig_dir: Path) -> None:
     box plots of every replication's score."""
     pooled = a.study["pooled_summary"]
     scores = pooled_scores(a.rows, a.conditions)
-    fig, axes = plt.subplots(2, 2, figsize=(13, 8.5), sharey=True)
-    for col, family in enumerate(("PE", "PEI")):
+    fig, axes = plt.subplots(2, len(a.families), figsize=(a.panel_width * len(a.families), 8.5), sharey=True, squeeze=False)
+    for col, family in enumerate(a.families):
         cs = a.family_with_references(family)
         bars_ax, box_ax = axes[0, col], axes[1, col]
         score_bars(bars_ax, cs, pooled, a.cap)
@@ -177,11 +193,11 @@ def figure_study_pooled_by_family(a: Analysis, fig_dir: Path) -> None:
         score_axis(box_ax, a.cap)
         for ax in (bars_ax, box_ax):
             ax.set_xticks(range(len(cs)) if ax is bars_ax else range(1, len(cs) + 1))
-            ax.set_xticklabels([f"{c}\n(n={pooled[c]['n']})" for c in cs], fontsize=7)
+            ax.set_xticklabels([f"{tick(c)}\n(n={pooled[c]['n']})" for c in cs], fontsize=7)
         bars_ax.set_title(f"{family} signals, every η pooled: mean trials to 95% (± SD)")
         box_ax.set_title(f"{family} signals, every η pooled: trials to 95% per replication")
-    axes[0, 0].set_ylabel("trials")
-    axes[1, 0].set_ylabel("trials")
+    axes[0, 0].set_ylabel(f"trials\n({FINAL_NOTE})", fontsize=8)
+    axes[1, 0].set_ylabel("trials (box: quartiles and median;\nwhiskers 1.5 IQR; dots beyond; cap dotted)", fontsize=8)
     save_figure(fig, fig_dir / "study_pooled_by_family.png", 110)
 
 
@@ -195,9 +211,9 @@ def figure_trials_to_95_by_lr(a: Analysis, fig_dir: Path) -> None:
         ax.bar(np.arange(len(conds)) + j * width, vals, width, label=f"η={lr:g}",
                color=plt.cm.viridis(j / max(len(a.lrs) - 1, 1)))
     ax.set_xticks(np.arange(len(conds)) + 0.4 - width / 2)
-    ax.set_xticklabels(conds, fontsize=8)
-    ax.set_ylabel("mean trials to 95%")
-    ax.axhline(a.cap, color="gray", ls=":")
+    ax.set_xticklabels([tick(c) for c in conds], fontsize=8)
+    ax.set_ylabel("mean trials to 95% (cap dotted: never)")
+    score_axis(ax, a.cap)
     ax.legend(fontsize=7, ncol=3)
     ax.set_title("Trials to 95% per predictor learning rate")
     save_figure(fig, fig_dir / "trials_to_95_by_lr.png", 120)
@@ -272,7 +288,7 @@ def figure_workspace(a: Analysis, fig_dir: Path) -> None:
 def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
     """Box plots of the scores of the conditions that reach 95% (best η)."""
     fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(a.reaching)), 4.5))
-    ax.boxplot([a.groups[c] for c in a.reaching], tick_labels=a.reaching)
+    ax.boxplot([a.groups[c] for c in a.reaching], tick_labels=[tick(c) for c in a.reaching])
     ax.set_ylabel("trials to 95%")
     ax.yaxis.set_major_formatter(THOUSANDS)
     ax.set_title("Trials to 95% per replication, at each condition's best η\n"
@@ -306,7 +322,7 @@ def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
             ax_p.plot(a.x_trials, sel_frac[idx][:, :, impossible].sum(axis=2).mean(axis=0), color="gray", ls="--",
                       label=f"the {len(impossible)} unreachable tasks (sum)")
             eta = "no η" if c in NO_PREDICTOR else f"η = {a.label(c)}"
-            ax_s.set_ylabel(f"{c} ({eta}, n = {len(idx)})\ntest success", fontsize=9)
+            ax_s.set_ylabel(f"{c}\n{eta}, n = {len(idx)}", fontsize=9)  # the column's title names the quantity
             ax_p.set_ylabel("selection frequency", fontsize=9)
             for ax in (ax_s, ax_p):
                 ax.set_ylim(-0.02, 1.02)
@@ -354,10 +370,12 @@ def figure_ranking(a: Analysis, fig_dir: Path) -> None:
     fig, ax = plt.subplots(figsize=(8, 0.4 * len(a.ranking) + 1.5))
     ax.barh(range(len(a.ranking)), [a.summary[c]["mean_score"] for c in a.ranking], color="tab:purple")
     ax.set_yticks(range(len(a.ranking)))
-    ax.set_yticklabels([f"{c} (η={a.label(c)})" for c in a.ranking], fontsize=8)
+    ax.set_yticklabels([f"{c} (η={a.label(c)})" if a.label(c) != "-" else f"{c} (no η)" for c in a.ranking],
+                       fontsize=8)
     ax.invert_yaxis()
-    ax.set_xlabel("mean trials to 95% (cap = never)")
+    ax.set_xlabel("mean trials to 95% (cap dotted: never)")
     ax.axvline(a.cap, color="gray", ls=":")
+    ax.xaxis.set_major_formatter(THOUSANDS)
     ax.set_title("Overall ranking (best η per condition)")
     save_figure(fig, fig_dir / "ranking.png", 120)
 
@@ -386,13 +404,21 @@ def study_table_lines(beside: dict) -> list[str]:
             *study_table.markdown(beside["comparison"], beside["notes"])]
 
 
+def pei_mode_text(a: Analysis) -> str:
+    """The config's PEI mode, or the modes the conditions name (``PEI-TP:signed``) where they set their own."""
+    modes = list(dict.fromkeys(c.split(":")[1] for c in a.conditions if ":" in c))
+    if not modes:
+        return f"`{a.run.cfg.predictor.pei_mode}`"
+    return "per condition (" + ", ".join(f"`{m}`" for m in modes) + ")"
+
+
 def markdown(a: Analysis, picks: dict[str, dict], beside: dict) -> list[str]:
     cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
     learnable = list(cfg.world.learnable_tasks)
     L = [f"# Chapter 4: which IM signal drives the learning of many skills ({manifest.get('experiment', 'ch4')})", "",
          f"{len(a.run.table)} replications, {a.cap:,} trials each, test every {tps} trials "
          f"({cfg.protocol.test_trials_per_task} test trials per task, learning off, noise on). "
-         f"PEI mode: `{cfg.predictor.pei_mode}`. Device: {device_text(manifest)}. {wall_time_text(manifest)} "
+         f"PEI mode: {pei_mode_text(a)}. Device: {device_text(manifest)}. {wall_time_text(manifest)} "
          f"Git commit {manifest.get('git_commit')}.", ""]
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials per replication** "

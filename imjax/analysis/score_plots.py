@@ -12,6 +12,8 @@ from matplotlib.ticker import FuncFormatter  # noqa: E402
 
 # trial counts on axes in thousands (400,000 trials in full digits crowd a narrow panel)
 THOUSANDS = FuncFormatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
+# what score_bars prints at a bar's foot, for the figures' axis labels
+FINAL_NOTE = "final success printed where not every replication reached 95%"
 
 
 def score_bars(ax, cs: list[str], summary: dict[str, dict], cap: int, x=None, width: float = 0.8, **bar_kw) -> None:

@@ -77,8 +77,12 @@ def compare(findings: list[Finding], analyses: dict[str, Any]) -> list[dict]:
 
 
 def markdown(rows: list[dict], layout_notes: dict[str, str]) -> list[str]:
-    """The table, then one line per layout saying what it is."""
+    """The table, then one line per layout saying what it is; one sentence instead where no finding is
+    measured on any layout (a run of other conditions, e.g. the PEI-mode sweep)."""
     labels = list(rows[0]["ours"]) if rows else []
+    if all(r["ours"][k]["verdict"] == NOT_MEASURED for r in rows for k in labels):
+        return [f"None of the study's {len(rows)} findings can be measured on this run: each needs conditions "
+                "it does not have (the rows, with what each needs, are in stats.json, `study_vs_imjax`).", ""]
     several = len(labels) > 1
     head = "| # | finding | study | " + (" | ".join(f"imjax, layout {k} | verdict {k}" for k in labels) if several
                                         else "imjax | verdict")

@@ -86,10 +86,11 @@ class KernelLayout(NamedTuple):
         return f"{self.num_warps},{self.row_chunk}"
 
 
-# the layout in force (registers per program, counted for sm_90 on the CPU: docs/fused_segment_kernel.md); a
+# the layout in force: 4 warps, 16-row chunks, the fastest of the three timed at batch 360 on an H200 (sequential
+# step 36.6 µs against 45.3 µs for 2,8 and 56.8 µs for 1,8: docs/bench/history.md, "Chapter 3 — GPU"); a
 # chapter-3 group has at most a few hundred replications, so occupancy does not bind and the GPU decides
 LAYOUT_ENV = "IMJAX_CH3_KERNEL_LAYOUT"
-LAYOUT = KernelLayout()
+LAYOUT = KernelLayout(4, 16)
 if os.environ.get(LAYOUT_ENV):  # a layout chosen without editing the code (scripts/device/full_runs.sh)
     try:
         LAYOUT = KernelLayout.parse(os.environ[LAYOUT_ENV])

@@ -2,7 +2,7 @@
 # The committed full-scale runs, rerun on the device (run from the repository root; carry .whl with the
 # mujoco/mjx wheels and, to continue a chapter-5 run on a fresh machine, .carry/ch5_run.tgz):
 #   CH4=1  results/ch4/ch4_full/config.toml (2,520 replications × 400,000 trials) with the kernel layouts in
-#          IMJAX_CH4_KERNEL_LAYOUT; returns $OUT/ch4_full.tgz: the run directory without metrics.npz and
+#          IMJAX_CH4_KERNEL_LAYOUT; returns $OUT/ch4_full.tgz.part-aa, -ab, … (15 MB pieces of one tarball): the run directory without metrics.npz and
 #          checkpoint.npz (config, manifest, replications, metrics_compact.npz) for `imjax report` here.
 #   CH4B=1 the same on layout B (results/ch4/ch4_full_layout_b/config.toml): $OUT/ch4_full_layout_b.tgz.
 #   PEI=1  sweeps/ch4_pei_modes.toml at full scale: $OUT/ch4_pei_modes.tgz (land the three with
@@ -42,8 +42,8 @@ ch4_part() {  # NAME COMMAND SOURCE: run one chapter-4 job to runs/NAME, return 
   if [ "$(left)" -lt "${NEED_S:-240}" ]; then echo "$name skipped: $(left) s left" | tee -a "$OUT/log.txt"; return; fi
   python3 -m imjax "$cmd" "$src" --out "runs/$name" --resume --no-report --max-seconds $(( $(left) - 30 )) 2>&1 \
     | grep -v -i warn | tee -a "$OUT/log_$name.txt" | awk 'NR % 50 == 1 || !/segment/'
-  if grep -q '"complete": true' "runs/$name/manifest.json"; then
-    tar czf "$OUT/$name.tgz" -C runs --exclude metrics.npz --exclude checkpoint.npz "$name"
+  if grep -q '"complete": true' "runs/$name/manifest.json"; then  # in 15 MB pieces: files come back up to 16 MiB each
+    tar czf - -C runs --exclude metrics.npz --exclude checkpoint.npz "$name" | split -b 15m - "$OUT/$name.tgz.part-"
   fi
   echo "$name done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
 }
