@@ -1,15 +1,14 @@
 #!/usr/bin/env bash
 # The committed full-scale runs, rerun on the device (run from the repository root; carry .whl with the
-# mujoco/mjx wheels and, to continue a chapter-5 run on a fresh machine, .carry/ch5_run.tgz):
+# mujoco/mjx wheels and, to continue a resumable run on a fresh machine, its pieces in .carry/). Land what
+# comes back with scripts/device/land_runs.sh DIR.
 #   CH4=1  results/ch4/ch4_full/config.toml (2,520 replications × 400,000 trials) with the kernel layouts in
 #          IMJAX_CH4_KERNEL_LAYOUT; returns $OUT/ch4_full.tgz.part-aa, -ab, … (15 MB pieces of one tarball): the run directory without metrics.npz and
 #          checkpoint.npz (config, manifest, replications, metrics_compact.npz) for `imjax report` here.
 #   CH4B=1 the same on layout B (results/ch4/ch4_full_layout_b/config.toml): $OUT/ch4_full_layout_b.tgz.
-#   PEI=1  sweeps/ch4_pei_modes.toml at full scale: $OUT/ch4_pei_modes.tgz (land the three with
-#          scripts/device/land_ch4.sh DIR). A chapter-4 part starts only when
+#   PEI=1  sweeps/ch4_pei_modes.toml at full scale: $OUT/ch4_pei_modes.tgz (pieces too). A chapter-4 part starts only when
 #          the time left covers it (NEED_S, default 240 s); each part comes back only once complete.
-#   CH5=1  results/ch5/ch5_full/config.toml, started or continued until the call's time is nearly spent;
-#          returns $OUT/ch5_run.tgz (to carry into the next call) and, once complete, $OUT/ch5_full.tgz.
+#   CH5=1  results/ch5/ch5_full/config.toml, the same way as CH3 below (resumable_part: carry its pieces).
 #   CH3BENCH=1 `imjax bench ch3 --step-kernel xla,pallas` (batches 1, 64, 360: the XLA loop and the Pallas kernel on
 #          the same replications, their ratio and agreement; $OUT/bench_ch3.json; more arguments in
 #          CH3BENCH_ARGS, e.g. "--batches 64,360"), before the runs below;
@@ -54,7 +53,7 @@ need_mujoco() {  # install the carried mujoco/mjx wheels once per machine
 resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/NAME until the call's time is
   # nearly spent; return the whole directory as $OUT/NAME.tgz.part-aa, -ab, … (15 MB pieces: files come back
   # up to 16 MiB each; carry them into the next call in .carry/; chapter 3 needs no .whl, chapter 6 does)
-  # and, once complete, $OUT/NAME_done.tgz without metrics.npz and checkpoint.npz (for `imjax report` here)
+  # and, once complete, $OUT/NAME_done.tgz.part-* without metrics.npz and checkpoint.npz (for `imjax report` here)
   local name=$1 cmd=$2 src=$3
   if [ ! -d "runs/$name" ] && ls .carry/"$name".tgz.part-* >/dev/null 2>&1; then
     cat .carry/"$name".tgz.part-* | tar xz -C runs
@@ -62,7 +61,7 @@ resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/
   python3 -m imjax "$cmd" "$src" --out "runs/$name" --resume --no-report --max-seconds $(( $(left) - 45 )) 2>&1 \
     | grep -v -i warn | tee -a "$OUT/log_$name.txt" | awk 'NR % 20 == 1 || !/segment/'
   if grep -q '"complete": true' "runs/$name/manifest.json"; then
-    tar czf "$OUT/${name}_done.tgz" -C runs --exclude metrics.npz --exclude checkpoint.npz "$name"
+    tar czf - -C runs --exclude metrics.npz --exclude checkpoint.npz "$name" | split -b 15m - "$OUT/${name}_done.tgz.part-"
   else
     tar czf - -C runs "$name" | split -b 15m - "$OUT/$name.tgz.part-"
   fi
@@ -91,18 +90,7 @@ done
 [ -n "${CH4:-}" ] && ch4_part ch4_full run results/ch4/ch4_full/config.toml
 [ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run results/ch4/ch4_full_layout_b/config.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml
-if [ -n "${CH5:-}" ]; then
-  need_mujoco
-  if [ ! -d runs/ch5_full ] && [ -f .carry/ch5_run.tgz ]; then tar xzf .carry/ch5_run.tgz -C runs; fi
-  python3 -m imjax run results/ch5/ch5_full/config.toml --out runs/ch5_full --resume --no-report \
-    --max-seconds $(( $(left) - 45 )) 2>&1 | grep -v warp | tee -a "$OUT/log_ch5.txt" | awk 'NR % 5 == 1 || !/segment/'
-  if grep -q '"complete": true' runs/ch5_full/manifest.json; then
-    tar czf "$OUT/ch5_full.tgz" -C runs --exclude metrics.npz --exclude checkpoint.npz ch5_full
-  else
-    tar czf "$OUT/ch5_run.tgz" -C runs ch5_full
-  fi
-  echo "ch5 part done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
-fi
+[ -n "${CH5:-}" ] && need_mujoco && resumable_part ch5_full run results/ch5/ch5_full/config.toml
 if [ -n "${JAXCACHE:-}" ]; then
   tar czf /tmp/jax_cache.tgz -C /tmp jax_cache
   [ "$(stat -c %s /tmp/jax_cache.tgz)" -lt 15000000 ] && cp /tmp/jax_cache.tgz "$OUT/"
