@@ -7,7 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from imjax import config as cfgmod
 from imjax.cli import main
+from imjax.experiments.runs import REPORT_WITH
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 
@@ -29,20 +31,18 @@ RUNS = _committed_runs()
 INPUTS = {"config.toml", "manifest.json", "replications.json", "metrics_compact.npz"}
 
 
-def _copy_inputs(run_dir: Path, copy: Path) -> None:
-    """The run's input files, and where it names runs to set beside it (report_with.toml), that file and
-    those runs' inputs at the same relative places."""
-    import tomllib
-
+def _copy_inputs(run_dir: Path, copy: Path, companions: bool = True) -> None:
+    """The run's input files, and where it names runs to set beside it (report_with.toml, read as
+    experiments/runs.load_companions reads it), that file and those runs' inputs at the same relative places."""
     copy.mkdir(parents=True)
     for name in INPUTS:
         shutil.copy(run_dir / name, copy / name)
-    with_file = run_dir / "report_with.toml"
-    if with_file.exists():
-        shutil.copy(with_file, copy / with_file.name)
-        for table in tomllib.loads(with_file.read_text()).values():
+    with_file = run_dir / REPORT_WITH
+    if companions and with_file.exists():
+        shutil.copy(with_file, copy / REPORT_WITH)
+        for table in cfgmod.read_toml(with_file).values():
             for rel in table.values() if isinstance(table, dict) else ():
-                _copy_inputs((run_dir / rel).resolve(), (copy / rel).resolve())
+                _copy_inputs((run_dir / rel).resolve(), (copy / rel).resolve(), companions=False)
 
 
 @pytest.mark.parametrize("run_dir", RUNS, ids=[str(p.relative_to(RESULTS)) for p in RUNS])
@@ -51,7 +51,7 @@ def test_report_rebuilds_the_committed_outputs(run_dir, tmp_path, capsys):
     _copy_inputs(run_dir, copy)
     assert main(["report", str(copy)]) == 0, capsys.readouterr().err
     written = sorted(p.relative_to(copy) for p in copy.rglob("*")
-                     if p.is_file() and p.name not in INPUTS and p.name != "report_with.toml")
+                     if p.is_file() and p.name not in INPUTS | {REPORT_WITH})
     assert written, "the report wrote nothing"
     for rel in written:
         assert (run_dir / rel).read_bytes() == (copy / rel).read_bytes(), f"{rel} differs from the committed file"

@@ -48,6 +48,11 @@ def modes_by_predictor(a) -> dict[str, list[str]]:
     return out
 
 
+def pei_modes(a) -> list[str]:
+    """The PEI modes the conditions of a run name ('PEI-TP:signed' -> 'signed'), in order; [] where none does."""
+    return list(dict.fromkeys(c.split(":")[1] for cs in modes_by_predictor(a).values() for c in cs))
+
+
 def pei_modes_numbers(a) -> dict:
     """Per predictor: each mode's pooled summary, and Kruskal-Wallis with Dunn over its modes."""
     pooled = a.study["pooled_summary"]
@@ -60,7 +65,7 @@ def figure_pei_modes(a, fig_dir: Path) -> None:
     """Pooled mean trials to 95% ± SD per predictor and PEI mode (RND dotted where present)."""
     groups = modes_by_predictor(a)
     pooled = a.study["pooled_summary"]
-    modes = list(dict.fromkeys(c.split(":")[1] for cs in groups.values() for c in cs))
+    modes = pei_modes(a)
     fig, ax = plt.subplots(figsize=(2.2 * len(groups) + 2, 4.5))
     width = 0.8 / len(modes)
     for j, mode in enumerate(modes):

@@ -370,8 +370,7 @@ def figure_ranking(a: Analysis, fig_dir: Path) -> None:
     fig, ax = plt.subplots(figsize=(8, 0.4 * len(a.ranking) + 1.5))
     ax.barh(range(len(a.ranking)), [a.summary[c]["mean_score"] for c in a.ranking], color="tab:purple")
     ax.set_yticks(range(len(a.ranking)))
-    ax.set_yticklabels([f"{c} (η={a.label(c)})" if a.label(c) != "-" else f"{c} (no η)" for c in a.ranking],
-                       fontsize=8)
+    ax.set_yticklabels([f"{c} (no η)" if c in NO_PREDICTOR else f"{c} (η={a.label(c)})" for c in a.ranking], fontsize=8)
     ax.invert_yaxis()
     ax.set_xlabel("mean trials to 95% (cap dotted: never)")
     ax.axvline(a.cap, color="gray", ls=":")
@@ -406,7 +405,7 @@ def study_table_lines(beside: dict) -> list[str]:
 
 def pei_mode_text(a: Analysis) -> str:
     """The config's PEI mode, or the modes the conditions name (``PEI-TP:signed``) where they set their own."""
-    modes = list(dict.fromkeys(c.split(":")[1] for c in a.conditions if ":" in c))
+    modes = ch4_companions.pei_modes(a)
     if not modes:
         return f"`{a.run.cfg.predictor.pei_mode}`"
     return "per condition (" + ", ".join(f"`{m}`" for m in modes) + ")"
