@@ -57,9 +57,9 @@ def test_report_rebuilds_the_committed_outputs(run_dir, tmp_path, capsys):
         assert (run_dir / rel).read_bytes() == (copy / rel).read_bytes(), f"{rel} differs from the committed file"
 
 
-# committed before compact metrics existed, their metrics.npz stayed on the device machine: they
-# rebuild once rerun there (scripts/device/full_runs.sh); no other run may be committed without them
-WITHOUT_COMPACT_METRICS = {"ch5/ch5_full"}
+# every committed run carries its compact metrics; a run committed without them (its metrics.npz left on the
+# device machine) would be named here until rerun there (scripts/device/full_runs.sh)
+WITHOUT_COMPACT_METRICS: set[str] = set()
 
 
 def test_every_committed_run_has_compact_metrics():

@@ -111,8 +111,8 @@ def figure_calibration(rows: list[dict], layout: dict, path: Path) -> None:
     """Per candidate (in the robot's frame, y right, z up; one panel per x): the ratio same-side / opposite
     arm's median trials as colour, the faster arm's trials as the marker's size; chosen spheres ringed."""
     xs = sorted({r["x"] for r in rows})
-    fig, axes = plt.subplots(1, len(xs), figsize=(max(8.0, 4.2 * len(xs) + 1.6), 4.6), sharey=True, squeeze=False,
-                             layout="constrained")
+    fig, axes = plt.subplots(1, len(xs), figsize=(max(8.0, 4.4 * len(xs) + 1.6), 4.9), sharex=True, sharey=True,
+                             squeeze=False, layout="constrained")
     chosen = {s["candidate"] for s in layout["spheres"]}
     norm = plt.Normalize(-math.log(4), math.log(4))
     for ax, x in zip(axes[0], xs):
@@ -122,10 +122,10 @@ def figure_calibration(rows: list[dict], layout: dict, path: Path) -> None:
         sc = ax.scatter([r["y"] for r in sel], [r["z"] for r in sel], c=ratio, cmap="coolwarm", norm=norm,
                         s=40 + 260 * (faster / max(faster.max(), 1)), edgecolors="k")
         for r in sel:
-            ax.annotate(f"R {r['right_median']:,.0f}\nL {r['left_median']:,.0f}", (r["y"], r["z"]), xytext=(0, -24),
-                        textcoords="offset points", ha="center", fontsize=6)
-            if r["candidate"] in chosen:
-                ax.scatter([r["y"]], [r["z"]], s=700, facecolors="none", edgecolors="k", linewidths=2)
+            ax.annotate(f"R {r['right_median']:,.0f}\nL {r['left_median']:,.0f}", (r["y"], r["z"]), xytext=(0, -14),
+                        textcoords="offset points", ha="center", va="top", fontsize=6.5, linespacing=1.0)
+            if r["candidate"] in chosen:  # the ring (radius ~ 11 pt) stays above the label
+                ax.scatter([r["y"]], [r["z"]], s=480, facecolors="none", edgecolors="k", linewidths=1.8)
         ax.axvline(0, color="gray", ls=":")
         ax.margins(0.15, 0.15)
         ax.xaxis.set_major_locator(plt.MaxNLocator(5))
@@ -134,7 +134,7 @@ def figure_calibration(rows: list[dict], layout: dict, path: Path) -> None:
     axes[0, 0].set_ylabel("z (m)")
     fig.colorbar(sc, ax=axes[0].tolist(), label="log(same-side / opposite arm's trials)\n> 0: the opposite arm is faster")
     fig.suptitle("One arm's expert per candidate sphere: median trials to 95% (R right arm, L left arm);\n"
-                 "colour: which arm is faster; ringed: the chosen layout", fontsize=10)
+                 "colour: which arm is faster; size: the faster arm's trials; ringed: the chosen layout", fontsize=10)
     save_figure(fig, path, 110, tight=False)
 
 

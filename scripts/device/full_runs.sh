@@ -9,6 +9,7 @@
 #   PEI=1  sweeps/ch4_pei_modes.toml at full scale: $OUT/ch4_pei_modes.tgz (pieces too). A chapter-4 part starts only when
 #          the time left covers it (NEED_S, default 240 s); each part comes back only once complete.
 #   CH5=1  results/ch5/ch5_full/config.toml, the same way as CH3 below (resumable_part: carry its pieces).
+#   CH5B=1 configs/ch5_full_layout_b.toml (issue 16's layout B) as runs/ch5_full_layout_b, the same way.
 #   CH3BENCH=1 `imjax bench ch3 --step-kernel xla,pallas` (batches 1, 64, 360: the XLA loop and the Pallas kernel on
 #          the same replications, their ratio and agreement; $OUT/bench_ch3.json; more arguments in
 #          CH3BENCH_ARGS, e.g. "--batches 64,360"), before the runs below;
@@ -41,7 +42,7 @@ ch4_part() {  # NAME COMMAND SOURCE: run one chapter-4 job to runs/NAME, return 
   if [ "$(left)" -lt "${NEED_S:-240}" ]; then echo "$name skipped: $(left) s left" | tee -a "$OUT/log.txt"; return; fi
   python3 -m imjax "$cmd" "$src" --out "runs/$name" --resume --no-report --max-seconds $(( $(left) - 30 )) 2>&1 \
     | grep -v -i warn | tee -a "$OUT/log_$name.txt" | awk 'NR % 50 == 1 || !/segment/'
-  if grep -q '"complete": true' "runs/$name/manifest.json"; then  # in 15 MB pieces: files come back up to 16 MiB each
+  if grep -qE '"(complete|stopped_by_criterion)": true' "runs/$name/manifest.json"; then  # in 15 MB pieces: files come back up to 16 MiB each
     tar czf - -C runs --exclude metrics.npz --exclude checkpoint.npz "$name" | split -b 15m - "$OUT/$name.tgz.part-"
   fi
   echo "$name done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
@@ -60,7 +61,7 @@ resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/
   fi
   python3 -m imjax "$cmd" "$src" --out "runs/$name" --resume --no-report --max-seconds $(( $(left) - 45 )) 2>&1 \
     | grep -v -i warn | tee -a "$OUT/log_$name.txt" | awk 'NR % 20 == 1 || !/segment/'
-  if grep -q '"complete": true' "runs/$name/manifest.json"; then
+  if grep -qE '"(complete|stopped_by_criterion)": true' "runs/$name/manifest.json"; then
     tar czf - -C runs --exclude metrics.npz --exclude checkpoint.npz "$name" | split -b 15m - "$OUT/${name}_done.tgz.part-"
   else
     tar czf - -C runs "$name" | split -b 15m - "$OUT/$name.tgz.part-"
@@ -91,6 +92,7 @@ done
 [ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run results/ch4/ch4_full_layout_b/config.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml
 [ -n "${CH5:-}" ] && need_mujoco && resumable_part ch5_full run results/ch5/ch5_full/config.toml
+[ -n "${CH5B:-}" ] && need_mujoco && resumable_part ch5_full_layout_b run configs/ch5_full_layout_b.toml
 if [ -n "${JAXCACHE:-}" ]; then
   tar czf /tmp/jax_cache.tgz -C /tmp jax_cache
   [ "$(stat -c %s /tmp/jax_cache.tgz)" -lt 15000000 ] && cp /tmp/jax_cache.tgz "$OUT/"

@@ -2,9 +2,10 @@
 # Land the complete runs a call of scripts/device/full_runs.sh returned (run from the repository root):
 #   bash scripts/device/land_runs.sh DIR     DIR: the call's files
 # A run comes back as NAME.tgz (chapter 4) or NAME_done.tgz (a resumable run once complete), whole or in the
-# 15 MB pieces NAME.tgz.part-aa, -ab, … (files come back up to 16 MiB each). Each complete run replaces the
+# 15 MB pieces NAME.tgz.part-aa, -ab, … (files come back up to 16 MiB each). Each finished run (complete, or
+# stopped early by its criterion, as the calibration is) replaces the
 # files of its results folder that it holds (config, manifest, replications, metrics_compact.npz):
-#   ch4_full, ch4_full_layout_b, ch4_pei_modes -> results/ch4/NAME    ch5_full -> results/ch5/ch5_full
+#   ch4_full, ch4_full_layout_b, ch4_pei_modes -> results/ch4/NAME    ch5_full, ch5_full_layout_b -> results/ch5/NAME
 #   ch5_calibration -> results/ch5_calibration    ch3_full, ch3_sensitivity -> results/ch3/NAME
 #   ch6_exp1, ch6_exp2, ch6_exp3 -> results/ch6/NAME
 # The pieces of an unfinished run (NAME.tgz.part-* of a resumable run) are not results: carry them into the
@@ -15,7 +16,7 @@
 set -eu -o pipefail
 dir=${1:?usage: land_runs.sh DIR (the folder holding the call\'s .tgz files)}
 [ -d "$dir" ] || { echo "land_runs.sh: no folder $dir" >&2; exit 2; }
-declare -A TARGET=([ch4_full]=ch4 [ch4_full_layout_b]=ch4 [ch4_pei_modes]=ch4 [ch5_full]=ch5 [ch5_calibration]=.
+declare -A TARGET=([ch4_full]=ch4 [ch4_full_layout_b]=ch4 [ch4_pei_modes]=ch4 [ch5_full]=ch5 [ch5_full_layout_b]=ch5 [ch5_calibration]=.
                    [ch3_full]=ch3 [ch3_sensitivity]=ch3 [ch6_exp1]=ch6 [ch6_exp2]=ch6 [ch6_exp3]=ch6)
 landed=0
 for name in "${!TARGET[@]}"; do
@@ -27,7 +28,7 @@ for name in "${!TARGET[@]}"; do
   [[ $tgz == *_done.tgz ]] || [[ ${TARGET[$name]} == ch4 ]] || continue  # a resumable run's unfinished pieces
   tmp=$(mktemp -d)
   if [ -f "$tgz" ]; then tar xzf "$tgz" -C "$tmp"; else cat "$tgz".part-* | tar xz -C "$tmp"; fi
-  grep -q '"complete": true' "$tmp/$name/manifest.json" || { echo "land_runs.sh: $tgz: run not complete" >&2; exit 1; }
+  grep -qE '"(complete|stopped_by_criterion)": true' "$tmp/$name/manifest.json" || { echo "land_runs.sh: $tgz: run not complete" >&2; exit 1; }
   dest=results/${TARGET[$name]}/$name; dest=${dest/\/.\//\/}
   mkdir -p "$dest"
   cp -r "$tmp/$name/." "$dest/"
