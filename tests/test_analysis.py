@@ -46,14 +46,15 @@ def test_run_info_texts():
     assert wall_time_text({"wall_seconds_this_call": 3.0}) == "Wall time: 3.0 s; compile 0.0 s (last call)."
 
 
-def test_ch5_report_from_known_metrics(tmp_path):
-    """Scores, Kruskal-Wallis, the arm table and its per-goal counts, figures embedded in report.md."""
-    from imjax.analysis.ch5_report import write_report
+def _ch5_known_run(run_dir, sphere_centres=None):
+    """A chapter-5 SavedRun with known metrics: 3 DS + 3 CS replications, the DS on expert 7 (left arm)
+    for every goal; mean success reaches 1 at test 1, 1, 2 (DS) and 3, 3, never (CS)."""
     from imjax.engine.store import SavedRun
     from imjax.experiments import ch5
 
-    cfg = ch5.Ch5Config(replications=3, protocol=ch5.Ch5Protocol(trials=40, trials_per_segment=10,
-                                                                 test_trials_per_goal=2, max_steps=20))
+    world = ch5.Ch5World(sphere_centres=sphere_centres) if sphere_centres else ch5.Ch5World()
+    cfg = ch5.Ch5Config(replications=3, world=world, protocol=ch5.Ch5Protocol(trials=40, trials_per_segment=10,
+                                                                              test_trials_per_goal=2, max_steps=20))
     table = [{"system": s, "rep": r} for s in ("DS", "CS") for r in range(3)]
     ts = np.zeros((6, 4, 4))
     for i, first in enumerate([1, 1, 2, 3, 3, 9]):  # test index at which mean success reaches 1 (9: never)
@@ -64,7 +65,14 @@ def test_ch5_report_from_known_metrics(tmp_path):
     metrics = {"test_success": ts, "expert_q": expert_q, "trial_steps": steps,
                "trial_goal": np.zeros((6, 4, 10), int), "trial_expert": np.full((6, 4, 10), 6)}
     manifest = {"device": {"count": 1, "kinds": ["cpu"], "platform": "cpu"}, "calls": [1.0, 2.0], "wall_seconds_total": 3.0}
-    text = write_report(SavedRun(tmp_path, cfg, metrics, table, manifest))
+    return SavedRun(run_dir, cfg, metrics, table, manifest)
+
+
+def test_ch5_report_from_known_metrics(tmp_path):
+    """Scores, Kruskal-Wallis, the arm table and its per-goal counts, figures embedded in report.md."""
+    from imjax.analysis.ch5_report import write_report
+
+    text = write_report(_ch5_known_run(tmp_path))
     # scores (first test index + 1) × 10: DS 20, 20, 30; CS 40, 40 (met at the last test) and 40 (never; cap 40)
     assert "| DS | 3 | 23 | 20 | 100% | 1.00 | 5.0 |" in text and "| CS | 3 | 40 | 40 | 67% | 0.67 | 5.0 |" in text
     assert "over 2 calls (1.0 + 2.0 s)" in text and "Kruskal-Wallis DS vs CS: H = " in text
@@ -74,6 +82,24 @@ def test_ch5_report_from_known_metrics(tmp_path):
                  "arm_per_sphere.png"):
         assert (tmp_path / "figures" / name).exists() and f"![{name}](figures/{name})" in text
     assert "scene_eye" not in text  # renders are listed only where they were made
+    assert "side by side" not in text and not (tmp_path / "figures" / "layouts_arm_per_sphere.png").exists()
+
+
+def test_ch5_report_sets_a_second_layout_beside_the_first(tmp_path):
+    """With layout B named in report_with.toml: one table row per layout and system (its spheres, scores,
+    Kruskal-Wallis, the spheres the system reaches mostly with the opposite arm) and the three layout figures."""
+    from imjax.analysis.ch5_report import write_report
+    from imjax.envs import icub_reach
+
+    b = _ch5_known_run(tmp_path / "b", icub_reach.CALIBRATED_SPHERE_CENTRES)
+    text = write_report(_ch5_known_run(tmp_path / "a")._replace(companions={"layout": "A", "layouts": {"B": b}}))
+    # the DS reaches every sphere with the left arm: on either layout, the right-side goals 1 and 2 are opposite
+    assert "| A | (-0.27, 0.05, 0.3), (-0.3, 0.05, 0.12), (-0.27, -0.05, 0.3), (-0.3, -0.05, 0.12) | DS | 3 | 23 | 20 " \
+           "| 100% | 1.00 | H = " in text
+    assert "| B | (-0.36, 0.05, 0.28), (-0.36, 0.1, 0.1), (-0.3, -0.1, 0.22), (-0.36, -0.1, 0.1) | DS |" in text
+    assert text.count("| 2 of 4 (goals 1, 2) |") == 2 and text.count("| CS | 3 | 40 | 40 | 67% | 0.67 |  | 0 of 4 |") == 2
+    for name in ("layouts_score_boxplot.png", "layouts_arm_per_sphere.png", "layouts_test_success.png"):
+        assert (tmp_path / "a" / "figures" / name).exists() and f"![{name}](figures/{name})" in text
 
 
 def test_paired_rise_by_hand():

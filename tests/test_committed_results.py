@@ -86,3 +86,28 @@ def test_layout_b_is_its_calibrations_choice_and_shares_nothing_with_the_first()
     first = ch4_calibration.candidates(registry.load_config(RESULTS / "ch4_calibration" / "config.toml"))
     second = ch4_calibration.candidates(registry.load_config(RESULTS / "ch4_calibration_b" / "config.toml"))
     assert not set(first) & set(second)
+
+
+def test_chapter_5_layout_b_is_its_calibrations_choice_and_chapter_6_uses_it():
+    """configs/ch5_full_layout_b.toml and icub_reach.CALIBRATED_SPHERE_CENTRES hold the spheres the layout rule
+    chose from results/ch5_calibration (layout.json, which the report rebuild above checks), and the config
+    differs from the symmetric run's in nothing else; every chapter-6 config uses those spheres (exp. 3 the
+    first three) with the eye's neck at icub_eye.VISION_NECK_DEG."""
+    import json
+
+    from imjax.envs import icub_reach
+    from imjax.experiments import registry
+    from imjax.robots import icub_eye
+
+    layout = json.loads((RESULTS / "ch5_calibration" / "layout.json").read_text())
+    assert layout["meets_rule"]
+    assert tuple((s["x"], s["y"], s["z"]) for s in layout["spheres"]) == icub_reach.CALIBRATED_SPHERE_CENTRES
+    configs = RESULTS.parent / "configs"
+    a = registry.load_config(RESULTS / "ch5" / "ch5_full" / "config.toml")
+    b = registry.load_config(configs / "ch5_full_layout_b.toml")
+    assert b.world.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES
+    assert cfgmod.override(b, "world.sphere_centres", a.world.sphere_centres) == a
+    for path in sorted(configs.glob("ch6_*.toml")):
+        w = registry.load_config(path).world
+        assert w.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES[:len(w.sphere_centres)], path.name
+        assert {"pitch": w.neck_pitch, "yaw": w.neck_yaw} == icub_eye.VISION_NECK_DEG, path.name

@@ -53,15 +53,23 @@ def test_the_pinhole_projection_puts_a_sphere_where_the_renderer_draws_it(model)
         assert 0 <= u < w and 0 <= v < h and red[0] > 100 and red[0] > 2 * max(red[1], red[2]), (p, u, v, red)
 
 
-def test_the_rule_picks_the_committed_neck_angles_and_every_sphere_is_in_view(model):
-    """choose_neck over the committed layouts gives VISION_NECK_DEG; each sphere's centre lies in the
-    image. The symmetric layout cannot be seen whole from the right eye with the neck alone: its best
-    angles cut the top and bottom spheres by under 3 pixels (docs/decisions.md, issue 16)."""
-    layouts = [icub_reach.SPHERE_CENTRES]
-    angles, margin = icub_eye.choose_neck(model, layouts, icub_reach.SPHERE_RADIUS, yaws=np.arange(-20.0, 21.0, 2.0))
+def test_the_rule_picks_the_committed_neck_angles_and_chapter_6s_spheres_are_whole_in_view(model):
+    """choose_neck over chapter 6's layout (layout B, icub_reach.CALIBRATED_SPHERE_CENTRES) gives
+    VISION_NECK_DEG, every sphere whole and over 20 pixels from the edges; there every centre of the symmetric
+    layout is in the image too."""
+    angles, margin = icub_eye.choose_neck(model, [icub_reach.CALIBRATED_SPHERE_CENTRES], icub_reach.SPHERE_RADIUS,
+                                          yaws=np.arange(-20.0, 21.0, 2.0))
     assert angles == icub_eye.VISION_NECK_DEG
-    assert -3.0 < margin < 0.0
+    assert margin > 20.0
     pos, rot = icub_eye.eye_pose(icub_eye.with_neck(model, **angles))
     (uv, depth) = icub_eye.project(pos, rot, np.asarray(icub_reach.SPHERE_CENTRES))
     w, h = icub_arms.EYE_RESOLUTION
     assert (depth > 0).all() and ((uv > 0) & (uv < [w, h])).all()
+
+
+def test_no_neck_angle_shows_the_symmetric_layout_whole(model):
+    """The symmetric layout spans more than the eye's 57° vertical field: the best neck angles cut a sphere
+    by under 3 pixels (docs/decisions.md, issue 16), so chapter 6 uses layout B."""
+    _, margin = icub_eye.choose_neck(model, [icub_reach.SPHERE_CENTRES], icub_reach.SPHERE_RADIUS,
+                                     yaws=np.arange(-20.0, 21.0, 2.0))
+    assert -3.0 < margin < 0.0

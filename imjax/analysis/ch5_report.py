@@ -102,26 +102,35 @@ def goal_labels(a: Analysis, system: str) -> list[str]:
     return out
 
 
+def success_panel(ax, a: Analysis, system: str, title_prefix: str = "") -> None:
+    """One system's test success per goal (median, IQR shaded; each goal with its side and arms) and the mean."""
+    success_bands(ax, a.x_trials, a.run.metrics["test_success"][a.idx[system]], goal_labels(a, system),
+                  "mean over goals and replications")
+    ax.set_title(f"{title_prefix}{system}: test success ({len(a.idx[system])} replications)")
+    ax.legend(fontsize=7, loc="best")
+
+
 def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     """Test success per goal (median over replications, interquartile range shaded) and the mean over goals
     and replications, vs trials, one panel per system; each goal labelled with its side and its arms."""
     fig, axes = plt.subplots(1, len(a.systems), figsize=(6.5 * len(a.systems), 4.6), sharey=True, squeeze=False)
     for ax, s in zip(axes[0], a.systems):
-        success_bands(ax, a.x_trials, a.run.metrics["test_success"][a.idx[s]], goal_labels(a, s),
-                      "mean over goals and replications")
-        ax.set_title(f"{s}: test success ({len(a.idx[s])} replications)")
-        ax.legend(fontsize=7, loc="best")
+        success_panel(ax, a, s)
     axes[0][0].set_ylabel("test success (median, IQR shaded)")
     save_figure(fig, fig_dir / "test_success.png")
 
 
-def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
-    """Box plots of the scores with every replication's score jittered sideways."""
-    fig, ax = plt.subplots(figsize=(5, 4.2))
+def score_panel(ax, a: Analysis, title_prefix: str = "") -> None:
+    """Box plots of the scores with every replication's score jittered sideways; Kruskal-Wallis p."""
     score_boxplot(ax, a.systems, [a.score[a.idx[s]] for s in a.systems], a.cap)
     ax.set_ylabel(f"trials to 95% (never: {a.cap:,})")
     p = a.test["kruskal"]["p"] if a.test.get("kruskal") else float("nan")
-    ax.set_title(f"score; Kruskal-Wallis p = {p:.3g}")
+    ax.set_title(f"{title_prefix}score; Kruskal-Wallis p = {p:.3g}")
+
+
+def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
+    fig, ax = plt.subplots(figsize=(5, 4.2))
+    score_panel(ax, a)
     save_figure(fig, fig_dir / "score_boxplot.png")
 
 
@@ -145,12 +154,11 @@ def figure_expert_selection_goal1(a: Analysis, fig_dir: Path) -> str:
         {int(e) + 1: int((sel[-100:] == e).sum()) for e in np.unique(sel[-100:])})
 
 
-def figure_arm_per_sphere(a: Analysis, fig_dir: Path) -> None:
+def arm_panel(ax, a: Analysis, title: str = "Arm used for each sphere at the end of training") -> None:
     """Which arm each system uses for each sphere at the end (as the study's fig. 5.5): per goal, the
     replications using the right and the left arm, stacked, one bar per system; each goal's side named."""
     labels = [f"goal {g + 1}\n({ARM_NAMES[same_side_arm(c)]} side)" for g, c in enumerate(a.run.cfg.world.sphere_centres)]
     width = 0.8 / len(a.systems)
-    fig, ax = plt.subplots(figsize=(1.8 * a.n_goals + 2.5, 4.2))
     for k, s in enumerate(a.systems):
         x = np.arange(a.n_goals) + (k - (len(a.systems) - 1) / 2) * width
         right = np.array([c["right"] for c in a.arm_counts[s]])
@@ -164,9 +172,69 @@ def figure_arm_per_sphere(a: Analysis, fig_dir: Path) -> None:
     ax.set_ylabel("replications")
     ax.yaxis.set_major_locator(plt.MaxNLocator(integer=True))
     ax.set_ylim(0, max(len(v) for v in a.idx.values()) + 2.5)
-    ax.set_title("Arm used for each sphere at the end of training", fontsize=10)
+    ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, loc="upper right", ncol=2)
+
+
+def figure_arm_per_sphere(a: Analysis, fig_dir: Path) -> None:
+    fig, ax = plt.subplots(figsize=(1.8 * a.n_goals + 2.5, 4.2))
+    arm_panel(ax, a)
     save_figure(fig, fig_dir / "arm_per_sphere.png")
+
+
+def opposite_arm_goals(a: Analysis, system: str) -> list[int]:
+    """The goals (1-based) that most of the system's replications reach with the arm opposite their side."""
+    out = []
+    for g, (centre, counts) in enumerate(zip(a.run.cfg.world.sphere_centres, a.arm_counts[system])):
+        opposite = ARM_NAMES[1 - same_side_arm(centre)]
+        if counts[opposite] > len(a.idx[system]) / 2:
+            out.append(g + 1)
+    return out
+
+
+def figures_layouts(by_layout: dict[str, Analysis], fig_dir: Path) -> None:
+    """Issue 16's side-by-side figures, one panel (row) per layout: layouts_score_boxplot.png,
+    layouts_arm_per_sphere.png and layouts_test_success.png (a row per layout, a column per system)."""
+    n = len(by_layout)
+    fig, axes = plt.subplots(1, n, figsize=(5 * n, 4.2), squeeze=False, layout="constrained")
+    for ax, (label, a) in zip(axes[0], by_layout.items()):
+        score_panel(ax, a, f"layout {label}: ")
+    save_figure(fig, fig_dir / "layouts_score_boxplot.png", tight=False)
+    width = 1.2 * max(a.n_goals for a in by_layout.values()) + 2.0
+    fig, axes = plt.subplots(1, n, figsize=(width * n, 4.2), squeeze=False, layout="constrained")
+    for ax, (label, a) in zip(axes[0], by_layout.items()):
+        arm_panel(ax, a, f"layout {label}: arm used for each sphere at the end")
+    save_figure(fig, fig_dir / "layouts_arm_per_sphere.png", tight=False)
+    cols = max(len(a.systems) for a in by_layout.values())
+    fig, axes = plt.subplots(n, cols, figsize=(6.5 * cols, 4.4 * n), sharey=True, squeeze=False, layout="constrained")
+    for row, (label, a) in zip(axes, by_layout.items()):
+        for ax, s in zip(row, a.systems):
+            success_panel(ax, a, s, f"layout {label}, ")
+        row[0].set_ylabel("test success (median, IQR shaded)")
+        for ax in row[len(a.systems):]:
+            ax.set_axis_off()
+    save_figure(fig, fig_dir / "layouts_test_success.png", tight=False)
+
+
+def layouts_lines(by_layout: dict[str, Analysis]) -> list[str]:
+    """Issue 16's side-by-side section: per layout and system, the scores, Kruskal-Wallis and the spheres
+    reached mostly with the opposite arm; then the layouts' figures."""
+    L = ["## The layouts side by side", "",
+         "The same protocol on each sphere layout of the report (report_with.toml). A sphere's side is the sign "
+         "of its y (the robot's right: y > 0); the opposite arm is the other side's.", "",
+         "| layout | spheres (m) | system | n | mean score | median | reached 95% | final success | "
+         "Kruskal-Wallis DS vs CS | spheres reached mostly with the opposite arm |", "|---" * 10 + "|"]
+    for label, a in by_layout.items():
+        spheres = ", ".join(f"({x:g}, {y:g}, {z:g})" for x, y, z in a.run.cfg.world.sphere_centres)
+        kw = a.test.get("kruskal")
+        kw_text = f"H = {kw['H']:.2f}, p = {kw['p']:.3g}" if kw else a.test.get("note", "")
+        for k, s in enumerate(a.systems):
+            m, opp = a.summary[s], opposite_arm_goals(a, s)
+            L.append(f"| {label if k == 0 else ''} | {spheres if k == 0 else ''} | {s} | {m['n']} | "
+                     f"{m['mean_score']:,.0f} | {m['median_score']:,.0f} | {m['reached_fraction']:.0%} | "
+                     f"{m['mean_final_success']:.2f} | {kw_text if k == 0 else ''} | "
+                     f"{len(opp)} of {a.n_goals}" + (f" (goals {', '.join(map(str, opp))})" if opp else "") + " |")
+    return L + [""]
 
 
 def figure_steps_per_trial(a: Analysis, fig_dir: Path) -> None:
@@ -180,7 +248,15 @@ def figure_steps_per_trial(a: Analysis, fig_dir: Path) -> None:
     save_figure(fig, fig_dir / "steps_per_trial.png")
 
 
-def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[str]) -> list[str]:
+LAYOUT_CAPTIONS = [
+    ("layouts_score_boxplot.png", "Scores per system on each layout, with each layout's Kruskal-Wallis p."),
+    ("layouts_arm_per_sphere.png", "The arm each system uses for each sphere at the end, per layout (the study's fig. 5.5)."),
+    ("layouts_test_success.png", "Test success per goal (median, IQR shaded; each goal with its side and the arms used "
+                                 "for it at the end) and the mean, vs trials: a row per layout, a column per system.")]
+
+
+def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[str],
+             by_layout: dict[str, Analysis] | None = None) -> list[str]:
     cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
     goals = range(1, a.n_goals + 1)
     L = ["# Chapter 5: decoupled (DS) vs coupled (CS) goal and expert selection on the iCub", "",
@@ -190,6 +266,8 @@ def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[st
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials.**", ""]
     L += table_lines
+    if by_layout and len(by_layout) > 1:
+        L += layouts_lines(by_layout) + figure_lines(fig_dir, LAYOUT_CAPTIONS)
     L += [f"## Scores (first test with mean success over the {a.n_goals} goals ≥ 95%)", "",
           "| system | n | mean score | median | reached 95% | final success | steps/trial |", "|---|---|---|---|---|---|---|"]
     for s in a.systems:
@@ -235,4 +313,6 @@ def write_report(run: SavedRun) -> str:
     history_note = figure_expert_selection_goal1(a, fig_dir) if "DS" in a.systems else "no DS replication"
     figure_steps_per_trial(a, fig_dir)
     figure_arm_per_sphere(a, fig_dir)
-    return write_markdown(run_dir, markdown(a, fig_dir, history_note, study_table_lines(by_layout, comparison)))
+    if len(by_layout) > 1:
+        figures_layouts(by_layout, fig_dir)
+    return write_markdown(run_dir, markdown(a, fig_dir, history_note, study_table_lines(by_layout, comparison), by_layout))

@@ -2,8 +2,9 @@
 
 The right-eye camera (320 × 240 pixels, vertical field of view icub_arms.EYE_FOVY_DEG, looking along −z
 of its frame) sees the spheres; the arms are ignored. A sphere that lights up changes the pixels it covers,
-so the event map of a step, down-sampled to 80 × 60, is 1 on every map pixel whose 4 × 4 block of image
-pixels holds one covered by a sphere that changed, 0 elsewhere. A pixel is covered when the ray through
+so the event map of a step, down-sampled to 80 × 60, is 1 on every map pixel at least half of whose 4 × 4
+block of image pixels is covered by a sphere that changed, 0 elsewhere [D] (a block that a sphere only grazes
+stays 0, so two spheres side by side in the image never share a map pixel). A pixel is covered when the ray through
 its centre meets the sphere in front of the eye (the pinhole model of robots/icub_eye.project). MuJoCo's
 renderer is the reference (tests/test_vision.py: lit minus unlit render, down-sampled).
 """
@@ -19,6 +20,7 @@ from imjax.robots import icub_arms, icub_eye
 
 IMAGE = icub_arms.EYE_RESOLUTION  # (width, height) of the eye's image
 DOWNSAMPLE = 4  # image pixels per map pixel, in each direction
+BLOCK_FRACTION = 0.5  # [D] a map pixel is set when at least this share of its block's image pixels is
 MAP_SHAPE = (IMAGE[1] // DOWNSAMPLE, IMAGE[0] // DOWNSAMPLE)  # (rows, columns) = (60, 80)
 
 
@@ -60,10 +62,10 @@ def covered(camera: Camera, centres: jnp.ndarray, radius, rays: jnp.ndarray) -> 
 
 
 def downsample(image_mask: jnp.ndarray) -> jnp.ndarray:
-    """[..., 60, 80] bool: some pixel of the map pixel's 4 × 4 block is set."""
+    """[..., 60, 80] bool: at least BLOCK_FRACTION of the map pixel's 4 × 4 block is set."""
     h, w = image_mask.shape[-2:]
     blocks = image_mask.reshape(image_mask.shape[:-2] + (h // DOWNSAMPLE, DOWNSAMPLE, w // DOWNSAMPLE, DOWNSAMPLE))
-    return jnp.any(blocks, axis=(-3, -1))
+    return jnp.mean(blocks, axis=(-3, -1)) >= BLOCK_FRACTION
 
 
 def sphere_maps(camera: Camera, centres, radius, resolution=IMAGE) -> jnp.ndarray:

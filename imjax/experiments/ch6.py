@@ -30,6 +30,8 @@ NAMES = tuple(SYSTEMS)
 
 @dataclass(frozen=True)
 class Ch6World(ch5.Ch5World):
+    sphere_centres: tuple[tuple[float, float, float], ...] = field(
+        icub_reach.CALIBRATED_SPHERE_CENTRES, doc="[D] sphere centres (m, root frame): layout B of issue 16")
     neck_pitch: float = field(icub_eye.VISION_NECK_DEG["pitch"], range=(-40.0, 22.0),
                               doc="[D] the eye's fixed neck pitch (degrees, §5.1)")
     neck_yaw: float = field(icub_eye.VISION_NECK_DEG["yaw"], range=(-50.0, 50.0), doc="[D] the fixed neck yaw")

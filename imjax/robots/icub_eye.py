@@ -20,9 +20,10 @@ from imjax.robots import icub_arms
 # origin), range in degrees
 NECK_JOINTS = {"pitch": ("neck_1", (-1.0, 0.0, 0.0), (-40.0, 22.0)),
                "yaw": ("head", (0.0, 1.0, 0.0), (-50.0, 50.0))}
-# [D] the fixed neck angles of the chapter-6 eye (choose_neck over the committed sphere layouts,
-# docs/decisions.md, issue 16): negative pitch turns the head down, negative yaw to the robot's left
-VISION_NECK_DEG = {"pitch": -23.0, "yaw": 2.0}
+# [D] the fixed neck angles of the chapter-6 eye (choose_neck over chapter 6's sphere layout,
+# envs/icub_reach.CALIBRATED_SPHERE_CENTRES; docs/decisions.md, issue 16): every sphere whole, 22 px or more
+# from the image's edges; negative pitch turns the head down, negative yaw to the robot's left
+VISION_NECK_DEG = {"pitch": -23.0, "yaw": 6.0}
 
 
 def with_neck(model: mujoco.MjModel, pitch: float = 0.0, yaw: float = 0.0) -> mujoco.MjModel:

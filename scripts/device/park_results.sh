@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The committed results' large files (over 5 MB: the full runs' metrics_compact.npz) out of the working tree
+# and back, so that a device call's copy of the tree, with the .whl wheels carried, stays under its 64 MiB:
+#   bash scripts/device/park_results.sh park      before the call (moves them to /tmp/imjax_parked)
+#   bash scripts/device/park_results.sh restore   after it (git status is clean again)
+set -eu -o pipefail
+store=/tmp/imjax_parked
+case ${1:-} in
+  park)
+    git ls-files results | while read -r f; do
+      if [ -f "$f" ] && [ "$(stat -c %s "$f")" -gt 5000000 ]; then mkdir -p "$store/$(dirname "$f")"; mv "$f" "$store/$f"; echo "parked $f"; fi
+    done ;;
+  restore)
+    [ -d "$store" ] || exit 0
+    (cd "$store" && find . -type f) | while read -r f; do mkdir -p "$(dirname "$f")"; mv "$store/$f" "$f"; echo "restored ${f#./}"; done
+    rm -rf "$store" ;;
+  *) echo "usage: park_results.sh park|restore" >&2; exit 2 ;;
+esac
