@@ -107,6 +107,8 @@ def test_chapter_5_layout_b_is_its_calibrations_choice_and_chapter_6_uses_it():
     b = registry.load_config(configs / "ch5_full_layout_b.toml")
     assert b.world.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES
     assert cfgmod.override(b, "world.sphere_centres", a.world.sphere_centres) == a
+    landed = RESULTS / "ch5" / "ch5_full_layout_b" / "config.toml"  # the full run on it, once it is committed
+    assert not landed.exists() or registry.load_config(landed) == b
     for path in sorted(configs.glob("ch6_*.toml")):
         w = registry.load_config(path).world
         assert w.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES[:len(w.sphere_centres)], path.name

@@ -10,7 +10,8 @@
 #   ch6_exp1, ch6_exp2, ch6_exp3 -> results/ch6/NAME
 # The pieces of an unfinished run (NAME.tgz.part-* of a resumable run) are not results: carry them into the
 # next call in .carry/. Once chapter 4's layout B and PEI modes are both there, results/ch4/ch4_full/
-# report_with.toml names them (issue 15). Then: `imjax report` on each landed run, empty
+# report_with.toml names them (issue 15); once chapter 5's layout B is, results/ch5/ch5_full/report_with.toml
+# names it (issue 16). Then: `imjax report` on each landed run, empty
 # WITHOUT_COMPACT_METRICS in tests/test_committed_results.py of the runs that now have metrics_compact.npz,
 # and open every PNG.
 set -eu -o pipefail
@@ -41,4 +42,8 @@ if [ -f results/ch4/ch4_full_layout_b/manifest.json ] && [ -f results/ch4/ch4_pe
   printf 'layout = "A"\n[layouts]\nB = "../ch4_full_layout_b"\n[pei_modes]\nrun = "../ch4_pei_modes"\n' \
     > results/ch4/ch4_full/report_with.toml
   echo "wrote results/ch4/ch4_full/report_with.toml"
+fi
+if [ -f results/ch5/ch5_full_layout_b/manifest.json ]; then  # issue 16: the symmetric layout's report sets B beside it
+  printf 'layout = "A"\n[layouts]\nB = "../ch5_full_layout_b"\n' > results/ch5/ch5_full/report_with.toml
+  echo "wrote results/ch5/ch5_full/report_with.toml"
 fi
