@@ -29,6 +29,8 @@ def _committed_runs() -> list[Path]:
 
 RUNS = _committed_runs()
 INPUTS = {"config.toml", "manifest.json", "replications.json", "metrics_compact.npz"}
+# the scene renders (analysis/ch5_render, which needs OpenGL) that a chapter-5 report embeds but does not make
+RENDERS = "figures/scene_*.png"
 
 
 def _copy_inputs(run_dir: Path, copy: Path, companions: bool = True) -> None:
@@ -37,6 +39,9 @@ def _copy_inputs(run_dir: Path, copy: Path, companions: bool = True) -> None:
     copy.mkdir(parents=True)
     for name in INPUTS:
         shutil.copy(run_dir / name, copy / name)
+    for render in run_dir.glob(RENDERS):
+        (copy / render.parent.name).mkdir(exist_ok=True)
+        shutil.copy(render, copy / render.parent.name / render.name)
     with_file = run_dir / REPORT_WITH
     if companions and with_file.exists():
         shutil.copy(with_file, copy / REPORT_WITH)

@@ -1,7 +1,8 @@
 """Render the chapter-5 scene (models.md §4.1): the reduced iCub and the 4 spheres, from the right eye
 camera and from outside, one PNG each (MuJoCo's renderer; needs an OpenGL context, e.g. MUJOCO_GL=egl).
 
-Usage: python -m imjax.analysis.ch5_render RUN_DIR  (writes RUN_DIR/figures/scene_eye.png, scene_outside.png)
+Usage: python -m imjax.analysis.ch5_render RUN_DIR  (writes RUN_DIR/figures/scene_eye.png, scene_outside.png with
+the spheres of RUN_DIR/config.toml, or of the symmetric layout where there is none)
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from imjax import config as cfgmod
 from imjax.envs import icub_reach
 from imjax.robots import icub_arms, icub_eye
 
@@ -107,8 +109,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("run_dir", type=Path)
     args = parser.parse_args(argv)
+    config = args.run_dir / "config.toml"  # a run directory: its own spheres (else the symmetric layout)
+    world = cfgmod.read_toml(config).get("world", {}) if config.exists() else {}
     try:
-        paths = render(args.run_dir / "figures")
+        paths = render(args.run_dir / "figures", centres=world.get("sphere_centres", icub_reach.SPHERE_CENTRES))
     except Exception as e:  # no OpenGL context: say so instead of a GL traceback
         raise SystemExit(f"ch5_render: could not render ({type(e).__name__}: {e}); MuJoCo's renderer needs an "
                          "OpenGL context, e.g. MUJOCO_GL=egl on a machine with a GPU driver") from e

@@ -248,6 +248,21 @@ def figure_steps_per_trial(a: Analysis, fig_dir: Path) -> None:
     save_figure(fig, fig_dir / "steps_per_trial.png")
 
 
+def eye_view_text(centres, radius: float) -> str:
+    """'spheres 1 and 3 whole in view; 2 and 4 below it': where the right eye at neck zero sees each sphere
+    (robots/icub_eye.sphere_views), as the caption of the scene render."""
+    from imjax.robots import icub_arms, icub_eye
+
+    views = icub_eye.sphere_views(icub_arms.load_model(), centres, radius)
+    words = {"whole": "whole in view", "cut": "cut by the image's edge", "behind": "behind the eye"}
+    parts = []
+    for view in dict.fromkeys(views):
+        numbers = [str(i + 1) for i, v in enumerate(views) if v == view]
+        listed = numbers[0] if len(numbers) == 1 else ", ".join(numbers[:-1]) + " and " + numbers[-1]
+        parts.append(f"{'sphere' if len(numbers) == 1 else 'spheres'} {listed} {words.get(view, f'{view} it')}")
+    return "; ".join(parts)
+
+
 LAYOUT_CAPTIONS = [
     ("layouts_score_boxplot.png", "Scores per system on each layout, with each layout's Kruskal-Wallis p."),
     ("layouts_arm_per_sphere.png", "The arm each system uses for each sphere at the end, per layout (the study's fig. 5.5)."),
@@ -295,9 +310,11 @@ def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[st
                 ("steps_per_trial.png", "Mean steps per training trial (numbers: stats.json)."),
                 ("arm_per_sphere.png", "The arm each system uses for each sphere at the end (the table above), as "
                                        "the study's fig. 5.5."),
-                ("scene_eye.png", "The scene from the right-eye camera (neck at zero, 57° vertical field of view: the two "
-                                  "upper spheres are in view, the two lower ones below it)."),
-                ("scene_outside.png", "The scene from outside, both arms at mid-range: the four spheres (radius 4 cm).")]
+                ("scene_eye.png", "The scene from the right-eye camera (neck at zero, 57° vertical field of view): "
+                                  + (eye_view_text(cfg.world.sphere_centres, cfg.world.sphere_radius)
+                                     if (fig_dir / "scene_eye.png").exists() else "") + "."),
+                ("scene_outside.png", f"The scene from outside, both arms at mid-range: the {a.n_goals} spheres "
+                                      f"(radius {cfg.world.sphere_radius * 100:g} cm).")]
     return L + figure_lines(fig_dir, captions)
 
 

@@ -94,6 +94,25 @@ def sphere_margins(position, orientation, centres, radius: float, resolution=icu
     return np.array(out)
 
 
+def sphere_views(model: mujoco.MjModel, centres, radius: float, pitch: float = 0.0, yaw: float = 0.0) -> list[str]:
+    """Per sphere, where the right eye with the neck at (pitch, yaw) degrees sees it: "whole" in the image,
+    "cut" by its edge, or out of view "above", "below", "left" or "right" of it (by its centre), or "behind"."""
+    pos, rot = eye_pose(with_neck(model, pitch, yaw))
+    width, height = icub_arms.EYE_RESOLUTION
+    (uv, depth), margins = project(pos, rot, np.asarray(centres, float)), sphere_margins(pos, rot, centres, radius)
+    out = []
+    for (u, v), d, m in zip(uv, depth, margins):
+        if d <= 0:
+            out.append("behind")
+        elif m >= 0:
+            out.append("whole")
+        elif 0 <= u < width and 0 <= v < height:
+            out.append("cut")
+        else:
+            out.append("above" if v < 0 else "below" if v >= height else "left" if u < 0 else "right")
+    return out
+
+
 def choose_neck(model: mujoco.MjModel, layouts: list, radius: float, step_deg: float = 1.0,
                 yaws=(0.0,)) -> tuple[dict, float]:
     """The rule [D]: among the neck pitches of the joint range (every step_deg) and the given yaws, the

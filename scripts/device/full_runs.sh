@@ -80,6 +80,9 @@ if [ -f "$OUT/bench_ch3.json" ] && ! python3 -c "import json, sys; c = json.load
   echo "chapter-3 runs skipped: the kernel and the XLA loop disagree in bench_ch3.json" | tee -a "$OUT/log.txt"
   CH3= CH3S=
 fi
+# the chapter-5 runs first: they are nearly done (issue 16)
+[ -n "${CH5:-}" ] && need_mujoco && resumable_part ch5_full run results/ch5/ch5_full/config.toml
+[ -n "${CH5B:-}" ] && need_mujoco && resumable_part ch5_full_layout_b run configs/ch5_full_layout_b.toml
 [ -n "${CH3:-}" ] && resumable_part ch3_full run configs/ch3_full.toml
 [ -n "${CH3S:-}" ] && resumable_part ch3_sensitivity sweep sweeps/ch3_sensitivity.toml
 [ -n "${CH6BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch6 ${CH6BENCH_ARGS:-} --out "$OUT/bench_ch6.json" 2>&1 \
@@ -91,8 +94,6 @@ done
 [ -n "${CH4:-}" ] && ch4_part ch4_full run results/ch4/ch4_full/config.toml
 [ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run results/ch4/ch4_full_layout_b/config.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml
-[ -n "${CH5:-}" ] && need_mujoco && resumable_part ch5_full run results/ch5/ch5_full/config.toml
-[ -n "${CH5B:-}" ] && need_mujoco && resumable_part ch5_full_layout_b run configs/ch5_full_layout_b.toml
 if [ -n "${JAXCACHE:-}" ]; then
   tar czf /tmp/jax_cache.tgz -C /tmp jax_cache
   [ "$(stat -c %s /tmp/jax_cache.tgz)" -lt 15000000 ] && cp /tmp/jax_cache.tgz "$OUT/"

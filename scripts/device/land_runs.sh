@@ -34,6 +34,9 @@ for name in "${!TARGET[@]}"; do
   mkdir -p "$dest"
   cp -r "$tmp/$name/." "$dest/"
   rm -rf "$tmp"
+  if [[ $name == ch5_full* ]] && [ ! -f "$dest/figures/scene_eye.png" ]; then  # its scene renders (OpenGL through EGL)
+    MUJOCO_GL=egl python3 -m imjax.analysis.ch5_render "$dest" || echo "land_runs.sh: $dest: no scene renders" >&2
+  fi
   echo "landed $dest: $(ls "$dest" | tr '\n' ' ')"
   landed=$((landed + 1))
 done
