@@ -80,9 +80,15 @@ def write_numbers(a: Analysis, run_dir: Path, comparison: list[dict]) -> None:
                                            "study_vs_imjax": comparison})
 
 
+def partial_text(a: Analysis) -> str:
+    """' (partial: 6,500 of 20,000 trials)' for a run not yet at its last trial, else ''."""
+    trials = a.run.cfg.protocol.trials
+    return f" (partial: {a.cap:,} of {trials:,} trials)" if a.cap < trials else ""
+
+
 def layout_note(a: Analysis) -> str:
     spheres = ", ".join(f"({x:g}, {y:g}, {z:g})" for x, y, z in a.run.cfg.world.sphere_centres)
-    return f"`{a.run.run_dir.name}`, spheres at {spheres} m;"
+    return f"`{a.run.run_dir.name}`{partial_text(a)}, spheres at {spheres} m;"
 
 
 def study_table_lines(by_layout: dict[str, Analysis], comparison: list[dict]) -> list[str]:
@@ -230,7 +236,7 @@ def layouts_lines(by_layout: dict[str, Analysis]) -> list[str]:
         kw_text = f"H = {kw['H']:.2f}, p = {kw['p']:.3g}" if kw else a.test.get("note", "")
         for k, s in enumerate(a.systems):
             m, opp = a.summary[s], opposite_arm_goals(a, s)
-            L.append(f"| {label if k == 0 else ''} | {spheres if k == 0 else ''} | {s} | {m['n']} | "
+            L.append(f"| {label + partial_text(a) if k == 0 else ''} | {spheres if k == 0 else ''} | {s} | {m['n']} | "
                      f"{m['mean_score']:,.0f} | {m['median_score']:,.0f} | {m['reached_fraction']:.0%} | "
                      f"{m['mean_final_success']:.2f} | {kw_text if k == 0 else ''} | "
                      f"{len(opp)} of {a.n_goals}" + (f" (goals {', '.join(map(str, opp))})" if opp else "") + " |")
