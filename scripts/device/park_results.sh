@@ -4,7 +4,7 @@
 #   bash scripts/device/park_results.sh park      before the call (moves them to /tmp/imjax_parked)
 #   bash scripts/device/park_results.sh restore   after it (git status is clean again)
 set -eu -o pipefail
-store=/tmp/imjax_parked
+store=${IMJAX_PARK_STORE:-/tmp/imjax_parked}  # where the files wait (a test sets another)
 case ${1:-} in
   park)
     git ls-files results | while read -r f; do

@@ -1,0 +1,72 @@
+"""The device-session shell scripts (scripts/device/): land_runs.sh lands what full_runs.sh returns (whole
+or in pieces, complete or stopped by its criterion) and leaves a resumable run's unfinished pieces alone;
+park_results.sh moves the committed results' large files out of the tree and back."""
+
+import json
+import shutil
+import subprocess
+import tarfile
+from pathlib import Path
+
+import pytest
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts" / "device"
+pytestmark = pytest.mark.skipif(shutil.which("bash") is None, reason="needs bash")
+
+
+def _run_dir(root: Path, name: str, **manifest) -> Path:
+    d = root / name
+    d.mkdir(parents=True)
+    (d / "manifest.json").write_text(json.dumps({"complete": False, **manifest}, indent=2))
+    for f in ("config.toml", "replications.json", "metrics_compact.npz"):
+        (d / f).write_text(f"{name} {f}")
+    return d
+
+
+def _tar(src: Path, out: Path) -> None:
+    with tarfile.open(out, "w:gz") as t:
+        t.add(src, arcname=src.name)
+
+
+def test_land_runs_lands_finished_runs_and_skips_unfinished_pieces(tmp_path):
+    made, back = tmp_path / "made", tmp_path / "back"
+    back.mkdir()
+    _tar(_run_dir(made, "ch5_calibration", stopped_by_criterion=True), back / "ch5_calibration_done.tgz")
+    _tar(_run_dir(made, "ch3_full"), back / "ch3_full.tgz")  # a resumable run's unfinished piece
+    _tar(_run_dir(made, "ch5_full", complete=True), back / "whole.tgz")
+    data = (back / "whole.tgz").read_bytes()  # in pieces, as files come back up to 16 MiB each
+    (back / "whole.tgz").unlink()
+    (back / "ch5_full_done.tgz.part-aa").write_bytes(data[:100])
+    (back / "ch5_full_done.tgz.part-ab").write_bytes(data[100:])
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    r = subprocess.run(["bash", str(SCRIPTS / "land_runs.sh"), str(back)], cwd=repo, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (repo / "results" / "ch5_calibration" / "config.toml").read_text() == "ch5_calibration config.toml"
+    assert (repo / "results" / "ch5" / "ch5_full" / "metrics_compact.npz").read_text() == "ch5_full metrics_compact.npz"
+    assert not (repo / "results" / "ch3").exists()
+    assert not (repo / "results" / "ch5" / "ch5_full" / "report_with.toml").exists()  # layout B has not landed
+
+    _tar(_run_dir(made, "ch5_full_layout_b", complete=False), back / "ch5_full_layout_b_done.tgz")
+    r = subprocess.run(["bash", str(SCRIPTS / "land_runs.sh"), str(back)], cwd=repo, capture_output=True, text=True)
+    assert r.returncode == 1 and "run not complete" in r.stderr
+
+
+def test_park_results_moves_large_committed_files_out_and_back(tmp_path):
+    repo = tmp_path / "repo"
+    (repo / "results" / "run").mkdir(parents=True)
+    big, small = repo / "results" / "run" / "metrics_compact.npz", repo / "results" / "run" / "report.md"
+    big.write_bytes(b"\0" * 5_000_001)
+    small.write_text("report")
+    git = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
+    subprocess.run(git + ["init", "-q"], cwd=repo, check=True)
+    subprocess.run(git + ["add", "."], cwd=repo, check=True)
+    store = tmp_path / "parked"
+    env = {"PATH": "/usr/bin:/bin", "IMJAX_PARK_STORE": str(store)}
+    r = subprocess.run(["bash", str(SCRIPTS / "park_results.sh"), "park"], cwd=repo, capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert not big.exists() and small.exists() and (store / "results" / "run" / "metrics_compact.npz").exists()
+    r = subprocess.run(["bash", str(SCRIPTS / "park_results.sh"), "restore"], cwd=repo, capture_output=True, text=True,
+                       env=env)
+    assert r.returncode == 0, r.stderr
+    assert big.stat().st_size == 5_000_001 and not store.exists()
