@@ -172,12 +172,13 @@ def arm_panel(ax, a: Analysis, title: str = "Arm used for each sphere at the end
         ax.bar(x, right, width, color="tab:orange", edgecolor="k", label="right arm" if k == 0 else None)
         ax.bar(x, left, width, bottom=right, color="tab:blue", edgecolor="k", label="left arm" if k == 0 else None)
         for xi in x:
-            ax.text(xi, len(a.idx[s]) + 0.3, s, ha="center", fontsize=8)
+            ax.annotate(s, (xi, len(a.idx[s])), xytext=(0, 3), textcoords="offset points", ha="center", va="bottom",
+                        fontsize=8)
     ax.set_xticks(range(a.n_goals))
     ax.set_xticklabels(labels, fontsize=8)
     ax.set_ylabel("replications")
     ax.yaxis.set_major_locator(plt.MaxNLocator(integer=True))
-    ax.set_ylim(0, max(len(v) for v in a.idx.values()) + 2.5)
+    ax.set_ylim(0, 1.35 * max(len(v) for v in a.idx.values()) + 1)  # room for the legend above the system labels
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8, loc="upper right", ncol=2)
 
