@@ -33,7 +33,10 @@ def test_land_runs_lands_finished_runs_and_skips_unfinished_pieces(tmp_path):
     back.mkdir()
     _tar(_run_dir(made, "ch5_calibration", stopped_by_criterion=True), back / "ch5_calibration_done.tgz")
     _tar(_run_dir(made, "ch3_full"), back / "ch3_full.tgz")  # a resumable run's unfinished piece
-    _tar(_run_dir(made, "ch5_full", complete=True), back / "whole.tgz")
+    full = _run_dir(made, "ch5_full", complete=True)
+    (full / "figures").mkdir()
+    (full / "figures" / "scene_eye.png").write_bytes(b"")  # its renders came with it: land_runs.sh draws none
+    _tar(full, back / "whole.tgz")
     data = (back / "whole.tgz").read_bytes()  # in pieces, as files come back up to 16 MiB each
     (back / "whole.tgz").unlink()
     (back / "ch5_full_done.tgz.part-aa").write_bytes(data[:100])
