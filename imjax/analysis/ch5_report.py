@@ -24,6 +24,7 @@ from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
 from imjax.envs.icub_reach import ARM_NAMES, same_side_arm  # noqa: E402
+from imjax.robots import icub_arms, icub_eye  # noqa: E402
 
 
 def learnt_arms(system: str, expert_q_final: np.ndarray, goal_arms, experts_per_arm: int) -> list[str]:
@@ -86,9 +87,13 @@ def partial_text(a: Analysis) -> str:
     return f" (partial: {a.cap:,} of {trials:,} trials)" if a.cap < trials else ""
 
 
+def spheres_text(a: Analysis) -> str:
+    """'(-0.27, 0.05, 0.3), (-0.3, 0.05, 0.12), …': the run's sphere centres (m)."""
+    return ", ".join(f"({x:g}, {y:g}, {z:g})" for x, y, z in a.run.cfg.world.sphere_centres)
+
+
 def layout_note(a: Analysis) -> str:
-    spheres = ", ".join(f"({x:g}, {y:g}, {z:g})" for x, y, z in a.run.cfg.world.sphere_centres)
-    return f"`{a.run.run_dir.name}`{partial_text(a)}, spheres at {spheres} m;"
+    return f"`{a.run.run_dir.name}`{partial_text(a)}, spheres at {spheres_text(a)} m;"
 
 
 def study_table_lines(by_layout: dict[str, Analysis], comparison: list[dict]) -> list[str]:
@@ -189,16 +194,6 @@ def figure_arm_per_sphere(a: Analysis, fig_dir: Path) -> None:
     save_figure(fig, fig_dir / "arm_per_sphere.png")
 
 
-def opposite_arm_goals(a: Analysis, system: str) -> list[int]:
-    """The goals (1-based) that most of the system's replications reach with the arm opposite their side."""
-    out = []
-    for g, (centre, counts) in enumerate(zip(a.run.cfg.world.sphere_centres, a.arm_counts[system])):
-        opposite = ARM_NAMES[1 - same_side_arm(centre)]
-        if counts[opposite] > len(a.idx[system]) / 2:
-            out.append(g + 1)
-    return out
-
-
 def figures_layouts(by_layout: dict[str, Analysis], fig_dir: Path) -> None:
     """Issue 16's side-by-side figures, one panel (row) per layout: layouts_score_boxplot.png,
     layouts_arm_per_sphere.png and layouts_test_success.png (a row per layout, a column per system)."""
@@ -232,11 +227,11 @@ def layouts_lines(by_layout: dict[str, Analysis]) -> list[str]:
          "| layout | spheres (m) | system | n | mean score | median | reached 95% | final success | "
          "Kruskal-Wallis DS vs CS | spheres reached mostly with the opposite arm |", "|---" * 10 + "|"]
     for label, a in by_layout.items():
-        spheres = ", ".join(f"({x:g}, {y:g}, {z:g})" for x, y, z in a.run.cfg.world.sphere_centres)
+        spheres = spheres_text(a)
         kw = a.test.get("kruskal")
         kw_text = f"H = {kw['H']:.2f}, p = {kw['p']:.3g}" if kw else a.test.get("note", "")
         for k, s in enumerate(a.systems):
-            m, opp = a.summary[s], opposite_arm_goals(a, s)
+            m, opp = a.summary[s], [c["goal"] for c in ch5_study.arm_choice(a, s) if c["mostly_opposite"]]
             L.append(f"| {label + partial_text(a) if k == 0 else ''} | {spheres if k == 0 else ''} | {s} | {m['n']} | "
                      f"{m['mean_score']:,.0f} | {m['median_score']:,.0f} | {m['reached_fraction']:.0%} | "
                      f"{m['mean_final_success']:.2f} | {kw_text if k == 0 else ''} | "
@@ -258,8 +253,6 @@ def figure_steps_per_trial(a: Analysis, fig_dir: Path) -> None:
 def eye_view_text(centres, radius: float) -> str:
     """'spheres 1 and 3 whole in view; 2 and 4 below it': where the right eye at neck zero sees each sphere
     (robots/icub_eye.sphere_views), as the caption of the scene render."""
-    from imjax.robots import icub_arms, icub_eye
-
     views = icub_eye.sphere_views(icub_arms.load_model(), centres, radius)
     words = {"whole": "whole in view", "cut": "cut by the image's edge", "behind": "behind the eye"}
     parts = []

@@ -30,12 +30,12 @@ def goal_scores(a) -> np.ndarray:
     return np.stack([trials_to_criterion(ts, [g], tps, a.cap)[0] for g in range(a.n_goals)], axis=1)
 
 
-def ds_arm_choice(a) -> list[dict]:
-    """Per goal: its side (same-side arm), the DS replications that use each arm at the end, and whether
-    most use the opposite arm."""
+def arm_choice(a, system: str = "DS") -> list[dict]:
+    """Per goal: its side (same-side arm), the system's replications that use the opposite arm at the end,
+    and whether most do."""
     out = []
-    n = len(a.idx["DS"])
-    for g, (centre, counts) in enumerate(zip(a.run.cfg.world.sphere_centres, a.arm_counts["DS"])):
+    n = len(a.idx[system])
+    for g, (centre, counts) in enumerate(zip(a.run.cfg.world.sphere_centres, a.arm_counts[system])):
         same = ARM_NAMES[same_side_arm(centre)]
         opposite = n - counts[same]
         out.append({"goal": g + 1, "same_side": same, "n": n, "opposite": opposite, "mostly_opposite": opposite > n / 2})
@@ -66,7 +66,7 @@ def _ds_faster(a) -> Measured:
 def _opposite_arm(a) -> Measured:
     if "DS" not in a.systems:
         return not_measured("DS")
-    choice = ds_arm_choice(a)
+    choice = arm_choice(a)
     k = sum(c["mostly_opposite"] for c in choice)
     ours = f"{k} of {len(choice)} spheres: " + ", ".join(
         f"goal {c['goal']} ({c['same_side']} side) {c['opposite']}/{c['n']} opposite" for c in choice)
@@ -76,7 +76,7 @@ def _opposite_arm(a) -> Measured:
 def _cs_slower_where_opposite(a) -> Measured:
     if not _both(a):
         return not_measured("DS and CS")
-    scores, choice = goal_scores(a), ds_arm_choice(a)
+    scores, choice = goal_scores(a), arm_choice(a)
     parts, checks = [], []
     for c in choice:
         g = c["goal"] - 1

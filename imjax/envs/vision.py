@@ -20,7 +20,7 @@ from imjax.robots import icub_arms, icub_eye
 
 IMAGE = icub_arms.EYE_RESOLUTION  # (width, height) of the eye's image
 DOWNSAMPLE = 4  # image pixels per map pixel, in each direction
-BLOCK_FRACTION = 0.5  # [D] a map pixel is set when at least this share of its block's image pixels is
+BLOCK_FRACTION = 0.5  # [D] a map pixel is set when at least this share of its block's image pixels is covered
 MAP_SHAPE = (IMAGE[1] // DOWNSAMPLE, IMAGE[0] // DOWNSAMPLE)  # (rows, columns) = (60, 80)
 
 

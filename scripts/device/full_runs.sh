@@ -37,12 +37,15 @@ if [ -n "${JAXCACHE:-}" ]; then
   [ -f .carry/jax_cache.tgz ] && tar xzf .carry/jax_cache.tgz -C /tmp
 fi
 python3 -c "import jax, numpy; print('jax', jax.__version__, 'numpy', numpy.__version__, jax.devices())" | tee -a "$OUT/log.txt"
+finished() {  # NAME: runs/NAME is done, every segment or stopped early by its criterion (as the engine judges it)
+  grep -qE '"(complete|stopped_by_criterion)": true' "runs/$1/manifest.json"
+}
 ch4_part() {  # NAME COMMAND SOURCE: run one chapter-4 job to runs/NAME, return it as $OUT/NAME.tgz once complete
   local name=$1 cmd=$2 src=$3
   if [ "$(left)" -lt "${NEED_S:-240}" ]; then echo "$name skipped: $(left) s left" | tee -a "$OUT/log.txt"; return; fi
   python3 -m imjax "$cmd" "$src" --out "runs/$name" --resume --no-report --max-seconds $(( $(left) - 30 )) 2>&1 \
     | grep -v -i warn | tee -a "$OUT/log_$name.txt" | awk 'NR % 50 == 1 || !/segment/'
-  if grep -qE '"(complete|stopped_by_criterion)": true' "runs/$name/manifest.json"; then  # in 15 MB pieces: files come back up to 16 MiB each
+  if finished "$name"; then  # in 15 MB pieces: files come back up to 16 MiB each
     tar czf - -C runs --exclude metrics.npz --exclude checkpoint.npz "$name" | split -b 15m - "$OUT/$name.tgz.part-"
   fi
   echo "$name done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
@@ -61,7 +64,7 @@ resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/
   fi
   python3 -m imjax "$cmd" "$src" --out "runs/$name" --resume --no-report --max-seconds $(( $(left) - 45 )) 2>&1 \
     | grep -v -i warn | tee -a "$OUT/log_$name.txt" | awk 'NR % 20 == 1 || !/segment/'
-  if grep -qE '"(complete|stopped_by_criterion)": true' "runs/$name/manifest.json"; then
+  if finished "$name"; then
     tar czf - -C runs --exclude metrics.npz --exclude checkpoint.npz "$name" | split -b 15m - "$OUT/${name}_done.tgz.part-"
   else
     tar czf - -C runs "$name" | split -b 15m - "$OUT/$name.tgz.part-"

@@ -11,9 +11,7 @@
 # The pieces of an unfinished run (NAME.tgz.part-* of a resumable run) are not results: carry them into the
 # next call in .carry/. Once chapter 4's layout B and PEI modes are both there, results/ch4/ch4_full/
 # report_with.toml names them (issue 15); once chapter 5's layout B is, results/ch5/ch5_full/report_with.toml
-# names it (issue 16). Then: `imjax report` on each landed run, empty
-# WITHOUT_COMPACT_METRICS in tests/test_committed_results.py of the runs that now have metrics_compact.npz,
-# and open every PNG.
+# names it (issue 16). Then: `imjax report` on each landed run, and open every PNG.
 set -eu -o pipefail
 dir=${1:?usage: land_runs.sh DIR (the folder holding the call\'s .tgz files)}
 [ -d "$dir" ] || { echo "land_runs.sh: no folder $dir" >&2; exit 2; }
