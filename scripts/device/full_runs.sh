@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The committed full-scale runs, rerun on the device (run from the repository root; carry .whl with the
-# mujoco/mjx wheels and, to continue a resumable run on a fresh machine, its pieces in .carry/). Land what
+# mujoco/mjx wheels (scripts/device/fetch_wheels.sh) and, to continue a resumable run on a fresh machine, its pieces in .carry/). Land what
 # comes back with scripts/device/land_runs.sh DIR.
 #   CH4=1  results/ch4/ch4_full/config.toml (2,520 replications × 400,000 trials) with the kernel layouts in
 #          IMJAX_CH4_KERNEL_LAYOUT; returns $OUT/ch4_full.tgz.part-aa, -ab, … (15 MB pieces of one tarball): the run directory without metrics.npz and
