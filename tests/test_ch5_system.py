@@ -71,7 +71,7 @@ def test_a_reaching_trial_updates_every_level_by_hand(ds, world):
     assert int(out.history.count[goal]) == 1 and float(out.history.errors[goal, 0]) == 1.0
     # the next trial was drawn and its arm reset (not touching any sphere)
     assert int(out.trial.t) == 0
-    arm = int(ds.expert_arms[int(out.trial.expert)])
+    arm = int(ds.own_variant.expert_arms[int(out.trial.expert)])
     assert not bool(jnp.any(jax.jit(world.touching)(out.arms.q)[arm]))
 
 
@@ -84,7 +84,7 @@ def test_ds_draws_goal_then_that_goals_expert(ds):
     for seed in range(5):
         _, trial = new_trial(jax.random.key(seed), st.arms, goal_q, expert_q, st.tp, p)
         assert (int(trial.goal), int(trial.expert)) == (2, 5)
-        assert int(ds.expert_arms[5]) == icub_reach.LEFT
+        assert int(ds.own_variant.expert_arms[5]) == icub_reach.LEFT
 
 
 def test_cs_map_is_fixed_by_side(cs):
@@ -92,9 +92,9 @@ def test_cs_map_is_fixed_by_side(cs):
     st = jax.jit(cs.init)(jax.random.key(2), p)
     new_trial = jax.jit(cs._new_trial)
     assert cs.spec.n_experts == 4
-    np.testing.assert_array_equal(cs.expert_arms, [icub_reach.RIGHT, icub_reach.RIGHT, icub_reach.LEFT, icub_reach.LEFT])
+    np.testing.assert_array_equal(cs.own_variant.expert_arms, [icub_reach.RIGHT, icub_reach.RIGHT, icub_reach.LEFT, icub_reach.LEFT])
     y = np.asarray(icub_reach.SPHERE_CENTRES)[:, 1]
-    np.testing.assert_array_equal(np.asarray(cs.expert_arms) == icub_reach.RIGHT, y > 0)  # y > 0: robot's right
+    np.testing.assert_array_equal(np.asarray(cs.own_variant.expert_arms) == icub_reach.RIGHT, y > 0)  # y > 0: robot's right
     for g in range(4):
         _, trial = new_trial(jax.random.key(g), st.arms, jnp.eye(4)[g], st.expert_q, st.tp, p)
         assert int(trial.goal) == g and int(trial.expert) == g

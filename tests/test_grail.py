@@ -3,12 +3,15 @@ matched against the selected goal and then learnt by level 1; a goal not yet for
 2-4 and explores with a uniformly drawn expert; a formed goal's match is the reward of every level; a test
 of a sphere selects the goal that matches it. Worked on one replication, by hand."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from imjax.core import goal_formation as gf
+from imjax.engine.runner import SegmentRunner
 from imjax.envs import icub_reach
 from imjax.experiments import ch5, ch6
 from imjax.systems import grail
@@ -19,13 +22,9 @@ CFG = ch6.Ch6Config(systems=("GRAIL", "GRAIL4G"), replications=1,
 
 
 @pytest.fixture(scope="module")
-def systems():
-    return ch6.build_systems(CFG)
-
-
-@pytest.fixture(scope="module")
-def g(systems):
-    return systems["GRAIL"]
+def g():
+    """The run's one system: GRAIL's shapes (10 goal units, 4 + 4 experts) hold GRAIL4G too."""
+    return ch6.build_system(CFG)
 
 
 @pytest.fixture(scope="module")
@@ -44,13 +43,59 @@ def formed_memory(goals: grail.EventGoals, key, pairs):
     return mem._replace(goals=mem.goals._replace(v=v))
 
 
-def test_the_settings_are_configurations_of_one_system(systems):
-    """GRAIL4G and 16/32 experts are GoalExpertSpec numbers of the same class and goals (§5.4-5.5)."""
-    assert systems["GRAIL"].spec.n_goals == 10 and systems["GRAIL4G"].spec.n_goals == 4
-    assert systems["GRAIL"].spec.n_experts == 8
-    assert type(systems["GRAIL"]) is type(systems["GRAIL4G"])
-    assert systems["GRAIL"].goals is systems["GRAIL4G"].goals
-    assert grail.SYSTEMS["GRAIL32Ex"].experts_per_arm * 2 == 32 and grail.SYSTEMS["GRAIL16Ex"].experts_per_arm * 2 == 16
+def test_the_settings_are_variants_of_one_group():
+    """GRAIL4G, 16/32 experts, DS and CS are Variants of one group's shapes (§5.4-5.5): the goal units and
+    experts that take part, each expert's arm, decoupled or not, the signal, goals given or formed."""
+    cfg = ch6.Ch6Config(systems=("GRAIL", "DS", "CS", "GRAIL4G", "GRAIL16Ex", "GRAIL32Ex"))
+    spec = ch6.group_spec(cfg)
+    assert (spec.n_goals, spec.experts_per_arm, spec.n_experts) == (10, 16, 32)
+    v = {s: grail.system_variant(spec, s) for s in cfg.systems}
+    assert [int(v[s].goal_mask.sum()) for s in cfg.systems] == [10, 4, 4, 4, 10, 10]
+    assert [int(v[s].expert_mask.sum()) for s in cfg.systems] == [8, 8, 4, 8, 16, 32]
+    right, left = icub_reach.RIGHT, icub_reach.LEFT
+    np.testing.assert_array_equal(np.flatnonzero(v["GRAIL"].expert_mask), [0, 1, 2, 3, 16, 17, 18, 19])
+    np.testing.assert_array_equal(v["GRAIL"].expert_arms[[0, 3, 16, 19]], [right, right, left, left])
+    np.testing.assert_array_equal(np.flatnonzero(v["CS"].expert_mask), [0, 1, 2, 3])  # goal g's own expert g
+    np.testing.assert_array_equal(v["CS"].expert_arms[:4], spec.goal_arms)
+    assert [bool(v[s].decoupled) for s in ("GRAIL", "DS", "CS")] == [True, True, False]
+    assert [bool(v[s].given_goals) for s in ("GRAIL", "DS", "CS")] == [False, True, True]
+    assert bool(grail.system_variant(spec, "GRAIL_PE").pe_signal) and not bool(v["GRAIL"].pe_signal)
+    with pytest.raises(ValueError, match="do not fit"):
+        ch6.ge.GoalExpertSpec(goal_arms=(0,) * 4, max_steps=1, pei_window=1).variant_of(4, 8, True, "PEI", False)
+    plan = ch6.build_plan(dataclasses.replace(cfg, replications=1))
+    assert list(plan.groups) == ["all"] and plan.n_rows == 6
+
+
+def test_a_padded_system_runs_as_its_own(g):
+    """A system inside larger shapes takes the same trials as the system alone: the selectors skip the
+    units outside its Variant (P = 0), which keep their initial values."""
+    cfg = ch6.Ch6Config(systems=("GRAIL32Ex", "GRAIL4G", "DS", "CS"), replications=1,
+                        protocol=ch5.Ch5Protocol(trials=8, trials_per_segment=4, test_trials_per_goal=1, max_steps=60))
+    padded = ch6.build_plan(cfg)
+    for name in ("GRAIL4G", "DS", "CS"):
+        alone = ch6.build_plan(dataclasses.replace(cfg, systems=(name,)))
+        a, b = (_two_segments(p) for p in (padded, alone))
+        i = cfg.systems.index(name)
+        spec = ch6.group_spec(cfg)
+        v = grail.system_variant(spec, name)
+        experts = np.flatnonzero(v.expert_mask)  # the padded layout's expert k is the alone system's k-th
+        for key in ("trial_goal", "trial_success", "trial_steps", "trial_sphere", "test_success"):
+            np.testing.assert_array_equal(a[key][i], b[key][0], err_msg=f"{name} {key}")
+        np.testing.assert_array_equal(experts[b["trial_expert"][0]], a["trial_expert"][i], err_msg=name)
+        n_goals = int(v.goal_mask.sum())
+        np.testing.assert_allclose(a["expert_q"][i][..., :n_goals, experts], b["expert_q"][0][..., :n_goals, :len(experts)],
+                                   rtol=1e-6, err_msg=name)
+        assert not a["expert_q"][i][..., np.flatnonzero(~v.expert_mask)].any()  # never chosen, never learnt
+
+
+def _two_segments(plan):
+    runner = SegmentRunner(plan)
+    state = runner.initial_state()
+    out = []
+    for k in range(2):
+        state, m = runner.segment(state, k)
+        out.append(runner.rows_of(m))
+    return {key: np.stack([o[key] for o in out], axis=1) for key in out[0]}
 
 
 def test_each_sphere_has_its_own_event_map(g):

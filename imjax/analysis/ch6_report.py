@@ -26,7 +26,7 @@ from imjax.core.goal_formation import FORMATION_THRESHOLD, MAP_WEIGHT, MATCH_THR
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
 from imjax.envs.icub_reach import ARM_NAMES, same_side_arm  # noqa: E402
-from imjax.systems.grail import SYSTEMS  # noqa: E402
+from imjax.systems.grail import SYSTEMS, group_spec, system_variant  # noqa: E402
 
 NONE = "none"  # no goal for the sphere (GRAIL) at the end
 
@@ -51,16 +51,17 @@ def sphere_goal(system: str, test_goal: np.ndarray, n_spheres: int) -> np.ndarra
     return np.asarray(test_goal[:n_spheres]) if SYSTEMS[system].events else np.arange(n_spheres)
 
 
-def learnt_arms(system: str, expert_q: np.ndarray, test_goal: np.ndarray, goal_arms) -> list[str]:
+def learnt_arms(system: str, expert_q: np.ndarray, test_goal: np.ndarray, spec) -> list[str]:
     """The arm used for each sphere at the end: CS its fixed side; DS and GRAIL the expert that the
-    sphere's goal's selector values most (experts_per_arm right experts first), GRAIL "none" where no
-    goal is formed for the sphere."""
+    sphere's goal's selector values most among the system's experts (grail.system_variant of the run's
+    group_spec), GRAIL "none" where no goal is formed for the sphere."""
     if not SYSTEMS[system].decoupled:
-        return [ARM_NAMES[a] for a in goal_arms]
-    per_arm = SYSTEMS[system].experts_per_arm
+        return [ARM_NAMES[a] for a in spec.goal_arms]
+    v = system_variant(spec, system)
     out = []
-    for g in sphere_goal(system, test_goal, len(goal_arms)):
-        out.append(NONE if g < 0 else ARM_NAMES[int(np.argmax(expert_q[g, : 2 * per_arm])) // per_arm])
+    for g in sphere_goal(system, test_goal, len(spec.goal_arms)):
+        best = int(np.argmax(np.where(v.expert_mask, expert_q[g], -np.inf)))
+        out.append(NONE if g < 0 else ARM_NAMES[int(v.expert_arms[best])])
     return out
 
 
@@ -91,11 +92,12 @@ def analyse(run: SavedRun) -> Analysis:
     cfg, m, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
     cap, n_spheres, score, final, systems, idx = system_scores(cfg, m, table)
-    goal_arms = [same_side_arm(c) for c in cfg.world.sphere_centres]
+    spec = group_spec(cfg.systems, [same_side_arm(c) for c in cfg.world.sphere_centres], cfg.protocol.max_steps,
+                      cfg.learning.pei_window)
     test_goal = m.get("sphere_test_goal", np.zeros(m["test_success"].shape, np.int32))
     rows = []
     for i, r in enumerate(table):
-        arms = learnt_arms(r["system"], m["expert_q"][i, -1], test_goal[i, -1], goal_arms)
+        arms = learnt_arms(r["system"], m["expert_q"][i, -1], test_goal[i, -1], spec)
         goals = sphere_goal(r["system"], test_goal[i, -1], n_spheres)
         rows.append({"system": r["system"], "rep": r["rep"], "score": int(score[i]), "final_success": float(final[i]),
                      **{f"success_sphere{s + 1}": float(m["test_success"][i, -1, s]) for s in range(n_spheres)},

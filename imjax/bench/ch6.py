@@ -5,7 +5,8 @@
   (the costly case), µs per sequential step;
 - the GRAIL and the DS training loops on the chapter-6 world (a touch of any sphere ends a trial) at each
   batch size: replication-steps/s over one timed segment, sequential step, compile time; GRAIL's cost as
-  a ratio to DS's measured in the same call; the empty while_loop iteration (the loop floor).
+  a ratio to DS's measured in the same call; the empty while_loop iteration (the loop floor);
+- exp. 1's six systems (batch // 6 replications each) as the run's one group, as a ratio to GRAIL alone.
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.engine.runner import device_description
 from imjax.experiments import ch5, ch6
 from imjax.systems import grail
+
+EXP1_SYSTEMS = ch6.Ch6Config().systems  # exp. 1's six (§5.5)
 
 
 def level1_step_seconds(goals: grail.EventGoals, batch: int, steps: int) -> dict:
@@ -48,13 +51,15 @@ def level1_step_seconds(goals: grail.EventGoals, batch: int, steps: int) -> dict
             "sequential_step_seconds": seconds / steps, "replication_steps_per_second": batch * steps / seconds}
 
 
-def training_loop(system: str, batch: int, trials: int, max_steps: int) -> dict:
-    """One warm-up and one timed segment of `trials` trials (at most max_steps steps) of one system."""
-    cfg = ch6.Ch6Config(systems=(system,), replications=batch,
+def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int) -> dict:
+    """One warm-up and one timed segment of `trials` trials (at most max_steps steps) of one system, or of
+    several (batch // len(systems) replications each, one group: experiments/ch6.py)."""
+    systems = (system,) if isinstance(system, str) else system
+    cfg = ch6.Ch6Config(systems=systems, replications=max(batch // len(systems), 1),
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps))
     figures, rows = time_training_segment(ch6.build_plan(cfg))
-    return {**figures, "system": system, "trials_per_segment": trials, "max_steps": max_steps,
+    return {**figures, "system": "+".join(systems), "trials_per_segment": trials, "max_steps": max_steps,
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}
 
 
@@ -82,6 +87,10 @@ def main(args) -> dict:
     for b in batches:
         pair = {name: training_loop(name, b, args.trials, args.max_steps) for name in ("DS", "GRAIL")}
         pair["GRAIL"]["ratio_step_vs_ds"] = pair["GRAIL"]["sequential_step_seconds"] / pair["DS"]["sequential_step_seconds"]
+        if b >= len(EXP1_SYSTEMS):  # exp. 1's six systems as the run's one group
+            pair["exp1"] = training_loop(EXP1_SYSTEMS, b, args.trials, args.max_steps)
+            pair["exp1"]["ratio_step_vs_grail"] = (pair["exp1"]["sequential_step_seconds"]
+                                                   / pair["GRAIL"]["sequential_step_seconds"])
         for name, r in pair.items():
             r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
             out["training"].append(r)
@@ -90,5 +99,8 @@ def main(args) -> dict:
                   f"({r['sequential_step_vs_empty_loop']:.1f}× the empty loop) | compile {r['compile_seconds']:.1f} s | "
                   f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
         print(f"GRAIL / DS sequential step at batch {b}: {pair['GRAIL']['ratio_step_vs_ds']:.2f}×", flush=True)
+        if "exp1" in pair:
+            print(f"exp. 1's six systems in one group / GRAIL alone at batch {b}: "
+                  f"{pair['exp1']['ratio_step_vs_grail']:.2f}×", flush=True)
     write_json(args.out, out)
     return out

@@ -13,28 +13,40 @@ def init(n_units: int) -> jnp.ndarray:
     return jnp.zeros((n_units,), jnp.float32)
 
 
-def probabilities(q: jnp.ndarray, tau) -> jnp.ndarray:
-    """P_k = exp(Q_k/τ) / Σ_i exp(Q_i/τ), computed stably (max subtracted)."""
-    z = (q - jnp.max(q)) / tau
-    e = jnp.exp(z)
+def probabilities(q: jnp.ndarray, tau, mask=None) -> jnp.ndarray:
+    """P_k = exp(Q_k/τ) / Σ_i exp(Q_i/τ), computed stably (max subtracted). mask [n] bool: only those
+    units take part (the others get P = 0: a system padded to a larger one's units)."""
+    if mask is None:
+        z = (q - jnp.max(q)) / tau
+        e = jnp.exp(z)
+    else:
+        z = (q - jnp.max(jnp.where(mask, q, -jnp.inf))) / tau
+        e = jnp.where(mask, jnp.exp(jnp.where(mask, z, 0.0)), 0.0)
     return e / jnp.sum(e)
 
 
-def draw_from_uniform(u, q: jnp.ndarray, tau, uniform=False) -> jnp.ndarray:
+def draw_from_uniform(u, q: jnp.ndarray, tau, uniform=False, mask=None) -> jnp.ndarray:
     """Index of the selected unit (int32) from one U[0, 1) sample u, by the inverse CDF.
 
     uniform=True is the RND selector (nothing learnt). Taking u rather than a key lets a caller
-    draw all of a step's random numbers at once.
+    draw all of a step's random numbers at once. mask: as in `probabilities`; units outside it have
+    P = 0, so the draw among the others is the unpadded system's (the inverse CDF skips them).
     """
     n = q.shape[0]
-    p = jnp.where(uniform, jnp.full_like(q, 1.0 / n), probabilities(q, tau))
+    if mask is None:
+        flat = jnp.full_like(q, 1.0 / n)
+        last = n - 1
+    else:
+        flat = jnp.where(mask, 1.0 / jnp.sum(mask.astype(q.dtype)), 0.0)
+        last = jnp.max(jnp.where(mask, jnp.arange(n), 0))
+    p = jnp.where(uniform, flat, probabilities(q, tau, mask))
     below = jnp.cumsum(p) <= u * jnp.sum(p)
-    return jnp.minimum(jnp.sum(below), n - 1).astype(jnp.int32)
+    return jnp.minimum(jnp.sum(below), last).astype(jnp.int32)
 
 
-def draw(key: jax.Array, q: jnp.ndarray, tau, uniform=False) -> jnp.ndarray:
+def draw(key: jax.Array, q: jnp.ndarray, tau, uniform=False, mask=None) -> jnp.ndarray:
     """Index of the selected unit, P_k = softmax(Q/τ)_k (or uniform), from a key."""
-    return draw_from_uniform(jax.random.uniform(key), q, tau, uniform)
+    return draw_from_uniform(jax.random.uniform(key), q, tau, uniform, mask)
 
 
 def update(q: jnp.ndarray, k: jnp.ndarray, r, alpha, gate=1.0) -> jnp.ndarray:

@@ -1,9 +1,13 @@
 """Chapter 6 (models.md §5): GRAIL, which forms its own goals from the events its eye sees, against DS and
 CS, which are given one goal per sphere.
 
-Every system is a chapter-5 GoalExpertSystem: DS and CS with TouchGoals (a touch of any sphere ends the
-trial, §5.1), the GRAIL family with systems/grail.EventGoals and the settings of systems/grail.SYSTEMS
-(goal units, experts per arm, IM signal). One vmapped group per system, all in one while_loop; a test every
+Every system is a chapter-5 GoalExpertSystem with systems/grail.EventGoals (a touch of any sphere ends the
+trial, §5.1): the GRAIL family forms its goals from events, DS and CS are given one per sphere. All of a
+config's systems run as ONE vmapped group: its shapes are the largest system's (goal units, experts per
+arm) and each replication's system is a traced ``Variant`` of it (systems/grail.SYSTEMS: which goal units
+and experts take part, DS/GRAIL or CS, TP-PEI or TP-PE, goals given or formed). One group per system would
+run each group's step one after the other in every loop iteration (measured on the 2-core CPU: the six
+systems of exp. 1 as six groups cost 5.7× one group of as many replications). A test every
 ``trials_per_segment`` trials (§5.5). The three experiments of §5.5 are configs of this module
 (configs/ch6_exp*.toml): they differ in systems, trials and the spheres' schedule.
 """
@@ -81,9 +85,15 @@ class Ch6Config:
                               "touch (§5.5 exp. 1); a sphere schedule is for the GRAIL systems only")
 
 
+def group_spec(cfg: Ch6Config) -> ge.GoalExpertSpec:
+    """The shapes of the run's one group (systems/grail.group_spec)."""
+    return grail.group_spec(cfg.systems, [icub_reach.same_side_arm(c) for c in cfg.world.sphere_centres],
+                            cfg.protocol.max_steps, cfg.learning.pei_window)
+
+
 def params_of(cfg: Ch6Config, system: str) -> ge.GoalExpertParams:
-    """ch5's numbers; the goal selector's τ is tau_goal_pe for a TP-PE system (§5.4)."""
-    p = ch5.params_of(cfg)
+    """ch5's numbers and the system's Variant; the goal selector's τ is tau_goal_pe for a TP-PE system (§5.4)."""
+    p = ch5.params_of(cfg)._replace(variant=jax.tree.map(jnp.asarray, grail.system_variant(group_spec(cfg), system)))
     if SYSTEMS[system].signal == "PE":
         p = p._replace(tau_goal=jnp.asarray(cfg.learning.tau_goal_pe, jnp.float32))
     return p
@@ -99,20 +109,11 @@ def event_maps(cfg: Ch6Config):
     return grail.eye_maps(w.sphere_centres, w.sphere_radius, {"pitch": w.neck_pitch, "yaw": w.neck_yaw})
 
 
-def build_systems(cfg: Ch6Config, world=None) -> dict[str, ge.GoalExpertSystem]:
+def build_system(cfg: Ch6Config, world=None) -> ge.GoalExpertSystem:
+    """The run's one system (group_spec's shapes, EventGoals); each replication's params name its Variant."""
     world = world if world is not None else world_of(cfg)
-    p = cfg.protocol
-    events = grail.EventGoals(event_maps(cfg), world.params.sphere_schedule) if any(
-        SYSTEMS[s].events for s in cfg.systems) else None
-    out = {}
-    for name in cfg.systems:
-        s = SYSTEMS[name]
-        spec = ge.GoalExpertSpec(goal_arms=world.params.same_side_arms(), max_steps=p.max_steps,
-                                 pei_window=cfg.learning.pei_window, decoupled=s.decoupled,
-                                 experts_per_arm=s.experts_per_arm, goal_units=s.goal_units, signal=s.signal)
-        goals = events if s.events else ge.TouchGoals(any_touch_ends=True)
-        out[name] = ge.GoalExpertSystem(spec, world, p.trials_per_segment, goals)
-    return out
+    goals = grail.EventGoals(event_maps(cfg), world.params.sphere_schedule)
+    return ge.GoalExpertSystem(group_spec(cfg), world, cfg.protocol.trials_per_segment, goals)
 
 
 def replication_key(seed: int, system: str, rep: int) -> jax.Array:
@@ -120,15 +121,12 @@ def replication_key(seed: int, system: str, rep: int) -> jax.Array:
 
 
 def build_plan(cfg: Ch6Config) -> Plan:
-    """One group per system, each of cfg.replications replications; goal rows and expert columns padded
-    to the largest system's, so that every group's metrics share one array."""
-    systems = build_systems(cfg)
-    rows = max(s.spec.n_goals for s in systems.values())
-    columns = max(s.spec.n_experts for s in systems.values())
+    """One group of every system's cfg.replications replications (the module's docstring says why)."""
+    system = build_system(cfg)
     p = cfg.protocol
     return grouped_plan(
         "ch6", [{"system": name, "rep": r} for name in cfg.systems for r in range(cfg.replications)],
-        group_of=lambda row: row["system"], system_of=lambda g, _: ch5.GoalExpertGroup(systems[g], columns, rows),
+        group_of=lambda row: "all", system_of=lambda g, _: ch5.GoalExpertGroup(system, system.spec.n_experts),
         inputs_of=lambda row: params_of(cfg, row["system"]),
         key_of=lambda row: replication_key(cfg.seed, row["system"], row["rep"]),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,

@@ -49,10 +49,28 @@ SYSTEMS = {
 }
 
 
+def group_spec(systems, goal_arms, max_steps: int, pei_window: int) -> ge.GoalExpertSpec:
+    """The shapes of the one group that runs `systems` (names of SYSTEMS) on spheres whose same-side arms
+    are goal_arms: the most goal units (DS, CS: one per sphere) and experts per arm among them."""
+    settings = [SYSTEMS[s] for s in systems]
+    return ge.GoalExpertSpec(goal_arms=tuple(goal_arms), max_steps=max_steps, pei_window=pei_window, decoupled=True,
+                             experts_per_arm=max(s.experts_per_arm for s in settings),
+                             goal_units=max(s.goal_units or len(goal_arms) for s in settings))
+
+
+def system_variant(spec: ge.GoalExpertSpec, system: str) -> ge.Variant:
+    """`system` inside a group_spec's shapes (GoalExpertSpec.variant_of): DS and CS one goal per sphere, given."""
+    s = SYSTEMS[system]
+    return spec.variant_of(goal_units=s.goal_units or len(spec.goal_arms), experts_per_arm=s.experts_per_arm,
+                           decoupled=s.decoupled, signal=s.signal, given_goals=not s.events)
+
+
 class EventMemory(NamedTuple):
     goals: goal_formation.GoalMemory  # level 1: IR-V and ER-M weights
     spheres: icub_reach.SphereState  # present, lit this step, times lit
     trials: jnp.ndarray  # int32: training trials finished since the run's start (the schedule's clock)
+    given: jnp.ndarray  # bool: a DS or CS replication in GRAIL's group (Variant.given_goals): goal g is
+    # touching sphere g, every trial learns, level 1 stays as it started
 
 
 class EventGoals:
@@ -71,13 +89,15 @@ class EventGoals:
     def n_spheres(self) -> int:
         return int(self.maps.shape[0])
 
-    def init(self, key, n_goals):
+    def init(self, key, n_goals, variant=None):
+        """variant None: a GRAIL replication (goals formed from events)."""
         spheres = icub_reach.spheres_at_trial(icub_reach.spheres_init(self.n_spheres), self.schedule, jnp.int32(0))
+        given = False if variant is None else variant.given_goals
         return EventMemory(goal_formation.init(key, int(self.maps.shape[1]), n_goals), spheres,
-                           jnp.zeros((), jnp.int32))
+                           jnp.zeros((), jnp.int32), jnp.asarray(given, bool))
 
     def learns(self, memory: EventMemory, goal):
-        return indexing.take(goal_formation.formed(memory.goals).astype(jnp.float32), goal) > 0
+        return memory.given | (indexing.take(goal_formation.formed(memory.goals).astype(jnp.float32), goal) > 0)
 
     def step(self, memory: EventMemory, touches, arm, goal, key, active):
         """The step's touch, lighting, event map, goal matching and level-1 learning (§5.1-5.3)."""
@@ -86,13 +106,13 @@ class EventGoals:
         spheres = icub_reach.light_spheres(memory.spheres, self.schedule, touched, u, memory.trials)
         event = jnp.any(spheres.lit)
         event_map = vision.event_map(self.images, spheres.lit).reshape(-1)
-        achieved = goal_formation.matched(memory.goals, goal, event_map)
-        goals, winner = goal_formation.learn(memory.goals, event_map, gate=event & active)
+        achieved = jnp.where(memory.given, indexing.take(touched, goal), goal_formation.matched(memory.goals, goal, event_map))
+        goals, winner = goal_formation.learn(memory.goals, event_map, gate=event & active & ~memory.given)
         from_irv = jnp.max(jnp.where(event_map > 0, indexing.take(goals.v, winner), 0.0))
         record = {"sphere": jnp.where(jnp.any(touched), jnp.argmax(touched), -1).astype(jnp.int32),
                   "lit": event.astype(jnp.int32), "winner": jnp.where(event, winner, -1).astype(jnp.int32),
                   "erm_from_irv": jnp.where(event, from_irv, 0.0)}
-        return achieved, jnp.any(touched), EventMemory(goals, spheres, memory.trials), record
+        return achieved, jnp.any(touched), memory._replace(goals=goals, spheres=spheres), record
 
     def trial_record(self, n):
         zi = jnp.zeros((n,), jnp.int32)
@@ -102,7 +122,7 @@ class EventGoals:
         trials = memory.trials + end.astype(jnp.int32)
         spheres = icub_reach.spheres_at_trial(memory.spheres, self.schedule, trials)
         return EventMemory(memory.goals, jax.tree.map(lambda a, b: jnp.where(end, a, b), spheres, memory.spheres),
-                           trials)
+                           trials, memory.given)
 
     def erm_peaks(self, memory: EventMemory) -> jnp.ndarray:
         """[n_goals, n_spheres]: the largest ER-M activation when goal g is selected and sphere s lights up
@@ -120,7 +140,8 @@ class EventGoals:
         norms = jnp.linalg.norm(v, axis=1)[:, None] * jnp.linalg.norm(maps, axis=1)[None, :]
         cosine = (v @ maps.T) / jnp.where(norms > 0, norms, 1.0)
         unit = jnp.argmax(jnp.where(usable, cosine, -jnp.inf), axis=0).astype(jnp.int32)
-        return unit, jnp.any(usable, axis=0)
+        own = jnp.arange(self.n_spheres, dtype=jnp.int32)  # DS, CS: the sphere's own goal
+        return jnp.where(memory.given, own, unit), memory.given | jnp.any(usable, axis=0)
 
     def test_step(self, memory: EventMemory, touches, arm, sphere):
         touched = touches[arm] & memory.spheres.present

@@ -61,14 +61,56 @@ class GoalExpertSpec:
             return np.repeat(np.arange(2), self.experts_per_arm).astype(np.int32)
         return np.asarray(self.goal_arms, np.int32)
 
+    def variant(self) -> Variant:
+        """The spec's own system as a Variant: every goal unit and expert taking part."""
+        return Variant(goal_mask=np.ones(self.n_goals, bool), expert_mask=np.ones(self.n_experts, bool),
+                       expert_arms=self.expert_arms(), decoupled=np.bool_(self.decoupled),
+                       pe_signal=np.bool_(self.signal == "PE"), given_goals=np.bool_(True))
+
+    def variant_of(self, goal_units: int, experts_per_arm: int, decoupled: bool, signal: str,
+                   given_goals: bool) -> Variant:
+        """A smaller system inside this spec's shapes (its goal units the first `goal_units`; DS/GRAIL its
+        experts the first experts_per_arm of each arm's half; CS expert g the goal's own, on the goal's
+        side), so that systems of different sizes run as one vmapped group (chapter 6, exp. 1)."""
+        if not self.decoupled:
+            raise ValueError("a padded group's spec must be decoupled (2 × experts_per_arm experts)")
+        if goal_units > self.n_goals or experts_per_arm > self.experts_per_arm:
+            raise ValueError(f"{goal_units} goals × {experts_per_arm} experts per arm do not fit "
+                             f"{self.n_goals} × {self.experts_per_arm}")
+        e = np.arange(self.n_experts)
+        if decoupled:
+            expert_mask, arms = e % self.experts_per_arm < experts_per_arm, e // self.experts_per_arm
+        else:
+            if goal_units > self.n_experts:
+                raise ValueError(f"CS needs one expert per goal: {goal_units} > {self.n_experts}")
+            expert_mask = e < goal_units
+            arms = np.where(expert_mask, np.resize(np.asarray(self.goal_arms), self.n_experts), 0)
+        return Variant(goal_mask=np.arange(self.n_goals) < goal_units, expert_mask=expert_mask,
+                       expert_arms=arms.astype(np.int32), decoupled=np.bool_(decoupled),
+                       pe_signal=np.bool_(signal == "PE"), given_goals=np.bool_(given_goals))
+
+
+class Variant(NamedTuple):
+    """Per-replication (traced) settings of a system inside its group's shapes (GoalExpertSpec.variant_of):
+    which goal units and experts take part, each expert's arm, DS/GRAIL (decoupled) or CS, the goal
+    selector's signal (TP-PE or TP-PEI) and whether the goals are given (DS, CS: one per sphere, achieved by
+    touching it) or formed from events (GRAIL; systems/grail.EventGoals)."""
+
+    goal_mask: Any  # [n_goals] bool
+    expert_mask: Any  # [n_experts] bool
+    expert_arms: Any  # [n_experts] int32
+    decoupled: Any  # bool
+    pe_signal: Any  # bool
+    given_goals: Any  # bool
+
 
 class Goals(Protocol):
     """Where a system's goals come from: what it keeps (``memory``, a pytree per replication), what
     achieves the selected goal in a step and ends the trial, and which goal a test of each sphere
     selects. DS and CS: ``TouchGoals``; GRAIL: systems/grail.EventGoals."""
 
-    def init(self, key: jax.Array, n_goals: int) -> Any:
-        """The memory of a fresh replication."""
+    def init(self, key: jax.Array, n_goals: int, variant: Variant) -> Any:
+        """The memory of a fresh replication (variant: the replication's system, GoalExpertSpec.variant)."""
 
     def learns(self, memory, goal) -> jnp.ndarray:
         """Whether a trial of `goal` learns (levels 2-4) and draws its expert from the goal's selector
@@ -97,24 +139,20 @@ class Goals(Protocol):
 
 @dataclass(frozen=True)
 class TouchGoals:
-    """DS and CS (§4.1): goal g is touching sphere g with the moving arm's fingertip. any_touch_ends: a
-    touch of any sphere ends the trial (chapter 6's world, §5.1), else only the goal's (chapter 5)."""
+    """DS and CS of chapter 5 (§4.1): goal g is touching sphere g with the moving arm's fingertip, and only
+    that ends the trial (in chapter 6, where a touch of any sphere ends it, DS and CS are given goals of
+    systems/grail.EventGoals)."""
 
-    any_touch_ends: bool = False
-
-    def init(self, key, n_goals):
+    def init(self, key, n_goals, variant):
         return ()
 
     def learns(self, memory, goal):
         return jnp.array(True)
 
-    def _ends(self, touched, reached):
-        return jnp.any(touched) if self.any_touch_ends else reached
-
     def step(self, memory, touches, arm, goal, key, active):
         touched = touches[arm]
         reached = touched[goal]
-        return reached, self._ends(touched, reached), memory, {}
+        return reached, reached, memory, {}
 
     def trial_record(self, n):
         return {}
@@ -127,7 +165,7 @@ class TouchGoals:
 
     def test_step(self, memory, touches, arm, sphere):
         touched = touches[arm]
-        return touched[sphere], self._ends(touched, touched[sphere])
+        return touched[sphere], touched[sphere]
 
     def summary(self, memory):
         return {}
@@ -146,6 +184,7 @@ class GoalExpertParams(NamedTuple):
     noise_smoothing: jnp.ndarray  # 0.08
     competence_smoothing: jnp.ndarray  # 0.0005
     spheres: jnp.ndarray | None = None  # [n_goals, 3] sphere centres per replication (None: the world's)
+    variant: Variant | None = None  # the replication's system inside the group's shapes (None: the spec's)
 
 
 class Trial(NamedTuple):
@@ -200,7 +239,11 @@ class GoalExpertSystem:
         if not np.allclose(lo, np.asarray(world.lo[N_JOINTS:])) or not np.allclose(hi, np.asarray(world.hi[N_JOINTS:])):
             raise ValueError("the two arms' joint ranges differ: one RBF grid cannot serve both")
         self.grid = rbf.RBFGrid(tuple(map(float, lo)), tuple(map(float, hi)), (spec.grid_size,) * N_JOINTS)
-        self.expert_arms = jnp.asarray(spec.expert_arms())
+        self.own_variant = spec.variant()
+
+    def variant(self, params: GoalExpertParams) -> Variant:
+        """The replication's system (params.variant, else the spec's own)."""
+        return self.own_variant if params.variant is None else params.variant
 
     # -- pieces ------------------------------------------------------------------------------
     def arm_angles(self, q, arm) -> jnp.ndarray:
@@ -209,9 +252,10 @@ class GoalExpertSystem:
     def _draw_expert(self, u, expert_q, goal, params, learns=True):
         """CS: the goal's own expert; DS: from the goal's expert selector, or uniformly where the goal
         does not learn (Goals.learns)."""
-        if not self.spec.decoupled:
-            return goal
-        return selector.draw_from_uniform(u, indexing.take(expert_q, goal), params.tau_expert, uniform=~learns)
+        v = self.variant(params)
+        drawn = selector.draw_from_uniform(u, indexing.take(expert_q, goal), params.tau_expert, uniform=~learns,
+                                           mask=v.expert_mask)
+        return jnp.where(v.decoupled, drawn, goal).astype(jnp.int32)
 
     def _start_candidates(self, key):
         """The start candidates of the trial drawn from `key` (its third subkey, see _new_trial)."""
@@ -221,13 +265,13 @@ class GoalExpertSystem:
         """Goal, expert and start of a new trial. start: (candidates, their touches) if the caller has
         them (train_step tests them in the same kinematics call as its step's touch)."""
         k_goal, k_expert, _ = jax.random.split(key, 3)
-        goal = selector.draw(k_goal, goal_q, params.tau_goal)
+        goal = selector.draw(k_goal, goal_q, params.tau_goal, mask=self.variant(params).goal_mask)
         learns = self.goals.learns(memory, goal)
         expert = self._draw_expert(jax.random.uniform(k_expert), expert_q, goal, params, learns)
         if start is None:
             cands = self._start_candidates(key)
             start = (cands, jax.vmap(lambda c: self.world.touching(c, params.spheres))(cands))
-        arms = self.world.start_from_candidates(*start, arms, indexing.take(self.expert_arms, expert))
+        arms = self.world.start_from_candidates(*start, arms, indexing.take(self.variant(params).expert_arms, expert))
         return arms, Trial(goal, expert, jnp.zeros((), jnp.int32), jnp.zeros((N_JOINTS,), jnp.float32),
                            predictors.tp_predict(tp, goal), learns)
 
@@ -238,7 +282,7 @@ class GoalExpertSystem:
 
     def _act(self, key, arms, trial, experts, competence, params):
         """(features, o, o_noisy, new noise, new arms) of one control step of the trial's expert."""
-        arm = indexing.take(self.expert_arms, trial.expert)
+        arm = indexing.take(self.variant(params).expert_arms, trial.expert)
         feat = rbf.activations(self.grid, self.arm_angles(arms.q, arm))
         expert = actor_critic.select(experts, trial.expert)
         o = actor_critic.actor_output(expert, feat)
@@ -255,7 +299,7 @@ class GoalExpertSystem:
         goal_q = selector.init(s.n_goals)
         expert_q = jnp.zeros((s.n_goals, s.n_experts), jnp.float32)
         tp = predictors.tp_init(s.n_goals)
-        memory = self.goals.init(jax.random.fold_in(key, 3), s.n_goals)
+        memory = self.goals.init(jax.random.fold_in(key, 3), s.n_goals, self.variant(params))
         arms, trial = self._new_trial(k_trial, arms, goal_q, expert_q, tp, params, memory=memory)
         return GoalExpertState(
             key=jax.random.key_data(k_run), test_key=jax.random.key_data(k_test), arms=arms,
@@ -297,11 +341,12 @@ class GoalExpertSystem:
         end_f = end.astype(jnp.float32) * learns
         outcome = reached.astype(jnp.float32)
         history = signals.history_push(st.history, tr.goal, jnp.abs(outcome - tr.p_start), end & tr.learns)
-        signal = (signals.pei(history, tr.goal, 0) if s.signal == "PEI" else signals.competence_pe(reached, tr.p_start))
+        v = self.variant(params)
+        signal = jnp.where(v.pe_signal, signals.competence_pe(reached, tr.p_start), signals.pei(history, tr.goal, 0))
         tp = predictors.tp_update(st.tp, tr.goal, outcome, params.predictor_lr, end_f)
         goal_q = selector.update(st.goal_q, tr.goal, signal, params.alpha_goal, end_f)
         row = selector.update(indexing.take(st.expert_q, tr.goal), tr.expert, outcome, params.alpha_expert,
-                              end_f * float(s.decoupled))
+                              end_f * v.decoupled.astype(jnp.float32))
         expert_q = indexing.set_at(st.expert_q, tr.goal, row)
         competence = indexing.add_at(st.competence, tr.expert, end_f * params.competence_smoothing
                                      * (outcome - indexing.take(st.competence, tr.expert)))
@@ -344,7 +389,7 @@ class GoalExpertSystem:
             goal = indexing.take(unit, sphere)
             expert = self._draw_expert(jax.random.uniform(k_expert), st.expert_q, goal, params,
                                        self.goals.learns(st.memory, goal))
-            arms = self.world.random_arm_start(k_start, st.arms, indexing.take(self.expert_arms, expert),
+            arms = self.world.random_arm_start(k_start, st.arms, indexing.take(self.variant(params).expert_arms, expert),
                                                self.spec.start_candidates, params.spheres)
             trial = Trial(goal, expert, jnp.zeros((), jnp.int32), jnp.zeros((N_JOINTS,), jnp.float32),
                           jnp.zeros(()), jnp.array(False))
