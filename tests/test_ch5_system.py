@@ -92,7 +92,8 @@ def test_cs_map_is_fixed_by_side(cs):
     st = jax.jit(cs.init)(jax.random.key(2), p)
     new_trial = jax.jit(cs._new_trial)
     assert cs.spec.n_experts == 4
-    np.testing.assert_array_equal(cs.own_variant.expert_arms, [icub_reach.RIGHT, icub_reach.RIGHT, icub_reach.LEFT, icub_reach.LEFT])
+    right, left = icub_reach.RIGHT, icub_reach.LEFT
+    np.testing.assert_array_equal(cs.own_variant.expert_arms, [right, right, left, left])
     y = np.asarray(icub_reach.SPHERE_CENTRES)[:, 1]
     np.testing.assert_array_equal(np.asarray(cs.own_variant.expert_arms) == icub_reach.RIGHT, y > 0)  # y > 0: robot's right
     for g in range(4):
