@@ -55,7 +55,7 @@ def test_land_runs_lands_finished_runs_and_skips_unfinished_pieces(tmp_path):
     assert r.returncode == 1 and "run not complete" in r.stderr
 
 
-def test_park_results_moves_large_committed_files_out_and_back(tmp_path):
+def test_park_results_moves_large_committed_files_out_and_back_and_notes_the_commit(tmp_path):
     repo = tmp_path / "repo"
     (repo / "results" / "run").mkdir(parents=True)
     big, small = repo / "results" / "run" / "metrics_compact.npz", repo / "results" / "run" / "report.md"
@@ -64,11 +64,14 @@ def test_park_results_moves_large_committed_files_out_and_back(tmp_path):
     git = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
     subprocess.run(git + ["init", "-q"], cwd=repo, check=True)
     subprocess.run(git + ["add", "."], cwd=repo, check=True)
+    subprocess.run(git + ["commit", "-q", "-m", "results"], cwd=repo, check=True)
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, check=True).stdout
     store = tmp_path / "parked"
     env = {"PATH": "/usr/bin:/bin", "IMJAX_PARK_STORE": str(store)}
     r = subprocess.run(["bash", str(SCRIPTS / "park_results.sh"), "park"], cwd=repo, capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert not big.exists() and small.exists() and (store / "results" / "run" / "metrics_compact.npz").exists()
+    assert (repo / ".carry" / "commit").read_text() == head  # the commit full_runs.sh records on the device
     r = subprocess.run(["bash", str(SCRIPTS / "park_results.sh"), "restore"], cwd=repo, capture_output=True, text=True,
                        env=env)
     assert r.returncode == 0, r.stderr

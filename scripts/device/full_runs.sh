@@ -20,11 +20,15 @@
 #   CH5CAL=1 configs/ch5_calibration.toml (issue 16's per-arm sphere calibration), the same way (carry .whl: MJX).
 #   CH6E1=1 / CH6E2=1 / CH6E3=1 configs/ch6_exp1.toml / _exp2 / _exp3, the same way (carry .whl too: MJX).
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
-# TOTAL: the seconds this call may take (default 585).
+# TOTAL: the seconds this call may take (default 585). IMJAX_GIT_COMMIT: the commit the runs record (default:
+# .carry/commit, which park_results.sh park writes).
 # JAXCACHE=1: JAX's persistent compilation cache in /tmp/jax_cache, started from .carry/jax_cache.tgz if it was
 #          carried, returned as $OUT/jax_cache.tgz (under 15 MB) so that the next call of a resumed run need
 #          not compile its kernels again (the cache keys name the device kind: an H200's entries miss on an H100).
 set -u -o pipefail
+# the commit the runs record: park_results.sh park wrote it to .carry/commit (the copy here has no .git)
+[ -z "${IMJAX_GIT_COMMIT:-}" ] && [ -f .carry/commit ] && IMJAX_GIT_COMMIT=$(cat .carry/commit)
+export IMJAX_GIT_COMMIT=${IMJAX_GIT_COMMIT:-}
 T0=$(date +%s)
 TOTAL=${TOTAL:-585}
 left() { echo $(( TOTAL - ($(date +%s) - T0) )); }

@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # The committed results' large files (over 5 MB: the full runs' metrics_compact.npz) out of the working tree
 # and back, so that a device call's copy of the tree, with the .whl wheels carried, stays under its 64 MiB:
-#   bash scripts/device/park_results.sh park      before the call (moves them to /tmp/imjax_parked)
+#   bash scripts/device/park_results.sh park      before the call (moves them to /tmp/imjax_parked, and writes
+#                                                 HEAD to .carry/commit, which full_runs.sh records in the runs)
 #   bash scripts/device/park_results.sh restore   after it (git status is clean again)
 set -eu -o pipefail
 store=${IMJAX_PARK_STORE:-/tmp/imjax_parked}  # where the files wait (a test sets another)
 case ${1:-} in
   park)
+    if head=$(git rev-parse -q --verify HEAD); then mkdir -p .carry && echo "$head" > .carry/commit; fi
     git ls-files results | while read -r f; do
       if [ -f "$f" ] && [ "$(stat -c %s "$f")" -gt 5000000 ]; then mkdir -p "$store/$(dirname "$f")"; mv "$f" "$store/$f"; echo "parked $f"; fi
     done ;;
