@@ -7,8 +7,10 @@ goal selector only; goal g owns expert g, whose arm is fixed by the sphere's sid
 RBF of the arm's 4 joint angles, 4 sigmoid outputs, the motor noise of §1.5. One ``train_step`` is
 one 0.05 s control step with auto-reset: a trial that ends does its updates, draws the next
 goal/expert and resets the arm. Where the goals come from, what counts as achieving one and what ends a
-trial is the system's ``goals`` (a ``Goals``): ``TouchGoals`` for DS and CS (one goal per sphere, achieved
-by touching it, §4.1), GRAIL's goals formed from the eye's events (systems/grail.py, §5.2-5.3) for GRAIL.
+trial is the system's ``goals`` (a ``Goals``): ``TouchGoals`` for chapter 5's DS and CS (one goal per sphere,
+achieved by touching it, §4.1), systems/grail.EventGoals in chapter 6 (GRAIL's goals formed from the eye's
+events, §5.2-5.3; DS's and CS's given). A replication's ``Variant`` (in its params) says which system it is
+inside the spec's shapes, so that systems of different sizes run as one vmapped group.
 """
 
 from __future__ import annotations
@@ -107,7 +109,7 @@ class Variant(NamedTuple):
 class Goals(Protocol):
     """Where a system's goals come from: what it keeps (``memory``, a pytree per replication), what
     achieves the selected goal in a step and ends the trial, and which goal a test of each sphere
-    selects. DS and CS: ``TouchGoals``; GRAIL: systems/grail.EventGoals."""
+    selects. Chapter 5's DS and CS: ``TouchGoals``; chapter 6: systems/grail.EventGoals."""
 
     def init(self, key: jax.Array, n_goals: int, variant: Variant) -> Any:
         """The memory of a fresh replication (variant: the replication's system, GoalExpertSpec.variant)."""
