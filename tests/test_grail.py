@@ -11,12 +11,9 @@ import numpy as np
 import pytest
 
 from imjax.core import goal_formation as gf
-from imjax.engine.plan import grouped_plan
-from imjax.engine.runner import SegmentRunner
 from imjax.envs import icub_reach
 from imjax.experiments import ch5, ch6
 from imjax.systems import grail
-from imjax.systems import icub_goal_expert as ge
 from tests.test_ch5_system import _touching_configuration
 
 CFG = ch6.Ch6Config(systems=("GRAIL", "GRAIL4G"), replications=1,
@@ -66,47 +63,6 @@ def test_the_settings_are_variants_of_one_group():
         ch6.ge.GoalExpertSpec(goal_arms=(0,) * 4, max_steps=1, pei_window=1).variant_of(4, 8, True, "PEI", False)
     plan = ch6.build_plan(dataclasses.replace(cfg, replications=1))
     assert list(plan.groups) == ["all"] and plan.n_rows == 6
-
-
-def test_a_padded_system_runs_as_its_own():
-    """A system inside larger shapes takes the same trials as the system alone: the selectors skip the
-    units outside its Variant (P = 0), which keep their initial values."""
-    cfg = ch6.Ch6Config(systems=("GRAIL32Ex", "GRAIL4G", "DS", "CS"), replications=1,
-                        protocol=ch5.Ch5Protocol(trials=6, trials_per_segment=3, test_trials_per_goal=0, max_steps=50))
-    names = cfg.systems[1:]
-    padded = _two_segments(ch6.build_plan(cfg))
-    # each of the others alone: its own shapes (group_spec of it alone), one group each, in one plan
-    world, p = ch6.world_of(cfg), cfg.protocol
-    goals = ch6.grail.EventGoals(ch6.event_maps(cfg), world.params.sphere_schedule)
-    own = {n: ch6.group_spec(dataclasses.replace(cfg, systems=(n,))) for n in names}
-    alone = _two_segments(grouped_plan(
-        "alone", [{"system": n, "rep": 0} for n in names], group_of=lambda row: row["system"],
-        system_of=lambda n, _: ch5.GoalExpertGroup(ge.GoalExpertSystem(own[n], world, p.trials_per_segment, goals), 8, 4),
-        inputs_of=lambda row: ch6.params_of(cfg, row["system"])._replace(
-            variant=jax.tree.map(jnp.asarray, grail.system_variant(own[row["system"]], row["system"]))),
-        key_of=lambda row: ch6.replication_key(cfg.seed, row["system"], 0), n_segments=2,
-        trials_per_segment=p.trials_per_segment, test_trials=p.test_trials_per_goal))
-    v_all = {n: grail.system_variant(ch6.group_spec(cfg), n) for n in names}
-    for j, name in enumerate(names):
-        a, b, v = {k: x[j + 1] for k, x in padded.items()}, {k: x[j] for k, x in alone.items()}, v_all[name]
-        for key in ("trial_goal", "trial_success", "trial_steps", "trial_sphere", "sphere_test_goal"):
-            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name} {key}")
-        experts = np.flatnonzero(v.expert_mask)  # the padded layout's expert k is the alone system's k-th
-        np.testing.assert_array_equal(experts[b["trial_expert"]], a["trial_expert"], err_msg=name)
-        n_goals = int(v.goal_mask.sum())
-        np.testing.assert_allclose(a["expert_q"][:, :n_goals, experts], b["expert_q"][:, :n_goals, :len(experts)],
-                                   rtol=1e-6, err_msg=name)
-        assert not a["expert_q"][..., np.flatnonzero(~v.expert_mask)].any()  # never chosen, never learnt
-
-
-def _two_segments(plan):
-    runner = SegmentRunner(plan)
-    state = runner.initial_state()
-    out = []
-    for k in range(2):
-        state, m = runner.segment(state, k)
-        out.append(runner.rows_of(m))
-    return {key: np.stack([o[key] for o in out], axis=1) for key in out[0]}
 
 
 def test_each_sphere_has_its_own_event_map(g):

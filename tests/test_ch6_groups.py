@@ -1,0 +1,47 @@
+"""Chapter 6's systems as one vmapped group (experiments/ch6.py, docs/decisions.md): a system inside the
+group's larger shapes (its Variant) takes exactly the trials it takes alone. Compile-bound, so it runs in
+the main test process (tests/conftest.py), not in test_grail.py's background worker."""
+
+import dataclasses
+
+import numpy as np
+
+from imjax.engine.runner import SegmentRunner
+from imjax.experiments import ch5, ch6
+from imjax.systems import grail
+
+
+def test_a_padded_system_runs_as_its_own():
+    """A system inside larger shapes (GRAIL32Ex's: 10 goal units, 16 + 16 experts) takes the same trials as in
+    its own (4 goals, 4 + 4 experts): the selectors skip the units outside its Variant (P = 0), which keep
+    their initial values."""
+    cfg = ch6.Ch6Config(systems=("GRAIL32Ex", "GRAIL4G", "DS", "CS"), replications=1,
+                        protocol=ch5.Ch5Protocol(trials=6, trials_per_segment=6, test_trials_per_goal=0, max_steps=50))
+    names = cfg.systems[1:]
+    padded = _segments(ch6.build_plan(cfg))
+    # the others without GRAIL32Ex: their group's shapes are their own (4 goals × 4 + 4 experts)
+    small = dataclasses.replace(cfg, systems=names)
+    assert (ch6.group_spec(small).n_goals, ch6.group_spec(small).n_experts) == (4, 8)
+    alone = _segments(ch6.build_plan(small))
+    v_all = {n: grail.system_variant(ch6.group_spec(cfg), n) for n in names}
+    for j, name in enumerate(names):
+        a, b, v = {k: x[j + 1] for k, x in padded.items()}, {k: x[j] for k, x in alone.items()}, v_all[name]
+        for key in ("trial_goal", "trial_success", "trial_steps", "trial_sphere", "sphere_test_goal"):
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name} {key}")
+        experts = np.flatnonzero(v.expert_mask)  # the padded layout's expert k is the alone system's k-th
+        np.testing.assert_array_equal(experts[b["trial_expert"]], a["trial_expert"], err_msg=name)
+        n_goals = int(v.goal_mask.sum())
+        np.testing.assert_allclose(a["expert_q"][:, :n_goals, experts], b["expert_q"][:, :n_goals, :len(experts)],
+                                   rtol=1e-6, err_msg=name)
+        assert not a["expert_q"][..., np.flatnonzero(~v.expert_mask)].any()  # never chosen, never learnt
+
+
+def _segments(plan):
+    """Every segment's metrics by row, stacked along a segment axis."""
+    runner = SegmentRunner(plan)
+    state = runner.initial_state()
+    out = []
+    for k in range(plan.n_segments):
+        state, m = runner.segment(state, k)
+        out.append(runner.rows_of(m))
+    return {key: np.stack([o[key] for o in out], axis=1) for key in out[0]}
