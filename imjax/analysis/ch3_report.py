@@ -28,6 +28,7 @@ from imjax.engine.store import SavedRun  # noqa: E402
 from imjax.systems.dopamine import CONDITIONS, REWARD_EVENTS, TEST_MEASURES, test_fractions  # noqa: E402
 
 FINAL_TESTS = 10  # [D] tests averaged for a replication's final value
+FINAL_COLUMNS = 6  # panels a row in the final-eaten figure (one row per set-up at full scale)
 SMOOTH_BLOCKS = 10  # [D] training blocks in the (centred) running mean of Rf and Rt
 RISE, FADE = 2.0, 0.5  # [D] "rises then fades": peak ≥ RISE × first value, and last ≤ FADE × peak
 EATS = 0.05  # [D] a median final eaten fraction under this is "does not eat"; the first block above it, "eats"
@@ -238,6 +239,14 @@ def _finish(ax, title, fraction=True):
     ax.tick_params(labelsize=7)
 
 
+def _title(fig, text: str, fontsize: int = 10) -> None:
+    """The figure's title above its panels: laid out tight below a 0.45-inch band (tight_layout alone lets a
+    tall figure's title run into its first row's titles)."""
+    height = fig.get_figheight()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / height))  # before the title, which it would make room for again
+    fig.suptitle(text, fontsize=fontsize, y=1 - 0.12 / height, va="top")
+
+
 def figure_curves(a: Analysis, fig_dir: Path, variant: str) -> None:
     """Per set-up and Re (one variant): % eaten in tests and in training, % of test steps foveating the food,
     touching, grasping, and Rf, Rt per step vs trials, a line per condition (median, IQR shaded)."""
@@ -262,9 +271,8 @@ def figure_curves(a: Analysis, fig_dir: Path, variant: str) -> None:
     for ax in axes[-1]:
         ax.set_xlabel("training trials", fontsize=8)
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"Chapter 3 ({variant}): learning curves per condition (median over replications, IQR shaded)",
-                 fontsize=10)
-    save_figure(fig, fig_dir / "curves.png", 100)
+    _title(fig, f"Chapter 3 ({variant}): learning curves per condition (median over replications, IQR shaded)")
+    save_figure(fig, fig_dir / "curves.png", 100, tight=False)
 
 
 def figure_zoom(a: Analysis, fig_dir: Path, variant: str) -> None:
@@ -291,24 +299,35 @@ def figure_zoom(a: Analysis, fig_dir: Path, variant: str) -> None:
         ax_r.legend(fontsize=7)
     for ax in axes[-1]:
         ax.set_xlabel("training trials", fontsize=8)
-    fig.suptitle(f"Chapter 3 ({variant}): the intrinsic condition's first {int(x[-1]):,} trials", fontsize=10)
-    save_figure(fig, fig_dir / "zoom_intrinsic.png", 110)
+    _title(fig, f"Chapter 3 ({variant}): the intrinsic condition's first {int(x[-1]):,} trials")
+    save_figure(fig, fig_dir / "zoom_intrinsic.png", 110, tight=False)
 
 
 def figure_final_eaten(a: Analysis, fig_dir: Path, variant: str) -> None:
-    """Box plots of the final % eaten per condition, a panel per set-up and Re."""
+    """Box plots of the final % eaten per condition with one point per replication, a panel per set-up and
+    Re (at most FINAL_COLUMNS panels a row)."""
     keys = a.keys(variant)
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.6 * len(keys) + 0.6, 4.0), squeeze=False, sharey=True)
-    for ax, key in zip(axes[0], keys):
+    n_cols = min(len(keys), FINAL_COLUMNS)
+    n_rows = -(-len(keys) // n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(3.2 * n_cols + 0.6, 3.4 * n_rows + 0.6), squeeze=False,
+                             sharey=True)
+    for ax in axes.flat[len(keys):]:
+        ax.set_visible(False)
+    jitter = np.random.default_rng(0)
+    for ax, key in zip(axes.flat, keys):
         conds = [c for c in CONDITIONS if a.cell_rows(key, c)]
-        ax.boxplot([a.final[(key[0], c, key[1], key[2])]["eaten"] for c in conds], tick_labels=conds)
+        values = [a.final[(key[0], c, key[1], key[2])]["eaten"] for c in conds]
+        ax.boxplot(values, tick_labels=conds, showfliers=False)
+        for i, (c, v) in enumerate(zip(conds, values)):
+            ax.scatter(i + 1 + jitter.uniform(-0.15, 0.15, len(v)), v, s=10, color=COLOURS[c], alpha=0.7, zorder=3)
         k = a.tests[key].get("kruskal")
         ax.set_title(_label(key, False) + (f"\nKruskal-Wallis p = {k['p']:.2g}" if k else ""), fontsize=9)
-        ax.set_ylim(-0.02, 1.02)
+        ax.set_ylim(-0.04, 1.04)
         ax.tick_params(labelsize=8)
-    axes[0, 0].set_ylabel(f"eaten (fraction of test trials, last {FINAL_TESTS} tests)", fontsize=8)
-    fig.suptitle(f"Chapter 3 ({variant}): final food eaten, one point per replication", fontsize=10)
-    save_figure(fig, fig_dir / "final_eaten.png", 110)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(f"eaten (fraction of test trials,\nlast {FINAL_TESTS} tests)", fontsize=8)
+    _title(fig, f"Chapter 3 ({variant}): final food eaten, one point per replication")
+    save_figure(fig, fig_dir / "final_eaten.png", 110, tight=False)
 
 
 def figure_eaten_vs_re(a: Analysis, fig_dir: Path, variant: str) -> None:
@@ -332,8 +351,8 @@ def figure_eaten_vs_re(a: Analysis, fig_dir: Path, variant: str) -> None:
         ax.set_ylim(-0.02, 1.02)
     axes[0, 0].set_ylabel(f"final eaten (last {FINAL_TESTS} tests)")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"Chapter 3 ({variant}): final food eaten vs Re (median, interquartile bars)", fontsize=10)
-    save_figure(fig, fig_dir / "eaten_vs_re.png", 110)
+    _title(fig, f"Chapter 3 ({variant}): final food eaten vs Re (median, interquartile bars)")
+    save_figure(fig, fig_dir / "eaten_vs_re.png", 110, tight=False)
 
 
 def figure_setup2_eye(a: Analysis, fig_dir: Path, variant: str) -> None:
@@ -357,8 +376,8 @@ def figure_setup2_eye(a: Analysis, fig_dir: Path, variant: str) -> None:
         axes[1, j].set_xlabel("training trials", fontsize=8)
     axes[0, 0].legend(fontsize=7)
     axes[1, 0].legend(fontsize=7)
-    fig.suptitle(f"Chapter 3 ({variant}), {_label(key, False)}: the eye with a distractor", fontsize=10)
-    save_figure(fig, fig_dir / "setup2_eye.png", 110)
+    _title(fig, f"Chapter 3 ({variant}), {_label(key, False)}: the eye with a distractor")
+    save_figure(fig, fig_dir / "setup2_eye.png", 110, tight=False)
 
 
 def figure_sensitivity(a: Analysis, fig_dir: Path) -> None:
@@ -384,9 +403,7 @@ def figure_sensitivity(a: Analysis, fig_dir: Path) -> None:
     for ax in axes[-1]:
         ax.set_xlabel("training trials", fontsize=8)
     axes[0, 0].legend(fontsize=6)
-    fig.suptitle("Chapter 3, §2.5 sensitivity map: each [D] choice varied alone (median over replications, IQR)",
-                 fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.5 / fig.get_figheight()))
+    _title(fig, "Chapter 3, §2.5 sensitivity map: each [D] choice varied alone (median over replications, IQR)")
     save_figure(fig, fig_dir / "sensitivity.png", 90, tight=False)
 
 
