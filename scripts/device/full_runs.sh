@@ -18,7 +18,8 @@
 #   CH3=1 / CH3S=1 configs/ch3_full.toml / sweeps/ch3_sensitivity.toml, started or continued until the call's
 #          time is nearly spent (resumable_part: the run comes back in pieces, to carry in .carry/).
 #   CH5CAL=1 configs/ch5_calibration.toml (issue 16's per-arm sphere calibration), the same way (carry .whl: MJX).
-#   CH6E1=1 / CH6E2=1 / CH6E3=1 configs/ch6_exp1.toml / _exp2 / _exp3, the same way (carry .whl too: MJX).
+#   CH6E1=1 / CH6E2=1 / CH6E3=1 configs/ch6_exp1.toml / _exp2 / _exp3, the same way (carry .whl too: MJX);
+#          CH6PAR=1 runs the chosen ones at once, one process each (mind the 8 files and 64 MiB that come back).
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
 # TOTAL: the seconds this call may take (default 585). IMJAX_GIT_COMMIT: the commit the runs record (default:
 # .carry/commit, which park_results.sh park writes).
@@ -95,9 +96,15 @@ fi
 [ -n "${CH6BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch6 ${CH6BENCH_ARGS:-} --out "$OUT/bench_ch6.json" 2>&1 \
   | grep -v -i warn | tee -a "$OUT/log.txt"
 [ -n "${CH5CAL:-}" ] && need_mujoco && resumable_part ch5_calibration run configs/ch5_calibration.toml
+# CH6PAR=1: the chosen chapter-6 experiments at once, one process each (their loops are latency-bound at
+# batches of 10-60, so each leaves the GPU idle between its small kernels); else one after the other
 for e in 1 2 3; do
-  v=CH6E$e; [ -n "${!v:-}" ] && need_mujoco && resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml"
+  v=CH6E$e; [ -n "${!v:-}" ] || continue
+  need_mujoco
+  if [ -n "${CH6PAR:-}" ]; then resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml" & else
+    resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml"; fi
 done
+wait
 [ -n "${CH4:-}" ] && ch4_part ch4_full run results/ch4/ch4_full/config.toml
 [ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run results/ch4/ch4_full_layout_b/config.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml
