@@ -92,8 +92,7 @@ def analyse(run: SavedRun) -> Analysis:
     cfg, m, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
     cap, n_spheres, score, final, systems, idx = system_scores(cfg, m, table)
-    spec = group_spec(cfg.systems, [same_side_arm(c) for c in cfg.world.sphere_centres], cfg.protocol.max_steps,
-                      cfg.learning.pei_window)
+    spec = group_spec(cfg.systems, cfg.world.sphere_centres, cfg.protocol.max_steps, cfg.learning.pei_window)
     test_goal = m.get("sphere_test_goal", np.zeros(m["test_success"].shape, np.int32))
     rows = []
     for i, r in enumerate(table):

@@ -87,8 +87,7 @@ class Ch6Config:
 
 def group_spec(cfg: Ch6Config) -> ge.GoalExpertSpec:
     """The shapes of the run's one group (systems/grail.group_spec)."""
-    return grail.group_spec(cfg.systems, [icub_reach.same_side_arm(c) for c in cfg.world.sphere_centres],
-                            cfg.protocol.max_steps, cfg.learning.pei_window)
+    return grail.group_spec(cfg.systems, cfg.world.sphere_centres, cfg.protocol.max_steps, cfg.learning.pei_window)
 
 
 def params_of(cfg: Ch6Config, system: str) -> ge.GoalExpertParams:

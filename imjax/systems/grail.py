@@ -49,11 +49,12 @@ SYSTEMS = {
 }
 
 
-def group_spec(systems, goal_arms, max_steps: int, pei_window: int) -> ge.GoalExpertSpec:
-    """The shapes of the one group that runs `systems` (names of SYSTEMS) on spheres whose same-side arms
-    are goal_arms: the most goal units (DS, CS: one per sphere) and experts per arm among them."""
+def group_spec(systems, sphere_centres, max_steps: int, pei_window: int) -> ge.GoalExpertSpec:
+    """The shapes of the one group that runs `systems` (names of SYSTEMS) on spheres at sphere_centres: the
+    most goal units (DS, CS: one per sphere) and experts per arm among them."""
     settings = [SYSTEMS[s] for s in systems]
-    return ge.GoalExpertSpec(goal_arms=tuple(goal_arms), max_steps=max_steps, pei_window=pei_window, decoupled=True,
+    goal_arms = tuple(icub_reach.same_side_arm(c) for c in sphere_centres)
+    return ge.GoalExpertSpec(goal_arms=goal_arms, max_steps=max_steps, pei_window=pei_window, decoupled=True,
                              experts_per_arm=max(s.experts_per_arm for s in settings),
                              goal_units=max(s.goal_units or len(goal_arms) for s in settings))
 
@@ -121,8 +122,8 @@ class EventGoals:
     def next_trial(self, memory: EventMemory, end):
         trials = memory.trials + end.astype(jnp.int32)
         spheres = icub_reach.spheres_at_trial(memory.spheres, self.schedule, trials)
-        return EventMemory(memory.goals, jax.tree.map(lambda a, b: jnp.where(end, a, b), spheres, memory.spheres),
-                           trials, memory.given)
+        return memory._replace(spheres=jax.tree.map(lambda a, b: jnp.where(end, a, b), spheres, memory.spheres),
+                               trials=trials)
 
     def erm_peaks(self, memory: EventMemory) -> jnp.ndarray:
         """[n_goals, n_spheres]: the largest ER-M activation when goal g is selected and sphere s lights up
