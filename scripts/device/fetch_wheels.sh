@@ -2,7 +2,7 @@
 # Fetch the wheels the device machine lacks (mujoco and mujoco-mjx with what they need, for Python 3.12 there)
 # into .whl/ (ignored through .git/info/exclude), then drop what nothing here imports: mujoco-mjx's test_data
 # (6.5 MB of test models) and mujoco's experimental/ (15.8 MB: the Studio viewer, Dear ImGui, ImPlot), so that
-# the wheels (37 MB -> 15 MB) leave room in a call's 64 MiB for a resumable run's pieces in .carry/.
+# the wheels (37 MB -> 16 MB) leave room in a call's 64 MiB for a resumable run's pieces in .carry/.
 # Run from the repository root, on this machine (the device has no network):
 #   bash scripts/device/fetch_wheels.sh          (SLIM=0: keep the wheels whole; delete .whl/ first to refetch)
 set -eu -o pipefail
