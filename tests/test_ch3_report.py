@@ -73,7 +73,18 @@ def test_the_ordering_finding_and_the_map_per_variant(tmp_path):
     assert rows["rt"]["default"]["verdict"] == st.NOT_REPRODUCED  # Rt is 0 throughout
     m = r.mechanisms(a, (1, "extrinsic", 15.0, "default"))
     assert (m["grasp_never"], m["grasp_always"], m["n"]) == (0, 1, 6) and m["first_eating_trial"] is None
-    assert r.mechanisms(a, (1, "intrinsic", 15.0, "default"))["first_eating_trial"] == 500
+    assert m["eaten_grasp_always"] == 0.0 and m["eaten_grasp_never"] is None  # rep 0 eats 0 + 0 of 50
+    mi = r.mechanisms(a, (1, "intrinsic", 15.0, "default"))
+    assert mi["first_eating_trial"] == 500
+    # Rf block by block: 0.01 → 0.3 over blocks 1-10, down again over 11-20 by 0.29 / 9 a block; the peak's
+    # first block is the 10th (5,000 trials) and the first at most 0.15 is the 16th (0.3 - 5 × 0.0322 = 0.139)
+    assert mi["rf_block_first"] == pytest.approx(0.01) and mi["rf_block_peak"] == pytest.approx(0.3)
+    assert (mi["rf_block_peak_trial"], mi["rf_block_half_trial"]) == (5_000, 8_000)
+    text = "\n".join(r.reading(a, st.compare(r.FINDINGS, {v: r.View(a, v) for v in a.variants}),
+                                {c: r.mechanisms(a, c) for c in a.cells}, "default"))
+    assert "in 1 of 1 cells (set-up, Re)" in text  # intrinsic eats most
+    assert "a peak of 0.300 at 5,000 trials, and falls to half of it by 8,000 trials" in text
+    assert "*eating: intrinsic > sub-tasks > extrinsic*: reproduced by default." in text
 
 
 def test_a_sensitivity_report_writes_its_map_and_figures(tmp_path):

@@ -38,6 +38,7 @@ ALPHA = 0.05
 # STUDY_RESULTS.md has not landed]: intrinsic most, sub-tasks less, extrinsic ≈ 0 (§2.5: "as in the study")
 STUDY_ORDER = ("intrinsic", "subtasks", "extrinsic")
 COLOURS = {c: plt.cm.tab10(i) for i, c in enumerate(CONDITIONS)}
+EVENT_COLOURS = {"Rf": "tab:blue", "Rt": "tab:red", "Rf_distractor": "tab:gray"}  # one colour per event, every row
 ZOOM_TRIALS = 100_000  # §2.4: the zoom on the first 100,000 trials of intrinsic
 CURVE_POINTS = 200  # [D] points per cell of curves.csv (the tests thinned evenly)
 
@@ -187,14 +188,18 @@ def mechanisms(a: Analysis, cell: tuple) -> dict:
     idx, f = a.cells[cell], a.final[cell]
     eats = np.nonzero(np.median(a.block_eaten[idx], axis=0) >= EATS)[0]
     out = {m: float(np.median(f[m])) for m in ("eaten", "look_trials", "touch_trials", "hold_trials", "grasp_steps")}
-    out |= {"grasp_never": int(np.sum(f["grasp_steps"] < GRASP_LOCK[0])),
-            "grasp_always": int(np.sum(f["grasp_steps"] > GRASP_LOCK[1])), "n": len(idx),
+    never, always = f["grasp_steps"] < GRASP_LOCK[0], f["grasp_steps"] > GRASP_LOCK[1]
+    out |= {"grasp_never": int(never.sum()), "grasp_always": int(always.sum()), "n": len(idx),
+            "eaten_grasp_never": float(f["eaten"][never].mean()) if never.any() else None,
+            "eaten_grasp_always": float(f["eaten"][always].mean()) if always.any() else None,
             "first_eating_trial": int(a.x_trials[eats[0]]) if eats.size else None}
-    rf = running_mean(np.median(a.rewards[idx, :, REWARD_EVENTS.index("Rf")], axis=0))
-    if rf.max() > 0:
-        i = int(np.argmax(rf))
-        half = np.nonzero(rf[i:] <= rf[i] / 2)[0]
-        out |= {"rf_peak_trial": int(a.x_trials[i]), "rf_half_trial": int(a.x_trials[i + half[0]]) if half.size else None}
+    rf = np.median(a.rewards[idx, :, REWARD_EVENTS.index("Rf")], axis=0)
+    for name, y in (("rf", running_mean(rf)), ("rf_block", rf)):  # smoothed (the verdicts') and block by block
+        if y.max() > 0:
+            i = int(np.argmax(y))
+            half = np.nonzero(y[i:] <= y[i] / 2)[0]
+            out |= {f"{name}_first": float(y[0]), f"{name}_peak": float(y[i]), f"{name}_peak_trial": int(a.x_trials[i]),
+                    f"{name}_half_trial": int(a.x_trials[i + half[0]]) if half.size else None}
     return out
 
 
@@ -289,16 +294,15 @@ def figure_zoom(a: Analysis, fig_dir: Path, variant: str) -> None:
                           ("eaten", "black")):
             _band(ax_l, x, a.measures[m][idx, :n], colour, m.replace("_trials", "").replace("eaten", "eat"))
         events = [e for e in REWARD_EVENTS if key[0] == 2 or e != "Rf_distractor"]
-        for e, colour in zip(events, ("tab:blue", "tab:red", "tab:orange")):
-            _band(ax_r, x, a.rewards[idx, :n, REWARD_EVENTS.index(e)], colour, e)
+        for e in events:
+            _band(ax_r, x, a.rewards[idx, :n, REWARD_EVENTS.index(e)], EVENT_COLOURS[e], e)
         _finish(ax_l, f"{_label(key, False)}, intrinsic: test trials with the event")
         _finish(ax_r, f"{_label(key, False)}, intrinsic: reinforcement per step (training)", fraction=False)
         ax_l.set_ylabel("fraction of test trials", fontsize=8)
         ax_r.set_ylabel("per step", fontsize=8)
-        ax_l.legend(fontsize=7, ncol=2)
-        ax_r.legend(fontsize=7)
-    for ax in axes[-1]:
+    for ax in axes[-1]:  # one legend a column, under its last panel (inside, it hid the curves)
         ax.set_xlabel("training trials", fontsize=8)
+        ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.25), frameon=False)
     _title(fig, f"Chapter 3 ({variant}): the intrinsic condition's first {int(x[-1]):,} trials")
     save_figure(fig, fig_dir / "zoom_intrinsic.png", 110, tight=False)
 
@@ -421,14 +425,103 @@ def _map_markdown(rows: list[dict], variants: list[str]) -> list[str]:
 
 def _mechanism_markdown(mech: dict) -> list[str]:
     L = ["| set-up | Re | variant | condition | n | eaten | look | touch | hold | grasp | grasp never / always on "
-         "| first trial eating ≥ 5% | Rf peak / half | ", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+         "| eaten if never / always on | first trial eating ≥ 5% | Rf peak / half | ",
+         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for c, m in mech.items():
         rf = f"{m['rf_peak_trial']:,} / {m['rf_half_trial']:,}" if m.get("rf_half_trial") else (
             f"{m['rf_peak_trial']:,} / -" if "rf_peak_trial" in m else "-")
         first = f"{m['first_eating_trial']:,}" if m["first_eating_trial"] else "never"
+        split = " / ".join("-" if m[f"eaten_grasp_{k}"] is None else f"{m[f'eaten_grasp_{k}']:.2f}"
+                           for k in ("never", "always"))
         L.append(f"| {c[0]} | {c[2]:g} | {c[3]} | {c[1]} | {m['n']} | {m['eaten']:.2f} | {m['look_trials']:.2f} | "
                  f"{m['touch_trials']:.2f} | {m['hold_trials']:.2f} | {m['grasp_steps']:.2f} | {m['grasp_never']} / "
-                 f"{m['grasp_always']} | {first} | {rf} |")
+                 f"{m['grasp_always']} | {split} | {first} | {rf} |")
+    return L + [""]
+
+
+def _span(values, fmt: str = ",.0f") -> str:
+    """'a' or 'a-b': the range of some numbers."""
+    lo, hi = min(values), max(values)
+    return f"{lo:{fmt}}" if f"{lo:{fmt}}" == f"{hi:{fmt}}" else f"{lo:{fmt}}-{hi:{fmt}}"
+
+
+def reading(a: Analysis, rows: list[dict], mech: dict, variant: str) -> list[str]:
+    """What the run shows, in sentences computed from its numbers (§2.5 asks for the mechanism that blocks a
+    finding): who eats most, the grasp lock, the unsmoothed Rf, the sub-tasks eye, on one variant's cells;
+    with several variants, which findings each reproduces."""
+    L, all_mech = [], mech
+    mech = {c: m for c, m in mech.items() if c[3] == variant}
+    keys = [k for k in a.keys(variant) if all(a.cell_rows(k, c) for c in STUDY_ORDER)]
+    if keys:
+        med = {k: {c: _final_median(a, k, c) for c in STUDY_ORDER} for k in keys}
+        top = sum(max(med[k], key=med[k].get) == "intrinsic" and med[k]["intrinsic"] >= EATS for k in keys)
+        eats = {c: sum(med[k][c] >= EATS for k in keys) for c in STUDY_ORDER}
+        L.append(f"- **Who eats.** Intrinsic has the highest median final eaten fraction (and at least {EATS:g}) in "
+                 f"{top} of {len(keys)} cells (set-up, Re). A median of at least {EATS:g} is reached by "
+                 + ", ".join(f"{c} in {eats[c]}" for c in STUDY_ORDER) + f" of {len(keys)}: finding 1's ordering "
+                 + ("fails at sub-tasks, which eats in no cell." if eats["subtasks"] == 0 else "holds where all three do."))
+    by_condition = {cond: [m for c, m in mech.items() if c[1] == cond] for cond in CONDITIONS}
+    by_condition = {cond: ms for cond, ms in by_condition.items() if ms}
+    ms = [m for group in by_condition.values() for m in group]
+    locked = sum(m["grasp_never"] + m["grasp_always"] for m in ms)
+    never = [m["eaten_grasp_never"] for m in ms if m["eaten_grasp_never"] is not None]
+    always = {cond: [m["eaten_grasp_always"] for m in group if m["eaten_grasp_always"] is not None]
+              for cond, group in by_condition.items()}
+    L.append(f"- **The grasp lock (§2.2).** {locked} of {sum(m['n'] for m in ms)} replications end with the grasp "
+             f"locked never-on or always-on (final grasp-on share of test steps under {GRASP_LOCK[0]} or over "
+             f"{GRASP_LOCK[1]}). "
+             + (f"The never-on ones eat at most {max(never):.2f} (mean over their last tests, per cell). " if never else "")
+             + "Eaten with the grasp always on, per condition (range over cells of the mean): "
+             + "; ".join(f"{cond} {_span(x, '.2f')}" for cond, x in always.items() if x)
+             + ". Locked never-on: " + "; ".join(f"{cond} {sum(m['grasp_never'] for m in group)} of "
+                                                f"{sum(m['n'] for m in group)}" for cond, group in by_condition.items())
+             + ".")
+    intrinsic = [m for c, m in mech.items() if c[1] == "intrinsic" and "rf_block_peak" in m]
+    if intrinsic:
+        rose = [m for m in intrinsic if m["rf_block_peak"] >= RISE * m["rf_block_first"]]
+        faded = [m for m in intrinsic if m["rf_block_half_trial"] is not None]
+        L.append(f"- **Rf, block by block (finding 3).** Without the running mean, the intrinsic median Rf goes from "
+                 f"{_span([m['rf_block_first'] for m in intrinsic], '.3f')} per step in the first block to a peak of "
+                 f"{_span([m['rf_block_peak'] for m in intrinsic], '.3f')} at "
+                 f"{_span([m['rf_block_peak_trial'] for m in intrinsic])} trials, and falls to half of it by "
+                 f"{_span([m['rf_block_half_trial'] for m in faded]) if faded else 'never'} trials; it rises ≥ {RISE:g}× "
+                 f"in {len(rose)} of {len(intrinsic)} cells and fades in {len(faded)}. The verdict's centred mean of "
+                 f"{SMOOTH_BLOCKS} blocks ({SMOOTH_BLOCKS * a.run.cfg.protocol.trials_per_segment:,} trials) [D, chosen "
+                 "before the run] is longer than this rise, so it reads the first block as the peak; the zoom figure "
+                 "shows the rise.")
+    sub = [(c, m) for c, m in mech.items() if c[1] == "subtasks"]
+    if sub:
+        look = {s: [float(np.median(a.final[c]["look_steps"])) for c, _ in sub if c[0] == s] for s in (1, 2)}
+        other = [float(np.median(a.final[c]["look_distractor_steps"])) for c, _ in sub if c[0] == 2]
+        L.append("- **Sub-tasks (P ≡ 0).** Rf and Rt are permanent rewards, so the eye stays on what it is paid "
+                 "for: the food in "
+                 + (f"{_span(look[1], '.2f')} of test steps in set-up 1" if look[1] else "")
+                 + (f"; in set-up 2 the distractor in {_span(other, '.2f')} of steps, the food in "
+                    f"{_span(look[2], '.2f')}" if other else "")
+                 + f". Its arm touches in {_span([m['touch_trials'] for _, m in sub], '.2f')} of test trials and holds in "
+                 f"{_span([m['hold_trials'] for _, m in sub], '.2f')} (medians per cell); no replication eats more "
+                 f"than {max(float(a.final[c]['eaten'].max()) for c, _ in sub):.2f} of its last tests' trials, always-on "
+                 "grasps included. §2.5 names the mechanism: carrying takes the food out of the fovea, so a hold "
+                 "trades Rf for Rt, and eating ends the trial's stream of both.")
+    variants = a.variants
+    if len(variants) > 1:
+        L += ["", f"Across the {len(variants)} variants (verdicts of the map above):", ""]
+        for r in rows:
+            hold = [v for v in variants if r["ours"][v]["verdict"] == st.REPRODUCED]
+            L.append(f"- *{r['finding']}*: reproduced by " + (", ".join(hold) if hold else "no variant") + ".")
+        block = {v: [m for c, m in all_mech.items() if c[3] == v and c[1] == "intrinsic" and "rf_block_peak" in m]
+                 for v in variants}
+        both = [v for v, ms in block.items() if ms and all(
+            m["rf_block_peak"] >= RISE * m["rf_block_first"] and m["rf_block_half_trial"] is not None for m in ms)]
+        L.append(f"- Rf block by block (no running mean) rises ≥ {RISE:g}× and fades in {len(both)} of {len(variants)} "
+                 "variants" + (f"; not in {', '.join(v for v in variants if v not in both)}" if len(both) < len(variants)
+                               else "") + ".")
+        sub = {v: np.concatenate([a.final[c]["eaten"] for c in a.cells if c[3] == v and c[1] == "subtasks"] or [[]])
+               for v in variants}
+        eating = [f"{v} ({int(np.sum(x >= EATS))} of {x.size}, at most {x.max():.2f})" for v, x in sub.items()
+                  if x.size and x.max() >= EATS]
+        L.append(f"- Sub-tasks replications eating at least {EATS:g} of their last tests' trials: "
+                 + ("; ".join(eating) if eating else "none, in any variant") + ".")
     return L + [""]
 
 
@@ -456,6 +549,7 @@ def write_report(run: SavedRun) -> str:
     else:
         L += ["## Study vs imjax: the chapter's qualitative findings", ""]
         L += st.markdown(rows, {})
+    L += [f"## Reading (computed from the run's numbers; variant {main})", ""] + reading(a, rows, mech, main)
     L += ["## What the replications did (the mechanisms of §2.5)", "",
           f"Medians over replications of the final values; grasp locked: final grasp-on share of test steps under "
           f"{GRASP_LOCK[0]} or over {GRASP_LOCK[1]}; Rf peak / half: the training trial at which the median Rf "
