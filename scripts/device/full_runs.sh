@@ -19,7 +19,10 @@
 #          time is nearly spent (resumable_part: the run comes back in pieces, to carry in .carry/).
 #   CH5CAL=1 configs/ch5_calibration.toml (issue 16's per-arm sphere calibration), the same way (carry .whl: MJX).
 #   CH6E1=1 / CH6E2=1 / CH6E3=1 configs/ch6_exp1.toml / _exp2 / _exp3, the same way (carry .whl too: MJX);
-#          CH6PAR=1 runs the chosen ones at once, one process each (mind the 8 files and 64 MiB that come back).
+#          CH6PAR=1 runs the chosen ones at once, one process each, each held to a share of the GPU's memory
+#          (mind the 8 files and 64 MiB that come back). Measured on an H200 (2026-12-20): exp. 2 and 3 at once
+#          took 105 s for their first segment each (~340 µs a loop iteration), against ~100-140 µs a GRAIL step
+#          alone in the bench: one after the other is faster, so it is not the default.
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
 # TOTAL: the seconds this call may take (default 585). IMJAX_GIT_COMMIT: the commit the runs record (default:
 # .carry/commit, which park_results.sh park writes).
@@ -96,12 +99,16 @@ fi
 [ -n "${CH6BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch6 ${CH6BENCH_ARGS:-} --out "$OUT/bench_ch6.json" 2>&1 \
   | grep -v -i warn | tee -a "$OUT/log.txt"
 [ -n "${CH5CAL:-}" ] && need_mujoco && resumable_part ch5_calibration run configs/ch5_calibration.toml
-# CH6PAR=1: the chosen chapter-6 experiments at once, one process each (their loops are latency-bound at
-# batches of 10-60, so each leaves the GPU idle between its small kernels); else one after the other
+# CH6PAR=1: the chosen chapter-6 experiments at once, one process each (the hope was that latency-bound loops
+# leave room for each other; measured, they slowed each other down more than that, see the header); else one
+# after the other
+n_ch6=0; for e in 1 2 3; do v=CH6E$e; [ -n "${!v:-}" ] && n_ch6=$((n_ch6 + 1)); done
 for e in 1 2 3; do
   v=CH6E$e; [ -n "${!v:-}" ] || continue
   need_mujoco
-  if [ -n "${CH6PAR:-}" ]; then resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml" & else
+  if [ -n "${CH6PAR:-}" ]; then  # each process preallocates its share, not XLA's default 75% (the second one ran out)
+    XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $n_ch6, 2))") \
+      resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml" & else
     resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml"; fi
 done
 wait
