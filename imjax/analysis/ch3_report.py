@@ -10,6 +10,7 @@ the event reinforcements per step (REWARD_EVENTS).
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import NamedTuple
 
@@ -245,11 +246,13 @@ def _finish(ax, title, fraction=True):
 
 
 def _title(fig, text: str, fontsize: int = 10) -> None:
-    """The figure's title above its panels: laid out tight below a 0.45-inch band (tight_layout alone lets a
-    tall figure's title run into its first row's titles)."""
-    height = fig.get_figheight()
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / height))  # before the title, which it would make room for again
-    fig.suptitle(text, fontsize=fontsize, y=1 - 0.12 / height, va="top")
+    """The figure's title above its panels: wrapped to the figure's width, the panels laid out tight below
+    its band (tight_layout alone lets a tall figure's title run into its first row's titles)."""
+    width, height = fig.get_size_inches()
+    lines = textwrap.wrap(text, max(20, int(width * 72 / (0.6 * fontsize))))  # ~0.6 em a character
+    band = 0.3 + 0.2 * len(lines)
+    fig.tight_layout(rect=(0, 0, 1, 1 - band / height))  # before the title, which it would make room for again
+    fig.suptitle("\n".join(lines), fontsize=fontsize, y=1 - 0.12 / height, va="top")
 
 
 def figure_curves(a: Analysis, fig_dir: Path, variant: str) -> None:
