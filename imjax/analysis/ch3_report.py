@@ -483,15 +483,16 @@ def reading(a: Analysis, rows: list[dict], mech: dict, variant: str) -> list[str
     if intrinsic:
         rose = [m for m in intrinsic if m["rf_block_peak"] >= RISE * m["rf_block_first"]]
         faded = [m for m in intrinsic if m["rf_block_half_trial"] is not None]
+        first_peak = sum(m["rf_peak_trial"] == int(a.x_trials[0]) for m in intrinsic)
         L.append(f"- **Rf, block by block (finding 3).** Without the running mean, the intrinsic median Rf goes from "
                  f"{_span([m['rf_block_first'] for m in intrinsic], '.3f')} per step in the first block to a peak of "
                  f"{_span([m['rf_block_peak'] for m in intrinsic], '.3f')} at "
                  f"{_span([m['rf_block_peak_trial'] for m in intrinsic])} trials, and falls to half of it by "
                  f"{_span([m['rf_block_half_trial'] for m in faded]) if faded else 'never'} trials; it rises ≥ {RISE:g}× "
-                 f"in {len(rose)} of {len(intrinsic)} cells and fades in {len(faded)}. The verdict's centred mean of "
-                 f"{SMOOTH_BLOCKS} blocks ({SMOOTH_BLOCKS * a.run.cfg.protocol.trials_per_segment:,} trials) [D, chosen "
-                 "before the run] is longer than this rise, so it reads the first block as the peak; the zoom figure "
-                 "shows the rise.")
+                 f"in {len(rose)} of {len(intrinsic)} cells and fades in {len(faded)}. The verdict smooths with a "
+                 f"centred mean of {SMOOTH_BLOCKS} blocks ({SMOOTH_BLOCKS * a.run.cfg.protocol.trials_per_segment:,} "
+                 f"trials) [D, chosen before the run], which puts the peak at the first block in {first_peak} of "
+                 f"{len(intrinsic)} cells" + ("; the zoom figure shows the rise it flattens." if first_peak else "."))
     sub = [(c, m) for c, m in mech.items() if c[1] == "subtasks"]
     if sub:
         look = {s: [float(np.median(a.final[c]["look_steps"])) for c, _ in sub if c[0] == s] for s in (1, 2)}
