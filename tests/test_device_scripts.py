@@ -55,12 +55,14 @@ def test_land_runs_lands_finished_runs_and_skips_unfinished_pieces(tmp_path):
     assert r.returncode == 1 and "run not complete" in r.stderr
 
 
-def test_park_results_moves_large_committed_files_out_and_back_and_notes_the_commit(tmp_path):
+def test_park_results_moves_committed_results_but_configs_out_and_back_and_notes_the_commit(tmp_path):
     repo = tmp_path / "repo"
-    (repo / "results" / "run").mkdir(parents=True)
-    big, small = repo / "results" / "run" / "metrics_compact.npz", repo / "results" / "run" / "report.md"
+    (repo / "results" / "run" / "figures").mkdir(parents=True)
+    big, small = repo / "results" / "run" / "metrics_compact.npz", repo / "results" / "run" / "figures" / "a.png"
+    config = repo / "results" / "run" / "config.toml"  # full_runs.sh reads the committed runs' configs
     big.write_bytes(b"\0" * 5_000_001)
-    small.write_text("report")
+    small.write_text("figure")
+    config.write_text("experiment = 'ch4'")
     git = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
     subprocess.run(git + ["init", "-q"], cwd=repo, check=True)
     subprocess.run(git + ["add", "."], cwd=repo, check=True)
@@ -70,9 +72,11 @@ def test_park_results_moves_large_committed_files_out_and_back_and_notes_the_com
     env = {"PATH": "/usr/bin:/bin", "IMJAX_PARK_STORE": str(store)}
     r = subprocess.run(["bash", str(SCRIPTS / "park_results.sh"), "park"], cwd=repo, capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
-    assert not big.exists() and small.exists() and (store / "results" / "run" / "metrics_compact.npz").exists()
+    assert not big.exists() and not small.exists() and config.exists()
+    parked = store / "results" / "run"
+    assert (parked / "metrics_compact.npz").exists() and (parked / "figures" / "a.png").exists()
     assert (repo / ".carry" / "commit").read_text() == head  # the commit full_runs.sh records on the device
     r = subprocess.run(["bash", str(SCRIPTS / "park_results.sh"), "restore"], cwd=repo, capture_output=True, text=True,
                        env=env)
     assert r.returncode == 0, r.stderr
-    assert big.stat().st_size == 5_000_001 and not store.exists()
+    assert big.stat().st_size == 5_000_001 and small.read_text() == "figure" and not store.exists()

@@ -58,6 +58,10 @@ def test_resume_equals_uninterrupted(tmp_path, reference):
     plan = ch4.build_plan(SMALL)
     part = run(plan, tmp_path / "r", progress=False, max_segments=2, checkpoint_every=1, config_text="x")
     assert part.segments_done == 2 and not part.manifest["complete"]
+    ints = [k for k, v in reference.metrics.items() if v.dtype.kind in "iu"]
+    with np.load(tmp_path / "r" / "checkpoint.npz") as z:  # its metrics packed, as metrics_compact.npz is
+        assert ints and all(f"metric_{k}.dtype" in z.files and z[f"metric_{k}"].itemsize < 4 for k in ints)
+    (tmp_path / "r" / "metrics.npz").unlink()  # resuming needs the checkpoint alone (full_runs.sh carries no more)
     with pytest.raises(RunDirectoryError, match="already exists"):
         run(plan, tmp_path / "r", progress=False, config_text="x")
     full = run(ch4.build_plan(SMALL), tmp_path / "r", resume=True, progress=False, config_text="x")

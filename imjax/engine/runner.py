@@ -192,9 +192,10 @@ def save_checkpoint(path: Path, state, metrics_list: list[dict], segments_done: 
     seconds of each call so far (this one up to now): a call killed later still counts its time up to here.
     With several processes the file it replaces is kept as the previous generation."""
     arrays = {f"state_{i}": x for i, x in enumerate(distributed.local_leaves(state))}
-    if metrics_list:
+    if metrics_list:  # packed without loss, as metrics_compact.npz is (int32 trial records in 1-2 bytes)
         for name in metrics_list[0]:
-            arrays[f"metric_{name}"] = np.stack([m[name] for m in metrics_list], axis=1)
+            parts = store.pack(name, np.stack([m[name] for m in metrics_list], axis=1))
+            arrays.update({f"metric_{k}": v for k, v in parts.items()})
     arrays["segments_done"] = np.asarray(segments_done)
     arrays["fingerprint"] = np.asarray(fingerprint)
     arrays["calls_seconds"] = np.asarray(calls or [], np.float64)
@@ -241,8 +242,8 @@ def load_checkpoint(path: Path, state_like, fingerprint: str) -> Checkpoint:
         n = jax.tree.structure(state_like).num_leaves
         leaves = [z[f"state_{i}"] for i in range(n)]
         segments_done = int(z["segments_done"])
-        names = [k[len("metric_"):] for k in z.files if k.startswith("metric_")]
-        metrics_list = [{name: z[f"metric_{name}"][:, s] for name in names} for s in range(segments_done)]
+        metrics = store.unpack({k[len("metric_"):]: z[k] for k in z.files if k.startswith("metric_")})
+        metrics_list = [{name: x[:, s] for name, x in metrics.items()} for s in range(segments_done)]
         calls = z["calls_seconds"].tolist() if "calls_seconds" in z.files else []
     return Checkpoint(distributed.from_local_leaves(state_like, leaves), metrics_list, segments_done, calls)
 

@@ -63,7 +63,7 @@ need_mujoco() {  # install the carried mujoco/mjx wheels once per machine
     --target /tmp/site .whl/*.whl
 }
 resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/NAME until the call's time is
-  # nearly spent; return the whole directory as $OUT/NAME.tgz.part-aa, -ab, … (15 MB pieces: files come back
+  # nearly spent; return the directory (all but metrics.npz) as $OUT/NAME.tgz.part-aa, -ab, … (15 MB pieces: files come back
   # up to 16 MiB each; carry them into the next call in .carry/; chapter 3 needs no .whl, chapter 6 does)
   # and, once complete, $OUT/NAME_done.tgz.part-* without metrics.npz and checkpoint.npz (for `imjax report` here)
   local name=$1 cmd=$2 src=$3
@@ -74,8 +74,8 @@ resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/
     | grep -v -i warn | tee -a "$OUT/log_$name.txt" | awk 'NR % 20 == 1 || !/segment/'
   if finished "$name"; then
     tar czf - -C runs --exclude metrics.npz --exclude checkpoint.npz "$name" | split -b 15m - "$OUT/${name}_done.tgz.part-"
-  else
-    tar czf - -C runs "$name" | split -b 15m - "$OUT/$name.tgz.part-"
+  else  # without metrics.npz: the checkpoint holds the metrics too (packed), and --resume reads them from it
+    tar czf - -C runs --exclude metrics.npz "$name" | split -b 15m - "$OUT/$name.tgz.part-"
   fi
   echo "$name part done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
 }
