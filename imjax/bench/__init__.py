@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 from imjax.experiments.registry import EXPERIMENTS
@@ -32,6 +33,7 @@ def batch_sizes(text: str) -> list[int]:
 
 
 def write_json(out: Path | None, figures: dict) -> None:
+    """The figures, with the XLA_FLAGS they were measured under (compiler options change the timings)."""
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(figures, indent=2))
+        out.write_text(json.dumps({**figures, "xla_flags": os.environ.get("XLA_FLAGS", "")}, indent=2))

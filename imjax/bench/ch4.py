@@ -9,8 +9,6 @@ and a plain NumPy loop over one replication (TP-PEI) for the ratio.
 
 from __future__ import annotations
 
-import os
-
 import jax
 import numpy as np
 
@@ -83,8 +81,7 @@ def main(args) -> dict:
               f"compile {r['compile_seconds']:.1f} s | {r['ratio_vs_numpy']:,.1f}× NumPy"
               + (f" | kernel layouts {r['kernel_layouts']}" if "kernel_layouts" in r else ""), flush=True)
     out = {"device": dev, "jax": jax.__version__, "grouping": args.grouping, "step_kernel": args.step_kernel,
-           "steps_per_iteration": args.steps_per_iteration, "xla_flags": os.environ.get("XLA_FLAGS", ""),
-           "empty_loop_seconds": empty,
+           "steps_per_iteration": args.steps_per_iteration, "empty_loop_seconds": empty,
            "numpy_reference": ref, "trials_per_segment": args.trials, "batches": results}
     write_json(args.out, out)
     return out

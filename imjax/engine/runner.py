@@ -368,6 +368,7 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         "segment_loop_seconds_this_call": loop_seconds, "wall_seconds_this_call": time.perf_counter() - t_start,
         "complete": segments_done == plan.n_segments, **({"stopped_by_criterion": True} if stopped_by_criterion else {}),
         "config_fingerprint": fingerprint, "engine": plan.engine,
+        **({"xla_flags": os.environ["XLA_FLAGS"]} if os.environ.get("XLA_FLAGS") else {}),  # this call's compiler options
         **({"processes": distributed.processes()} if distributed.multi() else {}),
     }
     if run_dir is not None and main:

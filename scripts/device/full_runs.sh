@@ -24,6 +24,9 @@
 #          took 105 s for their first segment each (~340 µs a loop iteration), against ~100-140 µs a GRAIL step
 #          alone in the bench: one after the other is faster, so it is not the default.
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
+#   CH6FLAGS="FLAGS;FLAGS…" times `imjax bench ch6 --batches 60 --trials 3` under XLA's defaults and then under each
+#          set of XLA_FLAGS ($OUT/bench_ch6_flags0.json for the defaults, _flags1.json, …), before the runs;
+#          CH6XLA="FLAGS" runs the chapter-6 experiments under those XLA_FLAGS (compiler options: the same arrays).
 # TOTAL: the seconds this call may take (default 585). IMJAX_GIT_COMMIT: the commit the runs record (default:
 # .carry/commit, which park_results.sh park writes).
 # JAXCACHE=1: JAX's persistent compilation cache in /tmp/jax_cache, started from .carry/jax_cache.tgz if it was
@@ -99,6 +102,16 @@ fi
 [ -n "${CH6BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch6 ${CH6BENCH_ARGS:-} --out "$OUT/bench_ch6.json" 2>&1 \
   | grep -v -i warn | tee -a "$OUT/log.txt"
 [ -n "${CH5CAL:-}" ] && need_mujoco && resumable_part ch5_calibration run configs/ch5_calibration.toml
+if [ -n "${CH6FLAGS:-}" ]; then  # the chapter-6 step under other compiler options, the defaults first
+  need_mujoco
+  IFS=';' read -ra flagsets <<< ";$CH6FLAGS"
+  for i in "${!flagsets[@]}"; do
+    echo "XLA_FLAGS=${flagsets[$i]}" | tee -a "$OUT/log.txt"
+    XLA_FLAGS=${flagsets[$i]} python3 -m imjax bench ch6 --batches 60 --trials 3 --level1-steps 200 \
+      --out "$OUT/bench_ch6_flags$i.json" 2>&1 | grep -v -i warn | grep -E "training loop|level 1|rror" | tee -a "$OUT/log.txt"
+  done
+fi
+[ -n "${CH6XLA:-}" ] && export XLA_FLAGS=$CH6XLA && echo "chapter-6 runs under XLA_FLAGS=$XLA_FLAGS" | tee -a "$OUT/log.txt"
 # CH6PAR=1: the chosen chapter-6 experiments at once, one process each (the hope was that latency-bound loops
 # leave room for each other; measured, they slowed each other down more than that, see the header); else one
 # after the other
