@@ -45,3 +45,18 @@ def _segments(plan):
         state, m = runner.segment(state, k)
         out.append(runner.rows_of(m))
     return {key: np.stack([o[key] for o in out], axis=1) for key in out[0]}
+
+
+def test_skipping_level_1_in_quiet_steps_changes_no_array(monkeypatch):
+    """Steps in which no replication sees an event skip the event map, matching and learning (one lax.cond on
+    whether any replication of the engine's vmapped group has an event): the same arrays, bit for bit, as
+    computing level 1 in every step; the run has events (lit trials) and quiet steps."""
+    cfg = ch6.Ch6Config(systems=("GRAIL",), replications=3, world=ch6.Ch6World(sphere_radius=0.1),  # touched often
+                        protocol=ch5.Ch5Protocol(trials=8, trials_per_segment=8, test_trials_per_goal=2, max_steps=150))
+    skipping = _segments(ch6.build_plan(cfg))
+    monkeypatch.setattr(grail, "QUIET_STEP_SKIP", False)
+    assert not ch6.build_system(cfg).goals.quiet_step_skip
+    every_step = _segments(ch6.build_plan(cfg))
+    assert 0 < skipping["trial_lit"].sum() < skipping["trial_steps"].sum()
+    for key in every_step:
+        np.testing.assert_array_equal(skipping[key], every_step[key], err_msg=key)

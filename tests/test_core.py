@@ -157,3 +157,18 @@ def test_components_jit_keep_shapes_and_finite():
     o = jax.jit(lambda e_, f_: actor_critic.actor_output(actor_critic.select(e_, 3), f_))(e, f)
     assert o.shape == (2,)
     np.testing.assert_allclose(o, [0.5, 0.5])
+
+
+def test_any_replication_is_one_unbatched_answer_under_the_engines_vmap_and_x_elsewhere():
+    from imjax.core.replications import REPLICATIONS, any_replication
+
+    def branch(x):  # a cond on the answer: under the named vmap it stays one branch for the whole batch
+        return jax.lax.cond(any_replication(x), lambda: jnp.float32(2.0), lambda: jnp.float32(1.0))
+
+    named = jax.vmap(branch, axis_name=REPLICATIONS)
+    np.testing.assert_array_equal(named(jnp.array([False, True, False])), [2.0, 2.0, 2.0])  # one event: all branch
+    np.testing.assert_array_equal(named(jnp.array([False, False])), [1.0, 1.0])
+    assert "cond" in str(jax.make_jaxpr(named)(jnp.array([False, True])))  # a branch, not a select of both
+    np.testing.assert_array_equal(jax.vmap(branch)(jnp.array([False, True])), [1.0, 2.0])  # unnamed: per replication
+    assert "cond" not in str(jax.make_jaxpr(jax.vmap(branch))(jnp.array([False, True])))  # ... both computed
+    assert not bool(any_replication(jnp.array(False)))

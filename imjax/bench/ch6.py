@@ -6,7 +6,9 @@
 - the GRAIL and the DS training loops on the chapter-6 world (a touch of any sphere ends a trial) at each
   batch size: replication-steps/s over one timed segment, sequential step, compile time; GRAIL's cost as
   a ratio to DS's measured in the same call; the empty while_loop iteration (the loop floor);
-- exp. 1's six systems (batch // 6 replications each) as the run's one group, as a ratio to GRAIL alone.
+- exp. 1's six systems (batch // 6 replications each) as the run's one group, as a ratio to GRAIL alone;
+- GRAIL with level 1 computed in every step (grail.QUIET_STEP_SKIP off), as the ratio of GRAIL's step
+  (which skips level 1 in steps where no replication sees an event) to it: the same arrays either way.
 """
 
 from __future__ import annotations
@@ -87,6 +89,14 @@ def main(args) -> dict:
     for b in batches:
         pair = {name: training_loop(name, b, args.trials, args.max_steps) for name in ("DS", "GRAIL")}
         pair["GRAIL"]["ratio_step_vs_ds"] = pair["GRAIL"]["sequential_step_seconds"] / pair["DS"]["sequential_step_seconds"]
+        grail.QUIET_STEP_SKIP = False  # read when the plan's system is built
+        try:
+            every = training_loop("GRAIL", b, args.trials, args.max_steps)
+        finally:
+            grail.QUIET_STEP_SKIP = True
+        pair["GRAIL_level1_every_step"] = {**every, "system": "GRAIL, level 1 in every step"}
+        pair["GRAIL"]["ratio_step_vs_level1_every_step"] = (pair["GRAIL"]["sequential_step_seconds"]
+                                                            / every["sequential_step_seconds"])
         if b >= len(EXP1_SYSTEMS):  # exp. 1's six systems as the run's one group
             pair["exp1"] = training_loop(EXP1_SYSTEMS, b, args.trials, args.max_steps)
             pair["exp1"]["ratio_step_vs_grail"] = (pair["exp1"]["sequential_step_seconds"]
@@ -98,7 +108,9 @@ def main(args) -> dict:
                   f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs "
                   f"({r['sequential_step_vs_empty_loop']:.1f}× the empty loop) | compile {r['compile_seconds']:.1f} s | "
                   f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
-        print(f"GRAIL / DS sequential step at batch {b}: {pair['GRAIL']['ratio_step_vs_ds']:.2f}×", flush=True)
+        print(f"GRAIL / DS sequential step at batch {b}: {pair['GRAIL']['ratio_step_vs_ds']:.2f}×; GRAIL skipping "
+              f"level 1 in quiet steps / computing it in every step: "
+              f"{pair['GRAIL']['ratio_step_vs_level1_every_step']:.2f}×", flush=True)
         if "exp1" in pair:
             print(f"exp. 1's six systems in one group / GRAIL alone at batch {b}: "
                   f"{pair['exp1']['ratio_step_vs_grail']:.2f}×", flush=True)

@@ -14,6 +14,8 @@ from typing import Any, Protocol
 import jax
 import jax.numpy as jnp
 
+from imjax.core.replications import REPLICATIONS
+
 
 class SegmentState(Protocol):
     """The fields the engine reads and resets in a replication's state (a NamedTuple)."""
@@ -95,8 +97,8 @@ def make_segment_fn(systems: dict[str, GroupSystem], trials_per_segment: int, te
                            block=jax.vmap(lambda _: system.block_init())(st.trials_done))
 
     def step(states, inputs):
-        return {g: jax.vmap(systems[g].train_step, in_axes=(0, 0, None))(s, inputs[g], trials_per_segment)
-                for g, s in states.items()}
+        return {g: jax.vmap(systems[g].train_step, in_axes=(0, 0, None), axis_name=REPLICATIONS)(
+                    s, inputs[g], trials_per_segment) for g, s in states.items()}
 
     def segment(states, inputs, segment_index):
         states = {g: reset_block(systems[g], s) for g, s in states.items()}

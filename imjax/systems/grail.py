@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.core import goal_formation, indexing
+from imjax.core import goal_formation, indexing, replications
 from imjax.envs import icub_reach, vision
 from imjax.systems import icub_goal_expert as ge
 
@@ -66,6 +66,11 @@ def system_variant(spec: ge.GoalExpertSpec, system: str) -> ge.Variant:
                            decoupled=s.decoupled, signal=s.signal, given_goals=not s.events)
 
 
+# speed only (the same arrays): steps in which no replication sees an event skip level 1 (EventGoals.step);
+# `imjax bench ch6` times the GRAIL step both ways
+QUIET_STEP_SKIP = True
+
+
 class EventMemory(NamedTuple):
     goals: goal_formation.GoalMemory  # level 1: IR-V and ER-M weights
     spheres: icub_reach.SphereState  # present, lit this step, times lit
@@ -81,10 +86,11 @@ class EventGoals:
     schedule: the spheres' SphereSchedule.
     """
 
-    def __init__(self, maps, schedule: icub_reach.SphereSchedule):
+    def __init__(self, maps, schedule: icub_reach.SphereSchedule, quiet_step_skip: bool | None = None):
         self.images = jnp.asarray(maps, bool)  # [n_spheres, 60, 80]
         self.maps = self.images.reshape(self.images.shape[0], -1)  # [n_spheres, n_pixels]
         self.schedule = schedule
+        self.quiet_step_skip = QUIET_STEP_SKIP if quiet_step_skip is None else quiet_step_skip
 
     @property
     def n_spheres(self) -> int:
@@ -101,18 +107,35 @@ class EventGoals:
         return memory.given | (indexing.take(goal_formation.formed(memory.goals).astype(jnp.float32), goal) > 0)
 
     def step(self, memory: EventMemory, touches, arm, goal, key, active):
-        """The step's touch, lighting, event map, goal matching and level-1 learning (§5.1-5.3)."""
+        """The step's touch, lighting, event map, goal matching and level-1 learning (§5.1-5.3).
+
+        A step in which no replication of the group sees an event skips the event map, matching and
+        learning (QUIET_STEP_SKIP): with a blank map no ER-M unit can reach 0.95 (v ≤ 0.3) and the gated
+        learning changes nothing, so the skip gives the same arrays, bit for bit."""
         touched = touches[arm] & memory.spheres.present
+        given_achieved = indexing.take(touched, goal)
         u = jax.random.uniform(key, (self.n_spheres,))
         spheres = icub_reach.light_spheres(memory.spheres, self.schedule, touched, u, memory.trials)
         event = jnp.any(spheres.lit)
-        event_map = vision.event_map(self.images, spheres.lit).reshape(-1)
-        achieved = jnp.where(memory.given, indexing.take(touched, goal), goal_formation.matched(memory.goals, goal, event_map))
-        goals, winner = goal_formation.learn(memory.goals, event_map, gate=event & active & ~memory.given)
-        from_irv = jnp.max(jnp.where(event_map > 0, indexing.take(goals.v, winner), 0.0))
+
+        def level1(goals):
+            event_map = vision.event_map(self.images, spheres.lit).reshape(-1)
+            achieved = jnp.where(memory.given, given_achieved, goal_formation.matched(goals, goal, event_map))
+            goals, winner = goal_formation.learn(goals, event_map, gate=event & active & ~memory.given)
+            from_irv = jnp.max(jnp.where(event_map > 0, indexing.take(goals.v, winner), 0.0))
+            return (achieved, goals, jnp.where(event, winner, -1).astype(jnp.int32),
+                    jnp.where(event, from_irv, 0.0).astype(jnp.float32))
+
+        def quiet(goals):  # no event: what level1 returns then
+            return memory.given & given_achieved, goals, jnp.int32(-1), jnp.float32(0.0)
+
+        if self.quiet_step_skip:
+            achieved, goals, winner, from_irv = jax.lax.cond(replications.any_replication(event), level1, quiet,
+                                                             memory.goals)
+        else:
+            achieved, goals, winner, from_irv = level1(memory.goals)
         record = {"sphere": jnp.where(jnp.any(touched), jnp.argmax(touched), -1).astype(jnp.int32),
-                  "lit": event.astype(jnp.int32), "winner": jnp.where(event, winner, -1).astype(jnp.int32),
-                  "erm_from_irv": jnp.where(event, from_irv, 0.0)}
+                  "lit": event.astype(jnp.int32), "winner": winner, "erm_from_irv": from_irv}
         return achieved, jnp.any(touched), memory._replace(goals=goals, spheres=spheres), record
 
     def trial_record(self, n):
