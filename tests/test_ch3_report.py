@@ -29,6 +29,11 @@ def test_rise_and_fade_by_hand():
     up_down = np.concatenate([np.linspace(0.01, 0.2, 30), np.linspace(0.2, 0.02, 60)])
     out = r.rise_and_fade(up_down)
     assert out["rose"] and out["faded"] and 25 <= out["peak_block"] <= 35
+    # block by block: the peak 0.2 at block 29 (the first of the two), half of it first at block 30 + 33
+    # (0.2 - 33 × 0.18 / 59 = 0.0993; 32 steps leave 0.1024)
+    raw = r.rise_and_fade(up_down, 1)
+    assert (raw["peak_block"], raw["half_block"], raw["rose"], raw["faded"]) == (29, 63, True, True)
+    assert raw["first"] == pytest.approx(0.01) and raw["peak"] == pytest.approx(0.2)
     flat = r.rise_and_fade(np.full(50, 0.1))
     assert not flat["rose"] and not flat["faded"]
     rising = r.rise_and_fade(np.linspace(0.01, 0.3, 50))  # never fades

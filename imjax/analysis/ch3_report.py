@@ -143,14 +143,16 @@ def _measure_extrinsic(v: View) -> st.Measured:
                        st.verdict_of([m < EATS for m in med]))
 
 
-def rise_and_fade(y: np.ndarray) -> dict:
-    """Of a curve over training blocks (the median over replications, smoothed): its first value, peak,
-    peak's block and last value, and whether it rose (peak ≥ RISE × first) and faded (last ≤ FADE × peak)."""
-    s = running_mean(y)
+def rise_and_fade(y: np.ndarray, blocks: int = SMOOTH_BLOCKS) -> dict:
+    """Of a curve over training blocks (the median over replications, smoothed by a running mean of `blocks`;
+    1: block by block): its first value, peak, peak's block, first block after it at half the peak or less
+    (None: never) and last value, and whether it rose (peak ≥ RISE × first) and faded (last ≤ FADE × peak)."""
+    s = running_mean(y, blocks) if blocks > 1 else np.asarray(y, float)
     first, i, last = float(s[0]), int(np.argmax(s)), float(s[-1])
     peak = float(s[i])
-    return {"first": first, "peak": peak, "peak_block": i, "last": last,
-            "rose": peak > 0 and peak >= RISE * first, "faded": peak > 0 and last <= FADE * peak}
+    half = np.nonzero(s[i:] <= peak / 2)[0]
+    return {"first": first, "peak": peak, "peak_block": i, "half_block": i + int(half[0]) if half.size else None,
+            "last": last, "rose": peak > 0 and peak >= RISE * first, "faded": peak > 0 and last <= FADE * peak}
 
 
 def _measure_rise_fade(event: str):
@@ -195,12 +197,13 @@ def mechanisms(a: Analysis, cell: tuple) -> dict:
             "eaten_grasp_always": float(f["eaten"][always].mean()) if always.any() else None,
             "first_eating_trial": int(a.x_trials[eats[0]]) if eats.size else None}
     rf = np.median(a.rewards[idx, :, REWARD_EVENTS.index("Rf")], axis=0)
-    for name, y in (("rf", running_mean(rf)), ("rf_block", rf)):  # smoothed (the verdicts') and block by block
-        if y.max() > 0:
-            i = int(np.argmax(y))
-            half = np.nonzero(y[i:] <= y[i] / 2)[0]
-            out |= {f"{name}_first": float(y[0]), f"{name}_peak": float(y[i]), f"{name}_peak_trial": int(a.x_trials[i]),
-                    f"{name}_half_trial": int(a.x_trials[i + half[0]]) if half.size else None}
+    for name, blocks in (("rf", SMOOTH_BLOCKS), ("rf_block", 1)):  # smoothed (the verdicts') and block by block
+        r = rise_and_fade(rf, blocks)
+        if r["peak"] > 0:
+            out |= {f"{name}_first": r["first"], f"{name}_peak": r["peak"],
+                    f"{name}_peak_trial": int(a.x_trials[r["peak_block"]]), f"{name}_rose": r["rose"],
+                    f"{name}_faded": r["faded"], f"{name}_half_trial": None if r["half_block"] is None
+                    else int(a.x_trials[r["half_block"]])}
     return out
 
 
@@ -481,15 +484,17 @@ def reading(a: Analysis, rows: list[dict], mech: dict, variant: str) -> list[str
              + ".")
     intrinsic = [m for c, m in mech.items() if c[1] == "intrinsic" and "rf_block_peak" in m]
     if intrinsic:
-        rose = [m for m in intrinsic if m["rf_block_peak"] >= RISE * m["rf_block_first"]]
-        faded = [m for m in intrinsic if m["rf_block_half_trial"] is not None]
+        rose = [m for m in intrinsic if m["rf_block_rose"]]
+        faded = [m for m in intrinsic if m["rf_block_faded"]]
+        halved = [m for m in intrinsic if m["rf_block_half_trial"] is not None]
         first_peak = sum(m["rf_peak_trial"] == int(a.x_trials[0]) for m in intrinsic)
         L.append(f"- **Rf, block by block (finding 3).** Without the running mean, the intrinsic median Rf goes from "
                  f"{_span([m['rf_block_first'] for m in intrinsic], '.3f')} per step in the first block to a peak of "
                  f"{_span([m['rf_block_peak'] for m in intrinsic], '.3f')} at "
                  f"{_span([m['rf_block_peak_trial'] for m in intrinsic])} trials, and falls to half of it by "
-                 f"{_span([m['rf_block_half_trial'] for m in faded]) if faded else 'never'} trials; it rises ≥ {RISE:g}× "
-                 f"in {len(rose)} of {len(intrinsic)} cells and fades in {len(faded)}. The verdict smooths with a "
+                 f"{_span([m['rf_block_half_trial'] for m in halved]) if halved else 'never'} trials; by the verdict's "
+                 f"rule it rises (peak ≥ {RISE:g}× the first) in {len(rose)} of {len(intrinsic)} cells and fades (last ≤ "
+                 f"{FADE:g}× the peak) in {len(faded)}. The verdict smooths with a "
                  f"centred mean of {SMOOTH_BLOCKS} blocks ({SMOOTH_BLOCKS * a.run.cfg.protocol.trials_per_segment:,} "
                  f"trials) [D, chosen before the run], which puts the peak at the first block in {first_peak} of "
                  f"{len(intrinsic)} cells" + ("; the zoom figure shows the rise it flattens." if first_peak else "."))
@@ -515,8 +520,7 @@ def reading(a: Analysis, rows: list[dict], mech: dict, variant: str) -> list[str
             L.append(f"- *{r['finding']}*: reproduced by " + (", ".join(hold) if hold else "no variant") + ".")
         block = {v: [m for c, m in all_mech.items() if c[3] == v and c[1] == "intrinsic" and "rf_block_peak" in m]
                  for v in variants}
-        both = [v for v, ms in block.items() if ms and all(
-            m["rf_block_peak"] >= RISE * m["rf_block_first"] and m["rf_block_half_trial"] is not None for m in ms)]
+        both = [v for v, ms in block.items() if ms and all(m["rf_block_rose"] and m["rf_block_faded"] for m in ms)]
         L.append(f"- Rf block by block (no running mean) rises ≥ {RISE:g}× and fades in {len(both)} of {len(variants)} "
                  "variants" + (f"; not in {', '.join(v for v in variants if v not in both)}" if len(both) < len(variants)
                                else "") + ".")
