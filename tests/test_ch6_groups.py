@@ -4,6 +4,7 @@ the main test process (tests/conftest.py), not in test_grail.py's background wor
 
 import dataclasses
 
+import jax
 import numpy as np
 
 from imjax.engine.runner import SegmentRunner
@@ -60,3 +61,13 @@ def test_skipping_level_1_in_quiet_steps_changes_no_array(monkeypatch):
     assert 0 < skipping["trial_lit"].sum() < skipping["trial_steps"].sum()
     for key in every_step:
         np.testing.assert_array_equal(skipping[key], every_step[key], err_msg=key)
+
+
+def test_a_replication_whose_params_name_no_variant_is_the_goals_own_system():
+    """GoalExpertSystem.init hands the goals its params' Variant as it is: with none, EventGoals' memory is a
+    GRAIL replication's (goals formed, not given), not the spec's own DS-like variant."""
+    cfg = ch6.Ch6Config(systems=("GRAIL",), replications=1,
+                        protocol=ch5.Ch5Protocol(trials=2, trials_per_segment=2, test_trials_per_goal=0, max_steps=10))
+    system, key = ch6.build_system(cfg), jax.random.key(0)
+    assert not bool(system.init(key, ch5.params_of(cfg)).memory.given)
+    assert bool(system.init(key, ch6.params_of(cfg, "DS")).memory.given)

@@ -111,8 +111,9 @@ class Goals(Protocol):
     achieves the selected goal in a step and ends the trial, and which goal a test of each sphere
     selects. Chapter 5's DS and CS: ``TouchGoals``; chapter 6: systems/grail.EventGoals."""
 
-    def init(self, key: jax.Array, n_goals: int, variant: Variant) -> Any:
-        """The memory of a fresh replication (variant: the replication's system, GoalExpertSpec.variant)."""
+    def init(self, key: jax.Array, n_goals: int, variant: Variant | None) -> Any:
+        """The memory of a fresh replication (variant: the replication's system in a padded group, None where
+        its params name none: the goals' own system, e.g. GRAIL for EventGoals)."""
 
     def learns(self, memory, goal) -> jnp.ndarray:
         """Whether a trial of `goal` learns (levels 2-4) and draws its expert from the goal's selector
@@ -301,7 +302,7 @@ class GoalExpertSystem:
         goal_q = selector.init(s.n_goals)
         expert_q = jnp.zeros((s.n_goals, s.n_experts), jnp.float32)
         tp = predictors.tp_init(s.n_goals)
-        memory = self.goals.init(jax.random.fold_in(key, 3), s.n_goals, self.variant(params))
+        memory = self.goals.init(jax.random.fold_in(key, 3), s.n_goals, params.variant)
         arms, trial = self._new_trial(k_trial, arms, goal_q, expert_q, tp, params, memory=memory)
         return GoalExpertState(
             key=jax.random.key_data(k_run), test_key=jax.random.key_data(k_test), arms=arms,
