@@ -111,7 +111,8 @@ if [ -n "${CH6FLAGS:-}" ]; then  # the chapter-6 step under other compiler optio
       --out "$OUT/bench_ch6_flags$i.json" 2>&1 | grep -v -i warn | grep -E "training loop|level 1|rror" | tee -a "$OUT/log.txt"
   done
 fi
-[ -n "${CH6XLA:-}" ] && export XLA_FLAGS=$CH6XLA && echo "chapter-6 runs under XLA_FLAGS=$XLA_FLAGS" | tee -a "$OUT/log.txt"
+ch6_flags=${CH6XLA:-${XLA_FLAGS:-}}  # the chapter-6 runs' compiler options (CH6XLA for them alone)
+[ -n "${CH6XLA:-}" ] && echo "chapter-6 runs under XLA_FLAGS=$ch6_flags" | tee -a "$OUT/log.txt"
 # CH6PAR=1: the chosen chapter-6 experiments at once, one process each (the hope was that latency-bound loops
 # leave room for each other; measured, they slowed each other down more than that, see the header); else one
 # after the other
@@ -120,9 +121,9 @@ for e in 1 2 3; do
   v=CH6E$e; [ -n "${!v:-}" ] || continue
   need_mujoco
   if [ -n "${CH6PAR:-}" ]; then  # each process preallocates its share, not XLA's default 75% (the second one ran out)
-    XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $n_ch6, 2))") \
+    XLA_FLAGS=$ch6_flags XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $n_ch6, 2))") \
       resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml" & else
-    resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml"; fi
+    XLA_FLAGS=$ch6_flags resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml"; fi
 done
 wait
 [ -n "${CH4:-}" ] && ch4_part ch4_full run results/ch4/ch4_full/config.toml
