@@ -8,7 +8,8 @@
   a ratio to DS's measured in the same call; the empty while_loop iteration (the loop floor);
 - exp. 1's six systems (batch // 6 replications each) as the run's one group, as a ratio to GRAIL alone;
 - GRAIL with level 1 computed in every step (grail.QUIET_STEP_SKIP off), as the ratio of GRAIL's step
-  (which skips level 1 in steps where no replication sees an event) to it: the same arrays either way.
+  skipping level 1 in steps where no replication sees an event (the other lines) to it: the same arrays
+  either way (the runs skip on the CPU only: systems/grail.py).
 """
 
 from __future__ import annotations
@@ -87,18 +88,20 @@ def main(args) -> dict:
               f"{r['sequential_step_seconds'] * 1e6:8.1f} µs | {r['replication_steps_per_second']:>12,.0f} "
               f"replication-steps/s | compile {r['compile_seconds']:.1f} s", flush=True)
     for b in batches:
-        pair = {name: training_loop(name, b, args.trials, args.max_steps) for name in ("DS", "GRAIL")}
-        pair["GRAIL"]["ratio_step_vs_ds"] = pair["GRAIL"]["sequential_step_seconds"] / pair["DS"]["sequential_step_seconds"]
-        grail.QUIET_STEP_SKIP = False  # read when the plan's system is built
+        grail.QUIET_STEP_SKIP = True  # read when the plan's system is built: here both ways, whatever the backend
         try:
+            pair = {name: training_loop(name, b, args.trials, args.max_steps) for name in ("DS", "GRAIL")}
+            if b >= len(EXP1_SYSTEMS):  # exp. 1's six systems as the run's one group
+                pair["exp1"] = training_loop(EXP1_SYSTEMS, b, args.trials, args.max_steps)
+            grail.QUIET_STEP_SKIP = False
             every = training_loop("GRAIL", b, args.trials, args.max_steps)
         finally:
-            grail.QUIET_STEP_SKIP = True
+            grail.QUIET_STEP_SKIP = None
+        pair["GRAIL"]["ratio_step_vs_ds"] = pair["GRAIL"]["sequential_step_seconds"] / pair["DS"]["sequential_step_seconds"]
         pair["GRAIL_level1_every_step"] = {**every, "system": "GRAIL, level 1 in every step"}
         pair["GRAIL"]["ratio_step_vs_level1_every_step"] = (pair["GRAIL"]["sequential_step_seconds"]
                                                             / every["sequential_step_seconds"])
-        if b >= len(EXP1_SYSTEMS):  # exp. 1's six systems as the run's one group
-            pair["exp1"] = training_loop(EXP1_SYSTEMS, b, args.trials, args.max_steps)
+        if "exp1" in pair:
             pair["exp1"]["ratio_step_vs_grail"] = (pair["exp1"]["sequential_step_seconds"]
                                                    / pair["GRAIL"]["sequential_step_seconds"])
         for name, r in pair.items():

@@ -67,8 +67,10 @@ def system_variant(spec: ge.GoalExpertSpec, system: str) -> ge.Variant:
 
 
 # speed only (the same arrays): steps in which no replication sees an event skip level 1 (EventGoals.step);
-# `imjax bench ch6` times the GRAIL step both ways
-QUIET_STEP_SKIP = True
+# None: on where JAX's default backend is the CPU, off elsewhere. `imjax bench ch6` times the GRAIL step both
+# ways: on the 2-core CPU the skip is 1.7-2.0× faster, on an H200 1.17× slower (its lax.cond's predicate goes
+# to the host every step; docs/performance.md)
+QUIET_STEP_SKIP: bool | None = None
 
 
 class EventMemory(NamedTuple):
@@ -90,7 +92,8 @@ class EventGoals:
         self.images = jnp.asarray(maps, bool)  # [n_spheres, 60, 80]
         self.maps = self.images.reshape(self.images.shape[0], -1)  # [n_spheres, n_pixels]
         self.schedule = schedule
-        self.quiet_step_skip = QUIET_STEP_SKIP if quiet_step_skip is None else quiet_step_skip
+        skip = QUIET_STEP_SKIP if quiet_step_skip is None else quiet_step_skip
+        self.quiet_step_skip = jax.default_backend() == "cpu" if skip is None else skip
 
     @property
     def n_spheres(self) -> int:
