@@ -9,7 +9,7 @@
 - exp. 1's six systems (batch // 6 replications each) as the run's one group, as a ratio to GRAIL alone;
 - GRAIL with level 1 computed in every step (grail.QUIET_STEP_SKIP off), as the ratio of GRAIL's step
   skipping level 1 in steps where no replication sees an event (the other lines) to it: the same arrays
-  either way (the runs skip on the CPU only: systems/grail.py).
+  either way (the runs skip on the CPU only: systems/grail.py), which the bench checks on its backend.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from imjax.bench import add_common, batch_sizes, write_json
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
@@ -54,16 +55,22 @@ def level1_step_seconds(goals: grail.EventGoals, batch: int, steps: int) -> dict
             "sequential_step_seconds": seconds / steps, "replication_steps_per_second": batch * steps / seconds}
 
 
-def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int) -> dict:
+def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int) -> tuple[dict, dict]:
     """One warm-up and one timed segment of `trials` trials (at most max_steps steps) of one system, or of
-    several (batch // len(systems) replications each, one group: experiments/ch6.py)."""
+    several (batch // len(systems) replications each, one group: experiments/ch6.py): (figures, the timed
+    segment's metrics by row)."""
     systems = (system,) if isinstance(system, str) else system
     cfg = ch6.Ch6Config(systems=systems, replications=max(batch // len(systems), 1),
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps))
     figures, rows = time_training_segment(ch6.build_plan(cfg))
     return {**figures, "system": "+".join(systems), "trials_per_segment": trials, "max_steps": max_steps,
-            "mean_steps_per_trial": float(rows["trial_steps"].mean())}
+            "mean_steps_per_trial": float(rows["trial_steps"].mean())}, rows
+
+
+def same_arrays(a: dict, b: dict) -> bool:
+    """Whether two segments' metrics by row are the same arrays, bit for bit."""
+    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
 
 
 def add_arguments(p) -> None:
@@ -90,13 +97,16 @@ def main(args) -> dict:
     for b in batches:
         grail.QUIET_STEP_SKIP = True  # read when the plan's system is built: here both ways, whatever the backend
         try:
-            pair = {name: training_loop(name, b, args.trials, args.max_steps) for name in ("DS", "GRAIL")}
+            pair = {name: training_loop(name, b, args.trials, args.max_steps)[0] for name in ("DS",)}
+            pair["GRAIL"], skip_rows = training_loop("GRAIL", b, args.trials, args.max_steps)
             if b >= len(EXP1_SYSTEMS):  # exp. 1's six systems as the run's one group
-                pair["exp1"] = training_loop(EXP1_SYSTEMS, b, args.trials, args.max_steps)
+                pair["exp1"] = training_loop(EXP1_SYSTEMS, b, args.trials, args.max_steps)[0]
             grail.QUIET_STEP_SKIP = False
-            every = training_loop("GRAIL", b, args.trials, args.max_steps)
+            every, every_rows = training_loop("GRAIL", b, args.trials, args.max_steps)
         finally:
             grail.QUIET_STEP_SKIP = None
+        # the skip is a speed choice only: on this backend too (XLA may compile a branch otherwise than inline)
+        pair["GRAIL"]["same_arrays_as_level1_every_step"] = same_arrays(skip_rows, every_rows)
         pair["GRAIL"]["ratio_step_vs_ds"] = pair["GRAIL"]["sequential_step_seconds"] / pair["DS"]["sequential_step_seconds"]
         pair["GRAIL_level1_every_step"] = {**every, "system": "GRAIL, level 1 in every step"}
         pair["GRAIL"]["ratio_step_vs_level1_every_step"] = (pair["GRAIL"]["sequential_step_seconds"]
@@ -113,7 +123,8 @@ def main(args) -> dict:
                   f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
         print(f"GRAIL / DS sequential step at batch {b}: {pair['GRAIL']['ratio_step_vs_ds']:.2f}×; GRAIL skipping "
               f"level 1 in quiet steps / computing it in every step: "
-              f"{pair['GRAIL']['ratio_step_vs_level1_every_step']:.2f}×", flush=True)
+              f"{pair['GRAIL']['ratio_step_vs_level1_every_step']:.2f}× (same arrays: "
+              f"{pair['GRAIL']['same_arrays_as_level1_every_step']})", flush=True)
         if "exp1" in pair:
             print(f"exp. 1's six systems in one group / GRAIL alone at batch {b}: "
                   f"{pair['exp1']['ratio_step_vs_grail']:.2f}×", flush=True)
