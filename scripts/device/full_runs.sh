@@ -26,7 +26,9 @@
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
 #   CH6FLAGS="FLAGS;FLAGS…" times `imjax bench ch6 --batches 60 --trials 3` under XLA's defaults and then under each
 #          set of XLA_FLAGS ($OUT/bench_ch6_flags0.json for the defaults, _flags1.json, …), before the runs;
-#          CH6XLA="FLAGS" runs the chapter-6 experiments under those XLA_FLAGS (compiler options: the same arrays).
+#          CH6XLA="FLAGS" runs the chapter-6 experiments under those XLA_FLAGS (compiler options: the same arrays);
+#          unset: CH6_COMMAND_BUFFERS below, measured 1.06-1.13× faster than XLA's defaults on an H200
+#          (2026-12-20, docs/performance.md); CH6XLA="" for the defaults.
 # TOTAL: the seconds this call may take (default 585). IMJAX_GIT_COMMIT: the commit the runs record (default:
 # .carry/commit, which park_results.sh park writes).
 # JAXCACHE=1: JAX's persistent compilation cache in /tmp/jax_cache, started from .carry/jax_cache.tgz if it was
@@ -111,8 +113,9 @@ if [ -n "${CH6FLAGS:-}" ]; then  # the chapter-6 step under other compiler optio
       --out "$OUT/bench_ch6_flags$i.json" 2>&1 | grep -v -i warn | grep -E "training loop|level 1|rror" | tee -a "$OUT/log.txt"
   done
 fi
-ch6_flags=${CH6XLA:-${XLA_FLAGS:-}}  # the chapter-6 runs' compiler options (CH6XLA for them alone)
-[ -n "${CH6XLA:-}" ] && echo "chapter-6 runs under XLA_FLAGS=$ch6_flags" | tee -a "$OUT/log.txt"
+CH6_COMMAND_BUFFERS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE,DYNAMIC_SLICE_FUSION"
+ch6_flags=${CH6XLA-$CH6_COMMAND_BUFFERS}  # the chapter-6 runs' compiler options (CH6XLA for them alone)
+echo "chapter-6 runs (if any) under XLA_FLAGS=$ch6_flags" | tee -a "$OUT/log.txt"
 # CH6PAR=1: the chosen chapter-6 experiments at once, one process each (the hope was that latency-bound loops
 # leave room for each other; measured, they slowed each other down more than that, see the header); else one
 # after the other
