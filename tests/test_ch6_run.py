@@ -43,3 +43,12 @@ def test_a_chapter_6_smoke_run_keeps_the_schedule_and_reports(tmp_path):
     compact = store.read_metrics(tmp_path / "a" / store.COMPACT)
     for name in compact:
         np.testing.assert_array_equal(compact[name], a[name], err_msg=name)  # packed without loss
+
+
+def test_the_report_marks_where_the_schedule_changes_the_world():
+    """Exp. 2's figures mark sphere 3's lighting from 15,000 trials and sphere 4's appearance at 25,000
+    (§5.5); exp. 1 has no change to mark."""
+    from imjax.analysis.ch6_report import schedule_changes
+    assert schedule_changes(registry.load_config("configs/ch6_exp2.toml")) == [(15000, "sphere 3 lights"),
+                                                                              (25000, "sphere 4 appears")]
+    assert schedule_changes(registry.load_config("configs/ch6_exp1.toml")) == []

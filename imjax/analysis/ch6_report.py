@@ -140,6 +140,23 @@ def sphere_labels(cfg) -> list[str]:
     return out
 
 
+def schedule_changes(cfg) -> list[tuple[int, str]]:
+    """(trial, 'sphere 3 lights') for each sphere that starts lighting or appears after trial 0 (§5.5 exp. 2)."""
+    sch = cfg.world.schedule()
+    out = [(t, f"sphere {k + 1} appears") for k, t in enumerate(sch.appears_at) if t]
+    out += [(t, f"sphere {k + 1} lights") for k, t in enumerate(sch.active_from) if t]
+    return sorted(out)
+
+
+def mark_schedule(ax, cfg, last_trial: int) -> None:
+    """A dashed vertical line, labelled at the top, where the spheres' schedule changes the world (up to
+    last_trial: a partial run's axis stays its own)."""
+    for t, label in (c for c in schedule_changes(cfg) if c[0] <= last_trial):
+        ax.axvline(t, color="gray", ls="--", lw=0.8)
+        ax.text(t, 1.0, f" {label}", transform=ax.get_xaxis_transform(), rotation=90, va="top", ha="right",
+                fontsize=7, color="dimgray")
+
+
 def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     """Test success per sphere (median over replications, interquartile range shaded) and the mean over
     spheres and replications, vs trials, one panel per system (§5.5: per-goal success vs trials)."""
@@ -149,6 +166,7 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     fig, axes = plt.subplots(rows, cols, figsize=(5.6 * cols, 3.9 * rows + 0.6), sharey=True, squeeze=False)
     for ax, s in zip(axes.flat, a.systems):
         success_bands(ax, a.x_trials, a.run.metrics["test_success"][a.idx[s]], labels, "mean")
+        mark_schedule(ax, a.run.cfg, a.x_trials[-1])
         ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10)
     for ax in axes[:, 0]:
         ax.set_ylabel("test success")
@@ -304,6 +322,7 @@ def figure_formed_goals(a: Analysis, fig_dir: Path) -> None:
         formed = a.run.metrics["goal_formed"][a.idx[s], :, : SYSTEMS[s].goal_units].sum(axis=2)
         ax.plot(a.x_trials, formed.mean(axis=0), label=s)
     ax.axhline(a.n_spheres, color="gray", ls=":", lw=0.8, label=f"{a.n_spheres} spheres")
+    mark_schedule(ax, a.run.cfg, a.x_trials[-1])
     ax.set_xlabel("training trials")
     ax.set_ylabel("formed goal units (mean over replications)")
     ax.set_ylim(0, max(SYSTEMS[s].goal_units for s in a.units) + 0.5)
