@@ -52,3 +52,13 @@ def test_the_report_marks_where_the_schedule_changes_the_world():
     assert schedule_changes(registry.load_config("configs/ch6_exp2.toml")) == [(15000, "sphere 3 lights"),
                                                                               (25000, "sphere 4 appears")]
     assert schedule_changes(registry.load_config("configs/ch6_exp1.toml")) == []
+
+
+def test_exp3_scores_over_the_spheres_a_goal_can_form_for():
+    """[D] exp. 3's third sphere lights only on its first 10 touches, so no goal forms for it (§5.5) and the
+    score averages spheres 1-2; exps 1 and 2 score over every sphere."""
+    from imjax.analysis.ch6_report import criterion_text, scored_spheres
+    assert scored_spheres(registry.load_config("configs/ch6_exp3.toml")) == [0, 1]
+    assert scored_spheres(registry.load_config("configs/ch6_exp2.toml")) == [0, 1, 2, 3]
+    assert "not sphere 3, which lights only on its first 10 touches" in criterion_text(
+        registry.load_config("configs/ch6_exp3.toml"))

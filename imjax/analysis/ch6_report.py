@@ -88,10 +88,28 @@ class Analysis(NamedTuple):
     units: dict[str, np.ndarray]  # GRAIL system -> [reps, n_units] sphere of each unit at the end (−1 none)
 
 
+def scored_spheres(cfg) -> list[int]:
+    """The spheres the score averages over: all but those that light only on their first K touches. [D]
+    §5.5 expects no goal for such a sphere (exp. 3's third), so a test of it scores 0 by design and the
+    mean over every sphere could never reach 95%; its success is still reported, sphere by sphere."""
+    return [k for k, limit in enumerate(cfg.world.schedule().light_limit) if not limit]
+
+
+def criterion_text(cfg) -> str:
+    """The score's criterion in words (scored_spheres)."""
+    scored, n = scored_spheres(cfg), len(cfg.world.sphere_centres)
+    if len(scored) == n:
+        return f"first test with mean success over the {n} spheres ≥ 95%"
+    limits = cfg.world.schedule().light_limit
+    left = [f"sphere {k + 1}, which lights only on its first {limits[k]} touches" for k in range(n) if k not in scored]
+    return (f"first test with mean success over spheres {', '.join(str(k + 1) for k in scored)} ≥ 95%; not "
+            f"{'; not '.join(left)} (§5.5 expects no goal for it)")
+
+
 def analyse(run: SavedRun) -> Analysis:
     cfg, m, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
-    cap, n_spheres, score, final, systems, idx = system_scores(cfg, m, table)
+    cap, n_spheres, score, final, systems, idx = system_scores(cfg, m, table, scored_spheres(cfg))
     spec = group_spec(cfg.systems, cfg.world.sphere_centres, cfg.protocol.max_steps, cfg.learning.pei_window)
     test_goal = m.get("sphere_test_goal", np.zeros(m["test_success"].shape, np.int32))
     rows = []
@@ -333,7 +351,7 @@ def figure_formed_goals(a: Analysis, fig_dir: Path) -> None:
 def write_numbers(a: Analysis, run_dir: Path) -> None:
     io.write_csv(run_dir / "scores.csv", a.rows)
     io.write_json(run_dir / "stats.json", {
-        "criterion": f"first test with mean success over the {a.n_spheres} spheres >= 0.95", "cap": a.cap,
+        "criterion": criterion_text(a.run.cfg).replace("≥", ">="), "cap": a.cap,
         "summary": a.summary, "anova_tukey": a.test,
         "unit_associations": {s: u.tolist() for s, u in a.units.items()}})
 
@@ -351,7 +369,7 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
          "beside the results they concern.", ""]
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials.**", ""]
-    L += [f"## Scores (first test with mean success over the {a.n_spheres} spheres ≥ 95%)", "",
+    L += [f"## Scores ({criterion_text(cfg)})", "",
           "| system | n | mean score | median | reached 95% | final success | per sphere | formed goals | steps/trial |",
           "|---|---|---|---|---|---|---|---|---|"]
     for s in a.systems:

@@ -53,12 +53,13 @@ class SystemScores(NamedTuple):
     idx: dict  # system -> its rows in the replication table
 
 
-def system_scores(cfg, metrics: dict, table: list[dict]) -> SystemScores:
-    """The scores of a run whose replication table has a "system" column (chapters 5 and 6, §4.4, §5.5)."""
+def system_scores(cfg, metrics: dict, table: list[dict], goals=None) -> SystemScores:
+    """The scores of a run whose replication table has a "system" column (chapters 5 and 6, §4.4, §5.5),
+    over `goals` (None: every goal); the final success is the mean over the same goals."""
     tps = cfg.protocol.trials_per_segment
     cap = trials_covered(metrics["test_success"], tps)
     n_goals = metrics["test_success"].shape[2]
-    score, final = trials_to_criterion(metrics["test_success"], range(n_goals), tps, cap)
+    score, final = trials_to_criterion(metrics["test_success"], range(n_goals) if goals is None else goals, tps, cap)
     systems = list(cfg.systems)
     return SystemScores(cap, n_goals, score, final, systems,
                         {s: [i for i, r in enumerate(table) if r["system"] == s] for s in systems})
