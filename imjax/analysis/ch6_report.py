@@ -95,6 +95,11 @@ def scored_spheres(cfg) -> list[int]:
     return [k for k, limit in enumerate(cfg.world.schedule().light_limit) if not limit]
 
 
+def sphere_numbers(spheres) -> str:
+    """'1, 2': sphere indices as the report numbers them (from 1)."""
+    return ", ".join(str(k + 1) for k in spheres)
+
+
 def criterion_text(cfg) -> str:
     """The score's criterion in words (scored_spheres)."""
     scored, n = scored_spheres(cfg), len(cfg.world.sphere_centres)
@@ -102,7 +107,7 @@ def criterion_text(cfg) -> str:
         return f"first test with mean success over the {n} spheres ≥ 95%"
     limits = cfg.world.schedule().light_limit
     left = [f"sphere {k + 1}, which lights only on its first {limits[k]} touches" for k in range(n) if k not in scored]
-    return (f"first test with mean success over spheres {', '.join(str(k + 1) for k in scored)} ≥ 95%; not "
+    return (f"first test with mean success over spheres {sphere_numbers(scored)} ≥ 95%; not "
             f"{'; not '.join(left)} (§5.5 expects no goal for it)")
 
 
@@ -182,8 +187,12 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     cols = min(3, len(a.systems))
     rows = -(-len(a.systems) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(5.6 * cols, 3.9 * rows + 0.6), sharey=True, squeeze=False)
+    scored = scored_spheres(a.run.cfg)
+    every = len(scored) == a.n_spheres
+    mean_label = "mean" if every else f"mean of spheres {sphere_numbers(scored)} (scored)"
     for ax, s in zip(axes.flat, a.systems):
-        success_bands(ax, a.x_trials, a.run.metrics["test_success"][a.idx[s]], labels, "mean")
+        success_bands(ax, a.x_trials, a.run.metrics["test_success"][a.idx[s]], labels, mean_label,
+                      None if every else scored)
         mark_schedule(ax, a.run.cfg, a.x_trials[-1])
         ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10)
     for ax in axes[:, 0]:

@@ -48,16 +48,19 @@ def score_boxplot(ax, names: list[str], samples: list[np.ndarray], cap: int) -> 
     ax.set_ylim(0, None)
 
 
-def success_bands(ax, x: np.ndarray, success: np.ndarray, labels: list[str], mean_label: str) -> None:
+def success_bands(ax, x: np.ndarray, success: np.ndarray, labels: list[str], mean_label: str,
+                  mean_over=None) -> None:
     """success [reps, tests, goals]: each goal's median over replications (interquartile range shaded),
-    the mean over goals and replications in black, the 95% criterion dotted."""
+    the mean over replications and the goals `mean_over` (None: all; the score's goals) in black, the 95%
+    criterion dotted."""
     import matplotlib.pyplot as plt
 
     for g, label in enumerate(labels):
         q25, q50, q75 = np.percentile(success[:, :, g], [25, 50, 75], axis=0)
         ax.plot(x, q50, color=plt.cm.tab10(g), label=label)
         ax.fill_between(x, q25, q75, color=plt.cm.tab10(g), alpha=0.15, lw=0)
-    ax.plot(x, success.mean(axis=(0, 2)), color="k", lw=2, label=mean_label)
+    scored = success if mean_over is None else success[:, :, list(mean_over)]
+    ax.plot(x, scored.mean(axis=(0, 2)), color="k", lw=2, label=mean_label)
     ax.axhline(0.95, color="gray", ls=":", lw=0.8)
     ax.set_xlabel("training trials")
     ax.set_ylim(-0.02, 1.02)

@@ -97,7 +97,7 @@ def main(args) -> dict:
     for b in batches:
         grail.QUIET_STEP_SKIP = True  # read when the plan's system is built: here both ways, whatever the backend
         try:
-            pair = {name: training_loop(name, b, args.trials, args.max_steps)[0] for name in ("DS",)}
+            pair = {"DS": training_loop("DS", b, args.trials, args.max_steps)[0]}
             pair["GRAIL"], skip_rows = training_loop("GRAIL", b, args.trials, args.max_steps)
             if b >= len(EXP1_SYSTEMS):  # exp. 1's six systems as the run's one group
                 pair["exp1"] = training_loop(EXP1_SYSTEMS, b, args.trials, args.max_steps)[0]
