@@ -88,12 +88,11 @@ class EventGoals:
     schedule: the spheres' SphereSchedule.
     """
 
-    def __init__(self, maps, schedule: icub_reach.SphereSchedule, quiet_step_skip: bool | None = None):
+    def __init__(self, maps, schedule: icub_reach.SphereSchedule):
         self.images = jnp.asarray(maps, bool)  # [n_spheres, 60, 80]
         self.maps = self.images.reshape(self.images.shape[0], -1)  # [n_spheres, n_pixels]
         self.schedule = schedule
-        skip = QUIET_STEP_SKIP if quiet_step_skip is None else quiet_step_skip
-        self.quiet_step_skip = jax.default_backend() == "cpu" if skip is None else skip
+        self.quiet_step_skip = jax.default_backend() == "cpu" if QUIET_STEP_SKIP is None else QUIET_STEP_SKIP
 
     @property
     def n_spheres(self) -> int:
