@@ -44,6 +44,12 @@ def test_run_info_texts():
     assert device_text(m) == "1 × NVIDIA H100 80GB HBM3 (gpu)"
     assert wall_time_text(m) == "Wall time: 568.1 s over 2 calls (220.6 + 347.5 s); compile 20.0 s (last call)."
     assert wall_time_text({"wall_seconds_this_call": 3.0}) == "Wall time: 3.0 s; compile 0.0 s (last call)."
+    h200, cpu = "1 × NVIDIA H200 (gpu)", "1 × cpu (cpu)"
+    mixed = {**m, "call_devices": [h200, h200, cpu, None], "call_segments": [10, 24, 60, 100]}
+    assert device_text(mixed) == (f"{h200} for segments 1-24, {cpu} for segments 25-60, an unrecorded device "
+                                  "for segments 61-100")
+    h100 = "1 × NVIDIA H100 80GB HBM3 (gpu)"
+    assert device_text({**m, "call_devices": [h100, h100], "call_segments": [1, 2]}) == h100
 
 
 def _ch5_known_run(run_dir, sphere_centres=None):

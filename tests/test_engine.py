@@ -69,8 +69,31 @@ def test_resume_equals_uninterrupted(tmp_path, reference):
     _same(reference.metrics, full.metrics)
     manifest = json.loads((tmp_path / "r" / "manifest.json").read_text())
     assert manifest["segments_done"] == 3 and len(manifest["calls"]) == 2
+    assert manifest["call_segments"] == [2, 3] and manifest["call_devices"] == ["1 × cpu (cpu)"] * 2
     with pytest.raises(RunDirectoryError, match="another config"):
         run(ch4.build_plan(SMALL), tmp_path / "r", resume=True, progress=False, config_text="y")
+
+
+def test_a_run_resumed_on_another_device_names_each_with_its_segments(tmp_path, reference):
+    """A checkpoint written before calls recorded their devices (no calls_device, calls_segments) takes the
+    device of the manifest beside it; the resumed run's manifest and report text name both devices."""
+    from imjax.analysis.run_info import device_text
+
+    plan = ch4.build_plan(SMALL)
+    run(plan, tmp_path / "r", progress=False, max_segments=2, checkpoint_every=1, config_text="x")
+    ckpt, manifest_path = tmp_path / "r" / "checkpoint.npz", tmp_path / "r" / "manifest.json"
+    with np.load(ckpt) as z:
+        old = {k: z[k] for k in z.files if k not in ("calls_device", "calls_segments")}
+    np.savez(ckpt, **old)
+    manifest = json.loads(manifest_path.read_text())
+    manifest["device"] = {"count": 1, "kinds": ["NVIDIA H200"], "platform": "gpu"}
+    manifest_path.write_text(json.dumps(manifest))
+    full = run(plan, tmp_path / "r", resume=True, progress=False, config_text="x")
+    _same(reference.metrics, full.metrics)
+    manifest = json.loads(manifest_path.read_text())
+    assert manifest["call_devices"] == ["1 × NVIDIA H200 (gpu)", "1 × cpu (cpu)"]
+    assert manifest["call_segments"] == [2, 3]
+    assert device_text(manifest) == "1 × NVIDIA H200 (gpu) for segments 1-2, 1 × cpu (cpu) for segments 3-3"
 
 
 def test_no_recompilation_when_swept_values_change():

@@ -6,12 +6,22 @@ from pathlib import Path
 
 
 def device_text(manifest: dict) -> str:
-    """'1 × NVIDIA H100 80GB HBM3 (gpu)' from a manifest's device record."""
-    dev = manifest.get("device") or {}
-    if not isinstance(dev, dict):
-        return str(dev)
-    kinds = ", ".join(dev.get("kinds", [])) or "unknown"
-    return f"{dev.get('count', '?')} × {kinds} ({dev.get('platform', '?')})"
+    """'1 × NVIDIA H100 80GB HBM3 (gpu)' from a manifest's device record; for a run whose calls ran on
+    different devices, each with the segments it ran: '1 × NVIDIA H200 (gpu) for segments 1-24, 1 × cpu
+    (cpu) for segments 25-100'."""
+    from imjax.engine.runner import device_words
+
+    devices, ends = manifest.get("call_devices") or [], manifest.get("call_segments") or []
+    if len(set(devices)) < 2 or len(ends) != len(devices):
+        return device_words(manifest.get("device") or {})
+    spans, first = [], 1
+    for i, (device, end) in enumerate(zip(devices, ends)):
+        if i + 1 < len(devices) and devices[i + 1] == device:
+            continue  # consecutive calls on one device make one span
+        label = device or "an unrecorded device"
+        spans.append(f"{label} for segments {first}-{end}" if end is not None else label)
+        first = (end or 0) + 1
+    return ", ".join(spans)
 
 
 def wall_time_text(manifest: dict) -> str:

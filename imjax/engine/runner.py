@@ -118,6 +118,14 @@ def device_description(devices) -> dict:
             "kinds": sorted({getattr(d, "device_kind", str(d)) for d in devices})}
 
 
+def device_words(description) -> str:
+    """'1 × NVIDIA H100 80GB HBM3 (gpu)' from device_description's record."""
+    if not isinstance(description, dict):
+        return str(description)
+    kinds = ", ".join(description.get("kinds", [])) or "unknown"
+    return f"{description.get('count', '?')} × {kinds} ({description.get('platform', '?')})"
+
+
 class SegmentRunner:
     """The compiled init and segment programs of a plan on a device mesh."""
 
@@ -186,19 +194,30 @@ def _fingerprint(plan: Plan, config_text: str | None) -> str:
     return h.hexdigest()[:16]
 
 
+class CallRecord(NamedTuple):
+    """One call of a run: its wall seconds, the devices it ran on (run_info.device_text's words; None where
+    a checkpoint written before calls recorded their devices holds none) and the segments done at its end."""
+    seconds: float
+    device: str | None = None
+    segments: int | None = None
+
+
 def save_checkpoint(path: Path, state, metrics_list: list[dict], segments_done: int, fingerprint: str,
-                    calls: list[float] | None = None):
-    """The state (this process's share of it), the metrics of every segment done and, in `calls`, the wall
-    seconds of each call so far (this one up to now): a call killed later still counts its time up to here.
+                    calls: list[CallRecord] | None = None):
+    """The state (this process's share of it), the metrics of every segment done and, in `calls`, each call
+    so far (this one up to now): a call killed later still counts its time and device up to here.
     With several processes the file it replaces is kept as the previous generation."""
     arrays = {f"state_{i}": x for i, x in enumerate(distributed.local_leaves(state))}
     if metrics_list:  # packed without loss, as metrics_compact.npz is (int32 trial records in 1-2 bytes)
         for name in metrics_list[0]:
             parts = store.pack(name, np.stack([m[name] for m in metrics_list], axis=1))
             arrays.update({f"metric_{k}": v for k, v in parts.items()})
+    calls = calls or []
     arrays["segments_done"] = np.asarray(segments_done)
     arrays["fingerprint"] = np.asarray(fingerprint)
-    arrays["calls_seconds"] = np.asarray(calls or [], np.float64)
+    arrays["calls_seconds"] = np.asarray([c.seconds for c in calls], np.float64)
+    arrays["calls_device"] = np.asarray([c.device or "" for c in calls], np.str_)
+    arrays["calls_segments"] = np.asarray([-1 if c.segments is None else c.segments for c in calls], np.int64)
     if distributed.multi() and path.exists():
         os.replace(path, distributed.previous(path))
     io.write_npz(path, arrays)
@@ -208,7 +227,7 @@ class Checkpoint(NamedTuple):
     state: Any
     metrics_list: list
     segments_done: int
-    calls: list  # wall seconds of the calls before (the last one up to its last checkpoint)
+    calls: list[CallRecord]  # the calls before (the last one up to its last checkpoint)
 
 
 def checkpoint_segments(path: Path) -> int:
@@ -244,8 +263,23 @@ def load_checkpoint(path: Path, state_like, fingerprint: str) -> Checkpoint:
         segments_done = int(z["segments_done"])
         metrics = store.unpack({k[len("metric_"):]: z[k] for k in z.files if k.startswith("metric_")})
         metrics_list = [{name: x[:, s] for name, x in metrics.items()} for s in range(segments_done)]
-        calls = z["calls_seconds"].tolist() if "calls_seconds" in z.files else []
+        seconds = z["calls_seconds"].tolist() if "calls_seconds" in z.files else []
+        devices = z["calls_device"].tolist() if "calls_device" in z.files else [""] * len(seconds)
+        ends = z["calls_segments"].tolist() if "calls_segments" in z.files else [-1] * len(seconds)
+    if seconds and ends[-1] < 0:  # an older checkpoint: its last call wrote it, at segments_done
+        ends[-1] = segments_done
+    calls = [CallRecord(t, d or None, None if e < 0 else e) for t, d, e in zip(seconds, devices, ends)]
     return Checkpoint(distributed.from_local_leaves(state_like, leaves), metrics_list, segments_done, calls)
+
+
+def _devices_from_manifest(calls: list[CallRecord], run_dir: Path | None) -> list[CallRecord]:
+    """Calls from a checkpoint written before calls recorded their devices: the device of the manifest that
+    the last finished call wrote (the only record such a run has), named for each of them."""
+    manifest = run_dir / "manifest.json" if run_dir is not None else None
+    if all(c.device for c in calls) or manifest is None or not manifest.exists():
+        return calls
+    device = device_words(json.loads(manifest.read_text()).get("device") or {})
+    return [c if c.device else c._replace(device=device) for c in calls]
 
 
 def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool, config_text: str | None = None,
@@ -313,13 +347,15 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     state = runner.initial_state()
     metrics_list: list[dict] = []
     start = 0
-    earlier_calls: list[float] = []
+    earlier_calls: list[CallRecord] = []
+    this_device = device_words(device_description(runner.devices))
     ckpt = distributed.checkpoint_path(run_dir, CHECKPOINT) if run_dir is not None else None
     found = find_checkpoint(ckpt) if resume and ckpt is not None else None
     if found is not None:
         # each leaf placed as the initial state's (on one device, init's outputs come out replicated): the
         # resumed call lowers to the same program, so the compilation cache serves it
         state, metrics_list, start, earlier_calls = load_checkpoint(found, state, fingerprint)
+        earlier_calls = _devices_from_manifest(earlier_calls, run_dir)
         if progress:
             print(f"[{plan.name}] resuming from segment {start}/{plan.n_segments}", flush=True)
     if run_dir is not None and config_text is not None and main:
@@ -351,7 +387,7 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         if ckpt is not None and (done % checkpoint_every == 0 or done == end or out_of_time):
             runner.check_finite_state(state, seg)
             save_checkpoint(ckpt, state, metrics_list, done, fingerprint,
-                            earlier_calls + [time.perf_counter() - t_start])
+                            earlier_calls + [CallRecord(time.perf_counter() - t_start, this_device, done)])
         if out_of_time:
             break
         if should_stop is not None and should_stop(stack_metrics(metrics_list)):
@@ -373,8 +409,11 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     }
     if run_dir is not None and main:
         # the calls before this one, as the checkpoint it resumed from counted them (a killed call too)
-        manifest["calls"] = earlier_calls + [manifest["wall_seconds_this_call"]]
+        calls = earlier_calls + [CallRecord(manifest["wall_seconds_this_call"], this_device, segments_done)]
+        manifest["calls"] = [c.seconds for c in calls]
         manifest["wall_seconds_total"] = float(sum(manifest["calls"]))
+        manifest["call_devices"] = [c.device for c in calls]  # a run resumed on another device says so
+        manifest["call_segments"] = [c.segments for c in calls]
         io.write_npz(run_dir / store.METRICS, metrics)
         io.write_json(run_dir / "replications.json", plan.table)
         io.write_json(run_dir / "manifest.json", manifest)
