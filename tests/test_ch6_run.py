@@ -62,3 +62,23 @@ def test_exp3_scores_over_the_spheres_a_goal_can_form_for():
     assert scored_spheres(registry.load_config("configs/ch6_exp2.toml")) == [0, 1, 2, 3]
     assert "not sphere 3, which lights only on its first 10 touches" in criterion_text(
         registry.load_config("configs/ch6_exp3.toml"))
+
+
+def test_a_unit_matching_two_spheres_is_associated_with_one_and_matches_both():
+    """associations keeps a unit's best sphere; matching_spheres says which spheres a test can find a goal
+    for, so a unit formed for sphere 2 whose pattern also exceeds 0.95 on sphere 3's event counts for both."""
+    from imjax.analysis.ch6_report import associations, matching_spheres
+    formed = np.array([True, True, False])
+    peaks = np.array([[1.0, 0.7, 0.7], [0.7, 1.0, 0.96], [0.7, 0.7, 1.0]])  # unit 3 not formed
+    assert associations(formed, peaks).tolist() == [0, 1, -1]
+    assert matching_spheres(formed, peaks).tolist() == [True, True, True]
+    assert matching_spheres(formed, np.minimum(peaks, 0.95)).tolist() == [False, False, False]
+
+
+def test_goal_selection_shares_count_each_trials_goal_by_its_units_sphere():
+    """Two segments of 4 trials; units 0 → sphere 1, 1 → sphere 2, 2 → none; −1: no goal selected."""
+    from imjax.analysis.ch6_report import goal_selection_shares, tail_segments
+    trial_goal = np.array([[0, 0, 1, -1], [1, 1, 1, 2]])
+    shares = goal_selection_shares(trial_goal, np.array([0, 1, -1]), n_spheres=2)
+    np.testing.assert_allclose(shares, [[0.5, 0.25, 0.25], [0.0, 0.75, 0.25]])
+    assert tail_segments(70) == slice(63, 70) and tail_segments(3) == slice(2, 3)

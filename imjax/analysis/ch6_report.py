@@ -72,6 +72,26 @@ def associations(formed: np.ndarray, peaks: np.ndarray) -> np.ndarray:
     return np.where(match.any(axis=1), np.argmax(np.where(match, peaks, -np.inf), axis=1), -1)
 
 
+def matching_spheres(formed: np.ndarray, peaks: np.ndarray) -> np.ndarray:
+    """[n_spheres] whether some formed goal unit matches each sphere's event (ER-M peak > 0.95, §5.3): the
+    spheres a test can select a goal for. One unit may match two spheres (associations keeps its best)."""
+    return (formed[:, None] & (peaks > MATCH_THRESHOLD)).any(axis=0)
+
+
+def goal_selection_shares(trial_goal: np.ndarray, unit_sphere: np.ndarray, n_spheres: int) -> np.ndarray:
+    """[segments, n_spheres + 1]: per segment, the share of training trials whose selected goal unit is
+    associated (at the run's end, associations) with each sphere, and last the share of the others (a unit
+    matching no sphere, or none formed). trial_goal [segments, trials]: −1 where no goal was selected."""
+    sphere = np.where(trial_goal >= 0, unit_sphere[np.clip(trial_goal, 0, len(unit_sphere) - 1)], -1)
+    sphere = np.where(sphere >= 0, sphere, n_spheres)
+    return np.stack([(sphere == k).mean(axis=1) for k in range(n_spheres + 1)], axis=1)
+
+
+def tail_segments(n_segments: int) -> slice:
+    """The last tenth of a run's segments (at least one): where the report reads its end-of-training shares."""
+    return slice(n_segments - max(n_segments // 10, 1), n_segments)
+
+
 class Analysis(NamedTuple):
     run: SavedRun
     cap: int
@@ -86,6 +106,8 @@ class Analysis(NamedTuple):
     x_trials: np.ndarray
     arm_counts: dict[str, list[dict[str, int]]]  # system -> per sphere, replications per arm (and none)
     units: dict[str, np.ndarray]  # GRAIL system -> [reps, n_units] sphere of each unit at the end (−1 none)
+    matching: dict[str, np.ndarray]  # GRAIL system -> [reps, n_spheres] some formed unit matches the sphere's event
+    selection: dict[str, np.ndarray]  # GRAIL system -> [reps, segments, n_spheres + 1] training trials' goal shares
 
 
 def scored_spheres(cfg) -> list[int]:
@@ -140,9 +162,17 @@ def analyse(run: SavedRun) -> Analysis:
     units = {s: np.stack([associations(m["goal_formed"][i, -1, : SYSTEMS[s].goal_units],
                                        m["goal_erm_peak"][i, -1, : SYSTEMS[s].goal_units]) for i in idx[s]])
              for s in systems if SYSTEMS[s].events}
+    matching = {s: np.stack([matching_spheres(m["goal_formed"][i, -1, : SYSTEMS[s].goal_units],
+                                              m["goal_erm_peak"][i, -1, : SYSTEMS[s].goal_units]) for i in idx[s]])
+                for s in units}
+    selection = {s: np.stack([goal_selection_shares(m["trial_goal"][i], units[s][n], n_spheres)
+                              for n, i in enumerate(idx[s])]) for s in units}
+    for s in units:
+        tail = tail_segments(selection[s].shape[1])
+        summary[s]["last_training_goal_shares"] = selection[s][:, tail].mean(axis=(0, 1)).round(4).tolist()
     return Analysis(run, cap, n_spheres, score, final, systems, idx, rows, summary,
                     anova_tukey({s: score[idx[s]] for s in systems}),
-                    (np.arange(m["test_success"].shape[1]) + 1) * tps, arm_counts, units)
+                    (np.arange(m["test_success"].shape[1]) + 1) * tps, arm_counts, units, matching, selection)
 
 
 def sphere_labels(cfg) -> list[str]:
@@ -313,41 +343,49 @@ def figure_associations(a: Analysis, fig_dir: Path) -> None:
     save_figure(fig, fig_dir / "unit_associations.png", tight=False)
 
 
+REPLICATION_COLUMNS = 5  # panels per row of the per-replication figure
+
+
 def figure_replications(a: Analysis, fig_dir: Path) -> None:
-    """Per-replication cases (§5.5, exp. 3): each replication's test success per sphere, one row of panels
-    per system."""
+    """Per-replication cases (§5.5, exp. 3): each replication's test success per sphere, each system's
+    replications in rows of REPLICATION_COLUMNS panels (readable on a page)."""
     reps = max(len(v) for v in a.idx.values())
-    width = max(2.1 * reps + 0.8, 6.5)
-    fig, axes = plt.subplots(len(a.systems), reps, figsize=(width, 2.0 * len(a.systems) + 0.9),
-                             sharex=True, sharey=True, squeeze=False)
-    for r, s in enumerate(a.systems):
-        for c in range(reps):
-            ax = axes[r, c]
+    cols = min(reps, REPLICATION_COLUMNS)
+    per_system = -(-reps // cols)
+    n_rows = per_system * len(a.systems)
+    width = max(2.3 * cols + 0.8, 6.5)
+    fig, axes = plt.subplots(n_rows, cols, figsize=(width, 1.9 * n_rows + 0.9), sharex=True, sharey=True,
+                             squeeze=False)
+    for k, s in enumerate(a.systems):
+        for c in range(per_system * cols):
+            ax = axes[k * per_system + c // cols, c % cols]
             if c >= len(a.idx[s]):
                 ax.axis("off")
                 continue
             i = a.idx[s][c]
             for g in range(a.n_spheres):
                 ax.plot(a.x_trials, a.run.metrics["test_success"][i, :, g], color=plt.cm.tab10(g), lw=1)
-            ax.set_title(f"{s} rep {a.run.table[i]['rep']}", fontsize=7)
-            ax.tick_params(labelsize=6)
+            ax.set_title(f"{s} rep {a.run.table[i]['rep']}", fontsize=8)
+            ax.tick_params(labelsize=7)
             ax.set_ylim(-0.05, 1.05)
-        axes[r, 0].set_ylabel("test success", fontsize=7)
+    for row in axes:
+        row[0].set_ylabel("test success", fontsize=8)
     for ax in axes[-1]:
-        ax.set_xlabel("trials", fontsize=7)
+        ax.set_xlabel("trials", fontsize=8)
     handles = [plt.Line2D([], [], color=plt.cm.tab10(g)) for g in range(a.n_spheres)]
     ncol = min(a.n_spheres, 4 if width > 9 else 2)
-    fig.legend(handles, sphere_labels(a.run.cfg), loc="lower center", ncol=ncol, fontsize=7, frameon=False)
-    fig.tight_layout(rect=(0, 0.1 if ncol >= a.n_spheres else 0.16, 1, 1))
+    legend_rows = -(-a.n_spheres // ncol)
+    fig.legend(handles, sphere_labels(a.run.cfg), loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, (0.25 + 0.2 * legend_rows) / fig.get_figheight(), 1, 1))
     save_figure(fig, fig_dir / "replications.png", tight=False)
 
 
 def figure_formed_goals(a: Analysis, fig_dir: Path) -> None:
     """Formed goal units over training (mean over replications), per GRAIL system."""
     fig, ax = plt.subplots(figsize=(6, 3.8))
-    for s in a.units:
+    for k, s in enumerate(a.units):  # dashed over solid: systems with the same counts stay visible
         formed = a.run.metrics["goal_formed"][a.idx[s], :, : SYSTEMS[s].goal_units].sum(axis=2)
-        ax.plot(a.x_trials, formed.mean(axis=0), label=s)
+        ax.plot(a.x_trials, formed.mean(axis=0), label=s, ls=("-", "--", "-.", ":")[k % 4], lw=2.2 - 0.5 * (k % 2))
     ax.axhline(a.n_spheres, color="gray", ls=":", lw=0.8, label=f"{a.n_spheres} spheres")
     mark_schedule(ax, a.run.cfg, a.x_trials[-1])
     ax.set_xlabel("training trials")
@@ -355,6 +393,37 @@ def figure_formed_goals(a: Analysis, fig_dir: Path) -> None:
     ax.set_ylim(0, max(SYSTEMS[s].goal_units for s in a.units) + 0.5)
     ax.legend(fontsize=8)
     save_figure(fig, fig_dir / "formed_goals.png")
+
+
+def figure_goal_selection(a: Analysis, fig_dir: Path) -> None:
+    """Which goal level 3 selects in training (§5.2-5.3): per GRAIL system, the mean share of training trials
+    per segment whose goal is associated with each sphere (associations at the end), the rest in gray."""
+    cols = min(3, len(a.units))
+    rows = -(-len(a.units) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(max(5.6 * cols, 7.0), 3.6 * rows + 0.7), sharey=True,
+                             squeeze=False)
+    labels = [*sphere_labels(a.run.cfg), "other goal units (no sphere) or none formed"]
+    for ax, s in zip(axes.flat, a.units):
+        shares = a.selection[s].mean(axis=0)
+        for k in range(a.n_spheres + 1):
+            ax.plot(a.x_trials, shares[:, k], color=plt.cm.tab10(k) if k < a.n_spheres else "gray", lw=1.5,
+                    label=labels[k])
+        mark_schedule(ax, a.run.cfg, a.x_trials[-1])
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlabel("training trials")
+        ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("share of training trials")
+    for ax in list(axes.flat)[len(a.units):]:
+        ax.axis("off")
+    handles, names = axes.flat[0].get_legend_handles_labels()
+    ncol = min(len(names), 4 if cols > 1 else 2)
+    fig.legend(handles, names, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    fig.suptitle("Goal selected in training, by the sphere its unit matches" + ("\n" if cols == 1 else " ")
+                 + "(mean over replications)", fontsize=11)
+    legend_rows = -(-len(names) // ncol)
+    fig.tight_layout(rect=(0, (0.2 + 0.22 * legend_rows) / fig.get_figheight(), 1, 0.95))
+    save_figure(fig, fig_dir / "goal_selection.png", tight=False)
 
 
 def write_numbers(a: Analysis, run_dir: Path) -> None:
@@ -368,7 +437,7 @@ def write_numbers(a: Analysis, run_dir: Path) -> None:
 def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
     cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
     spheres = range(1, a.n_spheres + 1)
-    L = ["# Chapter 6: GRAIL, goals formed from the eye's events, against DS and CS", "",
+    L = [f"# Chapter 6: goals formed from the eye's events: {' vs '.join(a.systems)}", "",
          f"{len(a.run.table)} replications ({', '.join(f'{s} {len(a.idx[s])}' for s in a.systems)}), {a.cap:,} trials "
          f"each (of {cfg.protocol.trials:,}), a test every {tps} trials ({cfg.protocol.test_trials_per_goal} test trials "
          f"per sphere, learning off). Backend: `{cfg.world.backend}`. Device: {device_text(manifest)}. "
@@ -409,6 +478,21 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
             counts = {k + 1: int((u == k).any(axis=1).sum()) for k in range(a.n_spheres)}
             L += [f"- {s}: replications with a unit for each sphere: " + ", ".join(f"sphere {k} {v}/{len(u)}" for k, v in
                                                                                   counts.items())]
+            matched = a.matching[s].sum(axis=0)
+            L += [f"- {s}: replications with a formed unit whose pattern matches each sphere's event (a unit may "
+                  "match two spheres; a test of a sphere selects among these): "
+                  + ", ".join(f"sphere {k + 1} {int(v)}/{len(u)}" for k, v in enumerate(matched))]
+        tail = tail_segments(len(a.x_trials))
+        first = int(a.x_trials[tail][0]) - tps
+        L += ["", "## Goal selection in training", "",
+              f"Share of the training trials after trial {first:,} (the last tenth of {int(a.x_trials[-1]):,}) whose "
+              "selected goal unit matches each sphere's event (associations at the end; other: a unit matching none, "
+              "or no goal formed).", "",
+              "| system | " + " | ".join(f"sphere {g}" for g in spheres) + " | other |",
+              "|---|" + "---|" * (a.n_spheres + 1)]
+        for s in a.units:
+            x = a.summary[s]
+            L.append(f"| {s} | " + " | ".join(f"{v:.2f}" for v in x["last_training_goal_shares"]) + " |")
     L += ["", "## Figures", ""]
     captions = [("test_success.png", "Test success per sphere (median over replications, interquartile range shaded) and "
                                      "the mean, vs trials, per system."),
@@ -418,6 +502,7 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
                                       "under the matching threshold; its own sphere's event exceeds it."),
                 ("unit_associations.png", "Unit-to-sphere association maps."),
                 ("formed_goals.png", "Formed goal units over training."),
+                ("goal_selection.png", "The goal selected in training, by the sphere its unit matches (the table above)."),
                 ("replications.png", "Per-replication cases: each replication's test success per sphere.")]
     return L + figure_lines(fig_dir, captions)
 
@@ -436,6 +521,7 @@ def write_report(run: SavedRun) -> str:
         figure_goal_matching(a, fig_dir, first)
         figure_associations(a, fig_dir)
         figure_formed_goals(a, fig_dir)
+        figure_goal_selection(a, fig_dir)
     if len(a.systems) <= 3:
         figure_replications(a, fig_dir)
     return write_markdown(run_dir, markdown(a, fig_dir, formation_note))
