@@ -210,13 +210,33 @@ def mark_schedule(ax, cfg, last_trial: int) -> None:
                 fontsize=7, color="dimgray")
 
 
+def system_panels(n: int, panel_height: float, extra_height: float, min_width: float = 0.0):
+    """A grid of one panel per system, three a row, sharing the y axis: (fig, axes, cols, rows)."""
+    cols = min(3, n)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(max(5.6 * cols, min_width), panel_height * rows + extra_height),
+                             sharey=True, squeeze=False)
+    return fig, axes, cols, rows
+
+
+def close_system_panels(fig, axes, used: int, ylabel: str, wide_ncol: int) -> int:
+    """The y label on the left column, unused panels hidden, the first panel's legend below them all (one
+    panel: two columns, so that it fits the width); returns the legend's rows."""
+    for ax in axes[:, 0]:
+        ax.set_ylabel(ylabel)
+    for ax in list(axes.flat)[used:]:
+        ax.axis("off")
+    handles, names = axes.flat[0].get_legend_handles_labels()
+    ncol = min(len(names), wide_ncol if axes.shape[1] > 1 else 2)
+    fig.legend(handles, names, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    return -(-len(names) // ncol)
+
+
 def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     """Test success per sphere (median over replications, interquartile range shaded) and the mean over
     spheres and replications, vs trials, one panel per system (§5.5: per-goal success vs trials)."""
     labels = sphere_labels(a.run.cfg)
-    cols = min(3, len(a.systems))
-    rows = -(-len(a.systems) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(5.6 * cols, 3.9 * rows + 0.6), sharey=True, squeeze=False)
+    fig, axes, cols, rows = system_panels(len(a.systems), 3.9, 0.6)
     scored = scored_spheres(a.run.cfg)
     every = len(scored) == a.n_spheres
     mean_label = "mean" if every else f"mean of spheres {sphere_numbers(scored)} (scored)"
@@ -225,15 +245,8 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
                       None if every else scored)
         mark_schedule(ax, a.run.cfg, a.x_trials[-1])
         ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10)
-    for ax in axes[:, 0]:
-        ax.set_ylabel("test success")
-    for ax in list(axes.flat)[len(a.systems):]:
-        ax.axis("off")
-    handles, names = axes.flat[0].get_legend_handles_labels()
-    ncol = min(len(names), 5 if cols > 1 else 2)  # one panel: two columns, so that the legend fits its width
-    fig.legend(handles, names, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    legend_rows = close_system_panels(fig, axes, len(a.systems), "test success", 5)
     fig.suptitle("Test success per sphere (median over replications, IQR shaded)", fontsize=11)
-    legend_rows = -(-len(names) // ncol)
     fig.tight_layout(rect=(0, 0.035 * legend_rows / rows + 0.045, 1, 0.97))
     save_figure(fig, fig_dir / "test_success.png", tight=False)
 
@@ -398,10 +411,7 @@ def figure_formed_goals(a: Analysis, fig_dir: Path) -> None:
 def figure_goal_selection(a: Analysis, fig_dir: Path) -> None:
     """Which goal level 3 selects in training (§5.2-5.3): per GRAIL system, the mean share of training trials
     per segment whose goal is associated with each sphere (associations at the end), the rest in gray."""
-    cols = min(3, len(a.units))
-    rows = -(-len(a.units) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(max(5.6 * cols, 7.0), 3.6 * rows + 0.7), sharey=True,
-                             squeeze=False)
+    fig, axes, cols, _ = system_panels(len(a.units), 3.6, 0.7, min_width=7.0)
     labels = [*sphere_labels(a.run.cfg), "other goal units (no sphere) or none formed"]
     for ax, s in zip(axes.flat, a.units):
         shares = a.selection[s].mean(axis=0)
@@ -412,16 +422,9 @@ def figure_goal_selection(a: Analysis, fig_dir: Path) -> None:
         ax.set_ylim(-0.02, 1.02)
         ax.set_xlabel("training trials")
         ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10)
-    for ax in axes[:, 0]:
-        ax.set_ylabel("share of training trials")
-    for ax in list(axes.flat)[len(a.units):]:
-        ax.axis("off")
-    handles, names = axes.flat[0].get_legend_handles_labels()
-    ncol = min(len(names), 4 if cols > 1 else 2)
-    fig.legend(handles, names, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    legend_rows = close_system_panels(fig, axes, len(a.units), "share of training trials", 4)
     fig.suptitle("Goal selected in training, by the sphere its unit matches" + ("\n" if cols == 1 else " ")
                  + "(mean over replications)", fontsize=11)
-    legend_rows = -(-len(names) // ncol)
     fig.tight_layout(rect=(0, (0.2 + 0.22 * legend_rows) / fig.get_figheight(), 1, 0.95))
     save_figure(fig, fig_dir / "goal_selection.png", tight=False)
 
