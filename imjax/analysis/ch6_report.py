@@ -201,13 +201,19 @@ def schedule_changes(cfg) -> list[tuple[int, str]]:
     return sorted(out)
 
 
-def mark_schedule(ax, cfg, last_trial: int) -> None:
-    """A dashed vertical line, labelled at the top, where the spheres' schedule changes the world (up to
-    last_trial: a partial run's axis stays its own)."""
-    for t, label in (c for c in schedule_changes(cfg) if c[0] <= last_trial):
+SCHEDULE_TITLE_PAD = 24  # points: a panel title above mark_schedule's two-line labels
+
+
+def mark_schedule(ax, cfg, last_trial: int) -> float:
+    """A dashed vertical line where the spheres' schedule changes the world (up to last_trial: a partial
+    run's axis stays its own), labelled in two lines above the axes, clear of the curves; returns the pad
+    (points) a panel title needs above the labels (its default where there is none)."""
+    changes = [c for c in schedule_changes(cfg) if c[0] <= last_trial]
+    for t, label in changes:
         ax.axvline(t, color="gray", ls="--", lw=0.8)
-        ax.text(t, 1.0, f" {label}", transform=ax.get_xaxis_transform(), rotation=90, va="top", ha="right",
-                fontsize=7, color="dimgray")
+        ax.text(t, 1.01, label.replace(" ", "\n", 1).replace(" ", "\u00a0"), transform=ax.get_xaxis_transform(),
+                ha="center", va="bottom", fontsize=7, color="dimgray", linespacing=1.0)
+    return SCHEDULE_TITLE_PAD if changes else plt.rcParams["axes.titlepad"]
 
 
 def system_panels(n: int, panel_height: float, extra_height: float, min_width: float = 0.0):
@@ -243,8 +249,8 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
     for ax, s in zip(axes.flat, a.systems):
         success_bands(ax, a.x_trials, a.run.metrics["test_success"][a.idx[s]], labels, mean_label,
                       None if every else scored)
-        mark_schedule(ax, a.run.cfg, a.x_trials[-1])
-        ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10)
+        pad = mark_schedule(ax, a.run.cfg, a.x_trials[-1])
+        ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10, pad=pad)
     legend_rows = close_system_panels(fig, axes, len(a.systems), "test success", 5)
     fig.suptitle("Test success per sphere (median over replications, IQR shaded)", fontsize=11)
     fig.tight_layout(rect=(0, 0.035 * legend_rows / rows + 0.045, 1, 0.97))
@@ -255,6 +261,11 @@ def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
     """Box plots of the scores with every replication's score jittered sideways; ANOVA's p in the title."""
     fig, ax = plt.subplots(figsize=(1.2 * len(a.systems) + 2.5, 4.2))
     score_boxplot(ax, a.systems, [a.score[a.idx[s]] for s in a.systems], a.cap)
+    ax.set_ylim(0, max(ax.get_ylim()[1], 1.06 * a.score.max()))  # the top box and points clear of the frame
+    for t, label in schedule_changes(a.run.cfg):  # exp. 2: no score can come before sphere 4 appears
+        if t <= a.cap:
+            ax.axhline(t, color="gray", ls="--", lw=0.8)
+            ax.text(0.02, t, f" {label}", transform=ax.get_yaxis_transform(), va="bottom", fontsize=7, color="dimgray")
     ax.set_ylabel(f"trials to 95% mean test success (never: {a.cap:,})")
     an = a.test.get("anova")
     ax.set_title(f"score; one-way ANOVA p = {an['p']:.3g}" if an else f"score ({a.test.get('note', 'no test')})",
@@ -418,10 +429,10 @@ def figure_goal_selection(a: Analysis, fig_dir: Path) -> None:
         for k in range(a.n_spheres + 1):
             ax.plot(a.x_trials, shares[:, k], color=plt.cm.tab10(k) if k < a.n_spheres else "gray", lw=1.5,
                     label=labels[k])
-        mark_schedule(ax, a.run.cfg, a.x_trials[-1])
+        pad = mark_schedule(ax, a.run.cfg, a.x_trials[-1])
         ax.set_ylim(-0.02, 1.02)
         ax.set_xlabel("training trials")
-        ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10)
+        ax.set_title(f"{s} ({len(a.idx[s])} replications)", fontsize=10, pad=pad)
     legend_rows = close_system_panels(fig, axes, len(a.units), "share of training trials", 4)
     fig.suptitle("Goal selected in training, by the sphere its unit matches" + ("\n" if cols == 1 else " ")
                  + "(mean over replications)", fontsize=11)
@@ -475,8 +486,9 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
         L.append(f"| {s} | " + " | ".join(f"{c['right']} / {c['left']} / {c[NONE]}" for c in a.arm_counts[s]) + " |")
     if a.units:
         L += ["", "## Goal units associated with each sphere at the end", "",
-              "Per replication, the sphere each of its goal units matches (−: none); §5.5 exp. 3 expects no unit for a "
-              "sphere that lights only on its first 10 touches.", ""]
+              "Per replication, the sphere each of its goal units matches (−: none)"
+              + ("; §5.5 exp. 3 expects no unit for a sphere that lights only on its first 10 touches."
+                 if len(scored_spheres(cfg)) < a.n_spheres else "."), ""]
         for s, u in a.units.items():
             counts = {k + 1: int((u == k).any(axis=1).sum()) for k in range(a.n_spheres)}
             L += [f"- {s}: replications with a unit for each sphere: " + ", ".join(f"sphere {k} {v}/{len(u)}" for k, v in
