@@ -486,17 +486,16 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
         L.append(f"| {s} | " + " | ".join(f"{c['right']} / {c['left']} / {c[NONE]}" for c in a.arm_counts[s]) + " |")
     if a.units:
         L += ["", "## Goal units associated with each sphere at the end", "",
-              "Per replication, the sphere each of its goal units matches (−: none)"
+              "Replications with a goal unit associated with the sphere (the sphere its formed pattern matches best) / "
+              "with a formed unit whose pattern matches the sphere's event at all (ER-M peak > 0.95: one unit may match "
+              "two spheres, and a test of a sphere selects among these)"
               + ("; §5.5 exp. 3 expects no unit for a sphere that lights only on its first 10 touches."
-                 if len(scored_spheres(cfg)) < a.n_spheres else "."), ""]
+                 if len(scored_spheres(cfg)) < a.n_spheres else "."), "",
+              "| system | " + " | ".join(f"sphere {g}" for g in spheres) + " |", "|---|" + "---|" * a.n_spheres]
         for s, u in a.units.items():
-            counts = {k + 1: int((u == k).any(axis=1).sum()) for k in range(a.n_spheres)}
-            L += [f"- {s}: replications with a unit for each sphere: " + ", ".join(f"sphere {k} {v}/{len(u)}" for k, v in
-                                                                                  counts.items())]
             matched = a.matching[s].sum(axis=0)
-            L += [f"- {s}: replications with a formed unit whose pattern matches each sphere's event (a unit may "
-                  "match two spheres; a test of a sphere selects among these): "
-                  + ", ".join(f"sphere {k + 1} {int(v)}/{len(u)}" for k, v in enumerate(matched))]
+            L.append(f"| {s} | " + " | ".join(f"{int((u == k).any(axis=1).sum())} / {int(matched[k])} of {len(u)}"
+                                             for k in range(a.n_spheres)) + " |")
         tail = tail_segments(len(a.x_trials))
         first = int(a.x_trials[tail][0]) - tps
         L += ["", "## Goal selection in training", "",
