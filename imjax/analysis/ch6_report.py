@@ -65,17 +65,22 @@ def learnt_arms(system: str, expert_q: np.ndarray, test_goal: np.ndarray, spec) 
     return out
 
 
+def unit_matches(formed: np.ndarray, peaks: np.ndarray) -> np.ndarray:
+    """[n_units, n_spheres]: formed goal unit u matches sphere s's event (ER-M peak > 0.95, §5.3)."""
+    return formed[:, None] & (peaks > MATCH_THRESHOLD)
+
+
 def associations(formed: np.ndarray, peaks: np.ndarray) -> np.ndarray:
     """[n_units] the sphere each formed goal unit is associated with: the sphere whose event it matches
     (ER-M peak > 0.95, §5.3) with the highest peak; −1 for a unit not formed or matching none."""
-    match = formed[:, None] & (peaks > MATCH_THRESHOLD)
+    match = unit_matches(formed, peaks)
     return np.where(match.any(axis=1), np.argmax(np.where(match, peaks, -np.inf), axis=1), -1)
 
 
 def matching_spheres(formed: np.ndarray, peaks: np.ndarray) -> np.ndarray:
     """[n_spheres] whether some formed goal unit matches each sphere's event (ER-M peak > 0.95, §5.3): the
     spheres a test can select a goal for. One unit may match two spheres (associations keeps its best)."""
-    return (formed[:, None] & (peaks > MATCH_THRESHOLD)).any(axis=0)
+    return unit_matches(formed, peaks).any(axis=0)
 
 
 def goal_selection_shares(trial_goal: np.ndarray, unit_sphere: np.ndarray, n_spheres: int) -> np.ndarray:
@@ -159,15 +164,14 @@ def analyse(run: SavedRun) -> Analysis:
             summary[s]["formed_goals_at_end"] = float(m["goal_formed"][k, -1, : SYSTEMS[s].goal_units].sum(axis=1).mean())
     arm_counts = {s: [{name: sum(rows[i][f"arm_sphere{g + 1}"] == name for i in idx[s]) for name in (*ARM_NAMES, NONE)}
                       for g in range(n_spheres)] for s in systems}
-    units = {s: np.stack([associations(m["goal_formed"][i, -1, : SYSTEMS[s].goal_units],
-                                       m["goal_erm_peak"][i, -1, : SYSTEMS[s].goal_units]) for i in idx[s]])
-             for s in systems if SYSTEMS[s].events}
-    matching = {s: np.stack([matching_spheres(m["goal_formed"][i, -1, : SYSTEMS[s].goal_units],
-                                              m["goal_erm_peak"][i, -1, : SYSTEMS[s].goal_units]) for i in idx[s]])
-                for s in units}
-    selection = {s: np.stack([goal_selection_shares(m["trial_goal"][i], units[s][n], n_spheres)
-                              for n, i in enumerate(idx[s])]) for s in units}
-    for s in units:
+    units, matching, selection = {}, {}, {}
+    for s in [g for g in systems if SYSTEMS[g].events]:  # each GRAIL replication's goal units at the end
+        ends = [(m["goal_formed"][i, -1, : SYSTEMS[s].goal_units], m["goal_erm_peak"][i, -1, : SYSTEMS[s].goal_units])
+                for i in idx[s]]
+        units[s] = np.stack([associations(f, p) for f, p in ends])
+        matching[s] = np.stack([matching_spheres(f, p) for f, p in ends])
+        selection[s] = np.stack([goal_selection_shares(m["trial_goal"][i], units[s][n], n_spheres)
+                                 for n, i in enumerate(idx[s])])
         tail = tail_segments(selection[s].shape[1])
         summary[s]["last_training_goal_shares"] = selection[s][:, tail].mean(axis=(0, 1)).round(4).tolist()
     return Analysis(run, cap, n_spheres, score, final, systems, idx, rows, summary,

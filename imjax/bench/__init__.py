@@ -32,6 +32,13 @@ def batch_sizes(text: str) -> list[int]:
     return [int(b) for b in text.split(",")]
 
 
+def same_arrays(a: dict, b: dict) -> bool:
+    """Whether two runs' metrics (name -> array) are the same arrays, bit for bit."""
+    import numpy as np
+
+    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
 def write_json(out: Path | None, figures: dict) -> None:
     """The figures, with the XLA_FLAGS they were measured under (compiler options change the timings)."""
     if out is not None:

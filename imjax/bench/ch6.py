@@ -18,9 +18,8 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from imjax.bench import add_common, batch_sizes, write_json
+from imjax.bench import add_common, batch_sizes, same_arrays, write_json
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.engine.runner import device_description
 from imjax.experiments import ch5, ch6
@@ -66,11 +65,6 @@ def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_st
     figures, rows = time_training_segment(ch6.build_plan(cfg))
     return {**figures, "system": "+".join(systems), "trials_per_segment": trials, "max_steps": max_steps,
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}, rows
-
-
-def same_arrays(a: dict, b: dict) -> bool:
-    """Whether two segments' metrics by row are the same arrays, bit for bit."""
-    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
 
 
 def add_arguments(p) -> None:

@@ -16,7 +16,7 @@ import jax
 import numpy as np
 
 from imjax import config as cfgmod
-from imjax.bench import add_common, write_json
+from imjax.bench import add_common, same_arrays, write_json
 from imjax.bench.ch4 import add_engine_arguments
 from imjax.engine import run
 from imjax.engine.runner import device_description
@@ -35,7 +35,7 @@ def sweep_slice_config(trials: int, grouping: str = "auto", base: ch4.Ch4Config 
 def compare(a: dict[str, np.ndarray], b: dict[str, np.ndarray]) -> dict:
     """identical: every array equal; max_abs_difference per metric."""
     diff = {k: float(np.max(np.abs(a[k].astype(np.float64) - b[k].astype(np.float64)), initial=0.0)) for k in a}
-    return {"identical": all(np.array_equal(a[k], b[k]) for k in a) and a.keys() == b.keys(),
+    return {"identical": same_arrays(a, b),
             "max_abs_difference": diff}
 
 

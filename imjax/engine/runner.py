@@ -195,8 +195,8 @@ def _fingerprint(plan: Plan, config_text: str | None) -> str:
 
 
 class CallRecord(NamedTuple):
-    """One call of a run: its wall seconds, the devices it ran on (run_info.device_text's words; None where
-    a checkpoint written before calls recorded their devices holds none) and the segments done at its end."""
+    """One call of a run: its wall seconds, the devices it ran on (device_words; None where a checkpoint
+    written before calls recorded their devices holds none) and the segments done at its end."""
     seconds: float
     device: str | None = None
     segments: int | None = None
