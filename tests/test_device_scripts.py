@@ -1,6 +1,7 @@
 """The device-session shell scripts (scripts/device/): land_runs.sh lands what full_runs.sh returns (whole
 or in pieces, complete or stopped by its criterion) and leaves a resumable run's unfinished pieces alone;
-park_results.sh moves the committed results' large files out of the tree and back."""
+park_results.sh moves the committed results' large files out of the tree and back; keep_unfinished.sh keeps
+an unfinished run across sessions."""
 
 import json
 import shutil
@@ -80,3 +81,29 @@ def test_park_results_moves_committed_results_but_configs_out_and_back_and_notes
                        env=env)
     assert r.returncode == 0, r.stderr
     assert big.stat().st_size == 5_000_001 and small.read_text() == "figure" and not store.exists()
+
+
+def test_keep_unfinished_saves_a_run_in_pieces_and_loads_it_back(tmp_path):
+    """keep_unfinished.sh: an unfinished run (runs/ is ignored) is kept under results/unfinished/ for the next
+    session's checkout, without metrics.npz; load rebuilds runs/NAME and the .carry pieces full_runs.sh reads."""
+    repo = tmp_path / "repo"
+    run = repo / "runs" / "exp"
+    run.mkdir(parents=True)
+    (run / "checkpoint.npz").write_bytes(bytes(range(256)) * 100)
+    (run / "metrics.npz").write_text("the checkpoint holds these too")
+    (run / "config.toml").write_text("experiment = 'ch6'")
+    script = ["bash", str(SCRIPTS / "keep_unfinished.sh")]
+    r = subprocess.run(script + ["load", "exp"], cwd=repo, capture_output=True, text=True)
+    assert r.returncode == 1 and "no pieces kept" in r.stderr
+    r = subprocess.run(script + ["save", "exp"], cwd=repo, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert [p.name for p in (repo / "results" / "unfinished" / "exp").iterdir()] == ["exp.tgz.part-aa"]
+    shutil.rmtree(repo / "runs")
+    r = subprocess.run(script + ["load", "exp"], cwd=repo, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (run / "checkpoint.npz").read_bytes() == bytes(range(256)) * 100
+    assert (run / "config.toml").exists() and not (run / "metrics.npz").exists()
+    assert (repo / ".carry" / "exp.tgz.part-aa").read_bytes() == \
+        (repo / "results" / "unfinished" / "exp" / "exp.tgz.part-aa").read_bytes()
+    r = subprocess.run(script + ["save", "other"], cwd=repo, capture_output=True, text=True)
+    assert r.returncode == 1 and "runs/other/checkpoint.npz: no such file" in r.stderr
