@@ -105,5 +105,9 @@ def test_keep_unfinished_saves_a_run_in_pieces_and_loads_it_back(tmp_path):
     assert (run / "config.toml").exists() and not (run / "metrics.npz").exists()
     assert (repo / ".carry" / "exp.tgz.part-aa").read_bytes() == \
         (repo / "results" / "unfinished" / "exp" / "exp.tgz.part-aa").read_bytes()
+    (run / "checkpoint.npz").write_bytes(b"a later segment")  # not replaced by the older pieces
+    r = subprocess.run(script + ["load", "exp"], cwd=repo, capture_output=True, text=True)
+    assert r.returncode == 1 and "runs/exp exists" in r.stderr
+    assert (run / "checkpoint.npz").read_bytes() == b"a later segment"
     r = subprocess.run(script + ["save", "other"], cwd=repo, capture_output=True, text=True)
     assert r.returncode == 1 and "runs/other/checkpoint.npz: no such file" in r.stderr

@@ -5,7 +5,7 @@
 # park_results.sh parks them with the other results files, so they never travel twice to the device.
 #   bash scripts/device/keep_unfinished.sh save NAME    runs/NAME -> results/unfinished/NAME/ (then commit it)
 #   bash scripts/device/keep_unfinished.sh load NAME    results/unfinished/NAME/ -> runs/NAME and .carry/ (for
-#                                                       full_runs.sh's resumable_part), unless runs/NAME exists
+#                                                       full_runs.sh's resumable_part); refused where runs/NAME exists
 #   bash scripts/device/keep_unfinished.sh drop NAME    once the run has landed (then commit the removal)
 set -eu -o pipefail
 name=${2:?usage: keep_unfinished.sh save|load|drop NAME}
@@ -18,8 +18,9 @@ case ${1:-} in
     du -sh "$kept" ;;
   load)
     ls "$kept"/"$name".tgz.part-* >/dev/null 2>&1 || { echo "$kept: no pieces kept" >&2; exit 1; }
-    if [ -d "runs/$name" ]; then echo "runs/$name exists: left as it is" >&2; else
-      mkdir -p runs && cat "$kept"/"$name".tgz.part-* | tar xz -C runs; fi
+    # runs/NAME may hold segments the kept pieces lack: neither it nor .carry/ is replaced by older ones
+    if [ -d "runs/$name" ]; then echo "runs/$name exists (save it, or remove it, first)" >&2; exit 1; fi
+    mkdir -p runs && cat "$kept"/"$name".tgz.part-* | tar xz -C runs
     mkdir -p .carry && rm -f .carry/"$name".tgz.part-* && cp "$kept"/"$name".tgz.part-* .carry/
     echo "runs/$name and .carry/$name.tgz.part-* from $kept" ;;
   drop) git rm -rq "$kept" 2>/dev/null || rm -rf "$kept" ;;
