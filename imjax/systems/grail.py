@@ -117,13 +117,14 @@ class EventGoals:
         touched = touches[arm] & memory.spheres.present
         given_achieved = indexing.take(touched, goal)
         u = jax.random.uniform(key, (self.n_spheres,))
-        spheres = icub_reach.light_spheres(memory.spheres, self.schedule, touched, u, memory.trials)
-        event = jnp.any(spheres.lit)
+        lit = icub_reach.light_spheres(memory.spheres, self.schedule, touched, u, memory.trials)
+        spheres = jax.tree.map(lambda a, b: jnp.where(active, a, b), lit, memory.spheres)  # idle: as it was
+        event = jnp.any(spheres.lit) & active
 
         def level1(goals):
             event_map = vision.event_map(self.images, spheres.lit).reshape(-1)
             achieved = jnp.where(memory.given, given_achieved, goal_formation.matched(goals, goal, event_map))
-            goals, winner = goal_formation.learn(goals, event_map, gate=event & active & ~memory.given)
+            goals, winner = goal_formation.learn(goals, event_map, gate=event & ~memory.given)
             from_irv = jnp.max(jnp.where(event_map > 0, indexing.take(goals.v, winner), 0.0))
             return (achieved, goals, jnp.where(event, winner, -1).astype(jnp.int32),
                     jnp.where(event, from_irv, 0.0).astype(jnp.float32))
@@ -132,8 +133,11 @@ class EventGoals:
             return memory.given & given_achieved, goals, jnp.int32(-1), jnp.float32(0.0)
 
         if self.quiet_step_skip:
-            achieved, goals, winner, from_irv = jax.lax.cond(replications.any_replication(event), level1, quiet,
-                                                             memory.goals)
+            # a while_loop of 0 or 1 iterations, not a lax.cond: its carry is updated in place, where a cond's
+            # quiet branch copies the 2 × n_goals × 4,800-float memory (XLA's CPU code, every quiet step)
+            _, achieved, goals, winner, from_irv = jax.lax.while_loop(
+                lambda c: c[0], lambda c: (jnp.array(False), *level1(c[2])),
+                (replications.any_replication(event), *quiet(memory.goals)))
         else:
             achieved, goals, winner, from_irv = level1(memory.goals)
         record = {"sphere": jnp.where(jnp.any(touched), jnp.argmax(touched), -1).astype(jnp.int32),

@@ -121,13 +121,15 @@ class Goals(Protocol):
 
     def step(self, memory, touches, arm, goal, key, active) -> tuple:
         """(achieved, trial ends, memory, record) of a control step: touches [2, n_spheres] of the step's
-        new configuration, arm the moving arm; record: the trial's entries if it ends here (trial_record)."""
+        new configuration, arm the moving arm; record: the trial's entries if it ends here (trial_record).
+        An idle replication (active False) gets its memory back unchanged: train_step does not select over
+        the memory, which in GRAIL is ~100,000 floats a replication (a pass over it every step)."""
 
     def trial_record(self, n: int) -> dict:
         """An empty per-trial record of n trials (the block's ``record``)."""
 
     def next_trial(self, memory, end) -> Any:
-        """The memory when a trial ends (end True) and the next begins."""
+        """The memory when a trial ends (end True) and the next begins; end False: memory unchanged."""
 
     def test_goals(self, memory) -> tuple[jnp.ndarray, jnp.ndarray]:
         """(goal unit, valid) per sphere [n_spheres]: the goal a test of the sphere selects; a sphere
@@ -363,7 +365,7 @@ class GoalExpertSystem:
 
         # an idle replication stays as it was
         keep = lambda new, old: jax.tree.map(lambda a, c: jnp.where(active, a, c), new, old)  # noqa: E731
-        memory = keep(self.goals.next_trial(memory, end), st.memory)
+        memory = self.goals.next_trial(memory, end)  # unchanged where idle: Goals.step, end = done & active
         fresh_arms, fresh = self._new_trial(k_next, arms_next, goal_q, expert_q, tp, params, (cands, touches[1:]),
                                             memory)
         cont = Trial(tr.goal, tr.expert, t, noise, tr.p_start, tr.learns)
