@@ -172,3 +172,21 @@ def test_any_replication_is_one_unbatched_answer_under_the_engines_vmap_and_x_el
     np.testing.assert_array_equal(jax.vmap(branch)(jnp.array([False, True])), [1.0, 2.0])  # unnamed: per replication
     assert "cond" not in str(jax.make_jaxpr(jax.vmap(branch))(jnp.array([False, True])))  # ... both computed
     assert not bool(any_replication(jnp.array(False)))
+
+
+def test_threefry_unrolled_on_the_cpu_gives_the_rolled_loops_bits():
+    """imjax/_cpu_threefry.py: the draws of a jitted function equal those JAX's rolled CPU lowering gave
+    (values taken with plain jax, before imjax registered the unrolled one), and no loop is left."""
+    from imjax import _cpu_threefry
+
+    key = jax.random.key(0)
+    f = jax.jit(lambda k: (jax.random.normal(k, (5,)), jax.random.uniform(jax.random.fold_in(k, 3), (3,)),
+                           jax.random.key_data(jax.random.split(k, 2))))
+    normal, uniform, split = f(key)
+    np.testing.assert_array_equal(np.asarray(normal, np.float32), np.float32(
+        [1.622642159461975, 2.0252647399902344, -0.4335944354534149, -0.07861734926700592, 0.17609089612960815]))
+    np.testing.assert_array_equal(np.asarray(uniform, np.float32),
+                                  np.float32([0.26698946952819824, 0.733950138092041, 0.9537230730056763]))
+    np.testing.assert_array_equal(np.asarray(split), np.uint32([[1797259609, 2579123966], [928981903, 3453687069]]))
+    if jax.default_backend() == "cpu" and _cpu_threefry.UNROLLED:
+        assert "while" not in f.lower(key).as_text()

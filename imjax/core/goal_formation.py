@@ -77,9 +77,18 @@ def learn(mem: GoalMemory, event_map: jnp.ndarray, gate=True) -> tuple[GoalMemor
     return jax.tree.map(lambda a, b: jnp.where(gate, a, b), new, mem), g
 
 
+def _reaches_formation(v_rows: jnp.ndarray) -> jnp.ndarray:
+    return jnp.max(v_rows, axis=-1) >= FORMATION_THRESHOLD
+
+
 def formed(mem: GoalMemory) -> jnp.ndarray:
     """[n_goals] bool: goal g can reach the formation threshold (max_j v_gj ≥ 0.25, §5.2)."""
-    return jnp.max(mem.v, axis=1) >= FORMATION_THRESHOLD
+    return _reaches_formation(mem.v)
+
+
+def goal_formed(mem: GoalMemory, goal) -> jnp.ndarray:
+    """formed(mem)[goal], reading goal's row only (a training step asks it of the selected goal)."""
+    return _reaches_formation(mem.v[goal])
 
 
 def erm_activation(mem: GoalMemory, goal, event_map: jnp.ndarray) -> jnp.ndarray:

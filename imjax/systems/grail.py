@@ -106,7 +106,7 @@ class EventGoals:
                            jnp.zeros((), jnp.int32), jnp.asarray(given, bool))
 
     def learns(self, memory: EventMemory, goal):
-        return memory.given | (indexing.take(goal_formation.formed(memory.goals).astype(jnp.float32), goal) > 0)
+        return memory.given | goal_formation.goal_formed(memory.goals, goal)
 
     def step(self, memory: EventMemory, touches, arm, goal, key, active):
         """The step's touch, lighting, event map, goal matching and level-1 learning (§5.1-5.3).
