@@ -10,6 +10,7 @@ import numpy as np
 from imjax.engine.runner import SegmentRunner
 from imjax.experiments import ch5, ch6
 from imjax.systems import grail
+from imjax.systems import icub_goal_expert as ge
 
 
 def test_a_padded_system_runs_as_its_own():
@@ -49,14 +50,17 @@ def _segments(plan):
 
 
 def test_skipping_level_1_in_quiet_steps_changes_no_array(monkeypatch):
-    """Steps in which no replication sees an event skip the event map, matching and learning (one lax.cond on
-    whether any replication of the engine's vmapped group has an event): the same arrays, bit for bit, as
-    computing level 1 in every step; the run has events (lit trials) and quiet steps."""
+    """Steps in which no replication sees an event skip the event map, matching and learning, and steps in which
+    no trial ends skip the next trial's start candidates' kinematics (each a 0-or-1-iteration loop on whether
+    any replication of the engine's vmapped group has one): the same arrays, bit for bit, as computing both in
+    every step; the run has events (lit trials), trial ends and quiet steps."""
     cfg = ch6.Ch6Config(systems=("GRAIL",), replications=3, world=ch6.Ch6World(sphere_radius=0.1),  # touched often
                         protocol=ch5.Ch5Protocol(trials=8, trials_per_segment=8, test_trials_per_goal=2, max_steps=150))
     skipping = _segments(ch6.build_plan(cfg))
+    assert ch6.build_system(cfg).start_touch_skip  # on the CPU both skips are on by default
     monkeypatch.setattr(grail, "QUIET_STEP_SKIP", False)
-    assert not ch6.build_system(cfg).goals.quiet_step_skip
+    monkeypatch.setattr(ge, "START_TOUCH_SKIP", False)
+    assert not ch6.build_system(cfg).goals.quiet_step_skip and not ch6.build_system(cfg).start_touch_skip
     every_step = _segments(ch6.build_plan(cfg))
     assert 0 < skipping["trial_lit"].sum() < skipping["trial_steps"].sum()
     for key in every_step:

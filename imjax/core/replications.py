@@ -18,3 +18,11 @@ def any_replication(x) -> jnp.ndarray:
         return jax.lax.psum(jnp.asarray(x, jnp.int32), REPLICATIONS) > 0
     except NameError:  # the axis name is unbound
         return jnp.asarray(x, bool)
+
+
+def if_any_replication(x, fn, value):
+    """fn(value) where the bool x holds in some replication of the group (any_replication), else value, which
+    fn maps to a value of the same structure. A while_loop of 0 or 1 iterations, not a ``lax.cond``: XLA's
+    CPU code updates a loop's carry in place, where a conditional's pass-through branch copies it
+    (docs/decisions.md "Chapter 6: exp. 1's step on the CPU")."""
+    return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.array(False), fn(c[1])), (any_replication(x), value))[1]

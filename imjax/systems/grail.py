@@ -133,11 +133,8 @@ class EventGoals:
             return memory.given & given_achieved, goals, jnp.int32(-1), jnp.float32(0.0)
 
         if self.quiet_step_skip:
-            # a while_loop of 0 or 1 iterations, not a lax.cond: its carry is updated in place, where a cond's
-            # quiet branch copies the 2 × n_goals × 4,800-float memory (XLA's CPU code, every quiet step)
-            _, achieved, goals, winner, from_irv = jax.lax.while_loop(
-                lambda c: c[0], lambda c: (jnp.array(False), *level1(c[2])),
-                (replications.any_replication(event), *quiet(memory.goals)))
+            achieved, goals, winner, from_irv = replications.if_any_replication(
+                event, lambda quiet_out: level1(quiet_out[1]), quiet(memory.goals))
         else:
             achieved, goals, winner, from_irv = level1(memory.goals)
         record = {"sphere": jnp.where(jnp.any(touched), jnp.argmax(touched), -1).astype(jnp.int32),

@@ -22,11 +22,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.core import actor_critic, indexing, predictors, rbf, selector, signals
+from imjax.core import actor_critic, indexing, predictors, rbf, replications, selector, signals
 from imjax.envs import icub_reach
 
 N_JOINTS = icub_reach.N_ARM_JOINTS
 EXPERTS_PER_ARM = 4  # DS's experts per arm (§4.2: 4 + 4)
+# speed only (the same arrays): the next trial's start candidates' kinematics only in steps where some
+# replication's trial ends; None: on where JAX's default backend is the CPU, off elsewhere (a GPU's step is
+# latency-bound, and the loop's predicate would go to the host every step, as grail.QUIET_STEP_SKIP's does)
+START_TOUCH_SKIP: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -245,6 +249,7 @@ class GoalExpertSystem:
             raise ValueError("the two arms' joint ranges differ: one RBF grid cannot serve both")
         self.grid = rbf.RBFGrid(tuple(map(float, lo)), tuple(map(float, hi)), (spec.grid_size,) * N_JOINTS)
         self.own_variant = spec.variant()
+        self.start_touch_skip = jax.default_backend() == "cpu" if START_TOUCH_SKIP is None else START_TOUCH_SKIP
 
     def variant(self, params: GoalExpertParams) -> Variant:
         """The replication's system (params.variant, else the spec's own)."""
@@ -327,14 +332,21 @@ class GoalExpertSystem:
         learns = tr.learns.astype(jnp.float32)  # levels 2-4 learn from this trial (Goals.learns)
         arm, feat, expert, o, o_noisy, noise, arms_next = self._act(k_noise, st.arms, tr, st.experts, st.competence,
                                                                     params)
-        # one kinematics call: this step's fingertips and the next trial's start candidates
         cands = self._start_candidates(k_next)
-        touches = jax.vmap(lambda c: self.world.touching(c, params.spheres))(jnp.concatenate([arms_next.q[None], cands]))
+        touching = jax.vmap(lambda c: self.world.touching(c, params.spheres))
+        if self.start_touch_skip:  # the step's fingertips; the next trial's candidates' below, if a trial ends
+            touches = touching(arms_next.q[None])
+        else:  # one kinematics call: this step's fingertips and the next trial's start candidates
+            touches = touching(jnp.concatenate([arms_next.q[None], cands]))
         reached, ends, memory, record = self.goals.step(st.memory, touches[0], arm, tr.goal,
                                                         jax.random.fold_in(k_noise, 1), active)
         t = tr.t + 1
         timeout = (~ends) & (t >= s.max_steps)
         done = ends | timeout
+        cand_touches = touches[1:]
+        if self.start_touch_skip:
+            cand_touches = replications.if_any_replication(
+                done & active, lambda _: touching(cands), jnp.zeros((s.start_candidates,) + touches.shape[1:], bool))
         feat_next = rbf.activations(self.grid, self.arm_angles(arms_next.q, arm))
         delta = actor_critic.td_error(reached.astype(jnp.float32), actor_critic.value(expert, feat),
                                       actor_critic.value(expert, feat_next), ends, params.expert.gamma)
@@ -366,7 +378,7 @@ class GoalExpertSystem:
         # an idle replication stays as it was
         keep = lambda new, old: jax.tree.map(lambda a, c: jnp.where(active, a, c), new, old)  # noqa: E731
         memory = self.goals.next_trial(memory, end)  # unchanged where idle: Goals.step, end = done & active
-        fresh_arms, fresh = self._new_trial(k_next, arms_next, goal_q, expert_q, tp, params, (cands, touches[1:]),
+        fresh_arms, fresh = self._new_trial(k_next, arms_next, goal_q, expert_q, tp, params, (cands, cand_touches),
                                             memory)
         cont = Trial(tr.goal, tr.expert, t, noise, tr.p_start, tr.learns)
         trial = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh, cont)
