@@ -3,7 +3,7 @@
 On the CPU JAX lowers threefry2x32 as a 5-iteration while loop (less code to compile); on a GPU it
 unrolls it. Inside a training step's while_loop each random draw then runs its own inner loop: chapter
 6's step makes about a dozen draws, and on the 2-core CPU the inner loops cost ~20% of exp. 1's step
-(docs/decisions.md "threefry unrolled on the CPU"). The unrolled lowering is JAX's own (the one other
+(docs/decisions.md "Chapter 6: exp. 1's step on the CPU"). The unrolled lowering is JAX's own (the one other
 platforms use): the same rounds in the same order, so every array is bit for bit what it was
 (tests/test_core.py checks draws against values taken before the change). The hook is JAX-internal: where
 a JAX version lacks it, nothing changes.

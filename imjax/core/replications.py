@@ -26,3 +26,10 @@ def if_any_replication(x, fn, value):
     CPU code updates a loop's carry in place, where a conditional's pass-through branch copies it
     (docs/decisions.md "Chapter 6: exp. 1's step on the CPU")."""
     return jax.lax.while_loop(lambda c: c[0], lambda c: (jnp.array(False), fn(c[1])), (any_replication(x), value))[1]
+
+
+def skips_rare_work(setting: bool | None) -> bool:
+    """Whether a system runs its rarely needed work under if_any_replication: `setting`, or where it is None, on
+    where JAX's default backend is the CPU and off elsewhere (on a GPU the loop's predicate goes to the host
+    every step, which costs more than the work saved: docs/decisions.md, grail.QUIET_STEP_SKIP)."""
+    return jax.default_backend() == "cpu" if setting is None else bool(setting)

@@ -92,7 +92,7 @@ class EventGoals:
         self.images = jnp.asarray(maps, bool)  # [n_spheres, 60, 80]
         self.maps = self.images.reshape(self.images.shape[0], -1)  # [n_spheres, n_pixels]
         self.schedule = schedule
-        self.quiet_step_skip = jax.default_backend() == "cpu" if QUIET_STEP_SKIP is None else QUIET_STEP_SKIP
+        self.quiet_step_skip = replications.skips_rare_work(QUIET_STEP_SKIP)
 
     @property
     def n_spheres(self) -> int:
