@@ -38,30 +38,35 @@ def test_a_padded_system_runs_as_its_own():
         assert not a["expert_q"][..., np.flatnonzero(~v.expert_mask)].any()  # never chosen, never learnt
 
 
-def _segments(plan):
-    """Every segment's metrics by row, stacked along a segment axis."""
+def _segments(plan, with_state=False):
+    """Every segment's metrics by row, stacked along a segment axis (and with_state: the final state's arrays,
+    as state_0, state_1, ...)."""
     runner = SegmentRunner(plan)
     state = runner.initial_state()
     out = []
     for k in range(plan.n_segments):
         state, m = runner.segment(state, k)
         out.append(runner.rows_of(m))
-    return {key: np.stack([o[key] for o in out], axis=1) for key in out[0]}
+    metrics = {key: np.stack([o[key] for o in out], axis=1) for key in out[0]}
+    if with_state:
+        metrics.update({f"state_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(state))})
+    return metrics
 
 
 def test_skipping_level_1_in_quiet_steps_changes_no_array(monkeypatch):
-    """Steps in which no replication sees an event skip the event map, matching and learning, and steps in which
-    no trial ends skip the next trial's start candidates' kinematics (each a 0-or-1-iteration loop on whether
-    any replication of the engine's vmapped group has one): the same arrays, bit for bit, as computing both in
-    every step; the run has events (lit trials), trial ends and quiet steps."""
+    """Level 1 (event map, matching, learning) runs for only the replications that see an event in a step
+    (replications.only_where), and steps in which no trial ends skip the next trial's start candidates'
+    kinematics (a 0-or-1-iteration loop on whether any replication of the engine's vmapped group has one): the
+    same metrics and final state (IR-V and ER-M weights included), bit for bit, as computing both for every
+    replication in every step; the run has events (lit trials), trial ends and quiet steps."""
     cfg = ch6.Ch6Config(systems=("GRAIL",), replications=3, world=ch6.Ch6World(sphere_radius=0.1),  # touched often
                         protocol=ch5.Ch5Protocol(trials=8, trials_per_segment=8, test_trials_per_goal=2, max_steps=150))
-    skipping = _segments(ch6.build_plan(cfg))
+    skipping = _segments(ch6.build_plan(cfg), with_state=True)
     assert ch6.build_system(cfg).start_touch_skip  # on the CPU both skips are on by default
     monkeypatch.setattr(grail, "QUIET_STEP_SKIP", False)
     monkeypatch.setattr(ge, "START_TOUCH_SKIP", False)
     assert not ch6.build_system(cfg).goals.quiet_step_skip and not ch6.build_system(cfg).start_touch_skip
-    every_step = _segments(ch6.build_plan(cfg))
+    every_step = _segments(ch6.build_plan(cfg), with_state=True)
     assert 0 < skipping["trial_lit"].sum() < skipping["trial_steps"].sum()
     for key in every_step:
         np.testing.assert_array_equal(skipping[key], every_step[key], err_msg=key)

@@ -174,6 +174,56 @@ def test_any_replication_is_one_unbatched_answer_under_the_engines_vmap_and_x_el
     assert not bool(any_replication(jnp.array(False)))
 
 
+def _level1_like(maps):
+    """A goal-formation step whose map is built inside it from booleans (the chain XLA rounds differently in a
+    batch of one than in a batch of two or more)."""
+    from imjax.core import goal_formation
+    from imjax.envs import vision
+
+    def fn(value, lit, gate):
+        event_map = vision.event_map(maps, lit).reshape(-1)
+        memory, winner = goal_formation.learn(value[0], event_map, gate=gate)
+        return memory, winner
+
+    return fn
+
+
+def test_only_where_runs_fn_for_only_the_replications_where_x_holds_with_the_batched_arithmetic():
+    """replications.only_where under a vmap: fn's result where x holds, the value elsewhere, bit for bit the same
+    as fn vmapped over the whole batch and selected; fn works on two rows at a time (a batch of two), whatever
+    the batch's size; no replication, an odd number and all of them; a nested vmap; unbatched, x decides."""
+    from imjax.core import goal_formation
+    from imjax.core.replications import only_where
+
+    maps = jax.random.uniform(jax.random.key(1), (4, 60, 80)) < 0.05  # level 1's sizes: 4,800 pixels, 10 goals
+    fn = _level1_like(maps)
+    for batch, p in ((1, 1.0), (2, 0.5), (5, 0.5), (12, 0.0), (12, 0.4), (12, 1.0)):
+        ks = jax.random.split(jax.random.key(batch), 3)
+        value = (jax.vmap(lambda k: goal_formation.init(k, 4800))(jax.random.split(ks[0], batch)),
+                 jnp.full((batch,), -1, jnp.int32))
+        lit = jax.random.uniform(ks[1], (batch, 4)) < 0.5
+        x = jax.random.uniform(ks[2], (batch,)) < p
+        gate = jnp.ones((batch,), bool)
+        got = jax.jit(jax.vmap(lambda v, lit_, g, x_: only_where(x_, fn, v, lit_, g)))(value, lit, gate, x)
+        every = jax.jit(jax.vmap(fn))(value, lit, gate)
+        want = jax.tree.map(lambda a, b: jnp.where(x.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), every, value)
+        for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want)):
+            np.testing.assert_array_equal(g, w, err_msg=f"batch {batch}, {int(x.sum())} with x")
+    jaxpr = str(jax.make_jaxpr(jax.vmap(lambda v, lit_, g, x_: only_where(x_, fn, v, lit_, g)))(value, lit, gate, x))
+    assert "f32[2,10,4800]" in jaxpr and "f32[12,10,4800]" in jaxpr.split("while")[0]  # the loop's fn: two rows
+    nested = jax.vmap(jax.vmap(lambda v, lit_, g, x_: only_where(x_, fn, v, lit_, g)))
+    two = lambda a: a.reshape((3, 4) + a.shape[1:])  # noqa: E731
+    got = nested(*jax.tree.map(two, (value, lit, gate, x)))
+    np.testing.assert_array_equal(got[1], jax.tree.map(two, want)[1])
+    np.testing.assert_allclose(got[0].w, jax.tree.map(two, want)[0].w, rtol=1e-6)
+    one = jax.tree.map(lambda a: a[0], (value, lit, gate))
+    for flag in (True, False):
+        out = only_where(jnp.array(flag), fn, *one)
+        ref = fn(*one) if flag else one[0]
+        for g, w in zip(jax.tree.leaves(out), jax.tree.leaves(ref)):
+            np.testing.assert_allclose(g, w, rtol=1e-6)
+
+
 def test_threefry_unrolled_on_the_cpu_gives_the_rolled_loops_bits():
     """imjax/_cpu_threefry.py: the draws of a jitted function equal those JAX's rolled CPU lowering gave
     (values taken with plain jax, before imjax registered the unrolled one), and no loop is left."""

@@ -7,9 +7,10 @@
   batch size: replication-steps/s over one timed segment, sequential step, compile time; GRAIL's cost as
   a ratio to DS's measured in the same call; the empty while_loop iteration (the loop floor);
 - exp. 1's six systems (batch // 6 replications each) as the run's one group, as a ratio to GRAIL alone;
-- GRAIL with level 1 computed in every step (grail.QUIET_STEP_SKIP off), as the ratio of GRAIL's step
-  skipping level 1 in steps where no replication sees an event (the other lines) to it: the same arrays
-  either way (the runs skip on the CPU only: systems/grail.py), which the bench checks on its backend.
+- GRAIL with level 1 computed for every replication in every step (grail.QUIET_STEP_SKIP off), as the ratio
+  of GRAIL's step running level 1 for only the replications that see an event (the other lines) to it: the
+  same arrays either way (the runs skip on the CPU only: systems/grail.py), which the bench checks on its
+  backend.
 """
 
 from __future__ import annotations
@@ -115,8 +116,8 @@ def main(args) -> dict:
                   f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs "
                   f"({r['sequential_step_vs_empty_loop']:.1f}× the empty loop) | compile {r['compile_seconds']:.1f} s | "
                   f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
-        print(f"GRAIL / DS sequential step at batch {b}: {pair['GRAIL']['ratio_step_vs_ds']:.2f}×; GRAIL skipping "
-              f"level 1 in quiet steps / computing it in every step: "
+        print(f"GRAIL / DS sequential step at batch {b}: {pair['GRAIL']['ratio_step_vs_ds']:.2f}×; GRAIL with "
+              f"level 1 for only the replications with an event / for all in every step: "
               f"{pair['GRAIL']['ratio_step_vs_level1_every_step']:.2f}× (same arrays: "
               f"{pair['GRAIL']['same_arrays_as_level1_every_step']})", flush=True)
         if "exp1" in pair:

@@ -66,10 +66,11 @@ def system_variant(spec: ge.GoalExpertSpec, system: str) -> ge.Variant:
                            decoupled=s.decoupled, signal=s.signal, given_goals=not s.events)
 
 
-# speed only (the same arrays): steps in which no replication sees an event skip level 1 (EventGoals.step);
-# None: on where JAX's default backend is the CPU, off elsewhere. `imjax bench ch6` times the GRAIL step both
-# ways: on the 2-core CPU the skip is 1.7-2.0× faster, on an H200 1.17× slower (its lax.cond's predicate goes
-# to the host every step; docs/performance.md)
+# speed only (the same arrays): level 1 runs for only the replications that see an event in a step
+# (EventGoals.step, replications.only_where), none in a quiet step; None: on where JAX's default backend is the
+# CPU, off elsewhere. `imjax bench ch6` times the GRAIL step both ways: skipping quiet steps alone was 1.7-2.0×
+# faster on the 2-core CPU and 1.17× slower on an H200 (its loop predicate goes to the host every step;
+# docs/performance.md)
 QUIET_STEP_SKIP: bool | None = None
 
 
@@ -111,9 +112,9 @@ class EventGoals:
     def step(self, memory: EventMemory, touches, arm, goal, key, active):
         """The step's touch, lighting, event map, goal matching and level-1 learning (§5.1-5.3).
 
-        A step in which no replication of the group sees an event skips the event map, matching and
-        learning (QUIET_STEP_SKIP): with a blank map no ER-M unit can reach 0.95 (v ≤ 0.3) and the gated
-        learning changes nothing, so the skip gives the same arrays, bit for bit."""
+        The event map, matching and learning run for only the replications that see an event this step
+        (QUIET_STEP_SKIP): with a blank map no ER-M unit can reach 0.95 (v ≤ 0.3) and the gated learning
+        changes nothing, so the others get the same arrays, bit for bit, as computing it for them."""
         touched = touches[arm] & memory.spheres.present
         given_achieved = indexing.take(touched, goal)
         u = jax.random.uniform(key, (self.n_spheres,))
@@ -121,22 +122,21 @@ class EventGoals:
         spheres = jax.tree.map(lambda a, b: jnp.where(active, a, b), lit, memory.spheres)  # idle: as it was
         event = jnp.any(spheres.lit) & active
 
-        def level1(goals):
-            event_map = vision.event_map(self.images, spheres.lit).reshape(-1)
-            achieved = jnp.where(memory.given, given_achieved, goal_formation.matched(goals, goal, event_map))
-            goals, winner = goal_formation.learn(goals, event_map, gate=event & ~memory.given)
+        def level1(quiet_out, lit, event, given, given_achieved, goal):
+            goals = quiet_out[1]
+            event_map = vision.event_map(self.images, lit).reshape(-1)
+            achieved = jnp.where(given, given_achieved, goal_formation.matched(goals, goal, event_map))
+            goals, winner = goal_formation.learn(goals, event_map, gate=event & ~given)
             from_irv = jnp.max(jnp.where(event_map > 0, indexing.take(goals.v, winner), 0.0))
             return (achieved, goals, jnp.where(event, winner, -1).astype(jnp.int32),
                     jnp.where(event, from_irv, 0.0).astype(jnp.float32))
 
-        def quiet(goals):  # no event: what level1 returns then
-            return memory.given & given_achieved, goals, jnp.int32(-1), jnp.float32(0.0)
-
+        quiet = (memory.given & given_achieved, memory.goals, jnp.int32(-1), jnp.float32(0.0))  # level1, no event
+        operands = (spheres.lit, event, memory.given, given_achieved, goal)
         if self.quiet_step_skip:
-            achieved, goals, winner, from_irv = replications.if_any_replication(
-                event, lambda quiet_out: level1(quiet_out[1]), quiet(memory.goals))
+            achieved, goals, winner, from_irv = replications.only_where(event, level1, quiet, *operands)
         else:
-            achieved, goals, winner, from_irv = level1(memory.goals)
+            achieved, goals, winner, from_irv = level1(quiet, *operands)
         record = {"sphere": jnp.where(jnp.any(touched), jnp.argmax(touched), -1).astype(jnp.int32),
                   "lit": event.astype(jnp.int32), "winner": winner, "erm_from_irv": from_irv}
         return achieved, jnp.any(touched), memory._replace(goals=goals, spheres=spheres), record
