@@ -30,6 +30,22 @@ def test_rbf_grid_is_product_row_major_and_clipped():
     np.testing.assert_allclose(rbf.activations(g, jnp.array([-50.0, 99.0])), rbf.activations(g, jnp.array([0.0, 25.0])))
 
 
+
+def test_rbf_one_hot_outer_product_equals_the_broadcast_one_bit_for_bit(monkeypatch):
+    """The CPU's form of the outer product (each axis spread over the units by a one-hot matrix product, then
+    multiplied) gives the broadcast form's bits, jitted and vmapped, on grids of 1-4 dimensions, inputs inside,
+    on the centres and outside the box (clipped)."""
+    for sizes in ((10,), (10, 5), (3, 4, 5), (5, 5, 5, 5)):
+        g = rbf.RBFGrid((0.0,) * len(sizes), (180.0,) * len(sizes), sizes)
+        x = jax.random.uniform(jax.random.key(len(sizes)), (64, len(sizes)), minval=-40.0, maxval=220.0)
+        x = x.at[0].set(0.0).at[1].set(180.0).at[2].set(90.0)
+        forms = {}
+        for one_hot in (False, True):
+            monkeypatch.setattr(rbf, "ONE_HOT_OUTER_PRODUCT", one_hot)
+            forms[one_hot] = np.asarray(jax.jit(jax.vmap(lambda xi: rbf.activations(g, xi)))(x))
+        np.testing.assert_array_equal(forms[True], forms[False], err_msg=str(sizes))
+        assert forms[True].shape == (64, g.n_units) and (forms[True] > 0).any()
+
 def test_rbf_rejects_bad_grid():
     with pytest.raises(ValueError, match="k >= 2"):
         rbf.RBFGrid((0.0,), (1.0,), (1,))

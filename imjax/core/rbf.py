@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -56,12 +57,44 @@ def activations(grid: RBFGrid, x: jnp.ndarray) -> jnp.ndarray:
     """Activation of every unit of the grid for input x ([ndim]) -> [n_units] (§1.1).
 
     The Gaussian of a sum of squares factorises, so the full grid is the outer product of the
-    per-dimension activations (inputs clipped to [lo, hi] first).
+    per-dimension activations (inputs clipped to [lo, hi] first): unit (i_1, ..., i_n) gets
+    ((a_1[i_1] a_2[i_2]) a_3[i_3]) ... a_n[i_n], multiplied in that order.
     """
     axes = axis_activations(grid, x)
+    one_hot = jax.default_backend() == "cpu" if ONE_HOT_OUTER_PRODUCT is None else ONE_HOT_OUTER_PRODUCT
+    if one_hot:
+        return _outer_by_one_hot(grid, axes)
+    return _outer_by_broadcast(axes)
+
+
+# speed only (the same bits): on the CPU the outer product spreads each axis's activations over the units with
+# a one-hot matrix product, then multiplies them element-wise. XLA:CPU compiles the broadcast-and-reshape form
+# into per-element index arithmetic that every consumer recomputes (exp. 1's 5^4 grid: ~7× slower;
+# docs/decisions.md "Chapter 6: the RBF outer product on the CPU"). None: one-hot on the CPU, broadcast elsewhere.
+ONE_HOT_OUTER_PRODUCT: bool | None = None
+
+
+def _outer_by_broadcast(axes: list[jnp.ndarray]) -> jnp.ndarray:
     act = axes[0]
     for a in axes[1:]:
         act = (act[:, None] * a[None, :]).reshape(-1)
+    return act
+
+
+def _unit_indices(sizes: tuple[int, ...]) -> np.ndarray:
+    """[n_units, ndim]: each unit's index along each dimension, row-major (the first varies slowest)."""
+    return np.stack(np.unravel_index(np.arange(math.prod(sizes)), sizes), axis=1)
+
+
+def _outer_by_one_hot(grid: RBFGrid, axes: list[jnp.ndarray]) -> jnp.ndarray:
+    """The outer product as _outer_by_broadcast's, bit for bit: a_d @ one_hot_d puts a_d[i_d] at every unit
+    exactly (one term × 1, the others × 0, in full f32 precision), then the same products in the same order."""
+    idx = _unit_indices(grid.sizes)
+    act = None
+    for d, a in enumerate(axes):
+        spread = jnp.dot(a, jnp.asarray(np.eye(grid.sizes[d], dtype=np.float32)[:, idx[:, d]]),
+                         precision=jax.lax.Precision.HIGHEST)
+        act = spread if act is None else act * spread
     return act
 
 
