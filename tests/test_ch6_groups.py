@@ -80,3 +80,17 @@ def test_a_replication_whose_params_name_no_variant_is_the_goals_own_system():
     system, key = ch6.build_system(cfg), jax.random.key(0)
     assert not bool(system.init(key, ch5.params_of(cfg)).memory.given)
     assert bool(system.init(key, ch6.params_of(cfg, "DS")).memory.given)
+
+
+def test_the_bench_from_a_run_refuses_a_directory_without_a_chapter_6_checkpoint(tmp_path):
+    """`imjax bench ch6 --from-run DIR` names what is missing before it compiles anything."""
+    import pytest
+
+    from imjax.bench import ch6 as bench
+
+    with pytest.raises(SystemExit, match="checkpoint.npz does not exist"):
+        bench.run_state_steps(tmp_path, 10)
+    (tmp_path / "checkpoint.npz").write_bytes(b"")
+    (tmp_path / "config.toml").write_text('experiment = "ch5"\n')
+    with pytest.raises(SystemExit, match="not a chapter-6 run"):
+        bench.run_state_steps(tmp_path, 10)

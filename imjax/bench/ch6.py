@@ -7,6 +7,10 @@
   batch size: replication-steps/s over one timed segment, sequential step, compile time; GRAIL's cost as
   a ratio to DS's measured in the same call; the empty while_loop iteration (the loop floor);
 - exp. 1's six systems (batch // 6 replications each) as the run's one group, as a ratio to GRAIL alone;
+- with --from-run DIR: instead of the above, steps of a chapter-6 run's group from its checkpoint (the state a
+  long run is in: trained weights, its rates of events and trial ends), with the CPU's speed settings as the
+  runs use them and each turned off (grail.QUIET_STEP_SKIP, rbf.ONE_HOT_OUTER_PRODUCT), the same arrays
+  every way (checked);
 - GRAIL with level 1 computed for every replication in every step (grail.QUIET_STEP_SKIP off), as the ratio
   of GRAIL's step running level 1 for only the replications that see an event (the other lines) to it: the
   same arrays either way (the runs skip on the CPU only: systems/grail.py), which the bench checks on its
@@ -16,14 +20,18 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from imjax.bench import add_common, batch_sizes, same_arrays, write_json
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
-from imjax.engine.runner import device_description
-from imjax.experiments import ch5, ch6
+from imjax.core import rbf
+from imjax.engine import segment
+from imjax.engine.runner import CHECKPOINT, SegmentRunner, device_description
+from imjax.experiments import ch5, ch6, registry
 from imjax.systems import grail
 
 EXP1_SYSTEMS = ch6.Ch6Config().systems  # exp. 1's six (§5.5)
@@ -68,16 +76,84 @@ def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_st
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}, rows
 
 
+# (label, grail.QUIET_STEP_SKIP, rbf.ONE_HOT_OUTER_PRODUCT): the runs' CPU settings, then each turned off
+RUN_STATE_SETTINGS = (("both on (the CPU default)", True, True), ("RBF outer product by broadcast", True, False),
+                      ("level 1 for every replication", False, True), ("both off", False, False))
+
+
+def run_state_steps(run_dir: Path, steps: int) -> dict:
+    """`steps` training steps of the group of the chapter-6 run in run_dir, from its checkpoint, under each of
+    RUN_STATE_SETTINGS: µs per sequential step, the ratio to the first setting, the same arrays (checked)."""
+    path = run_dir / CHECKPOINT
+    if not path.is_file():
+        raise SystemExit(f"--from-run: {path} does not exist (a run's directory with a checkpoint is needed)")
+    cfg = registry.load_config(run_dir / "config.toml")
+    if not isinstance(cfg, ch6.Ch6Config):
+        raise SystemExit(f"--from-run: {run_dir} is not a chapter-6 run")
+    runner = SegmentRunner(ch6.build_plan(cfg))
+    like = jax.eval_shape(runner.initial_state)
+    treedef, shapes = jax.tree.structure(like), [x.shape for x in jax.tree.leaves(like)]
+    with np.load(path) as z:
+        leaves = [z[f"state_{i}"] for i in range(len(shapes)) if f"state_{i}" in z.files]
+        segments_done = int(z["segments_done"])
+    if [x.shape for x in leaves] != shapes:
+        raise SystemExit(f"--from-run: {path} does not hold this config's state")
+    state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in leaves])
+    (group_name,) = state
+    out = {"run": str(run_dir), "segments_done": segments_done, "steps": steps,
+           "batch": int(state[group_name].trials_done.shape[0]), "settings": []}
+    final = None
+    for label, quiet_skip, one_hot in RUN_STATE_SETTINGS:
+        grail.QUIET_STEP_SKIP, rbf.ONE_HOT_OUTER_PRODUCT = quiet_skip, one_hot  # read at build and trace time
+        try:
+            group = ch6.build_group(cfg)
+
+            @jax.jit
+            def loop(st, inputs):
+                st = segment.reset_block(group, st)
+                return jax.lax.fori_loop(0, steps, lambda i, s: segment.train_group_step(
+                    group, s, inputs, cfg.protocol.trials_per_segment), st)
+
+            t0 = time.perf_counter()
+            compiled = loop.lower(state[group_name], runner.inputs[group_name]).compile()
+            compile_s = time.perf_counter() - t0
+        finally:
+            grail.QUIET_STEP_SKIP = rbf.ONE_HOT_OUTER_PRODUCT = None
+        t0 = time.perf_counter()
+        end = jax.block_until_ready(compiled(state[group_name], runner.inputs[group_name]))
+        seconds = time.perf_counter() - t0
+        arrays = [np.asarray(x) for x in jax.tree.leaves(end)]
+        final = arrays if final is None else final
+        r = {"setting": label, "seconds": seconds, "compile_seconds": compile_s,
+             "sequential_step_seconds": seconds / steps, "trial_ends": int(np.asarray(end.trials_done).sum()),
+             "events": int(np.asarray(end.block.record["lit"]).sum()),
+             "same_arrays_as_the_runs": all(np.array_equal(a, b) for a, b in zip(arrays, final))}
+        r["ratio_step_vs_the_runs"] = r["sequential_step_seconds"] / (out["settings"] or [r])[0]["sequential_step_seconds"]
+        out["settings"].append(r)
+        print(f"{label:32s}: sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs "
+              f"({r['ratio_step_vs_the_runs']:.2f}× the runs' settings) | compile {compile_s:.1f} s | "
+              f"{r['trial_ends']} trial ends, {r['events']} events | same arrays: {r['same_arrays_as_the_runs']}",
+              flush=True)
+    return out
+
+
 def add_arguments(p) -> None:
     add_common(p, "1,64,512", 50, "trials of each timed training segment")
     p.add_argument("--level1-steps", type=int, default=500, help="steps of the level-1 loop (default: %(default)s)")
     p.add_argument("--max-steps", type=int, default=800, help="time-out of the timed training trials (default: %(default)s)")
+    p.add_argument("--from-run", type=Path, default=None,
+                   help="a chapter-6 run's directory: time --steps steps of its group from its checkpoint instead")
+    p.add_argument("--steps", type=int, default=2000, help="steps timed with --from-run (default: %(default)s)")
 
 
 def main(args) -> dict:
     batches = batch_sizes(args.batches)
     dev = device_description(jax.local_devices())
     print(f"device: {dev}", flush=True)
+    if args.from_run is not None:
+        out = {"device": dev, "jax": jax.__version__, "from_run": run_state_steps(args.from_run, args.steps)}
+        write_json(args.out, out)
+        return out
     cfg = ch6.Ch6Config()
     goals = grail.EventGoals(ch6.event_maps(cfg), cfg.world.schedule())
     floor = empty_loop_seconds()

@@ -81,6 +81,17 @@ def segment_test_keys(test_key_data: jnp.ndarray, segment_index) -> jax.Array:
 Trainer = Callable[[dict, dict], dict]  # (states, inputs) -> states: a segment's training of every group
 
 
+def reset_block(system: GroupSystem, st):
+    """A group's batched state at a segment's start: no trials done, an empty block."""
+    return st._replace(trials_done=jnp.zeros_like(st.trials_done),
+                       block=jax.vmap(lambda _: system.block_init())(st.trials_done))
+
+
+def train_group_step(system: GroupSystem, st, inputs, trials_per_segment: int):
+    """One training step of every replication of a group (train_step vmapped under the REPLICATIONS axis)."""
+    return jax.vmap(system.train_step, in_axes=(0, 0, None), axis_name=REPLICATIONS)(st, inputs, trials_per_segment)
+
+
 def make_segment_fn(systems: dict[str, GroupSystem], trials_per_segment: int, test_trials: int,
                     steps_per_iteration: int = 1, trainer: Trainer | None = None):
     """segment(states, inputs, segment_index) -> (states, metrics), states / inputs / metrics being
@@ -92,13 +103,8 @@ def make_segment_fn(systems: dict[str, GroupSystem], trials_per_segment: int, te
     and its test (test_trials > 0) under the key fold_in(test_key, segment_index).
     """
 
-    def reset_block(system, st):
-        return st._replace(trials_done=jnp.zeros_like(st.trials_done),
-                           block=jax.vmap(lambda _: system.block_init())(st.trials_done))
-
     def step(states, inputs):
-        return {g: jax.vmap(systems[g].train_step, in_axes=(0, 0, None), axis_name=REPLICATIONS)(
-                    s, inputs[g], trials_per_segment) for g, s in states.items()}
+        return {g: train_group_step(systems[g], s, inputs[g], trials_per_segment) for g, s in states.items()}
 
     def segment(states, inputs, segment_index):
         states = {g: reset_block(systems[g], s) for g, s in states.items()}

@@ -119,13 +119,19 @@ def replication_key(seed: int, system: str, rep: int) -> jax.Array:
     return jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), NAMES.index(system)), rep)
 
 
+def build_group(cfg: Ch6Config) -> ch5.GoalExpertGroup:
+    """The run's one group's system, as the engine steps it."""
+    system = build_system(cfg)
+    return ch5.GoalExpertGroup(system, system.spec.n_experts)
+
+
 def build_plan(cfg: Ch6Config) -> Plan:
     """One group of every system's cfg.replications replications (the module's docstring says why)."""
-    system = build_system(cfg)
+    group = build_group(cfg)
     p = cfg.protocol
     return grouped_plan(
         "ch6", [{"system": name, "rep": r} for name in cfg.systems for r in range(cfg.replications)],
-        group_of=lambda row: "all", system_of=lambda g, _: ch5.GoalExpertGroup(system, system.spec.n_experts),
+        group_of=lambda row: "all", system_of=lambda g, _: group,
         inputs_of=lambda row: params_of(cfg, row["system"]),
         key_of=lambda row: replication_key(cfg.seed, row["system"], row["rep"]),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
