@@ -94,3 +94,7 @@ def test_the_bench_from_a_run_refuses_a_directory_without_a_chapter_6_checkpoint
     (tmp_path / "config.toml").write_text('experiment = "ch5"\n')
     with pytest.raises(SystemExit, match="not a chapter-6 run"):
         bench.run_state_steps(tmp_path, 10)
+    (tmp_path / "config.toml").write_text('experiment = "ch6"\nsystems = ["GRAIL"]\nreplications = 1\n')
+    np.savez(tmp_path / "checkpoint.npz", fingerprint=np.asarray("another config's"))
+    with pytest.raises(SystemExit, match="belongs to another config"):
+        bench.run_state_steps(tmp_path, 10)

@@ -30,8 +30,15 @@ from imjax.bench import add_common, batch_sizes, same_arrays, write_json
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.core import rbf
 from imjax.engine import segment
-from imjax.engine.runner import CHECKPOINT, SegmentRunner, device_description
-from imjax.experiments import ch5, ch6, registry
+from imjax.engine.runner import (
+    CHECKPOINT,
+    RunDirectoryError,
+    SegmentRunner,
+    config_fingerprint,
+    device_description,
+    load_checkpoint,
+)
+from imjax.experiments import ch5, ch6, registry, runs
 from imjax.systems import grail
 
 EXP1_SYSTEMS = ch6.Ch6Config().systems  # exp. 1's six (§5.5)
@@ -90,15 +97,14 @@ def run_state_steps(run_dir: Path, steps: int) -> dict:
     cfg = registry.load_config(run_dir / "config.toml")
     if not isinstance(cfg, ch6.Ch6Config):
         raise SystemExit(f"--from-run: {run_dir} is not a chapter-6 run")
-    runner = SegmentRunner(ch6.build_plan(cfg))
-    like = jax.eval_shape(runner.initial_state)
-    treedef, shapes = jax.tree.structure(like), [x.shape for x in jax.tree.leaves(like)]
-    with np.load(path) as z:
-        leaves = [z[f"state_{i}"] for i in range(len(shapes)) if f"state_{i}" in z.files]
-        segments_done = int(z["segments_done"])
-    if [x.shape for x in leaves] != shapes:
-        raise SystemExit(f"--from-run: {path} does not hold this config's state")
-    state = jax.tree.unflatten(treedef, [jnp.asarray(x) for x in leaves])
+    plan = ch6.build_plan(cfg)
+    runner = SegmentRunner(plan)
+    try:
+        state, _, segments_done, _ = load_checkpoint(path, jax.eval_shape(runner.initial_state),
+                                                     config_fingerprint(plan, runs.config_text(cfg)))
+    except RunDirectoryError as e:
+        raise SystemExit(f"--from-run: {e}") from None
+    state = jax.tree.map(jnp.asarray, state)
     (group_name,) = state
     out = {"run": str(run_dir), "segments_done": segments_done, "steps": steps,
            "batch": int(state[group_name].trials_done.shape[0]), "settings": []}

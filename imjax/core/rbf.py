@@ -9,6 +9,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from imjax.core import backend
+
 
 @dataclass(frozen=True)
 class RBFGrid:
@@ -61,8 +63,7 @@ def activations(grid: RBFGrid, x: jnp.ndarray) -> jnp.ndarray:
     ((a_1[i_1] a_2[i_2]) a_3[i_3]) ... a_n[i_n], multiplied in that order.
     """
     axes = axis_activations(grid, x)
-    one_hot = jax.default_backend() == "cpu" if ONE_HOT_OUTER_PRODUCT is None else ONE_HOT_OUTER_PRODUCT
-    if one_hot:
+    if backend.cpu_default(ONE_HOT_OUTER_PRODUCT):
         return _outer_by_one_hot(grid, axes)
     return _outer_by_broadcast(axes)
 

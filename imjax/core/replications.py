@@ -75,9 +75,3 @@ def only_where(x, fn, value, *operands):
 
     return apply(x, value, operands)
 
-
-def skips_rare_work(setting: bool | None) -> bool:
-    """Whether a system runs its rarely needed work under if_any_replication or only_where: `setting`, or where
-    it is None, on where JAX's default backend is the CPU and off elsewhere (on a GPU the loop's predicate goes
-    to the host every step, which costs more than the work saved: docs/decisions.md, grail.QUIET_STEP_SKIP)."""
-    return jax.default_backend() == "cpu" if setting is None else bool(setting)

@@ -187,7 +187,8 @@ class SegmentRunner:
         return out
 
 
-def _fingerprint(plan: Plan, config_text: str | None) -> str:
+def config_fingerprint(plan: Plan, config_text: str | None) -> str:
+    """What a checkpoint must match to be resumed: the plan's table and the config's text (a hash)."""
     h = hashlib.sha256()
     h.update(json.dumps(plan.table, sort_keys=True, default=str).encode())
     h.update((config_text or "").encode())
@@ -333,7 +334,7 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     and the run stays resumable). should_stop(metrics_so_far): early stop.
     """
     t_start = time.perf_counter()
-    fingerprint = _fingerprint(plan, config_text)
+    fingerprint = config_fingerprint(plan, config_text)
     main = distributed.is_main()
     progress = progress and main
     if run_dir is not None:

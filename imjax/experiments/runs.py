@@ -16,6 +16,11 @@ from imjax.experiments.registry import config_from_dict, load_config
 REPO_RESULTS = Path("results")
 
 
+def config_text(cfg) -> str:
+    """The text of a config that its runs' checkpoints are fingerprinted with (engine/runner.config_fingerprint)."""
+    return cfgmod.dumps_toml(cfgmod.to_dict(cfg))
+
+
 def _default_out(cfg, name: str) -> Path:
     return REPO_RESULTS / cfg.experiment / name
 
@@ -30,7 +35,7 @@ def run_config(path: Path, args, cfg=None, name: str | None = None, command: str
     plan = experiment.resolve("plan")(cfg)
     print(experiment.resolve("describe")(cfg, plan), flush=True)
     policy = experiment.resolve("policy")(cfg)
-    res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=cfgmod.dumps_toml(cfgmod.to_dict(cfg)),
+    res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=config_text(cfg),
               progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
               seed=cfg.seed, checkpoint_every=policy.checkpoint_every, should_stop=policy.should_stop)
     if not distributed.is_main():

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.core import goal_formation, indexing, replications
+from imjax.core import backend, goal_formation, indexing, replications
 from imjax.envs import icub_reach, vision
 from imjax.systems import icub_goal_expert as ge
 
@@ -93,7 +93,7 @@ class EventGoals:
         self.images = jnp.asarray(maps, bool)  # [n_spheres, 60, 80]
         self.maps = self.images.reshape(self.images.shape[0], -1)  # [n_spheres, n_pixels]
         self.schedule = schedule
-        self.quiet_step_skip = replications.skips_rare_work(QUIET_STEP_SKIP)
+        self.quiet_step_skip = backend.cpu_default(QUIET_STEP_SKIP)
 
     @property
     def n_spheres(self) -> int:

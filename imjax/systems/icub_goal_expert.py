@@ -22,14 +22,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.core import actor_critic, indexing, predictors, rbf, replications, selector, signals
+from imjax.core import actor_critic, backend, indexing, predictors, rbf, replications, selector, signals
 from imjax.envs import icub_reach
 
 N_JOINTS = icub_reach.N_ARM_JOINTS
 EXPERTS_PER_ARM = 4  # DS's experts per arm (§4.2: 4 + 4)
 # speed only (the same arrays): the next trial's start candidates' kinematics only in steps where some
 # replication's trial ends; None: on where JAX's default backend is the CPU, off elsewhere
-# (core/replications.skips_rare_work, the rule of grail.QUIET_STEP_SKIP too)
+# (core/backend.cpu_default, the rule of grail.QUIET_STEP_SKIP too)
 START_TOUCH_SKIP: bool | None = None
 
 
@@ -249,7 +249,7 @@ class GoalExpertSystem:
             raise ValueError("the two arms' joint ranges differ: one RBF grid cannot serve both")
         self.grid = rbf.RBFGrid(tuple(map(float, lo)), tuple(map(float, hi)), (spec.grid_size,) * N_JOINTS)
         self.own_variant = spec.variant()
-        self.start_touch_skip = replications.skips_rare_work(START_TOUCH_SKIP)
+        self.start_touch_skip = backend.cpu_default(START_TOUCH_SKIP)
 
     def variant(self, params: GoalExpertParams) -> Variant:
         """The replication's system (params.variant, else the spec's own)."""
