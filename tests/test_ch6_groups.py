@@ -60,7 +60,8 @@ def test_skipping_level_1_in_quiet_steps_changes_no_array(monkeypatch):
     same metrics and final state (IR-V and ER-M weights included), bit for bit, as computing both for every
     replication in every step; the run has events (lit trials), trial ends and quiet steps."""
     cfg = ch6.Ch6Config(systems=("GRAIL",), replications=3, world=ch6.Ch6World(sphere_radius=0.1),  # touched often
-                        protocol=ch5.Ch5Protocol(trials=8, trials_per_segment=8, test_trials_per_goal=2, max_steps=150))
+                        protocol=ch5.Ch5Protocol(trials=8, trials_per_segment=8, test_trials_per_goal=0, max_steps=150))
+    # no test phase: both skips are in train_step alone (test_success computes level 1 its own way)
     skipping = _segments(ch6.build_plan(cfg), with_state=True)
     assert ch6.build_system(cfg).start_touch_skip  # on the CPU both skips are on by default
     monkeypatch.setattr(grail, "QUIET_STEP_SKIP", False)
@@ -77,9 +78,9 @@ def test_a_replication_whose_params_name_no_variant_is_the_goals_own_system():
     GRAIL replication's (goals formed, not given), not the spec's own DS-like variant."""
     cfg = ch6.Ch6Config(systems=("GRAIL",), replications=1,
                         protocol=ch5.Ch5Protocol(trials=2, trials_per_segment=2, test_trials_per_goal=0, max_steps=10))
-    system, key = ch6.build_system(cfg), jax.random.key(0)
-    assert not bool(system.init(key, ch5.params_of(cfg)).memory.given)
-    assert bool(system.init(key, ch6.params_of(cfg, "DS")).memory.given)
+    init, key = jax.jit(ch6.build_system(cfg).init), jax.random.key(0)  # jitted: eager, its ops compile one by one
+    assert not bool(init(key, ch5.params_of(cfg)).memory.given)
+    assert bool(init(key, ch6.params_of(cfg, "DS")).memory.given)
 
 
 def test_the_bench_from_a_run_refuses_a_directory_without_a_chapter_6_checkpoint(tmp_path):
