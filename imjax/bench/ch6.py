@@ -104,7 +104,6 @@ def run_state_steps(run_dir: Path, steps: int) -> dict:
                                                      config_fingerprint(plan, runs.config_text(cfg)))
     except RunDirectoryError as e:
         raise SystemExit(f"--from-run: {e}") from None
-    state = jax.tree.map(jnp.asarray, state)
     (group_name,) = state
     out = {"run": str(run_dir), "segments_done": segments_done, "steps": steps,
            "batch": int(state[group_name].trials_done.shape[0]), "settings": []}

@@ -177,7 +177,7 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False) -> Path
                 "compile_seconds": float(sum(m.get("compile_seconds") or 0.0 for m in manifests)),
                 "device": [m.get("device") for m in manifests], "git_commit": [m.get("git_commit") for m in manifests],
                 "parts": manifests}
-    io.write_text(out / "config.toml", cfgmod.dumps_toml(cfgmod.to_dict(merged)))
+    io.write_text(out / "config.toml", config_text(merged))
     io.write_npz(out / "metrics.npz", {k: np.concatenate([p.metrics[k] for p in parts], axis=0) for k in first.metrics})
     io.write_json(out / "replications.json", [row for p in parts for row in p.table])
     io.write_json(out / "manifest.json", manifest)
