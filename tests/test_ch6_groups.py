@@ -18,6 +18,7 @@ def test_a_padded_system_runs_as_its_own():
     its own (4 goals, 4 + 4 experts): the selectors skip the units outside its Variant (P = 0), which keep
     their initial values."""
     cfg = ch6.Ch6Config(systems=("GRAIL32Ex", "GRAIL4G", "DS", "CS"), replications=1,
+                        world=ch6.Ch6World(sphere_radius=0.1),  # large spheres: touched, so level 1 learns
                         protocol=ch5.Ch5Protocol(trials=6, trials_per_segment=6, test_trials_per_goal=0, max_steps=50))
     names = cfg.systems[1:]
     padded = _segments(ch6.build_plan(cfg))
@@ -28,7 +29,8 @@ def test_a_padded_system_runs_as_its_own():
     v_all = {n: grail.system_variant(ch6.group_spec(cfg), n) for n in names}
     for j, name in enumerate(names):
         a, b, v = {k: x[j + 1] for k, x in padded.items()}, {k: x[j] for k, x in alone.items()}, v_all[name]
-        for key in ("trial_goal", "trial_success", "trial_steps", "trial_sphere", "sphere_test_goal"):
+        for key in ("trial_goal", "trial_success", "trial_steps", "trial_sphere", "sphere_test_goal", "trial_lit",
+                    "trial_winner"):  # GRAIL4G's IR-V is its own 4 units (goal_formation.GoalMemory.active)
             np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name} {key}")
         experts = np.flatnonzero(v.expert_mask)  # the padded layout's expert k is the alone system's k-th
         np.testing.assert_array_equal(experts[b["trial_expert"]], a["trial_expert"], err_msg=name)
@@ -36,6 +38,7 @@ def test_a_padded_system_runs_as_its_own():
         np.testing.assert_allclose(a["expert_q"][:, :n_goals, experts], b["expert_q"][:, :n_goals, :len(experts)],
                                    rtol=1e-6, err_msg=name)
         assert not a["expert_q"][..., np.flatnonzero(~v.expert_mask)].any()  # never chosen, never learnt
+    assert padded["trial_lit"][names.index("GRAIL4G") + 1].sum() >= 2  # events reached GRAIL4G's level 1
 
 
 def _segments(plan, with_state=False):

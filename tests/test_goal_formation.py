@@ -29,7 +29,7 @@ def test_one_presentation_by_hand():
     """2 goal units, 4 pixels, an event on pixels 0 and 1: x = (1, 1, 0, 0)/√2."""
     w = jnp.asarray([[0.6, 0.8, 0.0, 0.6], [0.8, 0.6, 1.0, 0.8]])
     v = jnp.asarray([[0.0, 0.1, 0.0, 0.0], [0.2, 0.0, 0.0, 0.3]])
-    mem, g = gf.learn(gf.GoalMemory(w, v), jnp.asarray([1.0, 1.0, 0.0, 0.0]))
+    mem, g = gf.learn(gf.GoalMemory(w, v, jnp.ones(2, bool)), jnp.asarray([1.0, 1.0, 0.0, 0.0]))
     s = 1 / np.sqrt(2)
     # activations: unit 0: (0.6 + 0.8) s = 0.99, unit 1: (0.8 + 0.6) s = 0.99: a tie goes to the first unit
     assert int(g) == 0
@@ -39,11 +39,48 @@ def test_one_presentation_by_hand():
     post = 0.7 * np.array([s, s, 0, 0]) + np.array([0.0, 0.1, 0.0, 0.0])  # x_j = 0.7 x + v_winner
     np.testing.assert_allclose(mem.v[0], np.clip(v[0] + 0.08 * (1 - 0.5) * post, 0, 0.3), rtol=1e-6)
     np.testing.assert_allclose(mem.v[1], np.clip(v[1] + 0.08 * (0 - 0.5) * post, 0, 0.3), rtol=1e-6)  # decays
-    same, _ = gf.learn(gf.GoalMemory(w, v), jnp.asarray([1.0, 1.0, 0.0, 0.0]), gate=False)
+    same, _ = gf.learn(gf.GoalMemory(w, v, jnp.ones(2, bool)), jnp.asarray([1.0, 1.0, 0.0, 0.0]), gate=False)
     np.testing.assert_array_equal(same.w, w)
 
 
+def test_a_padded_unit_never_wins_and_the_decay_is_one_over_the_active_units():
+    """The by-hand case above with a third, inactive row whose weights would win: the same step as the
+    2-unit network (1/2 in the decay, not 1/3), and the padded row stays as it was."""
+    w = jnp.asarray([[0.6, 0.8, 0.0, 0.6], [0.8, 0.6, 1.0, 0.8], [5.0, 5.0, 5.0, 5.0]])
+    v = jnp.asarray([[0.0, 0.1, 0.0, 0.0], [0.2, 0.0, 0.0, 0.3], [0.0, 0.0, 0.0, 0.0]])
+    event = jnp.asarray([1.0, 1.0, 0.0, 0.0])
+    padded, g = gf.learn(gf.GoalMemory(w, v, jnp.asarray([True, True, False])), event)
+    small, g2 = gf.learn(gf.GoalMemory(w[:2], v[:2], jnp.ones(2, bool)), event)
+    assert int(g) == int(g2) == 0
+    np.testing.assert_array_equal(padded.w[:2], small.w)
+    np.testing.assert_array_equal(padded.v[:2], small.v)
+    np.testing.assert_array_equal(padded.w[2], w[2])
+    np.testing.assert_array_equal(padded.v[2], 0.0)
+
+
 learn = jax.jit(gf.learn)  # one compilation for the presentations below
+
+
+def test_a_4_unit_network_inside_10_rows_learns_as_a_4_unit_network():
+    """GRAIL4G inside a group of 10-unit systems (§5.4): init and a stream of four spheres' events give the
+    4-unit network's winners, weights and formed goals; the 6 padded rows never win, never form."""
+    key = jax.random.key(4)
+    events = [jnp.asarray(disk(12 + 18 * i, 20 + 5 * i, 5.0)).reshape(-1) for i in range(4)]
+    padded = gf.init(key, H * W, 10, active=np.arange(10) < 4)
+    small = gf.init(key, H * W, 4)
+    np.testing.assert_allclose(padded.w[:4], small.w, rtol=1e-6)
+    assert not np.asarray(padded.w[4:]).any()
+    order = np.random.default_rng(0).integers(0, 4, 160)
+    for i in order:
+        padded, g = learn(padded, events[i])
+        small, g2 = learn(small, events[i])
+        assert int(g) == int(g2) < 4
+    np.testing.assert_allclose(padded.w[:4], small.w, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(padded.v[:4], small.v, rtol=1e-5, atol=1e-7)
+    assert not np.asarray(padded.v[4:]).any()
+    np.testing.assert_array_equal(gf.formed(padded)[:4], gf.formed(small))
+    assert int(gf.formed(small).sum()) >= 3  # 4 units, 4 spheres: two may share a unit (the first 4 wins
+    # normalise all 4 units; the one that then wins more of an event keeps it)
 
 
 def _present(mem, event, times):

@@ -12,6 +12,10 @@ An event map (the 80 × 60 pixels that changed, flattened to 4,800) reaches two 
   + v_winner,j during learning [D]), clipped to [0, 0.3].
 Goal g is formed once max_j v_gj reaches 0.25 (so that 0.25 + 0.7 = 0.95 can be reached); selected, it
 is matched when some ER-M unit, v_gj + 0.7 × the binary map, exceeds 0.95.
+
+A memory of n_goals rows may hold a network of fewer units (``GoalMemory.active``: GRAIL4G's 4 inside a
+group of 10-unit systems, §5.4): the other rows start at 0, never win and never learn, and n_goals above
+is the number of active units, so that it learns as a network of its own size would.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ MATCH_THRESHOLD = 0.95  # goal matched: some ER-M unit > this
 class GoalMemory(NamedTuple):
     w: jnp.ndarray  # [n_goals, n_pixels] IR-V weights
     v: jnp.ndarray  # [n_goals, n_pixels] IR-V -> ER-M weights
+    active: jnp.ndarray  # [n_goals] bool: the network's units (the rest is padding, see the module's docstring)
 
 
 def _l2(x: jnp.ndarray, axis: int = -1) -> jnp.ndarray:
@@ -42,10 +47,12 @@ def _l2(x: jnp.ndarray, axis: int = -1) -> jnp.ndarray:
     return x / jnp.where(n > 0, n, 1.0)
 
 
-def init(key: jax.Array, n_pixels: int, n_goals: int = N_GOALS) -> GoalMemory:
-    """w ~ U[0, W_INIT], each pixel's n_goals outgoing weights L2-normalised [D]; v = 0 (§5.2)."""
-    w = jax.random.uniform(key, (n_goals, n_pixels), minval=0.0, maxval=W_INIT)
-    return GoalMemory(_l2(w, axis=0), jnp.zeros((n_goals, n_pixels), jnp.float32))
+def init(key: jax.Array, n_pixels: int, n_goals: int = N_GOALS, active=None) -> GoalMemory:
+    """w ~ U[0, W_INIT], each pixel's outgoing weights (to the active units) L2-normalised [D]; v = 0 (§5.2).
+    active: [n_goals] bool, the network's units (default: all); the others' rows are 0."""
+    active = jnp.ones(n_goals, bool) if active is None else jnp.asarray(active, bool)
+    w = jnp.where(active[:, None], jax.random.uniform(key, (n_goals, n_pixels), minval=0.0, maxval=W_INIT), 0.0)
+    return GoalMemory(_l2(w, axis=0), jnp.zeros((n_goals, n_pixels), jnp.float32), active)
 
 
 def normalised(event_map: jnp.ndarray) -> jnp.ndarray:
@@ -53,13 +60,13 @@ def normalised(event_map: jnp.ndarray) -> jnp.ndarray:
     return _l2(jnp.asarray(event_map, jnp.float32).reshape(-1))
 
 
-def _winner_of(w: jnp.ndarray, x: jnp.ndarray) -> jnp.ndarray:
-    return jnp.argmax(w @ x).astype(jnp.int32)
+def _winner_of(mem: GoalMemory, x: jnp.ndarray) -> jnp.ndarray:
+    return jnp.argmax(jnp.where(mem.active, mem.w @ x, -jnp.inf)).astype(jnp.int32)
 
 
 def winner(mem: GoalMemory, event_map: jnp.ndarray) -> jnp.ndarray:
-    """The IR-V unit with the largest weighted sum of the normalised map (int32)."""
-    return _winner_of(mem.w, normalised(event_map))
+    """The active IR-V unit with the largest weighted sum of the normalised map (int32)."""
+    return _winner_of(mem, normalised(event_map))
 
 
 def learn(mem: GoalMemory, event_map: jnp.ndarray, gate=True) -> tuple[GoalMemory, jnp.ndarray]:
@@ -67,13 +74,13 @@ def learn(mem: GoalMemory, event_map: jnp.ndarray, gate=True) -> tuple[GoalMemor
     v learns by the gated Hebbian rule with x_j = 0.7 × the normalised map + v_winner,j. gate False (no
     event this step) leaves the memory unchanged. Returns (memory, winner)."""
     x = normalised(event_map)
-    g = _winner_of(mem.w, x)
+    g = _winner_of(mem, x)
     is_winner = jnp.arange(mem.w.shape[0]) == g
     w = jnp.where(is_winner[:, None], _l2(mem.w + WTA_LR * x[None, :]), mem.w)
     post = MAP_WEIGHT * x + mem.v[g]  # the ER-M activation during learning [D]
-    pre = is_winner.astype(jnp.float32) - 1.0 / mem.w.shape[0]
+    pre = is_winner.astype(jnp.float32) - 1.0 / jnp.sum(mem.active)  # 1/n_goals of the active units
     v = jnp.clip(mem.v + HEBB_LR * pre[:, None] * post[None, :], 0.0, V_MAX)
-    new = GoalMemory(w, v)
+    new = GoalMemory(w, v, mem.active)
     return jax.tree.map(lambda a, b: jnp.where(gate, a, b), new, mem), g
 
 

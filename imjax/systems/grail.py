@@ -103,7 +103,9 @@ class EventGoals:
         """variant None: a GRAIL replication (goals formed from events)."""
         spheres = icub_reach.spheres_at_trial(icub_reach.spheres_init(self.n_spheres), self.schedule, jnp.int32(0))
         given = False if variant is None else variant.given_goals
-        return EventMemory(goal_formation.init(key, int(self.maps.shape[1]), n_goals), spheres,
+        # the IR-V units: GRAIL4G's 4 inside 10-unit shapes (DS and CS, whose level 1 never learns: all)
+        active = None if variant is None else variant.goal_mask | variant.given_goals
+        return EventMemory(goal_formation.init(key, int(self.maps.shape[1]), n_goals, active), spheres,
                            jnp.zeros((), jnp.int32), jnp.asarray(given, bool))
 
     def learns(self, memory: EventMemory, goal):
