@@ -26,7 +26,8 @@ from imjax.core.goal_formation import FORMATION_THRESHOLD, MAP_WEIGHT, MATCH_THR
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
 from imjax.envs.icub_reach import ARM_NAMES, same_side_arm  # noqa: E402
-from imjax.systems.grail import SYSTEMS, group_spec, system_variant  # noqa: E402
+from imjax.experiments import ch6  # noqa: E402
+from imjax.systems.grail import SYSTEMS, system_variant  # noqa: E402
 
 NONE = "none"  # no goal for the sphere (GRAIL) at the end
 
@@ -142,7 +143,7 @@ def analyse(run: SavedRun) -> Analysis:
     cfg, m, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
     cap, n_spheres, score, final, systems, idx = system_scores(cfg, m, table, scored_spheres(cfg))
-    spec = group_spec(cfg.systems, cfg.world.sphere_centres, cfg.protocol.max_steps, cfg.learning.pei_window)
+    spec = ch6.group_spec(cfg)  # the run's shapes (its shapes_of too)
     test_goal = m.get("sphere_test_goal", np.zeros(m["test_success"].shape, np.int32))
     rows = []
     for i, r in enumerate(table):

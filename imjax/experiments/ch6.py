@@ -71,6 +71,9 @@ class Ch6Config:
     seed: int = field(0, range=(0, 2**31 - 1))
     systems: tuple[str, ...] = field(("GRAIL", "DS", "CS", "GRAIL4G", "GRAIL16Ex", "GRAIL32Ex"), choices=NAMES)
     replications: int = field(10, range=(1, None), doc="replications per system (§5.5)")
+    shapes_of: tuple[str, ...] = field((), choices=NAMES, doc="systems, not run, whose goal units and experts the "
+                                       "group's shapes cover too: a part of a run in its whole run's shapes, for "
+                                       "`imjax merge` (the same trials either way)")
     protocol: ch5.Ch5Protocol = field(ch5.Ch5Protocol(trials=40_000))
     world: Ch6World = field(Ch6World())
     learning: Ch6Learning = field(Ch6Learning())
@@ -86,8 +89,9 @@ class Ch6Config:
 
 
 def group_spec(cfg: Ch6Config) -> ge.GoalExpertSpec:
-    """The shapes of the run's one group (systems/grail.group_spec)."""
-    return grail.group_spec(cfg.systems, cfg.world.sphere_centres, cfg.protocol.max_steps, cfg.learning.pei_window)
+    """The shapes of the run's one group (systems/grail.group_spec), covering cfg.shapes_of too."""
+    return grail.group_spec(cfg.systems + cfg.shapes_of, cfg.world.sphere_centres, cfg.protocol.max_steps,
+                            cfg.learning.pei_window)
 
 
 def params_of(cfg: Ch6Config, system: str) -> ge.GoalExpertParams:

@@ -131,54 +131,68 @@ def report(run_dir: Path) -> str:
     return registry.get(saved.cfg.experiment).resolve("report")(saved)
 
 
-def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False) -> Path:
-    """One chapter-4 run directory from runs of the same config that differ only in ``conditions``
-    (e.g. a sweep run in parts, one device call each): tables and metrics side by side, the parts'
-    manifests kept. A replication's numbers depend on (seed, condition, learning-rate index,
-    replication) only, so the merge equals the run of all conditions at once (tested).
+def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace: bool = False) -> Path:
+    """One run directory from runs of the same config that differ only in the field their experiment's
+    registry record names in ``parts_by`` (chapter 4: ``conditions``, chapter 6: ``systems``), e.g. a sweep
+    run in parts, one device call each: tables and metrics side by side, the parts' manifests kept. A
+    replication's numbers depend on its own row (seed, condition or system, replication, ...) only, so the
+    merge equals the run of all of them at once (tested). replace: a later part's values replace the same
+    values' rows of the earlier parts, in their place (a system rerun after a fix; the manifest names them).
+    The metrics are every part's metrics.npz where all have one, else their compact metrics.
     """
     from imjax.engine import io
     from imjax.engine.runner import prepare_run_dir
 
     if len(run_dirs) < 2:
         raise ConfigError("merge: give at least two run directories")
-    parts = [load_run(d, compact=False, companions=False) for d in run_dirs]
-    for p in parts:
-        if p.cfg.experiment != "ch4":
-            raise ConfigError(f"{p.run_dir}: merge takes chapter-4 runs, this one is {p.cfg.experiment!r}")
+    full = all((Path(d) / store.METRICS).exists() for d in run_dirs)
+    parts = [load_run(d, compact=not full, companions=False) for d in run_dirs]
     first = parts[0]
+    experiment = first.cfg.experiment
+    parts_by = registry.get(experiment).parts_by
+    if parts_by is None:
+        raise ConfigError(f"{first.run_dir}: {experiment} runs are not merged (no parts_by in its registry record)")
+    field, row_key = parts_by
+    for p in parts:
+        if p.cfg.experiment != experiment:
+            raise ConfigError(f"{p.run_dir}: a {p.cfg.experiment!r} run, {first.run_dir} is {experiment!r}")
 
     def rest_of(cfg) -> dict:
-        """The config without what parts may differ in: conditions, and the engine settings (grouping,
-        checkpoints), which do not change the numbers (tested)."""
-        return {k: v for k, v in cfgmod.to_dict(cfg).items() if k not in ("conditions", "engine")}
+        """The config without what parts may differ in: the parts_by field, and the engine settings
+        (grouping, checkpoints), which do not change the numbers (tested)."""
+        return {k: v for k, v in cfgmod.to_dict(cfg).items() if k not in (field, "engine")}
 
-    conditions: list[str] = []
-    for p in parts:
+    owner: dict[str, int] = {}  # value -> the part whose rows the merge takes, in the merged order
+    replaced: dict[str, str] = {}
+    for i, p in enumerate(parts):
         if rest_of(p.cfg) != rest_of(first.cfg):
-            raise ConfigError(f"{p.run_dir}: its config differs from {first.run_dir}'s in more than 'conditions' "
+            raise ConfigError(f"{p.run_dir}: its config differs from {first.run_dir}'s in more than {field!r} "
                               "(and 'engine')")
         if p.manifest["segments_done"] != first.manifest["segments_done"]:
             raise ConfigError(f"{p.run_dir}: {p.manifest['segments_done']} segments done, {first.run_dir}: "
                               f"{first.manifest['segments_done']}; merge runs that stopped at the same segment")
-        twice = sorted(set(p.cfg.conditions) & set(conditions))
-        if twice:
-            raise ConfigError(f"{p.run_dir}: condition {twice[0]} is already in another run")
-        conditions += list(p.cfg.conditions)
-    merged = cfgmod.override(first.cfg, "conditions", conditions)
+        for value in getattr(p.cfg, field):
+            if value in owner and not replace:
+                raise ConfigError(f"{p.run_dir}: {row_key} {value} is already in another run (--replace: take "
+                                  "the later run's)")
+            if value in owner:
+                replaced[value] = str(parts[owner[value]].run_dir)
+            owner[value] = i
+    rows = [(i, r) for value, i in owner.items() for r, row in enumerate(parts[i].table) if row[row_key] == value]
+    merged = cfgmod.override(first.cfg, field, list(owner))
     out = Path(out)
     prepare_run_dir(out, resume=False, overwrite=overwrite)
     manifests = [p.manifest for p in parts]
     keep = ("experiment", "seed", "versions", "segments_done", "n_segments", "trials_per_segment")
     manifest = {**{k: first.manifest.get(k) for k in keep}, "merged_from": [str(p.run_dir) for p in parts],
-                "n_replications": sum(len(p.table) for p in parts),
-                "complete": all(m["complete"] for m in manifests),
-                "wall_seconds_total": float(sum(m.get("wall_seconds_total", 0.0) for m in manifests)),
+                "n_replications": len(rows), "complete": all(m["complete"] for m in manifests),
+                "wall_seconds_total": float(sum(m.get("wall_seconds_total", sum(m.get("calls", []))) for m in manifests)),
                 "compile_seconds": float(sum(m.get("compile_seconds") or 0.0 for m in manifests)),
                 "device": [m.get("device") for m in manifests], "git_commit": [m.get("git_commit") for m in manifests],
-                "parts": manifests}
+                "parts": manifests, **({"replaced": replaced} if replaced else {})}
+    names = set.intersection(*(set(p.metrics) for p in parts))
     io.write_text(out / "config.toml", config_text(merged))
-    io.write_npz(out / "metrics.npz", {k: np.concatenate([p.metrics[k] for p in parts], axis=0) for k in first.metrics})
-    io.write_json(out / "replications.json", [row for p in parts for row in p.table])
+    io.write_npz(out / store.METRICS, {k: np.stack([parts[i].metrics[k][r] for i, r in rows]) for k in sorted(names)})
+    io.write_json(out / "replications.json", [parts[i].table[r] for i, r in rows])
     io.write_json(out / "manifest.json", manifest)
     return out
