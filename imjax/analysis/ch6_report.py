@@ -26,8 +26,7 @@ from imjax.core.goal_formation import FORMATION_THRESHOLD, MAP_WEIGHT, MATCH_THR
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
 from imjax.envs.icub_reach import ARM_NAMES, same_side_arm  # noqa: E402
-from imjax.experiments import ch6  # noqa: E402
-from imjax.systems.grail import SYSTEMS, system_variant  # noqa: E402
+from imjax.systems.grail import SYSTEMS, group_spec, system_variant  # noqa: E402
 
 NONE = "none"  # no goal for the sphere (GRAIL) at the end
 
@@ -143,7 +142,8 @@ def analyse(run: SavedRun) -> Analysis:
     cfg, m, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
     cap, n_spheres, score, final, systems, idx = system_scores(cfg, m, table, scored_spheres(cfg))
-    spec = ch6.group_spec(cfg)  # the run's shapes (its shapes_of too)
+    spec = group_spec(cfg.systems + cfg.shapes_of, cfg.world.sphere_centres, cfg.protocol.max_steps,
+                      cfg.learning.pei_window)  # the run's shapes (experiments/ch6.group_spec)
     test_goal = m.get("sphere_test_goal", np.zeros(m["test_success"].shape, np.int32))
     rows = []
     for i, r in enumerate(table):
