@@ -69,11 +69,13 @@ def _parser() -> argparse.ArgumentParser:
     _add_run_options(p_sweep)
     p_rep = sub.add_parser("report", help="(re)write scores, statistics, figures and report.md of a run")
     p_rep.add_argument("run_dir", type=Path, help="a run directory (metrics.npz or metrics_compact.npz, config.toml, ...)")
-    p_merge = sub.add_parser("merge", help="one chapter-4 run directory from runs that differ only in conditions "
-                                           "(then: imjax report OUT)")
-    p_merge.add_argument("run_dirs", type=Path, nargs="+", help="two or more chapter-4 run directories")
+    p_merge = sub.add_parser("merge", help="one run directory from runs that differ only in conditions (chapter 4) "
+                                           "or systems (chapter 6) (then: imjax report OUT)")
+    p_merge.add_argument("run_dirs", type=Path, nargs="+", help="two or more run directories of one experiment")
     p_merge.add_argument("--out", type=Path, required=True, help="the merged run directory")
     p_merge.add_argument("--overwrite", action="store_true", help="replace an existing directory")
+    p_merge.add_argument("--replace", action="store_true",
+                         help="a later run's conditions/systems replace the same ones of the earlier runs")
     p_bench = sub.add_parser("bench", help="measure speed (not a test); `imjax bench NAME --help` for its options",
                              formatter_class=argparse.RawDescriptionHelpFormatter,
                              epilog="benches:\n" + "\n".join(f"  {n:<8} {h}" for n, (_, h) in BENCHES.items()))
@@ -120,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "merge":
             from imjax.experiments.runs import merge_runs
 
-            print(f"merged into {merge_runs(args.run_dirs, args.out, args.overwrite)}")
+            print(f"merged into {merge_runs(args.run_dirs, args.out, args.overwrite, args.replace)}")
         elif args.command == "bench":
             _bench(args.which, args.options)
     except ConfigError as e:

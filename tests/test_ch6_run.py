@@ -82,3 +82,47 @@ def test_goal_selection_shares_count_each_trials_goal_by_its_units_sphere():
     shares = goal_selection_shares(trial_goal, np.array([0, 1, -1]), n_spheres=2)
     np.testing.assert_allclose(shares, [[0.5, 0.25, 0.25], [0.0, 0.75, 0.25]])
     assert tail_segments(70) == slice(63, 70) and tail_segments(3) == slice(2, 3)
+
+
+def test_a_system_rerun_in_the_whole_runs_shapes_replaces_its_rows(tmp_path):
+    """`imjax merge --replace` (experiments/runs.merge_runs): GRAIL4G run alone in the shapes of a (GRAIL,
+    GRAIL4G) run (shapes_of) puts in that run's GRAIL4G rows the same trials; its ER-M peaks may differ by an
+    ulp (level 1 runs for the replications with an event, a batch of another make-up). Refusals come first:
+    the same system twice without --replace; a part in other shapes."""
+    from imjax.config import ConfigError
+    from imjax.experiments.runs import merge_runs
+
+    small = {"replications": 1, "protocol.trials_per_segment": 4, "protocol.trials": 8,
+             "protocol.test_trials_per_goal": 1, "protocol.max_steps": 40, "world.sphere_radius": 0.1}
+    for name, over in (("whole", {"systems": ["GRAIL", "GRAIL4G"]}),
+                       ("part", {"systems": ["GRAIL4G"], "shapes_of": ["GRAIL"]})):
+        cfg = registry.load_config("configs/ch6_exp1_smoke.toml", {**small, **over})
+        io.write_text(tmp_path / f"{name}.toml", dumps_toml(to_dict(cfg)))
+        run_config(tmp_path / f"{name}.toml", Args(tmp_path / name))
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    merged = merge_runs([whole, part], tmp_path / "merged", replace=True)
+    a, m = store.read_metrics(whole / store.METRICS), store.read_metrics(merged / store.METRICS)
+    assert sorted(a) == sorted(m) and a["trial_lit"][1].sum() > 0  # GRAIL4G's level 1 saw events
+    for k in a:
+        if k in ("goal_erm_peak", "trial_erm_from_irv"):
+            np.testing.assert_allclose(m[k], a[k], atol=3e-7, err_msg=k)
+        else:
+            np.testing.assert_array_equal(m[k], a[k], err_msg=k)
+    manifest = json.loads((merged / "manifest.json").read_text())
+    assert manifest["replaced"] == {"GRAIL4G": str(whole)}
+    assert [p["merged_values"] for p in manifest["parts"]] == [["GRAIL"], ["GRAIL4G"]]
+    assert "GRAIL4G" in report(merged) and (merged / store.COMPACT).exists()
+    try:
+        merge_runs([whole, part], tmp_path / "m2")
+        raise AssertionError("merged the same system twice")
+    except ConfigError as e:
+        assert "system GRAIL4G is already in another run" in str(e)
+    io.write_npz(part / store.METRICS, {k: (v[:, :, :4] if k == "goal_q" else v) for k, v in
+                                        store.read_metrics(part / store.METRICS).items()})
+    (part / store.COMPACT).unlink(missing_ok=True)
+    try:
+        merge_runs([whole, part], tmp_path / "m3", replace=True)
+        raise AssertionError("merged a part of other shapes")
+    except ConfigError as e:
+        assert "metric goal_q has per-segment shape (4,)" in str(e)
+    assert not (tmp_path / "m2").exists() and not (tmp_path / "m3").exists()

@@ -32,7 +32,7 @@ from imjax.analysis.ch4_scores import (  # noqa: E402
     selection_fractions,
     table_rows,
 )
-from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
+from imjax.analysis.run_info import device_text, git_commit_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.score_plots import FINAL_NOTE, THOUSANDS, score_axis, score_bars  # noqa: E402
 from imjax.analysis.scores import reached_criterion, trials_covered  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
@@ -418,7 +418,7 @@ def markdown(a: Analysis, picks: dict[str, dict], beside: dict) -> list[str]:
          f"{len(a.run.table)} replications, {a.cap:,} trials each, test every {tps} trials "
          f"({cfg.protocol.test_trials_per_task} test trials per task, learning off, noise on). "
          f"PEI mode: {pei_mode_text(a)}. Device: {device_text(manifest)}. {wall_time_text(manifest)} "
-         f"Git commit {manifest.get('git_commit')}.", ""]
+         f"{git_commit_text(manifest)}", ""]
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials per replication** "
               f"({a.cap // tps} of {cfg.protocol.trials // tps} segments); scores are capped at {a.cap:,}.", ""]

@@ -19,7 +19,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from imjax.analysis.run_info import device_text, figure_lines, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
+from imjax.analysis.run_info import (  # noqa: E402
+    device_text,
+    figure_lines,
+    git_commit_text,
+    output_dirs,
+    save_figure,
+    wall_time_text,
+    write_markdown,
+)
 from imjax.analysis.score_plots import score_boxplot, success_bands  # noqa: E402
 from imjax.analysis.scores import reached_criterion, system_scores  # noqa: E402
 from imjax.core.goal_formation import FORMATION_THRESHOLD, MAP_WEIGHT, MATCH_THRESHOLD  # noqa: E402
@@ -460,7 +468,7 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
          f"{len(a.run.table)} replications ({', '.join(f'{s} {len(a.idx[s])}' for s in a.systems)}), {a.cap:,} trials "
          f"each (of {cfg.protocol.trials:,}), a test every {tps} trials ({cfg.protocol.test_trials_per_goal} test trials "
          f"per sphere, learning off). Backend: `{cfg.world.backend}`. Device: {device_text(manifest)}. "
-         f"{wall_time_text(manifest)} Git commit {manifest.get('git_commit')}.", "",
+         f"{wall_time_text(manifest)} {git_commit_text(manifest)}", "",
          "Spheres: " + "; ".join(sphere_labels(cfg)) + ". No study numbers for chapter 6 are in "
          "../shared/STUDY_RESULTS.md, so this report has no study-vs-imjax table; §5.5's expectations are named "
          "beside the results they concern.", ""]

@@ -11,6 +11,8 @@ def device_text(manifest: dict) -> str:
     (cpu) for segments 25-100'."""
     from imjax.engine.runner import device_words
 
+    if "parts" in manifest:  # a merged run (experiments/runs.merge_runs): each part's, with what it holds
+        return "; ".join(f"{device_text(p)}{_holding(p)}" for p in manifest["parts"])
     devices, ends = manifest.get("call_devices") or [], manifest.get("call_segments") or []
     if len(set(devices)) < 2 or len(ends) != len(devices):
         return device_words(manifest.get("device") or {})
@@ -24,8 +26,25 @@ def device_text(manifest: dict) -> str:
     return ", ".join(spans)
 
 
+def _holding(part: dict) -> str:
+    """' (GRAIL4G)': what a merged run's part holds (runs.merge_runs' merged_values)."""
+    return f" ({', '.join(part['merged_values'])})" if part.get("merged_values") else ""
+
+
+def git_commit_text(manifest: dict) -> str:
+    """'Git commit H.' from a manifest; a merged run's parts' commits, each with what it holds."""
+    if "parts" in manifest:
+        return "Git commits " + "; ".join(f"{p.get('git_commit')}{_holding(p)}" for p in manifest["parts"]) + "."
+    return f"Git commit {manifest.get('git_commit')}."
+
+
 def wall_time_text(manifest: dict) -> str:
-    """'Wall time: T s over N calls (t1 + t2 s); compile C s (last call).' from a manifest."""
+    """'Wall time: T s over N calls (t1 + t2 s); compile C s (last call).' from a manifest; a merged run's
+    total and each part's."""
+    if "parts" in manifest:
+        parts = [(sum(p.get("calls") or [p.get("wall_seconds_this_call") or 0.0]), _holding(p)) for p in manifest["parts"]]
+        return (f"Wall time: {sum(t for t, _ in parts):.1f} s in {len(parts)} merged runs ("
+                + " + ".join(f"{t:.1f} s{h}" for t, h in parts) + ").")
     calls = [c for c in manifest.get("calls", [manifest.get("wall_seconds_this_call")]) if c is not None]
     total = manifest.get("wall_seconds_total", sum(calls))
     parts = f" over {len(calls)} calls ({' + '.join(f'{c:.1f}' for c in calls)} s)" if len(calls) > 1 else ""

@@ -13,8 +13,8 @@ experiments or running chapter 4 imports neither MuJoCo nor the other chapters):
   loss (engine/store.py) into the ``metrics_compact.npz`` committed beside a full run;
 - ``bench``: (module, one-line help) of ``imjax bench <name>``, or None: the module defines
   ``add_arguments(parser)`` and ``main(args)``;
-- ``parts_by``: (config field, replication-table key) that one run's parts may split, for ``imjax merge``
-  (its replications depend on their own row only), or None.
+- ``parts_by``: (config field, replication-table key, other config fields the parts may differ in) that
+  one run's parts may split, for ``imjax merge`` (its replications depend on their own row only), or None.
 
 A new experiment is a module (its config, plan, describe, policy) plus one record here.
 """
@@ -44,7 +44,7 @@ class Experiment:
     report: str  # write_report(run: SavedRun) -> str
     bench: tuple[str, str] | None = None  # (bench module, one line for `imjax bench --help`): imjax/bench
     configs: tuple[str, ...] = ()  # its files under configs/, smallest first
-    parts_by: tuple[str, str] | None = None  # (config field, table key) that `imjax merge` joins parts on
+    parts_by: tuple[str, str, tuple[str, ...]] | None = None  # (config field, table key, …): `imjax merge`
 
     def resolve(self, what: str) -> Any:
         """The object a field names ("module:attribute"), imported on first use."""
@@ -62,7 +62,7 @@ def checkpoint_every_engine_setting(cfg):
 
 def _record(name: str, summary: str, module: str, config_class: str, report: str, bench: tuple[str, str] | None = None,
             configs: tuple[str, ...] = (), policy: str | None = None,
-            parts_by: tuple[str, str] | None = None) -> Experiment:
+            parts_by: tuple[str, str, tuple[str, ...]] | None = None) -> Experiment:
     """A record whose module defines build_plan, describe and compact (the experiment contract), and policy
     where it is not the default (checkpoint_every_engine_setting)."""
     m = f"imjax.experiments.{module}"
@@ -79,7 +79,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     _record("ch4", "chapter 4 (models.md §3): 14 IM signals select among 8 actor-critic experts on a 2-D arm", "ch4",
             "Ch4Config", "imjax.analysis.ch4_report:write_report",
             bench=("imjax.bench.ch4", "chapter 4: replication-steps/s of the training loop against a plain NumPy loop"),
-            configs=("configs/ch4_smoke.toml", "configs/ch4_full.toml"), parts_by=("conditions", "condition")),
+            configs=("configs/ch4_smoke.toml", "configs/ch4_full.toml"), parts_by=("conditions", "condition", ())),
     _record("ch4_calibration", "chapter 4's object layout (models.md §3.1): trials to 95% of one expert per candidate",
             "ch4_calibration", "CalibrationConfig", "imjax.analysis.calibration:write_report",
             configs=("configs/ch4_calibration_smoke.toml", "configs/ch4_calibration.toml", "configs/ch4_calibration_b.toml"),
@@ -97,7 +97,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
             bench=("imjax.bench.ch6", "chapter 6: GRAIL's level 1 and training loop against chapter 5's DS, in one call"),
             configs=("configs/ch6_exp1_smoke.toml", "configs/ch6_exp2_smoke.toml", "configs/ch6_exp3_smoke.toml",
                      "configs/ch6_goal_formation.toml", "configs/ch6_exp1.toml", "configs/ch6_exp2.toml",
-                     "configs/ch6_exp3.toml"), parts_by=("systems", "system")),
+                     "configs/ch6_exp3.toml"), parts_by=("systems", "system", ("shapes_of",))),
 )}
 
 

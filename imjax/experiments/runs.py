@@ -152,22 +152,28 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace
     parts_by = registry.get(experiment).parts_by
     if parts_by is None:
         raise ConfigError(f"{first.run_dir}: {experiment} runs are not merged (no parts_by in its registry record)")
-    field, row_key = parts_by
+    field, row_key, may_differ = parts_by
     for p in parts:
         if p.cfg.experiment != experiment:
             raise ConfigError(f"{p.run_dir}: a {p.cfg.experiment!r} run, {first.run_dir} is {experiment!r}")
 
     def rest_of(cfg) -> dict:
-        """The config without what parts may differ in: the parts_by field, and the engine settings
+        """The config without what parts may differ in: the parts_by fields, and the engine settings
         (grouping, checkpoints), which do not change the numbers (tested)."""
-        return {k: v for k, v in cfgmod.to_dict(cfg).items() if k not in (field, "engine")}
+        return {k: v for k, v in cfgmod.to_dict(cfg).items() if k not in (field, *may_differ, "engine")}
 
     owner: dict[str, int] = {}  # value -> the part whose rows the merge takes, in the merged order
     replaced: dict[str, str] = {}
     for i, p in enumerate(parts):
         if rest_of(p.cfg) != rest_of(first.cfg):
-            raise ConfigError(f"{p.run_dir}: its config differs from {first.run_dir}'s in more than {field!r} "
-                              "(and 'engine')")
+            raise ConfigError(f"{p.run_dir}: its config differs from {first.run_dir}'s in more than "
+                              + ", ".join(repr(f) for f in (field, *may_differ)) + " (and 'engine')")
+        shapes = {k: a.shape[2:] for k, a in p.metrics.items() if k in first.metrics}
+        for k, shape in shapes.items():
+            if shape != first.metrics[k].shape[2:]:
+                raise ConfigError(f"{p.run_dir}: metric {k} has per-segment shape {shape}, {first.run_dir}: "
+                                  f"{first.metrics[k].shape[2:]} (chapter 6: run a part in the whole run's shapes, "
+                                  "shapes_of)")
         if p.manifest["segments_done"] != first.manifest["segments_done"]:
             raise ConfigError(f"{p.run_dir}: {p.manifest['segments_done']} segments done, {first.run_dir}: "
                               f"{first.manifest['segments_done']}; merge runs that stopped at the same segment")
@@ -189,10 +195,15 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace
                 "wall_seconds_total": float(sum(m.get("wall_seconds_total", sum(m.get("calls", []))) for m in manifests)),
                 "compile_seconds": float(sum(m.get("compile_seconds") or 0.0 for m in manifests)),
                 "device": [m.get("device") for m in manifests], "git_commit": [m.get("git_commit") for m in manifests],
-                "parts": manifests, **({"replaced": replaced} if replaced else {})}
+                "parts": [{**m, "merged_values": [v for v, i in owner.items() if i == k]} for k, m in enumerate(manifests)],
+                **({"replaced": replaced} if replaced else {})}
     names = set.intersection(*(set(p.metrics) for p in parts))
     io.write_text(out / "config.toml", config_text(merged))
-    io.write_npz(out / store.METRICS, {k: np.stack([parts[i].metrics[k][r] for i, r in rows]) for k in sorted(names)})
-    io.write_json(out / "replications.json", [parts[i].table[r] for i, r in rows])
+    metrics = {k: np.stack([parts[i].metrics[k][r] for i, r in rows]) for k in sorted(names)}
+    table = [parts[i].table[r] for i, r in rows]
+    io.write_npz(out / store.METRICS, metrics)
+    if all(p.manifest["complete"] for p in parts):  # as a finished run has: what `imjax report` reads, to commit
+        store.write_compact(out, registry.get(experiment).resolve("compact")(merged, metrics, table))
+    io.write_json(out / "replications.json", table)
     io.write_json(out / "manifest.json", manifest)
     return out
