@@ -23,6 +23,8 @@
 #          (mind the 8 files and 64 MiB that come back). Measured on an H200 (2026-12-20): exp. 2 and 3 at once
 #          took 105 s for their first segment each (~340 µs a loop iteration), against ~100-140 µs a GRAIL step
 #          alone in the bench: one after the other is faster, so it is not the default.
+#   CH6E1G4=1 configs/ch6_exp1_grail4g.toml (exp. 1's GRAIL4G rerun, merged into exp. 1 with `imjax merge
+#          --replace`), the same way, after them.
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
 #   CH6FLAGS="FLAGS;FLAGS…" times `imjax bench ch6 --batches 60 --trials 3` under XLA's defaults and then under each
 #          set of XLA_FLAGS ($OUT/bench_ch6_flags0.json for the defaults, _flags1.json, …), before the runs;
@@ -129,6 +131,7 @@ for e in 1 2 3; do
     XLA_FLAGS=$ch6_flags resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml"; fi
 done
 wait
+[ -n "${CH6E1G4:-}" ] && need_mujoco && XLA_FLAGS=$ch6_flags resumable_part ch6_exp1_grail4g run configs/ch6_exp1_grail4g.toml
 [ -n "${CH4:-}" ] && ch4_part ch4_full run results/ch4/ch4_full/config.toml
 [ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run results/ch4/ch4_full_layout_b/config.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml
