@@ -16,8 +16,9 @@ RESULTS = Path(__file__).resolve().parents[1] / "results"
 
 def _committed_runs() -> list[Path]:
     """Run directories whose metrics_compact.npz git tracks (not a local run under results/, which git
-    ignores); every one found where the tree is no git checkout."""
-    found = sorted(p.parent for p in RESULTS.rglob("metrics_compact.npz"))
+    ignores, nor a run under results/unfinished/, kept there to be continued or merged, without a report);
+    every one found where the tree is no git checkout."""
+    found = sorted(p.parent for p in RESULTS.rglob("metrics_compact.npz") if "unfinished" not in p.relative_to(RESULTS).parts)
     try:
         out = subprocess.run(["git", "ls-files", "--", "results"], cwd=RESULTS.parent, capture_output=True,
                              text=True, timeout=30, check=True).stdout.split()
