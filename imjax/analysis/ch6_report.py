@@ -461,6 +461,20 @@ def write_numbers(a: Analysis, run_dir: Path) -> None:
         "unit_associations": {s: u.tolist() for s, u in a.units.items()}})
 
 
+TUKEY_P_FLOOR = 1e-12  # scipy.stats.studentized_range.sf is 1 - cdf below about this (0 from q ≈ 17, k = 6, df = 54)
+
+
+def p_text(p: float) -> str:
+    """A Tukey HSD p value for the table: 3 significant digits, '< 1e-12' below TUKEY_P_FLOOR."""
+    return f"< {TUKEY_P_FLOOR:g}" if p < TUKEY_P_FLOOR else f"{p:.3g}"
+
+
+def formed_text(summary: dict) -> str:
+    """A system's mean formed goals at the end; '—' for DS and CS (given one goal per sphere)."""
+    n = summary.get("formed_goals_at_end")
+    return "—" if n is None or not np.isfinite(n) else f"{n:.1f}"
+
+
 def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
     cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
     spheres = range(1, a.n_spheres + 1)
@@ -470,8 +484,8 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
          f"per sphere, learning off). Backend: `{cfg.world.backend}`. Device: {device_text(manifest)}. "
          f"{wall_time_text(manifest)} {git_commit_text(manifest)}", "",
          "Spheres: " + "; ".join(sphere_labels(cfg)) + ". No study numbers for chapter 6 are in "
-         "../shared/STUDY_RESULTS.md, so this report has no study-vs-imjax table; §5.5's expectations are named "
-         "beside the results they concern.", ""]
+         "../shared/STUDY_RESULTS.md, so this report has no study-vs-imjax table; where §5.5 states an expectation "
+         "(exp. 3: no unit for the sphere lit only on its first 10 touches), it is named beside its result.", ""]
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials.**", ""]
     L += [f"## Scores ({criterion_text(cfg)})", "",
@@ -481,14 +495,16 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
         x = a.summary[s]
         L.append(f"| {s} | {x['n']} | {x['mean_score']:,.0f} | {x['median_score']:,.0f} | {x['reached_fraction']:.0%} | "
                  f"{x['mean_final_success']:.2f} | {' / '.join(f'{v:.2f}' for v in x['final_success_per_sphere'])} | "
-                 f"{x.get('formed_goals_at_end', float('nan')):.1f} | {x['mean_steps_per_trial']:.1f} |")
+                 f"{formed_text(x)} | {x['mean_steps_per_trial']:.1f} |")
     an = a.test.get("anova")
     L += ["", "One-way ANOVA over the systems' scores: " + (f"F = {an['F']:.3f} (df {an['df'][0]}, {an['df'][1]}), "
                                                          f"p = {an['p']:.4g}" if an else a.test.get("note", "")), ""]
     if a.test.get("tukey_hsd"):
         names = a.test["groups"]
-        L += ["Tukey HSD, p per pair:", "", "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-        L += [f"| {r} | " + " | ".join(f"{a.test['tukey_hsd'][r][c]:.3g}" for c in names) + " |" for r in names]
+        L += [f"Tukey HSD, p per pair (below {TUKEY_P_FLOOR:g}: shown as < {TUKEY_P_FLOOR:g}, where scipy's "
+              "studentized range loses its precision):", "",
+              "| | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        L += [f"| {r} | " + " | ".join(p_text(a.test['tukey_hsd'][r][c]) for c in names) + " |" for r in names]
         L.append("")
     L += ["## Arm used for each sphere at the end", "",
           "DS and GRAIL: the arm of the expert that the sphere's goal's selector values most (GRAIL: the goal a test "
