@@ -50,6 +50,25 @@ def test_run_info_texts():
                                   "for segments 61-100")
     h100 = "1 × NVIDIA H100 80GB HBM3 (gpu)"
     assert device_text({**m, "call_devices": [h100, h100], "call_segments": [1, 2]}) == h100
+    # a merged run (experiments/runs.merge_runs): each part's device, wall time and commit, with what it holds
+    from imjax.analysis.run_info import git_commit_text
+
+    merged = {"parts": [{**mixed, "git_commit": "abc", "merged_values": ["GRAIL", "DS"]},
+                        {"device": {"count": 1, "kinds": ["cpu"], "platform": "cpu"}, "calls": [10.0, 5.5],
+                         "git_commit": "def", "merged_values": ["GRAIL4G"]}]}
+    assert device_text(merged) == (f"{h200} for segments 1-24, {cpu} for segments 25-60, an unrecorded device for "
+                                   f"segments 61-100 (GRAIL, DS); {cpu} (GRAIL4G)")
+    assert wall_time_text(merged) == "Wall time: 583.6 s in 2 merged runs (568.1 s (GRAIL, DS) + 15.5 s (GRAIL4G))."
+    assert git_commit_text(merged) == "Git commits abc (GRAIL, DS); def (GRAIL4G)."
+    assert git_commit_text(m | {"git_commit": "abc"}) == "Git commit abc."
+
+
+def test_ch6_report_texts():
+    from imjax.analysis.ch6_report import formed_text, p_text
+
+    assert p_text(0.0) == p_text(9e-13) == "< 1e-12" and p_text(1.14e-12) == "1.14e-12" and p_text(0.0458) == "0.0458"
+    assert formed_text({"formed_goals_at_end": 1.4}) == "1.4"
+    assert formed_text({"formed_goals_at_end": float("nan")}) == formed_text({}) == "—"  # DS, CS: given goals
 
 
 def _ch5_known_run(run_dir, sphere_centres=None):
