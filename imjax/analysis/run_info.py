@@ -38,15 +38,20 @@ def git_commit_text(manifest: dict) -> str:
     return f"Git commit {manifest.get('git_commit')}."
 
 
+def _calls_and_total(manifest: dict) -> tuple[list[float], float]:
+    """(each call's wall seconds, their total) of a run's manifest."""
+    calls = [c for c in manifest.get("calls", [manifest.get("wall_seconds_this_call")]) if c is not None]
+    return calls, manifest.get("wall_seconds_total", sum(calls))
+
+
 def wall_time_text(manifest: dict) -> str:
     """'Wall time: T s over N calls (t1 + t2 s); compile C s (last call).' from a manifest; a merged run's
     total and each part's."""
     if "parts" in manifest:
-        parts = [(sum(p.get("calls") or [p.get("wall_seconds_this_call") or 0.0]), _holding(p)) for p in manifest["parts"]]
+        parts = [(_calls_and_total(p)[1], _holding(p)) for p in manifest["parts"]]
         return (f"Wall time: {sum(t for t, _ in parts):.1f} s in {len(parts)} merged runs ("
                 + " + ".join(f"{t:.1f} s{h}" for t, h in parts) + ").")
-    calls = [c for c in manifest.get("calls", [manifest.get("wall_seconds_this_call")]) if c is not None]
-    total = manifest.get("wall_seconds_total", sum(calls))
+    calls, total = _calls_and_total(manifest)
     parts = f" over {len(calls)} calls ({' + '.join(f'{c:.1f}' for c in calls)} s)" if len(calls) > 1 else ""
     return f"Wall time: {total:.1f} s{parts}; compile {manifest.get('compile_seconds') or 0:.1f} s (last call)."
 

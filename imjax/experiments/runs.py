@@ -168,10 +168,9 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace
         if rest_of(p.cfg) != rest_of(first.cfg):
             raise ConfigError(f"{p.run_dir}: its config differs from {first.run_dir}'s in more than "
                               + ", ".join(repr(f) for f in (field, *may_differ)) + " (and 'engine')")
-        shapes = {k: a.shape[2:] for k, a in p.metrics.items() if k in first.metrics}
-        for k, shape in shapes.items():
-            if shape != first.metrics[k].shape[2:]:
-                raise ConfigError(f"{p.run_dir}: metric {k} has per-segment shape {shape}, {first.run_dir}: "
+        for k, a in p.metrics.items():
+            if k in first.metrics and a.shape[2:] != first.metrics[k].shape[2:]:
+                raise ConfigError(f"{p.run_dir}: metric {k} has per-segment shape {a.shape[2:]}, {first.run_dir}: "
                                   f"{first.metrics[k].shape[2:]} (chapter 6: run a part in the whole run's shapes, "
                                   "shapes_of)")
         if p.manifest["segments_done"] != first.manifest["segments_done"]:
@@ -192,7 +191,7 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace
     keep = ("experiment", "seed", "versions", "segments_done", "n_segments", "trials_per_segment")
     manifest = {**{k: first.manifest.get(k) for k in keep}, "merged_from": [str(p.run_dir) for p in parts],
                 "n_replications": len(rows), "complete": all(m["complete"] for m in manifests),
-                "wall_seconds_total": float(sum(m.get("wall_seconds_total", sum(m.get("calls", []))) for m in manifests)),
+                "wall_seconds_total": float(sum(m.get("wall_seconds_total", 0.0) for m in manifests)),
                 "compile_seconds": float(sum(m.get("compile_seconds") or 0.0 for m in manifests)),
                 "device": [m.get("device") for m in manifests], "git_commit": [m.get("git_commit") for m in manifests],
                 "parts": [{**m, "merged_values": [v for v, i in owner.items() if i == k]} for k, m in enumerate(manifests)],
