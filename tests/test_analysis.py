@@ -1,27 +1,47 @@
 import numpy as np
 import pytest
 
-from imjax.analysis.scores import reached_criterion, trials_to_criterion, trials_to_threshold
+from imjax.analysis.scores import meets, success_counts, trials_to_criterion, trials_to_threshold
 from imjax.analysis.stats import kruskal_dunn
 
 
 def test_trials_to_criterion_by_hand():
-    ts = np.zeros((2, 4, 8))
+    ts = np.zeros((2, 4, 8), np.float32)
     ts[0, 2, :4] = 0.95  # replication 0 reaches at the 3rd test
     ts[0, 3, :4] = 1.0
     ts[1, :, :4] = 0.5  # replication 1 never
     ts[1, :, 4:] = 1.0  # impossible tasks do not count
-    score, final = trials_to_criterion(ts, (0, 1, 2, 3), 500, 2000)
-    assert score.tolist() == [1500, 2000]
+    score, final, reached = trials_to_criterion(ts, (0, 1, 2, 3), 500, 2000, 20)
+    assert score.tolist() == [1500, 2000] and reached.tolist() == [True, False]
     np.testing.assert_allclose(final, [1.0, 0.5])
     ts[1, 3, :4] = 1.0  # met first at the last test: scored as the cap, but reached
-    score, final = trials_to_criterion(ts, (0, 1, 2, 3), 500, 2000)
-    assert score.tolist() == [1500, 2000] and reached_criterion(score, final, 2000).tolist() == [True, True]
+    score, final, reached = trials_to_criterion(ts, (0, 1, 2, 3), 500, 2000, 20)
+    assert score.tolist() == [1500, 2000] and reached.tolist() == [True, True]
+
+
+def test_counts_that_average_to_95_percent_reach_it_in_float32():
+    """46, 50, 49 and 45 successes of 50 are 190 of 200, exactly 95%; their float32 mean is 0.9499999."""
+    ts = (np.array([46, 50, 49, 45], np.float32) * np.float32(1 / 50))[None, None, :]  # as jnp.mean makes them
+    assert ts.mean(axis=2)[0, 0] < np.float32(0.95)  # the float mean misses it
+    score, final, reached = trials_to_criterion(ts, range(4), 500, 500, 50)
+    assert reached.tolist() == [True] and score.tolist() == [500] and final[0] == 0.95
+    just_under = (np.array([46, 50, 49, 44], np.float32) / 50)[None, None, :]
+    assert trials_to_criterion(just_under, range(4), 500, 500, 50).reached.tolist() == [False]
+    assert meets(19, 20).item() and not meets(18, 20).item()
+
+
+def test_success_counts_refuses_rates_that_are_no_counts():
+    assert success_counts(np.float32([0.02, 0.98]), 50).tolist() == [1, 49]
+    with pytest.raises(ValueError, match="not counts"):
+        success_counts(np.float32([0.013]), 50)
+    with pytest.raises(ValueError, match="not counts"):
+        success_counts(np.float32([np.nan]), 50)
 
 
 def test_calibration_trials_to_threshold():
-    s = np.array([[50, 96, 99], [10, 20, 30]])
-    assert trials_to_threshold(s, 100, 0.95, 999).tolist() == [200, 999]
+    s = np.array([[50, 96, 99], [10, 20, 30], [94, 95, 0]])
+    assert trials_to_threshold(s, 100, 0.95, 999).tolist() == [200, 999, 200]
+    assert trials_to_threshold(np.array([[19]]), 20, 0.95, 999).tolist() == [20]  # 19/20 is 95%
 
 
 def test_kruskal_dunn_detects_a_shift_and_not_noise():

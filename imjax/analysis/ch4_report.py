@@ -34,7 +34,7 @@ from imjax.analysis.ch4_scores import (  # noqa: E402
 )
 from imjax.analysis.run_info import device_text, git_commit_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.score_plots import FINAL_NOTE, THOUSANDS, score_axis, score_bars  # noqa: E402
-from imjax.analysis.scores import reached_criterion, trials_covered  # noqa: E402
+from imjax.analysis.scores import trials_covered  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
@@ -44,8 +44,9 @@ from imjax.envs import arm2d  # noqa: E402
 def _summary(rs, cap) -> dict:
     s = np.array([r["score"] for r in rs])
     f = np.array([r["final_success"] for r in rs])
+    reached = np.array([r["reached"] for r in rs])
     return {"n": len(rs), "mean_score": float(s.mean()), "sd_score": float(s.std(ddof=1)) if len(s) > 1 else 0.0,
-            "median_score": float(np.median(s)), "reached_fraction": float(np.mean(reached_criterion(s, f, cap))),
+            "median_score": float(np.median(s)), "reached_fraction": float(np.mean(reached)),
             "mean_final_success": float(f.mean())}
 
 
@@ -149,8 +150,9 @@ def learning_rise(cfg, metrics: dict, table: list[dict], best: dict[str, int]) -
 def write_numbers(a: Analysis, run_dir: Path, beside: dict) -> None:
     """scores.csv (one row per replication) and stats.json (with ``beside``: the study-vs-imjax rows and
     the PEI-mode numbers: beside_the_run)."""
-    io.write_csv(run_dir / "scores.csv", [{"condition": r["condition"], "lr": lr_label(a.lrs, r["lr_index"]), "rep": r["rep"],
-                                          "score": r["score"], "final_success": r["final_success"]} for r in a.rows])
+    io.write_csv(run_dir / "scores.csv", [{"condition": r["condition"], "lr": lr_label(a.lrs, r["lr_index"]),
+                                           "rep": r["rep"], "score": r["score"], "reached": int(r["reached"]),
+                                           "final_success": r["final_success"]} for r in a.rows])
     stats = {"criterion": "first test with mean success over the learnable tasks >= 0.95",
              "cap": a.cap, "best_lr": {c: a.label(c) for c in a.conditions}, "summary_best_lr": a.summary,
              "summary_per_lr": {f"{c}|{lr_label(a.lrs, i)}": s for (c, i), s in a.per_lr.items()},

@@ -23,12 +23,14 @@ def lr_label(lrs, lr_index: int) -> str:
 
 
 def score_table(cfg, metrics, table) -> list[dict]:
-    """Per replication: condition, lr index, rep, score (capped at the trials run), final success."""
+    """Per replication: condition, lr index, rep, score (the cap where not reached: censored), whether it
+    reached 95% (scores.trials_to_criterion), final success."""
     tps = cfg.protocol.trials_per_segment
-    score, final = trials_to_criterion(metrics["test_success"], cfg.world.learnable_tasks, tps,
-                                       trials_covered(metrics["test_success"], tps))
+    score, final, reached = trials_to_criterion(metrics["test_success"], cfg.world.learnable_tasks, tps,
+                                                trials_covered(metrics["test_success"], tps),
+                                                cfg.protocol.test_trials_per_task)
     return [{"condition": r["condition"], "lr_index": r["lr_index"], "rep": r["rep"], "score": int(s),
-             "final_success": float(f)} for r, s, f in zip(table, score, final)]
+             "reached": bool(h), "final_success": float(f)} for r, s, h, f in zip(table, score, reached, final)]
 
 
 def table_rows(table: list[dict], condition: str, lr_index: int) -> list[int]:

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 from imjax.analysis import ch5_study, study_table  # noqa: E402
 from imjax.analysis.run_info import device_text, figure_lines, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.score_plots import score_boxplot, success_bands  # noqa: E402
-from imjax.analysis.scores import reached_criterion, system_scores  # noqa: E402
+from imjax.analysis.scores import system_scores  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
@@ -53,15 +53,14 @@ class Analysis(NamedTuple):
 def analyse(run: SavedRun) -> Analysis:
     cfg, metrics, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
-    cap, n_goals, score, final, systems, idx = system_scores(cfg, metrics, table)
+    cap, n_goals, score, final, reached, systems, idx = system_scores(cfg, metrics, table)
     goal_arms = [same_side_arm(c) for c in cfg.world.sphere_centres]
     rows = []
     for i, r in enumerate(table):
         arms = learnt_arms(r["system"], metrics["expert_q"][i, -1], goal_arms, cfg.experts_per_arm)
-        rows.append({"system": r["system"], "rep": r["rep"], "score": int(score[i]), "final_success": float(final[i]),
-                     **{f"arm_goal{g + 1}": arms[g] for g in range(n_goals)}})
+        rows.append({"system": r["system"], "rep": r["rep"], "score": int(score[i]), "reached": int(reached[i]),
+                     "final_success": float(final[i]), **{f"arm_goal{g + 1}": arms[g] for g in range(n_goals)}})
     steps = metrics["trial_steps"]
-    reached = reached_criterion(score, final, cap)
     summary = {s: {"n": len(idx[s]), "mean_score": float(score[idx[s]].mean()),
                    "median_score": float(np.median(score[idx[s]])), "reached_fraction": float(reached[idx[s]].mean()),
                    "mean_final_success": float(final[idx[s]].mean()),

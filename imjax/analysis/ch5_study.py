@@ -26,8 +26,9 @@ def _both(a) -> bool:
 
 def goal_scores(a) -> np.ndarray:
     """[replications, goals] trials to 95% on each goal alone."""
-    ts, tps = a.run.metrics["test_success"], a.run.cfg.protocol.trials_per_segment
-    return np.stack([trials_to_criterion(ts, [g], tps, a.cap)[0] for g in range(a.n_goals)], axis=1)
+    ts, p = a.run.metrics["test_success"], a.run.cfg.protocol
+    return np.stack([trials_to_criterion(ts, [g], p.trials_per_segment, a.cap, p.test_trials_per_goal).score
+                     for g in range(a.n_goals)], axis=1)
 
 
 def arm_choice(a, system: str = "DS") -> list[dict]:

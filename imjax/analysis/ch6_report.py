@@ -29,7 +29,7 @@ from imjax.analysis.run_info import (  # noqa: E402
     write_markdown,
 )
 from imjax.analysis.score_plots import score_boxplot, success_bands  # noqa: E402
-from imjax.analysis.scores import reached_criterion, system_scores  # noqa: E402
+from imjax.analysis.scores import system_scores  # noqa: E402
 from imjax.core.goal_formation import FORMATION_THRESHOLD, MAP_WEIGHT, MATCH_THRESHOLD  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
@@ -149,7 +149,7 @@ def criterion_text(cfg) -> str:
 def analyse(run: SavedRun) -> Analysis:
     cfg, m, table = run.cfg, run.metrics, run.table
     tps = cfg.protocol.trials_per_segment
-    cap, n_spheres, score, final, systems, idx = system_scores(cfg, m, table, scored_spheres(cfg))
+    cap, n_spheres, score, final, reached, systems, idx = system_scores(cfg, m, table, scored_spheres(cfg))
     spec = group_spec(cfg.systems + cfg.shapes_of, cfg.world.sphere_centres, cfg.protocol.max_steps,
                       cfg.learning.pei_window)  # the run's shapes (experiments/ch6.group_spec)
     test_goal = m.get("sphere_test_goal", np.zeros(m["test_success"].shape, np.int32))
@@ -157,11 +157,11 @@ def analyse(run: SavedRun) -> Analysis:
     for i, r in enumerate(table):
         arms = learnt_arms(r["system"], m["expert_q"][i, -1], test_goal[i, -1], spec)
         goals = sphere_goal(r["system"], test_goal[i, -1], n_spheres)
-        rows.append({"system": r["system"], "rep": r["rep"], "score": int(score[i]), "final_success": float(final[i]),
+        rows.append({"system": r["system"], "rep": r["rep"], "score": int(score[i]), "reached": int(reached[i]),
+                     "final_success": float(final[i]),
                      **{f"success_sphere{s + 1}": float(m["test_success"][i, -1, s]) for s in range(n_spheres)},
                      **{f"arm_sphere{s + 1}": arms[s] for s in range(n_spheres)},
                      **{f"goal_sphere{s + 1}": int(goals[s]) for s in range(n_spheres)}})
-    reached = reached_criterion(score, final, cap)
     summary = {}
     for s in systems:
         k = idx[s]

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from fractions import Fraction
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from imjax.analysis.scores import meets
 from imjax.config import field
 from imjax.engine import store
 from imjax.engine.plan import Plan, RunPolicy, grouped_plan
@@ -91,7 +93,7 @@ def policy(cfg: CalibrationConfig) -> RunPolicy:
 
     def every_replication_reached(metrics) -> bool:
         s = metrics["train_successes"][..., 0]
-        return bool(np.all((s / cfg.block_trials >= cfg.threshold).any(axis=1)))
+        return bool(np.all(meets(s, cfg.block_trials, Fraction(cfg.threshold)).any(axis=1)))
 
     return RunPolicy(50, every_replication_reached)
 

@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
+from fractions import Fraction
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from imjax.analysis.scores import meets
 from imjax.config import ConfigError, field
 from imjax.engine import store
 from imjax.engine.plan import Plan, RunPolicy, grouped_plan
@@ -106,8 +108,8 @@ def policy(cfg: Ch5CalibrationConfig) -> RunPolicy:
     """A checkpoint every 10 blocks; the run stops once every replication has had a block ≥ threshold."""
 
     def every_replication_reached(metrics) -> bool:
-        rate = metrics["trial_success"].mean(axis=2)
-        return bool(np.all((rate >= cfg.threshold).any(axis=1)))
+        s = metrics["trial_success"]
+        return bool(np.all(meets(s.sum(axis=2, dtype=np.int64), s.shape[2], Fraction(cfg.threshold)).any(axis=1)))
 
     return RunPolicy(10, every_replication_reached)
 
