@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import time
 from pathlib import Path
 
 from imjax.config import ConfigError
@@ -38,7 +39,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                         "default: every segment)")
     p.add_argument("--max-seconds", type=_non_negative_seconds, default=None,
                    help="stop (with a checkpoint) before a segment that would end past this many seconds after the "
-                        "call began, judged by the longest segment so far (default: no limit)")
+                        "command began (start-up and compilation count), judged by the longest segment so far and "
+                        "leaving the final writes' time (the report's is not counted: --no-report; default: no limit)")
     p.add_argument("--no-progress", action="store_true", help="no progress lines")
     p.add_argument("--no-report", action="store_true", help="skip the report at the end")
     d = p.add_argument_group("many processes (jax.distributed; README.md, \"Many hosts\")")
@@ -94,8 +96,13 @@ def _bench(which: str, options: list[str]) -> None:
     module.main(p.parse_args(options))
 
 
+CALL_START = time.perf_counter()  # this command's start (before JAX is imported): what --max-seconds counts from
+
+
 def main(argv: list[str] | None = None) -> int:
+    call_start = CALL_START if argv is None else time.perf_counter()
     args = _parser().parse_args(argv)
+    args.call_start = call_start
     if getattr(args, "distributed", False):  # before anything imports a module that touches a device
         from imjax.engine.distributed import initialize
 
@@ -133,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     except RuntimeError as e:
-        if type(e).__name__ in ("RunDirectoryError", "DivergenceError"):
+        if type(e).__name__ in ("RunDirectoryError", "DivergenceError", "RunDirectoryBusy"):
             print(f"imjax: error: {e}", file=sys.stderr)
             return 2
         raise

@@ -8,6 +8,7 @@ errors). Unknown keys, wrong types, out-of-range values and missing files are re
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -87,6 +88,8 @@ def _coerce(value: Any, tp, key: str):
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{key}: expected a number, got {type(value).__name__} {value!r}")
+        if not math.isfinite(value):  # NaN passes every range comparison
+            raise ConfigError(f"{key}: expected a finite number, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
@@ -167,6 +170,8 @@ def read_toml(path: str | Path) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{p}: not valid TOML: {e}") from e
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{p}: not a text file in UTF-8 (byte {e.start}: {e.reason}); a config is TOML text") from None
 
 
 def dumps_toml(d: dict, prefix: str = "") -> str:

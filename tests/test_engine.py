@@ -107,7 +107,7 @@ def test_no_recompilation_when_swept_values_change():
     other = ch4.build_plan(dataclasses.replace(narrow, predictor=ch4.PredictorConfig(lrs=(0.5,))))
     runner2 = SegmentRunner(other)
     # the same compiled program serves other learning rates: the inputs are data, not constants
-    state2, m2 = compiled(runner2.initial_state(), runner2.inputs, jnp.int32(0))
+    state2, m2, _ = compiled(runner2.initial_state(), runner2.inputs, jnp.int32(0))
     jax.block_until_ready(m2)
     seg = jax.jit(plan.segment_fn)
     s = plan.init_fn(*plan.init_args)
@@ -208,22 +208,31 @@ def test_compact_metrics_unpack_to_the_same_arrays():
     np.testing.assert_array_equal(out["selections"], np.arange(600))
 
 
+def _infinite_critic_rate(plan, conditions=None):
+    """The plan with an infinite critic learning rate (beyond the config's range) for the replications of
+    `conditions` (None: all): their weights and TD signal turn NaN in their first segment."""
+    for inputs in (plan.inputs, plan.init_args[0]):
+        for g, inp in inputs.items():
+            rows = [plan.table[i]["condition"] for i in plan.groups[g]]
+            hit = jnp.asarray([conditions is None or c in conditions for c in rows])
+            lr = inp.params.expert.lr_critic
+            expert = inp.params.expert._replace(lr_critic=jnp.where(hit, jnp.inf, lr))
+            inputs[g] = inp._replace(params=inp.params._replace(expert=expert))
+    return plan
+
+
 def test_a_diverging_run_stops_naming_the_replication_and_keeps_its_last_good_checkpoint(tmp_path):
-    """An infinite critic learning rate (beyond the config's range, set in the plan's inputs) makes the
-    weights and the TD signal NaN at once: the run stops at that segment, naming the replication; the
-    checkpoint of the last good segment stays, and the call writes nothing."""
+    """An infinite critic learning rate makes the weights and the TD signal NaN at once: the run stops at
+    that segment, naming the replication and the checkpoint it keeps; the call writes nothing."""
     from imjax.engine import DivergenceError
 
     cfg = dataclasses.replace(SMALL, conditions=("TD",))
     run(ch4.build_plan(cfg), tmp_path / "r", progress=False, max_segments=1, checkpoint_every=1, config_text="x")
-    plan = ch4.build_plan(cfg)
-    for inputs in (plan.inputs, plan.init_args[0]):
-        for g, inp in inputs.items():
-            expert = inp.params.expert._replace(lr_critic=jnp.full_like(inp.params.expert.lr_critic, jnp.inf))
-            inputs[g] = inp._replace(params=inp.params._replace(expert=expert))
     with pytest.raises(DivergenceError, match=r"segment 2: non-finite values in .*signal_mean.* of 1 replication\(s\): "
-                                              r"\(condition TD, lr_index -1, lr nan, rep 0\)"):
-        run(plan, tmp_path / "r", resume=True, progress=False, checkpoint_every=1, config_text="x")
+                                              r"\(condition TD, lr_index -1, lr nan; rep 0\); the run stopped, its "
+                                              r"checkpoint after segment 1 is kept"):
+        run(_infinite_critic_rate(ch4.build_plan(cfg)), tmp_path / "r", resume=True, progress=False,
+            checkpoint_every=1, config_text="x")
     with np.load(tmp_path / "r" / "checkpoint.npz") as z:
         assert int(z["segments_done"]) == 1
     with np.load(tmp_path / "r" / "metrics.npz") as z:  # the first call's files, as they were
@@ -231,35 +240,72 @@ def test_a_diverging_run_stops_naming_the_replication_and_keeps_its_last_good_ch
     assert json.loads((tmp_path / "r" / "manifest.json").read_text())["segments_done"] == 1
 
 
-def test_overwrite_empties_a_run_directory_and_refuses_any_other(tmp_path):
-    """--overwrite leaves nothing of the run it replaces (report, figures, metrics: a report reads
-    metrics_compact.npz first); a non-empty folder that is no run directory is not emptied; a file or an
-    unwritable folder as the run directory is refused by name."""
+def test_divergence_is_reported_at_its_segment_naming_every_replication_and_no_checkpoint_that_is_not_there(tmp_path):
+    """With checkpoint_every = 4, NaN from segment 1 is reported at segment 1 (the state is checked inside
+    every segment's program), every diverged replication is named (TD by its metrics, PE-TP by its state:
+    its expert's signal is not a metric), and no checkpoint is claimed where none was written."""
+    from imjax.engine import DivergenceError
+
+    cfg = dataclasses.replace(SMALL, conditions=("TD", "PE-TP", "RND"), replications=1, replications_no_predictor=2,
+                              predictor=ch4.PredictorConfig(lrs=(0.1,)))
+    plan = _infinite_critic_rate(ch4.build_plan(cfg), ("TD", "PE-TP"))
+    with pytest.raises(DivergenceError) as e:
+        run(plan, tmp_path / "r", progress=False, checkpoint_every=4, config_text="x")
+    text = str(e.value)
+    assert text.startswith("segment 1: non-finite values in ") and "the state" in text
+    assert "3 replication(s): (condition TD, lr_index -1, lr nan; rep 0-1); (condition PE-TP, lr_index 0, lr 0.1; rep 0)" \
+        in text and "RND" not in text, text
+    assert "no checkpoint had been written" in text and not (tmp_path / "r" / "checkpoint.npz").exists()
+
+
+def test_overwrite_replaces_only_what_imjax_wrote_and_refuses_any_other_folder(tmp_path):
+    """--overwrite removes the run it replaces (report, figures, metrics: a report reads metrics_compact.npz
+    first) and keeps the user's files beside it; a folder without imjax's signature is refused, whatever it
+    holds (a config.toml too); a file or an unwritable folder as the run directory is refused by name."""
     from imjax.engine import store
-    from imjax.engine.runner import CHECKPOINT, prepare_run_dir
+    from imjax.engine.runner import CHECKPOINT, MARKER, prepare_run_dir
 
     names = (CHECKPOINT, store.METRICS, store.COMPACT, "manifest.json", "config.toml", "report.md", "scores.csv",
-             "figures/ranking.png", ".metrics.npz.x1.imjax-tmp")
+             "figures/ranking.png", ".metrics.npz.x1.imjax-tmp", MARKER, "notes.txt", "src/mine.py")
     for name in names:
         (tmp_path / name).parent.mkdir(exist_ok=True)
         (tmp_path / name).write_text("old")
     with pytest.raises(RunDirectoryError, match="already exists"):
         prepare_run_dir(tmp_path, resume=False, overwrite=False)
     prepare_run_dir(tmp_path, resume=False, overwrite=True)
-    assert list(tmp_path.iterdir()) == []
-    other = tmp_path / "notes"
-    (other / "paper.tex").parent.mkdir()
-    (other / "paper.tex").write_text("mine")
-    with pytest.raises(RunDirectoryError, match="is not a run directory"):
-        prepare_run_dir(other, resume=False, overwrite=True)
-    assert (other / "paper.tex").read_text() == "mine"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [MARKER, "notes.txt", "src"]
+    assert (tmp_path / MARKER).read_text() != "old"  # the new run's marker
+    project = tmp_path / "project"
+    for name in ("config.toml", "notes.txt", "src/main.py"):
+        (project / name).parent.mkdir(parents=True, exist_ok=True)
+        (project / name).write_text("mine")
+    with pytest.raises(RunDirectoryError, match="is not a run directory written by imjax"):
+        prepare_run_dir(project, resume=False, overwrite=True)
+    assert sorted(p.name for p in project.iterdir()) == ["config.toml", "notes.txt", "src"]
     with pytest.raises(RunDirectoryError, match="is a file"):
-        prepare_run_dir(other / "paper.tex", resume=False, overwrite=True)
+        prepare_run_dir(project / "notes.txt", resume=False, overwrite=True)
     locked = tmp_path / "locked"
     locked.mkdir(mode=0o500)
     if not os.access(locked, os.W_OK):  # (root may write anywhere)
         with pytest.raises(RunDirectoryError, match="cannot write in run directory"):
             prepare_run_dir(locked / "run", resume=False, overwrite=False)
+
+
+def test_an_overwrite_keeps_the_old_run_until_the_new_one_has_compiled(tmp_path, monkeypatch):
+    """A new run whose program fails to compile leaves the run it was to replace as it was."""
+    from imjax.engine import runner as runner_module
+
+    cfg = dataclasses.replace(SMALL, conditions=("RND",), replications_no_predictor=2)
+    run(ch4.build_plan(cfg), tmp_path / "r", progress=False, config_text="x")
+    before = {p.name: p.read_bytes() for p in (tmp_path / "r").iterdir() if p.is_file()}
+
+    def fails(self, state):
+        raise RuntimeError("compile failed")
+
+    monkeypatch.setattr(runner_module.SegmentRunner, "compile", fails)
+    with pytest.raises(RuntimeError, match="compile failed"):
+        run(ch4.build_plan(cfg), tmp_path / "r", overwrite=True, progress=False, config_text="y")
+    assert {p.name: p.read_bytes() for p in (tmp_path / "r").iterdir() if p.is_file()} == before
 
 
 def test_a_refused_resume_changes_nothing_and_a_killed_calls_time_is_kept(tmp_path, monkeypatch, reference):
@@ -291,4 +337,4 @@ def test_a_refused_resume_changes_nothing_and_a_killed_calls_time_is_kept(tmp_pa
     calls = json.loads((tmp_path / "r" / "manifest.json").read_text())["calls"]
     assert len(calls) == 2 and calls[0] > 0
     assert sorted(p.name for p in (tmp_path / "r").iterdir()) == [
-        "checkpoint.npz", "config.toml", "manifest.json", "metrics.npz", "replications.json"]
+        ".imjax-run", ".imjax.lock", "checkpoint.npz", "config.toml", "manifest.json", "metrics.npz", "replications.json"]

@@ -9,6 +9,7 @@ checkpoints its own share, and process 0 writes the run directory.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -17,6 +18,7 @@ import shutil
 import subprocess
 import sys
 import time
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,7 +30,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from imjax.engine import distributed, io, store
+from imjax.engine import distributed, io, lock, store
 from imjax.engine.plan import Plan
 from imjax.engine.progress import Progress
 from imjax.engine.segment import pad_rows
@@ -45,32 +47,73 @@ class DivergenceError(RuntimeError):
     """A segment produced a non-finite value: the run stops, keeping its last good checkpoint."""
 
 
-def _describe_rows(table: list[dict], rows) -> str:
-    """The first replications of `rows`, as their table entries (condition, learning rate, rep, ...)."""
-    shown = ", ".join("(" + ", ".join(f"{k} {v}" for k, v in table[i].items()) + ")" for i in list(rows)[:5])
-    return f"{len(rows)} replication(s): {shown}" + (", …" if len(rows) > 5 else "")
+def _ranges(values: list[int]) -> str:
+    """'0-3, 7, 9-10' for sorted integers."""
+    out, start = [], None
+    for i, v in enumerate(values):
+        if start is None:
+            start = v
+        if i + 1 == len(values) or values[i + 1] != v + 1:
+            out.append(f"{start}" if start == v else f"{start}-{v}")
+            start = None
+    return ", ".join(out)
 
 
-def check_finite_metrics(metrics: dict[str, np.ndarray], table: list[dict], segment: int) -> None:
-    """Refuse a segment whose metrics hold NaN or ±inf, naming the metrics and the replications."""
+def describe_rows(table: list[dict], rows) -> str:
+    """Every replication of `rows`, by their table entries: the rows that differ only in `rep` in one
+    entry with their reps as ranges, e.g. '3 replication(s): (condition TD, lr_index -1, lr nan; rep 0-2)'."""
+    cells: dict[tuple, list[int]] = {}
+    for i in rows:
+        entry = tuple((k, str(v)) for k, v in table[i].items() if k != "rep")  # (str: NaN equals NaN)
+        cells.setdefault(entry, []).append(table[i].get("rep", i))
+    shown = "; ".join("(" + ", ".join(f"{k} {v}" for k, v in entry) + (f"; rep {_ranges(sorted(reps))}" if
+                                                                       "rep" in table[0] else "") + ")"
+                      for entry, reps in cells.items())
+    return f"{len(rows)} replication(s): {shown}"
+
+
+def nonfinite_metric_rows(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """name -> the rows of each float metric [rows, ...] that hold NaN or ±inf (only metrics with some)."""
     bad = {name: np.flatnonzero(~np.isfinite(a).reshape(len(a), -1).all(axis=1))
            for name, a in metrics.items() if a.dtype.kind == "f"}
-    bad = {name: rows for name, rows in bad.items() if len(rows)}
-    if bad:
-        rows = sorted(set(np.concatenate(list(bad.values())).tolist()))
-        raise DivergenceError(f"segment {segment + 1}: non-finite values in {', '.join(sorted(bad))} of "
-                              f"{_describe_rows(table, rows)}; the run stopped (last good checkpoint kept, no "
-                              "report): a learning rate too large for the model?")
+    return {name: rows for name, rows in bad.items() if len(rows)}
 
 
-@jax.jit
-def _finite_rows(state) -> jax.Array:
-    """[rows] bool: every float of a replication's state is finite (per group, on the device)."""
+def check_finite(metrics: dict[str, np.ndarray], state_finite: np.ndarray | None, table: list[dict], segment: int,
+                 checkpoint_segments: int) -> None:
+    """Refuse a segment whose metrics or state hold NaN or ±inf, naming every replication whose metrics or
+    state diverged, and the checkpoint that is kept (checkpoint_segments: the segments it holds, 0: none)."""
+    bad = nonfinite_metric_rows(metrics)
+    where = sorted(bad)
+    state_rows = np.flatnonzero(~state_finite) if state_finite is not None else np.zeros(0, int)
+    if len(state_rows):
+        where.append("the state")
+    if not where:
+        return
+    rows = sorted(set(np.concatenate([*bad.values(), state_rows]).tolist()))
+    kept = (f"its checkpoint after segment {checkpoint_segments} is kept" if checkpoint_segments else
+            "no checkpoint had been written, so a rerun starts afresh")
+    raise DivergenceError(f"segment {segment + 1}: non-finite values in {', '.join(where)} of "
+                          f"{describe_rows(table, rows)}; the run stopped, {kept}, no report: a learning rate too "
+                          "large for the model?")
+
+
+def _finite_rows(state) -> dict:
+    """group -> [rows] bool: every float of a replication's state is finite (inside the segment program,
+    so that every segment is checked at the cost of one reduction)."""
     def per_group(tree):
         flags = [jnp.all(jnp.isfinite(x.reshape(x.shape[0], -1)), axis=1) for x in jax.tree.leaves(tree)
                  if jnp.issubdtype(x.dtype, jnp.floating)]
-        return jnp.all(jnp.stack(flags), axis=0) if flags else None
+        return jnp.all(jnp.stack(flags), axis=0) if flags else jnp.ones(jax.tree.leaves(tree)[0].shape[:1], bool)
     return {g: per_group(tree) for g, tree in state.items()}
+
+
+def _checked(segment_fn):
+    """segment_fn with a third output: the rows whose state is finite at the segment's end (_finite_rows)."""
+    def segment(states, inputs, index):
+        states, metrics = segment_fn(states, inputs, index)
+        return states, metrics, _finite_rows(states)
+    return segment
 
 
 @dataclass
@@ -146,9 +189,10 @@ class SegmentRunner:
         self._init = jax.jit(jax.shard_map(plan.init_fn, mesh=self.mesh, in_specs=(P(AXIS), P(AXIS)),
                                            out_specs=P(AXIS), check_vma=False))
         self._segment = jax.jit(
-            jax.shard_map(plan.segment_fn, mesh=self.mesh, in_specs=(P(AXIS), P(AXIS), P()),
-                          out_specs=(P(AXIS), P(AXIS)), check_vma=False), donate_argnums=0)
+            jax.shard_map(_checked(plan.segment_fn), mesh=self.mesh, in_specs=(P(AXIS), P(AXIS), P()),
+                          out_specs=(P(AXIS), P(AXIS), P(AXIS)), check_vma=False), donate_argnums=0)
         self.compiled = None
+        self.last_state_finite = None  # the last segment's _finite_rows (group -> [padded rows] bool)
         self.compile_seconds = None
         self.shard = shard
 
@@ -162,17 +206,17 @@ class SegmentRunner:
         return self.compiled
 
     def segment(self, state, index: int):
+        """(state, metrics) after segment `index`; which rows' state is finite is kept in last_state_finite."""
         if self.compiled is None:
             self.compile(state)
-        return self.compiled(state, self.inputs, jnp.int32(index))
+        state, metrics, self.last_state_finite = self.compiled(state, self.inputs, jnp.int32(index))
+        return state, metrics
 
-    def check_finite_state(self, state, segment: int) -> None:
-        """Refuse a state with NaN or ±inf (checked before a checkpoint is written)."""
-        flags = self.rows_of({g: {"finite": f} for g, f in _finite_rows(state).items() if f is not None})
-        if "finite" in flags and not flags["finite"].all():
-            raise DivergenceError(f"segment {segment + 1}: non-finite values in the state of "
-                                  f"{_describe_rows(self.plan.table, np.flatnonzero(~flags['finite']))}; the run "
-                                  "stopped (last good checkpoint kept, no report)")
+    def state_finite_rows(self) -> np.ndarray | None:
+        """[n_rows] bool in table order: the last segment's rows whose state is finite (None before one)."""
+        if self.last_state_finite is None:
+            return None
+        return self.rows_of({g: {"finite": f} for g, f in self.last_state_finite.items()})["finite"]
 
     def rows_of(self, metrics_by_group) -> dict[str, np.ndarray]:
         """Group-wise metrics (padded) -> name -> [n_rows, ...] in table order, on the host."""
@@ -231,12 +275,20 @@ class Checkpoint(NamedTuple):
     calls: list[CallRecord]  # the calls before (the last one up to its last checkpoint)
 
 
+def _unreadable(path: Path, e: Exception) -> RunDirectoryError:
+    return RunDirectoryError(f"{path}: cannot be read as a checkpoint ({type(e).__name__}: {e}); truncated or empty? "
+                             "--overwrite starts the run afresh")
+
+
 def checkpoint_segments(path: Path) -> int:
     """The segments a checkpoint file holds (0 where there is none)."""
     if not path.exists():
         return 0
-    with np.load(path) as z:
-        return int(z["segments_done"])
+    try:
+        with np.load(path) as z:
+            return int(z["segments_done"])
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
+        raise _unreadable(path, e) from None
 
 
 def find_checkpoint(path: Path) -> Path | None:
@@ -256,6 +308,15 @@ def find_checkpoint(path: Path) -> Path | None:
 
 
 def load_checkpoint(path: Path, state_like, fingerprint: str) -> Checkpoint:
+    """A checkpoint of this config (fingerprint), its state placed as state_like's leaves; a file that is no
+    readable checkpoint raises RunDirectoryError naming it."""
+    try:
+        return _load_checkpoint(path, state_like, fingerprint)
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, store.RunFileError) as e:
+        raise _unreadable(path, e) from None
+
+
+def _load_checkpoint(path: Path, state_like, fingerprint: str) -> Checkpoint:
     with np.load(path) as z:
         if str(z["fingerprint"]) != fingerprint:
             raise RunDirectoryError(f"{path}: checkpoint belongs to another config; refusing to resume")
@@ -283,29 +344,75 @@ def _devices_from_manifest(calls: list[CallRecord], run_dir: Path | None) -> lis
     return [c if c.device else c._replace(device=device) for c in calls]
 
 
+MARKER = ".imjax-run"  # written into every run directory imjax prepares: what --overwrite may empty
+
+
+def is_imjax_run_dir(run_dir: Path) -> bool:
+    """The directory carries imjax's signature: its marker, a manifest that imjax wrote (experiment and
+    fingerprint, or a merge's parts) or a checkpoint with its fingerprint (a killed run from before markers)."""
+    if (run_dir / MARKER).exists():
+        return True
+    try:
+        manifest = json.loads((run_dir / "manifest.json").read_text())
+        if isinstance(manifest, dict) and "experiment" in manifest and (
+                "config_fingerprint" in manifest or "merged_from" in manifest):
+            return True
+    except (OSError, ValueError):
+        pass
+    for ckpt in [run_dir / CHECKPOINT, *run_dir.glob("checkpoint.p*.npz")]:
+        try:
+            with np.load(ckpt) as z:
+                if "fingerprint" in z.files:
+                    return True
+        except (OSError, ValueError, EOFError):
+            continue
+    return False
+
+
+def imjax_outputs(run_dir: Path) -> list[Path]:
+    """The entries of a run directory that imjax writes (store.RUN_OUTPUTS and REPORT_OUTPUTS, checkpoints,
+    its marker, temporaries); everything else (notes, logs, report_with.toml) is the user's."""
+    names = {*store.RUN_OUTPUTS, *store.REPORT_OUTPUTS, CHECKPOINT, MARKER}
+    return [e for e in run_dir.iterdir() if e.name in names or (e.name.startswith("checkpoint.") and e.suffix == ".npz")
+            or e.name.endswith(io.TEMPORARY_SUFFIX)]
+
+
+def remove_outputs(run_dir: Path, names) -> None:
+    """Delete these entries of run_dir (files, or folders such as figures/) where they exist."""
+    for name in names:
+        entry = run_dir / name
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        elif entry.exists() or entry.is_symlink():
+            entry.unlink()
+
+
 def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool, config_text: str | None = None,
                     check_only: bool = False) -> None:
-    """Refuse to reuse a finished or foreign run directory unless asked; overwrite empties it (the report,
-    its figures and every file of the run it replaces go), resume refuses a directory of another config
-    before anything in it changes. Either way, temporary files left by a write that was killed go.
-    check_only: the refusals alone, nothing changed (every process checks; process 0 then prepares)."""
+    """Refuse to reuse a finished or foreign run directory unless asked; resume refuses a directory of
+    another config before anything in it changes; --overwrite is refused for a folder without imjax's
+    signature (is_imjax_run_dir) and removes only what imjax wrote there (imjax_outputs: the report, its
+    figures and every file of the run it replaces; the user's other files stay). Either way, temporary
+    files left by a write that was killed go (the caller holds the directory's lock: engine/lock.py).
+    check_only: the refusals alone, nothing changed (run calls it before any compute, then again, not
+    check_only, once the new run has compiled)."""
     if run_dir.exists() and not run_dir.is_dir():
         raise RunDirectoryError(f"{run_dir} is a file, not a run directory")
-    if run_dir.exists() and any(run_dir.iterdir()):
+    entries = [e for e in run_dir.iterdir() if e.name != lock.LOCK_FILE] if run_dir.exists() else []
+    if entries:
         if overwrite:
-            if not any((run_dir / n).exists() for n in (*store.RUN_FILES, CHECKPOINT, store.METRICS, store.COMPACT)) \
-                    and not any(run_dir.glob("checkpoint.p*.npz")):
-                raise RunDirectoryError(f"{run_dir} is not a run directory (no config.toml, manifest.json or "
-                                        "metrics); refusing to empty it for --overwrite")
+            if not is_imjax_run_dir(run_dir):
+                raise RunDirectoryError(f"{run_dir} is not a run directory written by imjax (no {MARKER}, manifest or "
+                                        "checkpoint of imjax's); refusing to empty it for --overwrite")
             if check_only:
                 return
-            for entry in run_dir.iterdir():
+            for entry in imjax_outputs(run_dir):
                 shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
         elif not resume:
             raise RunDirectoryError(f"run directory {run_dir} already exists and is not empty; "
                                     "pass --resume to continue it or --overwrite to replace it")
         elif config_text is not None and (run_dir / "config.toml").exists() \
-                and (run_dir / "config.toml").read_text() != config_text:
+                and (run_dir / "config.toml").read_text(errors="replace") != config_text:
             raise RunDirectoryError(f"{run_dir} holds a run of another config (its config.toml differs); "
                                     "refusing to resume (pass --overwrite to replace it)")
         if check_only:
@@ -315,35 +422,50 @@ def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool, config_text: s
         return
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
-        probe = run_dir / ".imjax-write-test"
-        probe.write_bytes(b"")
-        probe.unlink()
+        io.write_text(run_dir / MARKER, "A run directory written by imjax (imjax run --overwrite may empty it).\n")
     except OSError as e:
         raise RunDirectoryError(f"cannot write in run directory {run_dir}: {e.strerror or e}") from None
+
+
+def _check_writable(run_dir: Path) -> None:
+    """Refuse, before any compute, a run directory that cannot be created or written."""
+    folder = run_dir if run_dir.exists() else next((p for p in run_dir.parents if p.exists()), Path("."))
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise RunDirectoryError(f"cannot write in run directory {run_dir}: permission denied ({folder})")
 
 
 def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwrite: bool = False,
         checkpoint_every: int = 20, devices=None, progress: bool = True, config_text: str | None = None,
         max_segments: int | None = None, should_stop: Callable[[dict], bool] | None = None,
-        seed: int | None = None, max_seconds: float | None = None) -> RunResult:
-    """Run (or resume) a plan segment by segment.
+        seed: int | None = None, max_seconds: float | None = None, call_start: float | None = None) -> RunResult:
+    """Run (or resume) a plan segment by segment, holding the run directory's lock (engine/lock.py).
 
-    run_dir None: nothing is written (tests, benchmarks). max_segments: stop after this many
-    segments in this call; max_seconds: stop once another segment as long as the longest so far
-    would end more than this many seconds after the call began (either way a checkpoint is written
-    and the run stays resumable). should_stop(metrics_so_far): early stop.
+    run_dir None: nothing is written (tests, benchmarks). max_segments: stop after this many segments in
+    this call; max_seconds: stop (with a checkpoint, resumable) before a segment that, as long as the
+    longest so far, followed by the final writes (timed as the last checkpoint's write), would end more
+    than this many seconds after call_start (time.perf_counter() when the command began; default: now).
+    should_stop(metrics_so_far): early stop. With overwrite the old run's files stay until the new plan
+    has compiled; every segment's metrics and state are checked for NaN and ±inf (check_finite).
     """
-    t_start = time.perf_counter()
+    t_start = time.perf_counter() if call_start is None else call_start
+    holding = lock.hold(run_dir) if run_dir is not None and distributed.is_main() else contextlib.nullcontext()
+    if run_dir is not None:
+        run_dir = Path(run_dir)
+        prepare_run_dir(run_dir, resume, overwrite, config_text, check_only=True)  # before the lock: writes nothing
+        _check_writable(run_dir)
+    with holding:
+        return _run_locked(plan, run_dir, resume and not overwrite, overwrite, checkpoint_every, devices, progress,
+                           config_text, max_segments, should_stop, seed, max_seconds, t_start)
+
+
+def _run_locked(plan, run_dir, resume, overwrite, checkpoint_every, devices, progress, config_text, max_segments,
+                should_stop, seed, max_seconds, t_start) -> RunResult:
     fingerprint = config_fingerprint(plan, config_text)
     main = distributed.is_main()
     progress = progress and main
     if run_dir is not None:
-        run_dir = Path(run_dir)
         prepare_run_dir(run_dir, resume, overwrite, config_text, check_only=True)  # every process refuses alike
         distributed.barrier("imjax-run-dir-checked")
-        if main:
-            prepare_run_dir(run_dir, resume, overwrite, config_text)
-        distributed.barrier("imjax-run-dir-ready")
     runner = SegmentRunner(plan, devices)
     state = runner.initial_state()
     metrics_list: list[dict] = []
@@ -359,8 +481,6 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
         earlier_calls = _devices_from_manifest(earlier_calls, run_dir)
         if progress:
             print(f"[{plan.name}] resuming from segment {start}/{plan.n_segments}", flush=True)
-    if run_dir is not None and config_text is not None and main:
-        io.write_text(run_dir / "config.toml", config_text)
     if progress:
         print(f"[{plan.name}] compiling the segment program: {len(plan.groups)} group(s), {plan.n_rows} replications "
               f"on {len(runner.devices)} × {runner.devices[0].platform} (~10-60 s, once per shape) …",
@@ -368,27 +488,39 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
     runner.compile(state)
     if progress:
         print(f"[{plan.name}] compiled in {runner.compile_seconds:.1f} s", file=sys.stderr, flush=True)
+    if run_dir is not None:
+        if main:  # the old run's files go only now, with the new run ready to start
+            prepare_run_dir(run_dir, resume, overwrite, config_text)
+            if start < plan.n_segments:  # new segments make an earlier report, scores and figures stale
+                remove_outputs(run_dir, (store.COMPACT, *store.REPORT_OUTPUTS))
+            if config_text is not None:
+                io.write_text(run_dir / "config.toml", config_text)
+        distributed.barrier("imjax-run-dir-ready")
     bar = Progress(plan.name, plan.n_segments, plan.trials_per_segment, plan.n_rows, start, enabled=progress)
     end = plan.n_segments if max_segments is None else min(plan.n_segments, start + max_segments)
     seg = start
     stopped_by_criterion = False
     t_loop = time.perf_counter()
     longest = 0.0
+    writing = 0.0  # seconds the last checkpoint took to write: the final writes are timed as that
+    checkpointed = start if found is not None else 0
     for seg in range(start, end):
         t_seg = time.perf_counter()
         state, m = runner.segment(state, seg)
         rows = runner.rows_of(m)
-        check_finite_metrics(rows, plan.table, seg)
+        check_finite(rows, runner.state_finite_rows(), plan.table, seg, checkpointed)
         metrics_list.append(rows)
         done = seg + 1
         now = time.perf_counter()
         longest = max(longest, now - t_seg)
-        out_of_time = max_seconds is not None and now - t_start + longest > max_seconds
+        out_of_time = max_seconds is not None and now - t_start + longest + 2 * writing > max_seconds
         bar.update(done, force=done == end or out_of_time)
         if ckpt is not None and (done % checkpoint_every == 0 or done == end or out_of_time):
-            runner.check_finite_state(state, seg)
+            t_write = time.perf_counter()
             save_checkpoint(ckpt, state, metrics_list, done, fingerprint,
                             earlier_calls + [CallRecord(time.perf_counter() - t_start, this_device, done)])
+            writing = time.perf_counter() - t_write
+            checkpointed = done
         if out_of_time:
             break
         if should_stop is not None and should_stop(stack_metrics(metrics_list)):

@@ -22,6 +22,9 @@ from imjax.engine import io
 METRICS = "metrics.npz"
 COMPACT = "metrics_compact.npz"
 RUN_FILES = ("config.toml", "replications.json", "manifest.json")
+RUN_OUTPUTS = (*RUN_FILES, METRICS, COMPACT)  # what a run writes (and its checkpoints: engine/runner.py)
+# what the experiments' reports write (analysis/): made stale by new segments, removed by --overwrite
+REPORT_OUTPUTS = ("report.md", "scores.csv", "stats.json", "curves.csv", "calibration.csv", "layout.json", "figures")
 
 
 class SavedRun(NamedTuple):
@@ -71,15 +74,19 @@ def pack(name: str, x: np.ndarray, trials: int | None = None) -> dict[str, np.nd
 
 
 def unpack(parts) -> dict[str, np.ndarray]:
-    """The metric arrays of compact parts (an npz file or a dict made by pack)."""
+    """The metric arrays of compact parts (an npz file or a dict made by pack); parts that pack cannot have
+    written raise RunFileError."""
     out = {}
     for name in (k for k in parts if "." not in k):
         x = np.asarray(parts[name])
         if f"{name}.dtype" in parts:
             offset = int(parts[f"{name}.offset"]) if f"{name}.offset" in parts else 0
             x = (x.astype(np.int64) + offset if offset else x).astype(np.dtype(str(parts[f"{name}.dtype"])))
-        elif f"{name}.trials" in parts:
+        elif f"{name}.trials" in parts and f"{name}.rule" in parts:
             x = _fraction_rules(int(parts[f"{name}.trials"]))[str(parts[f"{name}.rule"])](x)
+        elif x.dtype.kind in "iu":  # pack gives every integer array its .dtype, every count its .trials and .rule
+            raise RunFileError(f"compact metric {name!r} is stored as integers without its '{name}.dtype' or "
+                               f"'{name}.trials'/'{name}.rule' entries: not written by imjax's pack (truncated?)")
         out[name] = x
     return out
 

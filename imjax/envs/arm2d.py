@@ -10,6 +10,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 SEGMENT_LENGTH = 4.0
 JOINT_LO = 0.0
@@ -29,6 +30,20 @@ def hand_xy(alpha, beta):
     a = jnp.deg2rad(alpha)
     ab = a + jnp.deg2rad(beta)
     return SEGMENT_LENGTH * (jnp.cos(a) + jnp.cos(ab)), SEGMENT_LENGTH * (jnp.sin(a) + jnp.sin(ab))
+
+
+REACH_GRID_DEG = 0.5  # joint-angle step of reach_gap's grid
+
+
+def reach_gap(centres: np.ndarray) -> np.ndarray:
+    """[n] distance from each centre [n, 2] to the nearest hand position of a grid of the joint box (every
+    REACH_GRID_DEG degrees), less the most by which the grid can miss a reachable point (half a step of
+    each joint: 8 × Δα/2 + 4 × Δβ/2 in radians): an object of radius r is out of reach where this exceeds r."""
+    q = np.deg2rad(np.arange(JOINT_LO, JOINT_HI + REACH_GRID_DEG / 2, REACH_GRID_DEG))
+    a, b = np.meshgrid(q, q, indexing="ij")
+    hand = SEGMENT_LENGTH * np.stack([np.cos(a) + np.cos(a + b), np.sin(a) + np.sin(a + b)], axis=-1).reshape(-1, 2)
+    miss = (2 * SEGMENT_LENGTH + SEGMENT_LENGTH) * np.deg2rad(REACH_GRID_DEG) / 2
+    return np.array([np.sqrt(((hand - c) ** 2).sum(axis=1).min()) for c in np.asarray(centres, float)]) - miss
 
 
 def hand_position(q_deg: jnp.ndarray) -> jnp.ndarray:

@@ -13,6 +13,7 @@ velocity actuators (ctrl = v_cmd) for Δt / timestep substeps. Touch = fingertip
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -20,6 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 
 # MJX prints "Failed to import warp" where its optional warp backend is absent: not ours to show
 with contextlib.redirect_stdout(io.StringIO()):
@@ -38,6 +40,32 @@ CALIBRATED_SPHERE_CENTRES = ((-0.36, 0.05, 0.28), (-0.36, 0.10, 0.10), (-0.30, -
 SPHERE_RADIUS = 0.04
 RIGHT, LEFT = 0, 1
 ARM_NAMES = ("right", "left")
+
+
+@functools.cache
+def reach_bounds() -> tuple[tuple[tuple[float, float, float], float], ...]:
+    """Per arm (right, left): its first joint's anchor (root frame, m) and an upper bound on how far its
+    index fingertip gets from it, the sum of the distances along the chain anchor → anchor → fingertip
+    (each is fixed in its joint's body and a rotation keeps it: the triangle inequality), from the model."""
+    model = icub_arms.load_model(fuse_static=True)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    out = []
+    for side in icub_arms.SIDES:
+        joints = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{side}_{j}") for j in icub_arms.ARM_JOINTS]
+        tip = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, f"{side}_index_tip")
+        points = [data.xanchor[j] for j in joints] + [data.site_xpos[tip]]
+        reach = sum(float(np.linalg.norm(b - a)) for a, b in zip(points, points[1:]))
+        out.append((tuple(float(x) for x in points[0]), reach))
+    return tuple(out)
+
+
+def out_of_reach(centres, radius: float) -> list[int]:
+    """The spheres (indices) that no fingertip can get inside: farther than reach_bounds + radius from both
+    arms' first joints."""
+    bounds = reach_bounds()
+    return [k for k, c in enumerate(centres)
+            if all(np.linalg.norm(np.subtract(c, anchor)) > reach + radius for anchor, reach in bounds)]
 
 
 def same_side_arm(centre) -> int:

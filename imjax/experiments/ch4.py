@@ -82,7 +82,7 @@ DEFAULT_CENTRES = (
 class ProtocolConfig:
     trials: int = field(400_000, range=(1, None), doc="trials per replication (§3.5)")
     trials_per_segment: int = field(500, range=(1, None), doc="training trials between tests [D] (§3.5)")
-    test_trials_per_task: int = field(50, range=(0, None), doc="test trials per task, learning off [D]")
+    test_trials_per_task: int = field(50, range=(1, None), doc="test trials per task, learning off [D]")
     max_steps: int = field(20, range=(1, None), doc="steps before a time-out (§3.1)")
 
     def validate(self):
@@ -100,6 +100,15 @@ class WorldConfig:
     def validate(self):
         if len(self.object_centres) != N_TASKS:
             raise ConfigError(f"world.object_centres: need {N_TASKS} objects, got {len(self.object_centres)}")
+        if not self.learnable_tasks:
+            raise ConfigError("world.learnable_tasks: name at least one task (the score is their mean test success)")
+        if len(set(self.learnable_tasks)) != len(self.learnable_tasks):
+            raise ConfigError(f"world.learnable_tasks: each task may appear once, got {list(self.learnable_tasks)}")
+        gap = arm2d.reach_gap(np.asarray(self.object_centres, float)) - self.object_radius
+        for k in self.learnable_tasks:
+            if gap[k] > 0:
+                raise ConfigError(f"world.learnable_tasks: task {k}'s object at {self.object_centres[k]} is out of the "
+                                  f"arm's reach (no point of it within {gap[k]:.2f} of any hand position)")
 
 
 @dataclass(frozen=True)
@@ -164,6 +173,8 @@ class Ch4Config:
     engine: EngineConfig = field(EngineConfig())
 
     def validate(self):
+        if not self.conditions:
+            raise ConfigError("conditions: name at least one condition")
         if len(set(self.conditions)) != len(self.conditions):
             raise ConfigError("conditions: each condition may appear once")
 

@@ -26,7 +26,7 @@ SYSTEMS = ("DS", "CS")
 class Ch5Protocol:
     trials: int = field(20_000, range=(1, None), doc="training trials per replication (§4.4)")
     trials_per_segment: int = field(500, range=(1, None), doc="training trials between tests (§4.4)")
-    test_trials_per_goal: int = field(100, range=(0, None), doc="test trials per goal, learning off (§4.4)")
+    test_trials_per_goal: int = field(100, range=(1, None), doc="test trials per goal, learning off (§4.4)")
     max_steps: int = field(800, range=(1, None), doc="steps before a time-out: 800 × 0.05 s = 40 s (§4.1)")
 
     def validate(self):
@@ -47,6 +47,10 @@ class Ch5World:
     def validate(self):
         if not self.sphere_centres:
             raise ConfigError("world.sphere_centres: need at least one sphere")
+        far = icub_reach.out_of_reach(self.sphere_centres, self.sphere_radius)
+        if far:
+            raise ConfigError(f"world.sphere_centres: sphere {far[0] + 1} at {self.sphere_centres[far[0]]} m is out of "
+                              "reach of both arms (farther from each shoulder than its fingertip can get)")
 
 
 @dataclass(frozen=True)
@@ -83,6 +87,8 @@ class Ch5Config:
     engine: Ch5Engine = field(Ch5Engine())
 
     def validate(self):
+        if not self.systems:
+            raise ConfigError("systems: name at least one system")
         if len(set(self.systems)) != len(self.systems):
             raise ConfigError("systems: each system may appear once")
 

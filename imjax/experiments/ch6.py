@@ -80,6 +80,8 @@ class Ch6Config:
     engine: ch5.Ch5Engine = field(ch5.Ch5Engine())
 
     def validate(self):
+        if not self.systems:
+            raise ConfigError("systems: name at least one system")
         if len(set(self.systems)) != len(self.systems):
             raise ConfigError("systems: each system may appear once")
         given = [s for s in self.systems if not SYSTEMS[s].events]

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
 
 from imjax import config as cfgmod
 from imjax.config import ConfigError
-from imjax.engine import distributed, run, store
+from imjax.engine import distributed, lock, run, store
 from imjax.engine.store import SavedRun
 from imjax.experiments import registry
 from imjax.experiments.registry import config_from_dict, load_config
@@ -35,18 +36,20 @@ def run_config(path: Path, args, cfg=None, name: str | None = None, command: str
     plan = experiment.resolve("plan")(cfg)
     print(experiment.resolve("describe")(cfg, plan), flush=True)
     policy = experiment.resolve("policy")(cfg)
-    res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=config_text(cfg),
-              progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
-              seed=cfg.seed, checkpoint_every=policy.checkpoint_every, should_stop=policy.should_stop)
-    if not distributed.is_main():
-        return out
-    if res.finished:
-        store.write_compact(out, experiment.resolve("compact")(cfg, res.metrics, plan.table))
-        if not args.no_report:
-            print(report(out))
-    else:
-        print(f"[{cfg.experiment}] stopped after {res.segments_done}/{plan.n_segments} segments; "
-              f"continue with: imjax {command} {path} --out {out} --resume")
+    with lock.hold(out) if distributed.is_main() else contextlib.nullcontext():  # run, compact and report: one writer
+        res = run(plan, out, resume=args.resume, overwrite=args.overwrite, config_text=config_text(cfg),
+                  progress=not args.no_progress, max_segments=args.max_segments, max_seconds=args.max_seconds,
+                  seed=cfg.seed, checkpoint_every=policy.checkpoint_every, should_stop=policy.should_stop,
+                  call_start=getattr(args, "call_start", None))
+        if not distributed.is_main():
+            return out
+        if res.finished:
+            store.write_compact(out, experiment.resolve("compact")(cfg, res.metrics, plan.table))
+            if not args.no_report:
+                print(report(out))
+        else:
+            print(f"[{cfg.experiment}] stopped after {res.segments_done}/{plan.n_segments} segments; "
+                  f"continue with: imjax {command} {path} --out {out} --resume")
     return out
 
 
@@ -58,8 +61,13 @@ def load_sweep(path: Path):
         raise ConfigError(f"{path}: unknown key {unknown[0]}; a sweep has base, axes, description")
     if "base" not in data:
         raise ConfigError(f"{path}: missing key 'base' (the config file the sweep starts from)")
+    if not isinstance(data["base"], str):
+        raise ConfigError(f"{path}: base must be a config file's path (a string), got {data['base']!r}")
+    axes = data.get("axes", {})
+    if not isinstance(axes, dict):
+        raise ConfigError(f"{path}: axes must be a table of dotted overrides ([axes] or axes = {{...}}), got {axes!r}")
     base = (Path(path).parent / data["base"]).resolve()
-    return config_from_dict(cfgmod.read_toml(base), cfgmod.flatten(data.get("axes", {})), source=str(path))
+    return config_from_dict(cfgmod.read_toml(base), cfgmod.flatten(axes), source=str(path))
 
 
 def run_sweep(path: Path, args) -> Path:
@@ -104,20 +112,30 @@ def load_run(run_dir: Path, compact: bool = True, companions: bool = True) -> Sa
         raise ConfigError(str(e)) from None
     cfg = load_config(Path(run_dir) / "config.toml")
     _check_metrics(Path(run_dir) / source, metrics, table, manifest)
+    bad = sorted(k for k, a in metrics.items() if a.dtype.kind == "f" and not np.isfinite(a).all())
+    if bad:
+        raise ConfigError(f"{Path(run_dir) / source}: non-finite values (NaN or ±inf) in {', '.join(bad)}: a diverged "
+                          "run has no report")
     try:  # the experiment's compact form reads every metric its report needs: a missing one is named here
         packed = registry.get(cfg.experiment).resolve("compact")(cfg, metrics, table)
     except KeyError as e:
         raise ConfigError(f"{Path(run_dir) / source}: no metric {e} (a {cfg.experiment} report needs it)") from None
+    except ValueError as e:  # e.g. test success that is no count of successes (analysis/scores.success_counts)
+        raise ConfigError(f"{Path(run_dir) / source}: {e}") from None
     if compact and source == store.METRICS:
         metrics = store.unpack(packed)
-    bad = sorted(k for k, a in metrics.items() if a.dtype.kind == "f" and not np.isfinite(a).all())
-    if bad:
-        raise ConfigError(f"{run_dir}: non-finite values in {', '.join(bad)}: a diverged run has no report")
     return SavedRun(Path(run_dir), cfg, metrics, table, manifest, load_companions(run_dir) if companions else {})
 
 
 def _check_metrics(path: Path, metrics: dict, table: list, manifest: dict) -> None:
-    """Every metric array is [replications, segments done, ...], as the table and the manifest say."""
+    """The manifest and the table are what imjax writes, and every metric array is [replications, segments
+    done, ...], as they say."""
+    run_dir = Path(path).parent
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("segments_done"), int):
+        raise ConfigError(f"{run_dir / 'manifest.json'}: not a manifest written by imjax (a JSON object with "
+                          f"segments_done), got {type(manifest).__name__}")
+    if not isinstance(table, list) or not all(isinstance(r, dict) for r in table):
+        raise ConfigError(f"{run_dir / 'replications.json'}: not a replication table (a list of objects)")
     want = (len(table), manifest.get("segments_done"))
     for name, a in metrics.items():
         if a.shape[:2] != want:
@@ -126,9 +144,10 @@ def _check_metrics(path: Path, metrics: dict, table: list, manifest: dict) -> No
 
 
 def report(run_dir: Path) -> str:
-    """`imjax report`: the experiment's report writer over the run directory."""
-    saved = load_run(run_dir)
-    return registry.get(saved.cfg.experiment).resolve("report")(saved)
+    """`imjax report`: the experiment's report writer over the run directory, holding its lock."""
+    with lock.hold(run_dir, create=False):
+        saved = load_run(run_dir)
+        return registry.get(saved.cfg.experiment).resolve("report")(saved)
 
 
 def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace: bool = False) -> Path:
@@ -140,11 +159,21 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace
     values' rows of the earlier parts, in their place (a system rerun after a fix; the manifest names them).
     The metrics are every part's metrics.npz where all have one, else their compact metrics.
     """
-    from imjax.engine import io
-    from imjax.engine.runner import prepare_run_dir
 
     if len(run_dirs) < 2:
         raise ConfigError("merge: give at least two run directories")
+    inputs = [Path(d).resolve() for d in run_dirs]
+    if Path(out).resolve() in inputs:
+        raise ConfigError(f"merge: --out {out} is one of the runs to merge; give merge's --out a new directory "
+                          "(--overwrite replaces only an earlier merge's output, never an input)")
+    with lock.hold(out):
+        return _merge_locked(run_dirs, Path(out), overwrite, replace)
+
+
+def _merge_locked(run_dirs: list[Path], out: Path, overwrite: bool, replace: bool) -> Path:
+    from imjax.engine import io
+    from imjax.engine.runner import prepare_run_dir
+
     full = all((Path(d) / store.METRICS).exists() for d in run_dirs)
     parts = [load_run(d, compact=not full, companions=False) for d in run_dirs]
     first = parts[0]
@@ -185,7 +214,6 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace
             owner[value] = i
     rows = [(i, r) for value, i in owner.items() for r, row in enumerate(parts[i].table) if row[row_key] == value]
     merged = cfgmod.override(first.cfg, field, list(owner))
-    out = Path(out)
     prepare_run_dir(out, resume=False, overwrite=overwrite)
     manifests = [p.manifest for p in parts]
     keep = ("experiment", "seed", "versions", "segments_done", "n_segments", "trials_per_segment")
