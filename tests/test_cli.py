@@ -156,8 +156,8 @@ def test_overwrite_without_report_leaves_nothing_of_the_old_run(finished_run, tm
     code, _, stderr = cli(capsys, "run", finished_run.parent / "tiny.toml", "--out", run_dir, "--overwrite",
                           "--no-report", "--max-segments", "1", "--no-progress")
     assert code == 0, stderr
-    assert sorted(p.name for p in run_dir.iterdir()) == ["checkpoint.npz", "config.toml", "manifest.json",
-                                                          "metrics.npz", "replications.json"]
+    assert sorted(p.name for p in run_dir.iterdir()) == [".imjax-run", ".imjax.lock", "checkpoint.npz", "config.toml",
+                                                          "manifest.json", "metrics.npz", "replications.json"]
 
 
 def test_unreadable_metrics_and_unwritable_outputs_get_one_line_errors(finished_run, tmp_path, capsys):
@@ -198,6 +198,98 @@ def test_unreadable_metrics_and_unwritable_outputs_get_one_line_errors(finished_
     assert "is a file, not a run directory" in refused("run", finished_run.parent / "tiny.toml", "--out", blocker)
     assert "cannot write in run directory" in refused("run", finished_run.parent / "tiny.toml", "--out",
                                                       blocker / "sub")
+
+
+def test_run_files_that_are_no_run_files_get_one_line_errors(finished_run, tmp_path, capsys):
+    """manifest.json = [], NaN or inf in any metric of metrics.npz (prediction_mean too, which the compact form
+    leaves out), a compact test success without its .trials/.rule entries, and a truncated or empty checkpoint
+    on --resume: exit code 2 and one `imjax: error:` line each."""
+    import numpy as np
+
+    def refused(*args):
+        code, _, stderr = cli(capsys, *args)
+        assert code == 2 and stderr.startswith("imjax: error: ") and stderr.count("\n") == 1, stderr
+        return stderr
+
+    def copy(name):
+        shutil.copytree(finished_run, tmp_path / name)
+        return tmp_path / name
+
+    d = copy("list_manifest")
+    (d / "manifest.json").write_text("[]")
+    assert "not a manifest written by imjax" in refused("report", d)
+    for metric in ("test_success", "prediction_mean"):
+        d = copy(f"nan_{metric}")
+        (d / "metrics_compact.npz").unlink()
+        with np.load(d / "metrics.npz") as z:
+            arrays = {k: z[k] for k in z.files}
+        arrays[metric] = arrays[metric].copy()
+        arrays[metric].flat[0] = np.nan
+        np.savez(d / "metrics.npz", **arrays)
+        assert f"non-finite values (NaN or ±inf) in {metric}" in refused("report", d)
+    d = copy("no_rule")
+    (d / "metrics.npz").unlink()
+    with np.load(finished_run / "metrics_compact.npz") as z:
+        np.savez(d / "metrics_compact.npz", **{k: z[k] for k in z.files if k not in ("test_success.trials",
+                                                                                     "test_success.rule")})
+    assert "'test_success' is stored as integers without" in refused("report", d)
+    for case, content in (("truncated", (finished_run / "metrics.npz").read_bytes()[:300]), ("empty", b"")):
+        d = tmp_path / f"ckpt_{case}"
+        assert main(["run", str(finished_run.parent / "tiny.toml"), "--out", str(d), "--max-segments", "1",
+                     "--no-progress"]) == 0
+        (d / "checkpoint.npz").write_bytes(content)
+        capsys.readouterr()
+        assert "cannot be read as a checkpoint" in refused("run", finished_run.parent / "tiny.toml", "--out", d,
+                                                           "--resume", "--no-progress")
+
+
+def test_a_resumed_run_leaves_no_stale_report_and_writes_standard_json(finished_run, tmp_path, capsys):
+    """A partial run's report goes once the run resumes (here with --no-report); replications.json writes
+    null, not NaN, for TD/RND's learning rate; merge refuses an --out that is one of its inputs."""
+    tiny = finished_run.parent / "tiny.toml"
+    d = tmp_path / "r"
+    assert main(["run", str(tiny), "--out", str(d), "--max-segments", "1", "--no-progress"]) == 0
+    assert main(["report", str(d)]) == 0 and (d / "report.md").exists()  # a report of the partial run
+    assert main(["run", str(tiny), "--out", str(d), "--resume", "--no-report", "--no-progress"]) == 0
+    assert not any((d / n).exists() for n in ("report.md", "scores.csv", "stats.json", "figures"))
+    text = (d / "replications.json").read_text()
+    assert "NaN" not in text and json.loads(text)[-1]["lr"] is None  # RND has no learning rate
+    capsys.readouterr()
+    assert main(["merge", str(d), str(finished_run), "--out", str(d), "--overwrite"]) == 2
+    err = capsys.readouterr().err
+    assert "is one of the runs to merge" in err and "--out" in err and (d / "metrics.npz").exists()
+
+
+def test_one_writer_per_run_directory_between_two_processes(finished_run, tmp_path, capsys):
+    """While another live process holds a run directory (a real process in imjax's lock), run, resume,
+    --overwrite, report and merge into it are refused with one line naming the holder, and nothing in it
+    changes, its temporary files included; killed with SIGKILL, its lock is taken over."""
+    import os
+    import signal
+    import time
+
+    d = tmp_path / "run"
+    shutil.copytree(finished_run, d)
+    (d / ".report.md.x.imjax-tmp").write_text("a live writer's")
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom imjax.engine import lock\n"
+                               "with lock.hold(sys.argv[1]):\n    print('held', flush=True)\n    time.sleep(120)", str(d)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        before = {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()}
+        tiny = str(finished_run.parent / "tiny.toml")
+        for args in (("run", tiny, "--out", d, "--resume"), ("run", tiny, "--out", d, "--overwrite"),
+                     ("report", d), ("merge", finished_run, finished_run.parent / "none", "--out", d)):
+            code, _, err = cli(capsys, *args)
+            assert code == 2 and f"is in use by pid {holder.pid}" in err and err.count("\n") == 1, (args, err)
+        assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before
+    finally:
+        os.kill(holder.pid, signal.SIGKILL)
+        holder.wait()
+    time.sleep(0.1)
+    code, _, err = cli(capsys, "report", d)
+    assert code == 0, err
+    assert not (d / ".report.md.x.imjax-tmp").exists()  # removed under the lock, once no writer lived
 
 
 def test_help_lists_every_command_and_bench_and_the_readme_agrees():

@@ -41,6 +41,21 @@ def test_committed_configs_and_sweep_load():
     ({"experiment": "ch4", "expert": {"lr_critic": 1e6}}, r"expert.lr_critic: 1000000.0 is out of range \[0.0, 1.0\]"),
     ({"experiment": "ch5", "learning": {"lr_actor": 5.0}}, "learning.lr_actor: 5.0 is out of range"),
     ({"experiment": "ch5", "world": {"sphere_centres": []}}, "need at least one sphere"),
+    # values that pass a range check and mean nothing (NaN passes every comparison)
+    ({"experiment": "ch4", "world": {"object_radius": float("nan")}}, "world.object_radius: expected a finite number"),
+    ({"experiment": "ch4", "selector": {"tau_pe": float("inf")}}, "selector.tau_pe: expected a finite number"),
+    ({"experiment": "ch5", "learning": {"gamma": float("nan")}}, "learning.gamma: expected a finite number"),
+    ({"experiment": "ch4", "protocol": {"test_trials_per_task": 0}}, r"test_trials_per_task: 0 is out of range \[1"),
+    ({"experiment": "ch5", "protocol": {"test_trials_per_goal": 0}}, r"test_trials_per_goal: 0 is out of range \[1"),
+    ({"experiment": "ch4", "world": {"learnable_tasks": []}}, "world.learnable_tasks: name at least one task"),
+    ({"experiment": "ch4", "world": {"learnable_tasks": [0, 0, 1]}}, "world.learnable_tasks: each task may appear once"),
+    ({"experiment": "ch4", "world": {"learnable_tasks": [0, 4]}}, "task 4's object at .* is out of the arm's reach"),
+    ({"experiment": "ch4", "conditions": []}, "conditions: name at least one condition"),
+    ({"experiment": "ch5", "systems": []}, "systems: name at least one system"),
+    ({"experiment": "ch6", "systems": []}, "systems: name at least one system"),
+    ({"experiment": "ch5", "world": {"sphere_centres": [[-0.27, 0.05, 0.3], [5, 5, 5]]}},
+     r"sphere 2 at \(5.0, 5.0, 5.0\) m is out of reach of both arms"),
+    ({"experiment": "ch6", "world": {"sphere_centres": [[5, 5, 5]]}}, "sphere 1 .* is out of reach of both arms"),
 ])
 def test_bad_config_names_the_key(data, message):
     with pytest.raises(ConfigError, match=message):
@@ -95,3 +110,41 @@ def test_every_registry_record_resolves_and_its_configs_load():
     for module, _ in BENCHES.values():
         bench = importlib.import_module(module)
         assert callable(bench.add_arguments) and callable(bench.main), module
+
+
+def test_a_reachable_object_and_sphere_pass_and_the_reach_bound_holds_for_the_model():
+    """The reach checks' bounds: every committed layout passes them (test_committed_configs_and_sweep_load);
+    the ch4 grid's gap is under the radius for a disc touching the reachable set and over it beyond;
+    no random configuration's fingertip gets farther from its shoulder than icub_reach.reach_bounds."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from imjax.envs import arm2d, icub_reach
+
+    assert arm2d.reach_gap(np.array([[8.5, 0.0], [8.0, 0.0], [5.0, -5.0], [0.0, -0.5]])).round(2).tolist()[:2] == [0.45, -0.05]
+    assert arm2d.reach_gap(np.array([[5.0, -5.0]]))[0] > 2  # below the shoulder's right: no hand position near
+    world = icub_reach.ICubReach()
+    q = jax.random.uniform(jax.random.key(0), (4000, 8), minval=world.lo, maxval=world.hi)
+    tips = np.asarray(jax.jit(jax.vmap(world.fingertips))(q))
+    for arm, (anchor, reach) in enumerate(icub_reach.reach_bounds()):
+        far = np.linalg.norm(tips[:, arm] - np.asarray(anchor), axis=1).max()
+        assert reach - 0.05 < far <= reach, (arm, far, reach)
+    assert icub_reach.out_of_reach(icub_reach.SPHERE_CENTRES, icub_reach.SPHERE_RADIUS) == []
+    assert jnp.isfinite(tips).all()
+
+
+def test_config_and_sweep_files_that_are_no_config_get_one_line_errors(tmp_path):
+    from imjax.experiments.runs import load_sweep
+
+    binary = tmp_path / "latin1.toml"
+    binary.write_bytes('experiment = "ch4"\n# caf\xe9\n'.encode("latin-1"))
+    with pytest.raises(ConfigError, match="not a text file in UTF-8"):
+        load_config(binary)
+    (tmp_path / "base.toml").write_text('experiment = "ch4"\n')
+    for text, message in (("base = 5", "base must be a config file's path"),
+                          ('base = "base.toml"\naxes = 5', "axes must be a table of dotted overrides")):
+        sweep = tmp_path / "sweep.toml"
+        sweep.write_text(text + "\n")
+        with pytest.raises(ConfigError, match=message):
+            load_sweep(sweep)

@@ -150,6 +150,16 @@ def test_max_seconds_stops_with_a_checkpoint(tmp_path, reference):
     _same(reference.metrics, full.metrics)
 
 
+def test_max_seconds_counts_from_the_commands_start(tmp_path):
+    """--max-seconds counts from the command's start (imjax.cli passes call_start), not from run's: a call
+    that began 100 s ago with a 50-second limit does one segment and stops with a checkpoint."""
+    import time
+
+    part = run(ch4.build_plan(SMALL), tmp_path / "r", progress=False, max_seconds=50.0, config_text="x",
+               call_start=time.perf_counter() - 100.0)
+    assert part.segments_done == 1 and not part.manifest["complete"] and part.manifest["wall_seconds_this_call"] > 100
+
+
 def test_sharded_equals_unsharded_and_the_scaling_bench():
     """On 4 forced CPU devices (one process): every group padded to the device count and sharded equals the
     unsharded run, for the XLA loop (through `imjax bench scaling`, which runs one device then all and
