@@ -96,7 +96,7 @@ def test_chapter_4_findings_on_a_hand_made_run(tmp_path):
     assert verdict["pe_tp_every_replication"] == REPRODUCED and "8 of 8 PE-TP" in ours["pe_tp_every_replication"]["ours"]
     # PE-SP reaches in 1 of 4 replications at its better η: still "never" (under half)
     assert verdict["pe_sap_sp_never"] == REPRODUCED
-    assert "PE-SP: at its best η (0.2) 25% of 4" in ours["pe_sap_sp_never"]["ours"]
+    assert "PE-SP: at its best η (0.2) 25% of 4 reach, mean curve never" in ours["pe_sap_sp_never"]["ours"]
     assert verdict["pe_td_reach_slower"] == REPRODUCED  # TP's 10-40 vs SAP-TD's 50-80 and SP-TD's: separated
     # per-η means: SP-TD 45 and 95 (range 50), SAP-TD 60 and 70 (range 10)
     assert verdict["pe_sp_td_sensitive"] == REPRODUCED and "PE-SP-TD 50, PE-SAP-TD 10" in ours["pe_sp_td_sensitive"]["ours"]
@@ -107,7 +107,7 @@ def test_chapter_4_findings_on_a_hand_made_run(tmp_path):
     h, p = stats.kruskal(*pooled.values())
     assert f"H = {h:.1f}, p = {p:.2g}" in ours["pe_kw"]["ours"] and verdict["pe_kw"] == PARTLY
     assert verdict["selection_tp"] == REPRODUCED and "peaks at 10 trials" in ours["selection_tp"]["ours"]
-    assert verdict["selection_kb"] == REPRODUCED and "entropy over training 1.00" in ours["selection_kb"]["ours"]
+    assert verdict["selection_kb"] == REPRODUCED and "task shares 12.5%-12.5%, entropy 1.00" in ours["selection_kb"]["ours"]
     for key in ("pei_tp_best", "pei_cb_reach", "pei_sap_sp_improve", "pei_kb_worst", "pei_kw_kb", "td_like_cb_pei"):
         assert verdict[key] == NOT_MEASURED, key  # no PEI condition, no TD in this run
 
@@ -122,6 +122,46 @@ def test_a_finding_that_fails_is_not_reproduced(tmp_path):
     assert verdict["pe_tp_every_replication"] == NOT_REPRODUCED  # 1 of 8
     assert verdict["pe_sap_sp_never"] == PARTLY  # PE-SAP never reaches, PE-SP does
     assert verdict["pe_td_reach_slower"] == NOT_REPRODUCED  # both reach, both faster than PE-TP
+
+
+FAST, SLOW, NEAR_SLOW = [[0, 0, 1, 1], [0, 1, 1, 0]], [[6, 7, 7, 8], [7, 8, 6, 7]], [[6, 7, 7, 8], [7, 8, 6, 6]]
+
+
+def _pei_verdicts(tmp_path, name, first_test, monkeypatch=None) -> dict:
+    from imjax.experiments.runs import report
+
+    report(_ch4_run(tmp_path / name, first_test))
+    return {k: r["ours"]["this run"] for k, r in _rows(tmp_path / name).items()}
+
+
+def test_ch4_verdicts_check_the_direction_significance_and_equivalence(tmp_path, monkeypatch):
+    """Issue 41's rules: an ordering counts only where it holds significantly in the study's direction
+    (a non-significant or reversed one is no partial credit); TP-PEI must differ by being faster (the
+    study's best PEI signal); "TD like the competence-based PEI signals" is no significant difference;
+    KB's "almost uniform" holds for both KB conditions; "reaches 95%" is checked both ways."""
+    from imjax.analysis import ch4_study
+
+    for name in ("STRONG", "MODERATE"):  # 8 replications cannot give the study's p < 1e-5: any p
+        monkeypatch.setattr(ch4_study, name, 1.0)
+    cb = {f"PEI-{p}": FAST for p in ("SAP", "SP", "SAP-TD", "SP-TD")}
+    base = {"PEI-KB": [[NEVER] * 4] * 2, "RND": [[NEVER] * 8], "PE-KB": [[NEVER] * 4] * 2}
+    slow_tp = _pei_verdicts(tmp_path, "slow_tp", {"PEI-TP": SLOW, **cb, **base, "TD": [FAST[0] + FAST[1]],
+                                                  "PE-TP": FAST, "PE-SAP-TD": FAST, "PE-SP-TD": FAST})
+    assert slow_tp["pei_tp_vs_others"]["verdict"] == PARTLY and "(slower)" in slow_tp["pei_tp_vs_others"]["ours"]
+    assert slow_tp["pei_slower"]["verdict"] == PARTLY  # TP slower with PEI (significant); SAP-TD, SP-TD equal
+    # like the 4 fast ones; from the slow PEI-TP too, 8 against 8 do not differ after Bonferroni over 28 pairs
+    assert slow_tp["td_like_cb_pei"]["verdict"] == REPRODUCED and "Dunn TD vs" in slow_tp["td_like_cb_pei"]["ours"]
+    assert slow_tp["pei_kb_worst"]["verdict"] == REPRODUCED and "(1.00×" in slow_tp["pei_kb_worst"]["ours"]
+    assert slow_tp["selection_kb"]["verdict"] == REPRODUCED and "PEI-KB" in slow_tp["selection_kb"]["ours"]
+    assert slow_tp["pei_cb_reach"]["verdict"] == REPRODUCED and "mean curve at 20" in slow_tp["pei_cb_reach"]["ours"]
+    fast_tp = _pei_verdicts(tmp_path, "fast_tp", {"PEI-TP": FAST, **{c: SLOW for c in cb}, **base,
+                                                  "TD": [[NEVER] * 8], "PE-TP": SLOW, "PE-SAP-TD": NEAR_SLOW,
+                                                  "PE-SP-TD": SLOW})
+    assert fast_tp["pei_tp_vs_others"]["verdict"] == REPRODUCED and "(faster)" in fast_tp["pei_tp_vs_others"]["ours"]
+    # TP reversed; SAP-TD in the study's order but not significantly; SP-TD equal: nothing counts
+    assert fast_tp["pei_slower"]["verdict"] == NOT_REPRODUCED
+    # TD never reaches: unlike the fast PEI-TP (p < 1e-5); from the slow ones 8 against 8 do not separate
+    assert fast_tp["td_like_cb_pei"]["verdict"] == PARTLY and "TP 2.4e-06" in fast_tp["td_like_cb_pei"]["ours"]
 
 
 def test_other_layouts_and_the_pei_modes_come_from_report_with_toml(tmp_path):

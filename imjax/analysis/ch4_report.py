@@ -34,7 +34,7 @@ from imjax.analysis.ch4_scores import (  # noqa: E402
 )
 from imjax.analysis.run_info import device_text, git_commit_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.score_plots import FINAL_NOTE, THOUSANDS, score_axis, score_bars  # noqa: E402
-from imjax.analysis.scores import trials_covered  # noqa: E402
+from imjax.analysis.scores import censoring_text, trials_covered  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
@@ -399,7 +399,9 @@ def study_table_lines(beside: dict) -> list[str]:
     return ["## The study vs imjax", "",
             "One row per finding of the study (../shared/STUDY_RESULTS.md), measured as the study measures it: "
             "each condition's replications at every η pooled (TD and RND their own), tested within a family. "
-            "\"Reaches 95%\": at least half of those replications do. The study gives no object positions, so "
+            "\"Reaches 95%\" both ways: at least half of those replications do, and so does their mean curve. An "
+            "ordering counts where it is in the study's direction and significant; \"like\" means no significant "
+            "difference. The study gives no object positions, so "
             "verdicts are on orderings, reaching and tests; our trial counts stand beside them. How each "
             "verdict is decided: `imjax/analysis/ch4_study.py`; the rows are in stats.json, `study_vs_imjax`.", "",
             *study_table.markdown(beside["comparison"], beside["notes"])]
@@ -425,7 +427,8 @@ def markdown(a: Analysis, picks: dict[str, dict], beside: dict) -> list[str]:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials per replication** "
               f"({a.cap // tps} of {cfg.protocol.trials // tps} segments); scores are capped at {a.cap:,}.", ""]
     L += ["Score = first test at which the mean success over the learnable tasks "
-          f"{learnable} is ≥ 95%; {a.cap:,} if never (final success reported).", "",
+          f"{learnable} is ≥ 95%; {a.cap:,} if never (final success reported). "
+          + censoring_text(a.cap, "the rank tests (Kruskal-Wallis, Dunn, Mann-Whitney: ties at the cap)"), "",
           "![workspace](figures/workspace.png)", ""]
     L += study_table_lines(beside)
     L += ["## Scores at the best learning rate of each condition", "",

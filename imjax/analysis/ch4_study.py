@@ -1,11 +1,14 @@
 """The study's chapter-4 findings (../shared/STUDY_RESULTS.md), each measured on a chapter-4 analysis.
 
 Measured as the study measures them: each condition's replications at every learning rate pooled
-(ch4_scores.pooled_scores, 9 η × n; TD and RND their own), tested within a family. A condition
-"reaches 95%" when at least half of those replications do (the median under the cap; the study's bars
-are means, which a few capped replications pull to the cap). Absolute trial counts depend on the layout
-(the study gives none); the verdicts are on orderings, reaching and tests, our absolute values beside.
-Thresholds of the verdicts not in the study are [D] (docs/decisions.md, issue 15).
+(ch4_scores.pooled_scores, 9 η × n; TD and RND their own), tested within a family. "Reaches 95%" is
+stated both ways and both are checked: at least half of those replications reach it (the median
+under the cap), and their mean test-success curve reaches it (the study's figures show means; in
+integer counts, scores.meets). Absolute trial counts depend on the layout (the study gives none); the
+verdicts are on orderings, reaching and tests, our absolute values beside. An ordering counts only
+where it holds in the study's direction and is significant; a "like" is an equivalence rule (no
+significant difference). The rules are fixed here and in docs/decisions.md ("Chapter-4 verdict rules")
+before any run they judge; thresholds not in the study are [D].
 """
 
 from __future__ import annotations
@@ -13,14 +16,16 @@ from __future__ import annotations
 import numpy as np
 
 from imjax.analysis.ch4_scores import family_of, lr_label, pooled_scores, selection_fractions
+from imjax.analysis.scores import meets, success_counts
 from imjax.analysis.stats import kruskal_dunn, mann_whitney
 from imjax.analysis.study_table import NOT_MEASURED, Finding, Measured, not_measured, verdict_of
 
 # The chapter-4 layout convention (models.md §3.1): tasks 0-1 easy, 2-3 difficult, 4-7 out of reach.
 EASY_TASKS, DIFFICULT_TASKS = (0, 1), (2, 3)
 COMPETENCE_PREDICTORS = ("SAP", "SP", "SAP-TD", "SP-TD", "TP")  # every predictor but KB
-UNIFORM_ENTROPY = 0.95  # [D] normalised selection entropy above which a selection is "almost uniform"
-STRONG, SIGNIFICANT = 1e-5, 0.05  # the study's p < 1e-5, and the usual 5% level
+UNIFORM_FACTOR = 2.0  # [D] "almost uniform": every task's share of the selections within a factor 2 of 1/8
+BEST_REPLICATION_FACTOR = 2.0  # [D] "its best replication ≈ RND": within a factor 2 of RND's best
+STRONG, MODERATE, SIGNIFICANT = 1e-5, 1e-3, 0.05  # the study's p < 1e-5 and p < 0.001, and the usual 5% level
 
 
 def _missing(a, *cs) -> list[str]:
@@ -31,8 +36,31 @@ def _pooled(a, c) -> dict:
     return a.study["pooled_summary"][c]
 
 
-def _reaches(a, c) -> bool:
-    return _pooled(a, c)["reached_fraction"] >= 0.5
+def _pooled_rows(a, c, lr_index: int | None = None) -> list[int]:
+    """The table rows of a condition's replications at every η (or at one)."""
+    return [i for i, r in enumerate(a.rows) if r["condition"] == c and lr_index in (None, r["lr_index"])]
+
+
+def mean_curve_reach(a, rows: list[int]) -> int | None:
+    """Trials at the first test where the mean test success over the learnable tasks of these replications
+    reaches 95% (their success counts summed: exact), None if it never does."""
+    cfg = a.run.cfg
+    tasks = list(cfg.world.learnable_tasks)
+    n = cfg.protocol.test_trials_per_task
+    counts = success_counts(a.run.metrics["test_success"][np.ix_(rows, range(a.run.metrics["test_success"].shape[1]),
+                                                                   tasks)], n).sum(axis=(0, 2))
+    hit = meets(counts, n * len(tasks) * len(rows))
+    return int(a.x_trials[hit.argmax()]) if hit.any() else None
+
+
+def reach_both_ways(a, c, lr_index: int | None = None) -> tuple[bool, bool, str]:
+    """(at least half of the replications reach 95%, their mean curve does, the text of both) for a
+    condition pooled over every η (or at one)."""
+    rows = _pooled_rows(a, c, lr_index)
+    half = float(np.mean([a.rows[i]["reached"] for i in rows]))
+    curve = mean_curve_reach(a, rows)
+    text = f"{half:.0%} of {len(rows)} reach, mean curve {'at ' + format(curve, ',') if curve else 'never'}"
+    return half >= 0.5, curve is not None, text
 
 
 def _order(a, cs) -> list[str]:
@@ -65,8 +93,9 @@ def _ordered(a, faster: str, slower: str) -> tuple[bool, bool, float]:
 
 
 def _ordering_verdict(pairs: list[tuple[bool, bool]]) -> str:
-    """Every ordering holds and is significant: reproduced; some ordering holds: partly; none: not."""
-    return verdict_of([sig for _, sig in pairs] + [order for order, _ in pairs])
+    """An ordering counts where it holds in the study's direction and is significant: every one,
+    reproduced; some, partly; none (an ordering that holds without significance included), not."""
+    return verdict_of([sig for _, sig in pairs])
 
 
 def _dunn(test: dict, x: str, y: str) -> float:
@@ -104,9 +133,11 @@ def _never_at_any_lr(a) -> Measured:
     for c in cs:
         fractions = {j: a.per_lr[(c, j)]["reached_fraction"] for j in range(len(a.lrs)) if (c, j) in a.per_lr}
         j = max(fractions, key=fractions.get)
-        parts.append(f"{c}: at its best η ({lr_label(a.lrs, j)}) {fractions[j]:.0%} of {a.per_lr[(c, j)]['n']} reach 95%, "
-                     f"pooled {_pooled(a, c)['reached_fraction']:.0%}")
-        checks.append(fractions[j] < 0.5)
+        reach = {k: reach_both_ways(a, c, k) for k in fractions}
+        parts.append(f"{c}: at its best η ({lr_label(a.lrs, j)}) {reach[j][2]}; η at which half reach: "
+                     f"{sum(r[0] for r in reach.values())} of {len(reach)}, the mean curve: "
+                     f"{sum(r[1] for r in reach.values())}")
+        checks += [not any(r[0] for r in reach.values()), not any(r[1] for r in reach.values())]
     return Measured("; ".join(parts), verdict_of(checks))
 
 
@@ -115,11 +146,12 @@ def _td_predictors_reach_slower(a) -> Measured:
     if _missing(a, "PE-TP", *cs):
         return not_measured("PE-TP, PE-SAP-TD, PE-SP-TD")
     tests = {c: _ordered(a, "PE-TP", c) for c in cs}
-    ours = "; ".join(f"{c} {_pooled(a, c)['reached_fraction']:.0%} reach, mean {_pooled(a, c)['mean_score']:,.0f} "
+    reach = {c: reach_both_ways(a, c) for c in cs}
+    ours = "; ".join(f"{c} {reach[c][2]}, mean {_pooled(a, c)['mean_score']:,.0f} "
                      f"(vs PE-TP Mann-Whitney p = {tests[c][2]:.2g})" for c in cs)
-    pairs = [(_reaches(a, c) and t[0], _reaches(a, c) and t[1]) for c, t in tests.items()]
+    checks = [reach[c][k] and tests[c][1] for c in cs for k in (0, 1)]  # reaches (each way), significantly slower
     return Measured(f"{ours}; PE-TP {_pooled(a, 'PE-TP')['mean_score']:,.0f}; n = {_pooled(a, 'PE-TP')['n']} each",
-                    _ordering_verdict(pairs))
+                    verdict_of(checks))
 
 
 def _lr_spread(a, c) -> float:
@@ -139,10 +171,11 @@ def _kb_and_rnd_below(a) -> Measured:
     if _missing(a, "PE-KB", "RND"):
         return not_measured("PE-KB, RND")
     kb, rnd = _pooled(a, "PE-KB"), _pooled(a, "RND")
-    ours = (f"final success PE-KB {kb['mean_final_success']:.1%} ({kb['reached_fraction']:.0%} of {kb['n']} reach 95%), "
-            f"RND {rnd['mean_final_success']:.1%} ({rnd['reached_fraction']:.0%} of {rnd['n']})")
-    return Measured(ours, verdict_of([not _reaches(a, "PE-KB"), not _reaches(a, "RND"),
-                                      rnd["mean_final_success"] > kb["mean_final_success"]]))
+    reach = {c: reach_both_ways(a, c) for c in ("PE-KB", "RND")}
+    ours = (f"final success PE-KB {kb['mean_final_success']:.1%} ({reach['PE-KB'][2]}), "
+            f"RND {rnd['mean_final_success']:.1%} ({reach['RND'][2]})")
+    return Measured(ours, verdict_of([not reach["PE-KB"][0], not reach["PE-KB"][1], not reach["RND"][0],
+                                      not reach["RND"][1], rnd["mean_final_success"] > kb["mean_final_success"]]))
 
 
 def _kw_text(test: dict) -> str:
@@ -176,9 +209,9 @@ def _cb_pei_reach(a) -> Measured:
     cs = [f"PEI-{p}" for p in COMPETENCE_PREDICTORS if f"PEI-{p}" in a.conditions]
     if not cs:
         return not_measured("a competence-based PEI condition")
-    ours = ", ".join(f"{c} {_pooled(a, c)['reached_fraction']:.0%}" for c in cs)
-    return Measured(f"replications reaching 95% (n = {_pooled(a, cs[0])['n']} each): {ours}",
-                    verdict_of([_reaches(a, c) for c in cs]))
+    reach = {c: reach_both_ways(a, c) for c in cs}
+    ours = "; ".join(f"{c} {reach[c][2]}" for c in cs)
+    return Measured(ours, verdict_of([x for c in cs for x in reach[c][:2]]))
 
 
 def _pei_vs_pe(predictors: tuple[str, ...], pei_faster: bool):
@@ -204,9 +237,12 @@ def _kb_pei_worst(a) -> Measured:
     order = _order(a, cs)
     best_kb = int(min(pooled_scores(a.rows, ["PEI-KB"])["PEI-KB"]))
     rnd = pooled_scores(a.rows, ["RND"])["RND"]
+    ratio = best_kb / max(int(rnd.min()), 1)
+    like = 1 / BEST_REPLICATION_FACTOR <= ratio <= BEST_REPLICATION_FACTOR
     ours = (f"PEI-KB ranks {order.index('PEI-KB') + 1} of {len(cs)} (pooled mean {_pooled(a, 'PEI-KB')['mean_score']:,.0f}); "
-            f"its best replication {best_kb:,}, RND's {int(rnd.min()):,} (median {np.median(rnd):,.0f})")
-    return Measured(ours, verdict_of([order[-1] == "PEI-KB"]))
+            f"its best replication {best_kb:,}, RND's {int(rnd.min()):,} ({ratio:.2f}×; ≈: within "
+            f"{BEST_REPLICATION_FACTOR:g}×; RND's median {np.median(rnd):,.0f})")
+    return Measured(ours, verdict_of([order[-1] == "PEI-KB", like]))
 
 
 def _pei_family_test(a) -> dict | None:
@@ -223,7 +259,7 @@ def _pei_kw_vs_kb(a) -> Measured:
     td = ""
     if "TD" in test["groups"]:
         p_td = _dunn(test, "TD", "PEI-KB")
-        checks.append(p_td < 1e-3)
+        checks.append(p_td < MODERATE)
         td = f"; TD vs PEI-KB {p_td:.2g}"
     ours = (f"{_kw_text(test)} over {', '.join(test['groups'])}; Dunn vs PEI-KB: "
             + ", ".join(f"{c} {p:.2g}" for c, p in p_cb.items()) + td)
@@ -236,25 +272,32 @@ def _pei_tp_vs_others(a) -> Measured:
     if not test or "PEI-TP" not in cb or len(cb) < 3 or not test.get("dunn_bonferroni"):
         return not_measured("PEI-TP and two other competence-based PEI conditions")
     others = [c for c in cb if c != "PEI-TP"]
-    wanted = {c: (1e-3 if c == "PEI-SAP-TD" else STRONG) for c in others}
+    wanted = {c: (MODERATE if c == "PEI-SAP-TD" else STRONG) for c in others}
     tp = {c: _dunn(test, "PEI-TP", c) for c in others}
     rest = {f"{x}/{y}": _dunn(test, x, y) for i, x in enumerate(others) for y in others[i + 1:]}
-    checks = [tp[c] < wanted[c] for c in others] + [p >= SIGNIFICANT for p in rest.values()]
-    ours = ("Dunn PEI-TP vs " + ", ".join(f"{c[4:]} {p:.2g}" for c, p in tp.items())
+    # the study's TP-PEI is the best PEI signal: it differs from the others by being faster
+    faster = {c: _faster(a, "PEI-TP", c) for c in others}
+    checks = [tp[c] < wanted[c] and faster[c] for c in others] + [p >= SIGNIFICANT for p in rest.values()]
+    ours = ("Dunn PEI-TP vs " + ", ".join(f"{c[4:]} {p:.2g} ({'faster' if faster[c] else 'slower'})" for c, p in tp.items())
             + f"; other pairs: {sum(p >= SIGNIFICANT for p in rest.values())} of {len(rest)} not significant "
             f"(p ≥ {SIGNIFICANT:g})")
     return Measured(ours, verdict_of([all(checks), sum(checks) >= len(checks) / 2]))
 
 
 def _td_like_cb_pei(a) -> Measured:
+    """"Like" as an equivalence rule: TD does not differ significantly (Dunn, Bonferroni, in the PEI family's
+    test, where TD is a reference) from each competence-based PEI signal; every such pair counts."""
+    test = _pei_family_test(a)
     cb = [f"PEI-{p}" for p in COMPETENCE_PREDICTORS if f"PEI-{p}" in a.conditions]
-    if "TD" not in a.conditions or not cb:
+    if "TD" not in a.conditions or not cb or not test or not test.get("dunn_bonferroni"):
         return not_measured("TD and a competence-based PEI condition")
     means = [_pooled(a, c)["mean_score"] for c in cb]
     td = _pooled(a, "TD")
-    ours = (f"TD {td['mean_score']:,.0f} ({td['reached_fraction']:.0%} of {td['n']} reach 95%); competence-based PEI "
-            f"{min(means):,.0f}-{max(means):,.0f}")
-    return Measured(ours, verdict_of([min(means) <= td["mean_score"] <= max(means), _reaches(a, "TD")]))
+    p = {c: _dunn(test, "TD", c) for c in cb}
+    ours = (f"TD {td['mean_score']:,.0f} ({reach_both_ways(a, 'TD')[2]}); competence-based PEI "
+            f"{min(means):,.0f}-{max(means):,.0f}; Dunn TD vs " + ", ".join(f"{c[4:]} {v:.2g}" for c, v in p.items())
+            + f" (like: p ≥ {SIGNIFICANT:g})")
+    return Measured(ours, verdict_of([v >= SIGNIFICANT for v in p.values()]))
 
 
 def _normalised_entropy(p: np.ndarray) -> float:
@@ -279,17 +322,27 @@ def _tp_selection_sequence(a) -> Measured:
     h_end = _normalised_entropy(share[-tail:].sum(axis=0))
     ours = (f"PE-TP (η = {a.label('PE-TP')}): easy tasks' share peaks at {t_easy:,} trials ({easy.max():.0%}), the "
             f"difficult tasks' at {t_hard:,} ({hard.max():.0%}); last tenth: selection entropy {h_end:.2f} of 1")
-    return Measured(ours, verdict_of([t_easy < t_hard, h_end >= UNIFORM_ENTROPY]))
+    share_end = share[-tail:].sum(axis=0) / share[-tail:].sum()
+    spread = bool(1 / 8 / UNIFORM_FACTOR <= share_end.min() and share_end.max() <= UNIFORM_FACTOR / 8)
+    return Measured(ours + f", shares {share_end.min():.1%}-{share_end.max():.1%}", verdict_of([t_easy < t_hard, spread]))
 
 
 def _kb_uniform(a) -> Measured:
-    if "PE-KB" not in a.conditions or a.run.metrics["train_selections"].shape[2] < 8:
-        return not_measured("PE-KB over 8 tasks")
-    share = _selection_shares(a, "PE-KB")
-    h = _normalised_entropy(share.sum(axis=0))
-    top = share.sum(axis=0) / share.sum()
-    return Measured(f"PE-KB (η = {a.label('PE-KB')}): selection entropy over training {h:.2f} of 1; task shares "
-                    f"{top.min():.1%}-{top.max():.1%}", verdict_of([h >= UNIFORM_ENTROPY]))
+    """Both KB conditions (PE-KB, PEI-KB) at their best η: "almost uniform" where every task's share of the
+    training selections lies within a factor UNIFORM_FACTOR of 1/8 (the entropy is shown beside)."""
+    cs = [c for c in ("PE-KB", "PEI-KB") if c in a.conditions]
+    if not cs or a.run.metrics["train_selections"].shape[2] < 8:
+        return not_measured("PE-KB or PEI-KB over 8 tasks")
+    parts, checks = [], []
+    for c in cs:
+        share = _selection_shares(a, c).sum(axis=0)
+        top = share / share.sum()
+        uniform = 1 / top.size
+        checks.append(bool(uniform / UNIFORM_FACTOR <= top.min() and top.max() <= uniform * UNIFORM_FACTOR))
+        parts.append(f"{c} (η = {a.label(c)}): task shares {top.min():.1%}-{top.max():.1%}, entropy "
+                     f"{_normalised_entropy(share):.2f} of 1")
+    return Measured("; ".join(parts) + f" (almost uniform: every share within {UNIFORM_FACTOR:g}× of "
+                    f"{1 / 8:.1%})", verdict_of(checks))
 
 
 FINDINGS = [
@@ -318,5 +371,6 @@ FINDINGS = [
     Finding("td_like_cb_pei", "TD performs like the competence-based PEI signals", "(ordering only)", _td_like_cb_pei),
     Finding("selection_tp", "TP selects the easy tasks briefly, then the difficult ones, then almost uniformly",
             "(from the study's selection figures)", _tp_selection_sequence),
-    Finding("selection_kb", "KB selects the 8 tasks almost uniformly", "(from the study's selection figures)", _kb_uniform),
+    Finding("selection_kb", "KB selects the 8 tasks almost uniformly", "(from the study's selection figures)",
+            _kb_uniform),
 ]

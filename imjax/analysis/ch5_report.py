@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 from imjax.analysis import ch5_study, study_table  # noqa: E402
 from imjax.analysis.run_info import device_text, figure_lines, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.score_plots import score_boxplot, success_bands  # noqa: E402
-from imjax.analysis.scores import system_scores  # noqa: E402
+from imjax.analysis.scores import censoring_text, system_scores  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
@@ -283,6 +283,7 @@ def markdown(a: Analysis, fig_dir: Path, history_note: str, table_lines: list[st
     if by_layout and len(by_layout) > 1:
         L += layouts_lines(by_layout) + figure_lines(fig_dir, LAYOUT_CAPTIONS)
     L += [f"## Scores (first test with mean success over the {a.n_goals} goals ≥ 95%)", "",
+          censoring_text(a.cap, "the Kruskal-Wallis test (ties at the cap)"), "",
           "| system | n | mean score | median | reached 95% | final success | steps/trial |", "|---|---|---|---|---|---|---|"]
     for s in a.systems:
         m = a.summary[s]

@@ -29,7 +29,7 @@ from imjax.analysis.run_info import (  # noqa: E402
     write_markdown,
 )
 from imjax.analysis.score_plots import score_boxplot, success_bands  # noqa: E402
-from imjax.analysis.scores import system_scores  # noqa: E402
+from imjax.analysis.scores import censoring_text, system_scores  # noqa: E402
 from imjax.core.goal_formation import FORMATION_THRESHOLD, MAP_WEIGHT, MATCH_THRESHOLD  # noqa: E402
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
@@ -488,7 +488,7 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
          "(exp. 3: no unit for the sphere lit only on its first 10 touches), it is named beside its result.", ""]
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials.**", ""]
-    L += [f"## Scores ({criterion_text(cfg)})", "",
+    L += [f"## Scores ({criterion_text(cfg)})", "", censoring_text(a.cap, "the one-way ANOVA and Tukey HSD"), "",
           "| system | n | mean score | median | reached 95% | final success | per sphere | formed goals | steps/trial |",
           "|---|---|---|---|---|---|---|---|---|"]
     for s in a.systems:

@@ -59,6 +59,14 @@ def trials_to_criterion(test_success: np.ndarray, tasks, trials_per_segment: int
     return Criterion(score.astype(np.int64), final, reached)
 
 
+def censoring_text(cap: int, tests: str) -> str:
+    """How a report's means and tests treat the replications that never reached 95% (censored scores)."""
+    return (f"A replication that never reaches 95% is censored: it scores the cap ({cap:,}); means, SDs and "
+            f"{tests} count it at the cap, so a mean with such replications is a lower bound. \"Reached 95%\" "
+            "counts scores.csv's `reached` column (a replication first at 95% at the last test also scores the "
+            "cap, with reached = 1).")
+
+
 def trials_covered(test_success: np.ndarray, trials_per_segment: int) -> int:
     """Trials per replication that metrics with a test after each segment cover ([reps, tests, ...]):
     the config's total once a run is complete, less for a partial run."""
