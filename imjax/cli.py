@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     except RuntimeError as e:
-        if type(e).__name__ in ("RunDirectoryError", "DivergenceError", "RunDirectoryBusy"):
+        if type(e).__name__ in ("RunDirectoryError", "DivergenceError", "RunDirectoryBusy", "RunDirectoryUnwritable"):
             print(f"imjax: error: {e}", file=sys.stderr)
             return 2
         raise

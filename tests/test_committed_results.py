@@ -30,6 +30,7 @@ def _committed_runs() -> list[Path]:
 
 RUNS = _committed_runs()
 INPUTS = {"config.toml", "manifest.json", "replications.json", "metrics_compact.npz"}
+LOCK = ".imjax.lock"  # the run directory's lock (engine/lock.py), held by `imjax report`: no output
 # the scene renders (analysis/ch5_render, which needs OpenGL) that a chapter-5 report embeds but does not make
 RENDERS = "figures/scene_*.png"
 
@@ -57,7 +58,7 @@ def test_report_rebuilds_the_committed_outputs(run_dir, tmp_path, capsys):
     _copy_inputs(run_dir, copy)
     assert main(["report", str(copy)]) == 0, capsys.readouterr().err
     written = sorted(p.relative_to(copy) for p in copy.rglob("*")
-                     if p.is_file() and p.name not in INPUTS | {REPORT_WITH})
+                     if p.is_file() and p.name not in INPUTS | {REPORT_WITH, LOCK})
     assert written, "the report wrote nothing"
     for rel in written:
         assert (run_dir / rel).read_bytes() == (copy / rel).read_bytes(), f"{rel} differs from the committed file"

@@ -28,6 +28,10 @@ class RunDirectoryBusy(RuntimeError):
     """Another live process holds the run directory's lock."""
 
 
+class RunDirectoryUnwritable(RuntimeError):
+    """The run directory (or its lock file) cannot be made."""
+
+
 def _holder_text(path: Path) -> str:
     try:
         h = json.loads(path.read_text() or "{}")
@@ -48,7 +52,10 @@ def hold(run_dir: Path, create: bool = True):
         if not create or run_dir.exists():
             yield
             return
-        run_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise RunDirectoryUnwritable(f"cannot write in run directory {run_dir}: {e.strerror or e}") from None
     key = run_dir.resolve()
     if key in _held:
         fd, depth = _held[key]
@@ -59,7 +66,10 @@ def hold(run_dir: Path, create: bool = True):
             _held[key] = (fd, _held[key][1] - 1)
         return
     path = run_dir / LOCK_FILE
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as e:
+        raise RunDirectoryUnwritable(f"cannot write in run directory {run_dir}: {e.strerror or e}") from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:

@@ -430,6 +430,8 @@ def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool, config_text: s
 def _check_writable(run_dir: Path) -> None:
     """Refuse, before any compute, a run directory that cannot be created or written."""
     folder = run_dir if run_dir.exists() else next((p for p in run_dir.parents if p.exists()), Path("."))
+    if not folder.is_dir():
+        raise RunDirectoryError(f"cannot write in run directory {run_dir}: {folder} is a file, not a directory")
     if not os.access(folder, os.W_OK | os.X_OK):
         raise RunDirectoryError(f"cannot write in run directory {run_dir}: permission denied ({folder})")
 
