@@ -278,8 +278,10 @@ def test_one_writer_per_run_directory_between_two_processes(finished_run, tmp_pa
         assert holder.stdout.readline().strip() == "held"
         before = {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()}
         tiny = str(finished_run.parent / "tiny.toml")
+        twin = tmp_path / "twin"  # the same run again: merged with --replace, its rows replace the first's
+        shutil.copytree(finished_run, twin)
         for args in (("run", tiny, "--out", d, "--resume"), ("run", tiny, "--out", d, "--overwrite"),
-                     ("report", d), ("merge", finished_run, finished_run.parent / "none", "--out", d)):
+                     ("report", d), ("merge", finished_run, twin, "--out", d, "--overwrite", "--replace")):
             code, _, err = cli(capsys, *args)
             assert code == 2 and f"is in use by pid {holder.pid}" in err and err.count("\n") == 1, (args, err)
         assert {p.name: p.read_bytes() for p in d.iterdir() if p.is_file()} == before

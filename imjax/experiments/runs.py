@@ -166,13 +166,9 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace
     if Path(out).resolve() in inputs:
         raise ConfigError(f"merge: --out {out} is one of the runs to merge; give merge's --out a new directory "
                           "(--overwrite replaces only an earlier merge's output, never an input)")
-    with lock.hold(out):
-        return _merge_locked(run_dirs, Path(out), overwrite, replace)
-
-
-def _merge_locked(run_dirs: list[Path], out: Path, overwrite: bool, replace: bool) -> Path:
-    from imjax.engine import io
     from imjax.engine.runner import prepare_run_dir
+
+    out = Path(out)
 
     full = all((Path(d) / store.METRICS).exists() for d in run_dirs)
     parts = [load_run(d, compact=not full, companions=False) for d in run_dirs]
@@ -214,7 +210,18 @@ def _merge_locked(run_dirs: list[Path], out: Path, overwrite: bool, replace: boo
             owner[value] = i
     rows = [(i, r) for value, i in owner.items() for r, row in enumerate(parts[i].table) if row[row_key] == value]
     merged = cfgmod.override(first.cfg, field, list(owner))
-    prepare_run_dir(out, resume=False, overwrite=overwrite)
+    prepare_run_dir(out, resume=False, overwrite=overwrite, check_only=True)  # every refusal before any write
+    with lock.hold(out):
+        prepare_run_dir(out, resume=False, overwrite=overwrite)
+        _write_merge(out, parts, owner, replaced, rows, merged, experiment)
+    return out
+
+
+def _write_merge(out: Path, parts: list, owner: dict, replaced: dict, rows: list, merged, experiment: str) -> None:
+    """The merged run directory's files (merge_runs, under the directory's lock)."""
+    from imjax.engine import io
+
+    first = parts[0]
     manifests = [p.manifest for p in parts]
     keep = ("experiment", "seed", "versions", "segments_done", "n_segments", "trials_per_segment")
     manifest = {**{k: first.manifest.get(k) for k in keep}, "merged_from": [str(p.run_dir) for p in parts],
@@ -233,4 +240,3 @@ def _merge_locked(run_dirs: list[Path], out: Path, overwrite: bool, replace: boo
         store.write_compact(out, registry.get(experiment).resolve("compact")(merged, metrics, table))
     io.write_json(out / "replications.json", table)
     io.write_json(out / "manifest.json", manifest)
-    return out
