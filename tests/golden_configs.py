@@ -12,12 +12,14 @@ GOLDEN = Path(__file__).parent / "golden"
 # One small chapter-4 shape for the whole suite (one replication of each of the 14 conditions, segments of
 # 8 trials, 2 test trials per task): tests/test_engine.py's SMALL and tests/test_kernels.py's plans have
 # these shapes too, so the session's compilation cache compiles each program once.
+# The golden arrays were made with the actor biases learned (the earlier default, now the variant of models.md
+# §1.2): the configs name it, so the variant's arrays stay those of the code that made them.
 CH4 = {"experiment": "ch4", "seed": 5, "replications": 1, "replications_no_predictor": 1,
        "protocol": {"trials": 24, "trials_per_segment": 8, "test_trials_per_task": 2},
-       "predictor": {"lrs": [0.05]}}
+       "predictor": {"lrs": [0.05]}, "expert": {"actor_bias": "learned"}}
 CH4_KERNEL = {**CH4, "protocol": {"trials": 16, "trials_per_segment": 8, "test_trials_per_task": 2},
               "engine": {"grouping": "width", "step_kernel": "pallas"}}
-CH5 = {"experiment": "ch5", "seed": 5, "replications": 1,
+CH5 = {"experiment": "ch5", "seed": 5, "replications": 1, "learning": {"actor_bias": "learned"},
        "protocol": {"trials": 6, "trials_per_segment": 3, "test_trials_per_goal": 2, "max_steps": 30}}
 RUNS = {"ch4_xla": CH4, "ch4_kernel": CH4_KERNEL, "ch5": CH5}
 

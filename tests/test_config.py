@@ -148,3 +148,29 @@ def test_config_and_sweep_files_that_are_no_config_get_one_line_errors(tmp_path)
         sweep.write_text(text + "\n")
         with pytest.raises(ConfigError, match=message):
             load_sweep(sweep)
+
+
+def test_the_earlier_defaults_are_config_variants_and_pei_mode_reaches_chapters_5_and_6():
+    """Issue 42: every chapter's actor biases are fixed by default (eq. 3.8) with "learned" a config value;
+    chapter 3's predictors have no bias (eq. 3.12) and its fovea is a point; chapters 5-6 take pei_mode."""
+    from imjax.core import signals
+    from imjax.experiments import ch3, ch5, ch6
+
+    for data, get in (({"experiment": "ch4"}, lambda c: ch4.system_params(c, ch4.replication_table(c)[0]).expert),
+                      ({"experiment": "ch5"}, lambda c: ch5.params_of(c).expert),
+                      ({"experiment": "ch6"}, lambda c: ch6.params_of(c, "GRAIL").expert),
+                      ({"experiment": "ch3"}, lambda c: ch3.params_of(c, "intrinsic", 15.0).expert)):
+        assert not bool(get(config_from_dict(data)).learn_bias), data
+    assert bool(ch4.system_params(config_from_dict({"experiment": "ch4", "expert": {"actor_bias": "learned"}}),
+                                  ch4.replication_table(ch4.Ch4Config())[0]).expert.learn_bias)
+    cfg = config_from_dict({"experiment": "ch3", "variants": ["default", "actor_bias=learned+predictor_bias=learned"]})
+    default, earlier = (ch3.params_of(cfg, "intrinsic", 15.0, v) for v in cfg.variants)
+    assert not bool(default.codings.predictor_bias) and float(default.geometry.fovea_radius) == 0.0
+    assert bool(earlier.codings.predictor_bias) and bool(earlier.expert.learn_bias)
+    with pytest.raises(ConfigError, match="actor_bias"):
+        config_from_dict({"experiment": "ch3", "variants": ["actor_bias=free"]})
+    assert ch5.params_of(config_from_dict({"experiment": "ch5"})).pei_mode == signals.PEI_MODES.index("abs")
+    positive = config_from_dict({"experiment": "ch6", "learning": {"pei_mode": "positive"}})
+    assert ch6.params_of(positive, "GRAIL").pei_mode == signals.PEI_MODES.index("positive")
+    with pytest.raises(ConfigError, match="learning.pei_mode"):
+        config_from_dict({"experiment": "ch5", "learning": {"pei_mode": "absolute"}})

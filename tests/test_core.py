@@ -55,7 +55,7 @@ def test_one_td_update_by_hand():
     e = actor_critic.init(n_feat=2, n_out=1)
     e = e._replace(critic_w=jnp.array([0.5, 0.0]), actor_w=jnp.array([[0.0, 0.0]]))
     feat, feat_next = jnp.array([1.0, 0.0]), jnp.array([0.0, 1.0])
-    p = actor_critic.ExpertParams(jnp.float32(0.9), jnp.float32(0.1), jnp.float32(0.2))
+    p = actor_critic.params(0.9, 0.1, 0.2, actor_bias="learned")  # the §1.2 variant, the earlier default
     v, v_next = actor_critic.value(e, feat), actor_critic.value(e, feat_next)
     delta = actor_critic.td_error(0.0, v, v_next, False, p.gamma)
     np.testing.assert_allclose(delta, 0.0 + 0.9 * 0.0 - 0.5)
@@ -66,6 +66,13 @@ def test_one_td_update_by_hand():
     g = (0.7 - 0.5) * 0.5 * 0.5
     np.testing.assert_allclose(e2.actor_w, [[0.2 * -0.5 * g, 0.0]], rtol=1e-6)
     np.testing.assert_allclose(e2.actor_b, [0.2 * -0.5 * g], rtol=1e-6)
+    # the study's eq. 3.8 (the default): the same update of the input weights, the bias stays at 0
+    fixed = actor_critic.update(e, feat, o, on, delta, actor_critic.params(0.9, 0.1, 0.2))
+    np.testing.assert_array_equal(fixed.actor_b, [0.0])
+    np.testing.assert_array_equal(fixed.actor_w, e2.actor_w)
+    np.testing.assert_array_equal(fixed.critic_w, e2.critic_w)
+    with pytest.raises(ValueError, match="actor_bias"):
+        actor_critic.params(0.9, 0.1, 0.2, actor_bias="free")
     # terminal step: V_t = 0, reward 1
     np.testing.assert_allclose(actor_critic.td_error(1.0, 0.25, 123.0, True, 0.9), 0.75)
     # gate 0 leaves the expert unchanged

@@ -42,7 +42,8 @@ def test_an_unseen_object_and_a_hand_off_the_retina_give_zeros():
 
 def test_one_predictor_td_update_by_hand():
     """P_{t-1} = σ(0) = 0.5 from zero weights; A_t = 1, P_t = 0.6, γ_p = 0.7, η_p = 0.1:
-    δ = 1 + 0.7 · 0.6 − 0.5 = 0.92; w += 0.1 · 0.92 · a_{t-1}; b += 0.092. At a world event P_t = 0."""
+    δ = 1 + 0.7 · 0.6 − 0.5 = 0.92; w += 0.1 · 0.92 · a_{t-1}; the bias stays at 0 (eq. 3.12), or in the
+    variant with a learned bias b += 0.092. At a world event P_t = 0."""
     feat = jnp.asarray([0.5, 0.0, 1.0])
     w, b = jnp.zeros(3), jnp.zeros(())
     p_prev = d.event_prediction(w, b, feat)
@@ -50,7 +51,10 @@ def test_one_predictor_td_update_by_hand():
     w2, b2, delta = d.event_td_update(w, b, feat, 1.0, 0.6, p_prev, False, 0.7, 0.1)
     assert float(delta) == pytest.approx(0.92)
     np.testing.assert_allclose(w2, [0.046, 0.0, 0.092], rtol=1e-6)
-    assert float(b2) == pytest.approx(0.092)
+    assert float(b2) == 0.0
+    w3, b3, _ = d.event_td_update(w, b, feat, 1.0, 0.6, p_prev, False, 0.7, 0.1, learn_bias=True)
+    np.testing.assert_array_equal(w3, w2)
+    assert float(b3) == pytest.approx(0.092)
     _, _, end = d.event_td_update(w, b, feat, 0.0, 0.6, p_prev, True, 0.7, 0.1)
     assert float(end) == pytest.approx(-0.5)
 
@@ -75,7 +79,7 @@ def _params(reward_eat=15.0):
     from imjax.core import actor_critic
 
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-    return d.DopamineParams(jnp.asarray(d.INTRINSIC), actor_critic.ExpertParams(f(0.9), f(0.02), f(0.2)), f(0.02),
+    return d.DopamineParams(jnp.asarray(d.INTRINSIC), actor_critic.params(0.9, 0.02, 0.2), f(0.02),
                             f(0.2), f(0.7), f(0.00008), f(reward_eat), f(0.0001), geometry(), d.codings())
 
 

@@ -38,9 +38,13 @@ def test_every_table_point_is_touchable_and_the_whole_mouth_reachable():
 
 
 def test_sensors_by_hand():
-    s = sensors(_state(eye=(-3.0, 2.0), food=(-3.0 + 0.649, 2.0)), P, G)
-    assert bool(s.fovea_food) and bool(s.food_seen)  # overlap: within fovea + food radius = 0.65
-    assert not bool(sensors(_state(eye=(-3.0, 2.0), food=(-3.0 + 0.651, 2.0)), P, G).fovea_food)
+    # the point fovea (§2.1): the food covers e within its own radius, 0.15
+    s = sensors(_state(eye=(-3.0, 2.0), food=(-3.0 + 0.149, 2.0)), P, G)
+    assert bool(s.fovea_food) and bool(s.food_seen)
+    assert not bool(sensors(_state(eye=(-3.0, 2.0), food=(-3.0 + 0.151, 2.0)), P, G).fovea_food)
+    disk = geometry(fovea_radius=0.5)  # the earlier default's fovea disk: overlap within 0.5 + 0.15
+    assert bool(sensors(_state(eye=(-3.0, 2.0), food=(-3.0 + 0.649, 2.0)), P, disk).fovea_food)
+    assert not bool(sensors(_state(eye=(-3.0, 2.0), food=(-3.0 + 0.651, 2.0)), P, disk).fovea_food)
     far = sensors(_state(eye=(-7.0, 0.0), food=(0.0, 0.5)), P, G)  # offset (7, 0.5): on the retina's edge
     assert bool(far.food_seen) and not bool(sensors(_state(eye=(-7.0, 0.0), food=(0.1, 0.5)), P, G).food_seen)
     hand = np.asarray(arm2d.hand_position(jnp.asarray([90.0, 90.0])))  # (-4, 4)
@@ -52,6 +56,9 @@ def test_sensors_by_hand():
     d = sensors(_state(eye=(-3.5, 2.0)), two, G)
     assert bool(d.fovea_distractor) and bool(d.distractor_seen)
     np.testing.assert_allclose(d.distractor_offset, [0.0, 0.0])
+    # the distractor's sensor, a point too: within the distractor's radius 0.2
+    assert bool(sensors(_state(eye=(-3.5 + 0.199, 2.0)), two, G).fovea_distractor)
+    assert not bool(sensors(_state(eye=(-3.5 + 0.201, 2.0)), two, G).fovea_distractor)
 
 
 def test_held_food_moves_with_the_hand_and_is_dropped_on_release():

@@ -192,7 +192,7 @@ def _expert_step(select, put, output, value, stack, k, feat, feat_next, noise, r
     """One expert step of the chapter-4 system: act, TD error, update, put back (§1.2)."""
     from imjax.core import actor_critic
 
-    params = actor_critic.ExpertParams(jnp.float32(0.9), jnp.float32(0.08), jnp.float32(0.8))
+    params = actor_critic.params(0.9, 0.08, 0.8, actor_bias="learned")
     e = select(stack, k)
     o = output(e, feat)
     o_noisy = actor_critic.noisy_command(o, noise)

@@ -2,7 +2,9 @@
 
 Actor o_j = σ(b_j + Σ_i a_i w_ji); command o^n = clip(o + noise, 0, 1); critic V = Σ_i a_i w_i;
 TD error δ = R + γ V_t - V_{t-1}; Δw_i = η_c δ a_i; Δw_ji = η_a δ (o^n_j - o_j) o_j (1 - o_j) a_i
-(biases with a_i = 1). Several experts are stacked on a leading axis and addressed by index.
+(eqs. 3.3, 3.8). The biases b_j stay at 0: eq. 3.8 updates only the input weights (§1.2); the variant
+``learn_bias`` updates them with a_i = 1 (the earlier default). Several experts are stacked on a leading
+axis and addressed by index.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ class ExpertParams(NamedTuple):
     gamma: jnp.ndarray
     lr_critic: jnp.ndarray
     lr_actor: jnp.ndarray
+    learn_bias: jnp.ndarray  # bool: the variant of §1.2 whose actor biases learn with input 1 (default False)
 
 
 def init(n_feat: int, n_out: int, n_experts: int | None = None) -> ExpertState:
@@ -78,6 +81,17 @@ def update(expert: ExpertState, feat, o, o_noisy, delta, params: ExpertParams, g
     grad_out = (o_noisy - o) * o * (1.0 - o)  # [n_out]
     return ExpertState(
         actor_w=expert.actor_w + params.lr_actor * d * grad_out[:, None] * feat[None, :],
-        actor_b=expert.actor_b + params.lr_actor * d * grad_out,
+        actor_b=jnp.where(params.learn_bias, expert.actor_b + params.lr_actor * d * grad_out, expert.actor_b),
         critic_w=expert.critic_w + params.lr_critic * d * feat,
     )
+
+
+ACTOR_BIAS_MODES = ("fixed", "learned")  # §1.2: fixed at 0 (eq. 3.8), or the earlier default's learned bias
+
+
+def params(gamma: float, lr_critic: float, lr_actor: float, actor_bias: str = "fixed") -> ExpertParams:
+    """ExpertParams of a config's numbers as float32 arrays (actor_bias: one of ACTOR_BIAS_MODES)."""
+    if actor_bias not in ACTOR_BIAS_MODES:
+        raise ValueError(f"actor_bias: one of {ACTOR_BIAS_MODES}, got {actor_bias!r}")
+    f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    return ExpertParams(f(gamma), f(lr_critic), f(lr_actor), jnp.asarray(actor_bias == "learned"))

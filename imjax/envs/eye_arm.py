@@ -42,7 +42,7 @@ class EyeArmParams:
 
 # The [D] sizes of §2.1 that §2.5's sensitivity map varies, at their defaults (the one place they live)
 HAND_RADIUS = 0.10  # the touch sensor: food within hand_radius + food_radius of the hand's centre
-FOVEA_RADIUS = 0.5  # the fovea sensor: food overlaps a disk of this radius at e
+FOVEA_RADIUS = 0.0  # the fovea sensor, a point at e (§2.1): food overlaps it within its radius (0.15, distractor 0.2)
 MOUTH = (-4.0, -3.0, -1.3, -0.7)  # x0, x1, y0, y1
 CARRY = "rigid"  # held food keeps its offset to the hand ("rigid") or sits at its centre ("snap")
 

@@ -34,7 +34,8 @@ SETUPS = (1, 2)
 DEFAULT_VARIANT = "default"
 # the [D] choices a variant may change (§2.5): name -> the config section that holds it
 VARIANT_FIELDS = {"hand_radius": "world", "fovea_radius": "world", "mouth": "world", "carry": "world",
-                  "off_retina": "world", "grasp_error": "learning", "touch_flag": "learning"}
+                  "off_retina": "world", "grasp_error": "learning", "touch_flag": "learning",
+                  "actor_bias": "learning", "predictor_bias": "learning"}
 
 
 def _value(text: str):
@@ -80,7 +81,7 @@ class Ch3World:
     hand_radius: float = field(eye_arm.HAND_RADIUS, range=(0.0, 1.0),
                                doc="[D] touch at hand + food radius (§2.1, §2.5: 0.10 / 0 / 0.25)")
     fovea_radius: float = field(eye_arm.FOVEA_RADIUS, range=(0.0, 2.0),
-                                doc="[D] fovea overlap at fovea + food radius (§2.5: 0.5 / 0.25 / 0 / 1.0)")
+                                doc="fovea overlap at fovea + food radius: 0, a point sensor (§2.1); §2.5: 0.05 / 0.25 / 0.5")
     mouth: tuple[float, float, float, float] = field(eye_arm.MOUTH, doc="[D] x0, x1, y0, y1 (§2.5: or y one unit lower)")
     carry: str = field(eye_arm.CARRY, choices=eye_arm.CARRY_MODES, doc="[D] held food keeps its offset, or snaps to the hand")
     off_retina: str = field(d.OFF_RETINA, choices=d.OFF_RETINA_MODES, doc="[D] the arm's input with the hand off the retina")
@@ -103,6 +104,10 @@ class Ch3Learning:
     grasp_cost: float = field(0.0001, range=(0.0, None))
     grasp_error: str = field(d.GRASP_ERROR, choices=d.GRASP_ERRORS, doc="[D] the grasp unit's o^n (§2.2)")
     touch_flag: str = field(d.TOUCH_FLAG, choices=d.TOUCH_FLAG_MODES, doc="[D] the touch flag's coding (§2.2)")
+    actor_bias: str = field("fixed", choices=actor_critic.ACTOR_BIAS_MODES,
+                            doc="§1.2: the actors' biases fixed at 0 (eq. 3.8); [D variant] learned, the earlier default")
+    predictor_bias: str = field(d.PREDICTOR_BIAS, choices=d.PREDICTOR_BIAS_MODES,
+                                doc="§2.3: no predictor bias (eq. 3.12); [D variant] learned with input 1 (earlier default)")
 
 
 @dataclass(frozen=True)
@@ -168,9 +173,9 @@ def params_of(cfg: Ch3Config, condition: str, reward_eat: float, variant: str = 
     lc, c = cfg.learning, choices_of(cfg, variant)
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     geometry = eye_arm.geometry(c["hand_radius"], c["fovea_radius"], c["mouth"], c["carry"])
-    codings = d.codings(c["touch_flag"], c["off_retina"], c["grasp_error"])
+    codings = d.codings(c["touch_flag"], c["off_retina"], c["grasp_error"], c["predictor_bias"])
     return d.DopamineParams(jnp.asarray(d.CONDITIONS.index(condition), jnp.int32),
-                            actor_critic.ExpertParams(f(lc.gamma), f(lc.lr_critic), f(lc.lr_actor)), f(lc.eye_noise),
+                            actor_critic.params(lc.gamma, lc.lr_critic, lc.lr_actor, c["actor_bias"]), f(lc.eye_noise),
                             f(lc.arm_noise), f(lc.predictor_gamma), f(lc.predictor_lr), f(reward_eat), f(lc.grasp_cost),
                             geometry, codings)
 

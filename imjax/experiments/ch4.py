@@ -117,6 +117,8 @@ class ExpertConfig:
     lr_critic: float = field(0.08, range=(0.0, 1.0), doc="η_c (§3.2); as the predictor's η, at most 1")
     lr_actor: float = field(0.8, range=(0.0, 1.0), doc="η_a (§3.2); at most 1")
     noise: float = field(0.1, range=(0.0, 1.0), doc="half-width of the uniform command noise")
+    actor_bias: str = field("fixed", choices=actor_critic.ACTOR_BIAS_MODES,
+                            doc="§1.2: biases fixed at 0 (eq. 3.8); [D variant] learned with input 1, the earlier default")
 
 
 @dataclass(frozen=True)
@@ -214,7 +216,7 @@ def system_params(cfg: Ch4Config, row: Replication) -> SystemParams:
     alpha = sel.alpha_td if cond.signal == SIGNAL_TD else sel.alpha
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return SystemParams(
-        expert=actor_critic.ExpertParams(f32(cfg.expert.gamma), f32(cfg.expert.lr_critic), f32(cfg.expert.lr_actor)),
+        expert=actor_critic.params(cfg.expert.gamma, cfg.expert.lr_critic, cfg.expert.lr_actor, cfg.expert.actor_bias),
         noise=f32(cfg.expert.noise), signal=jnp.asarray(cond.signal, jnp.int32), tau=f32(tau), alpha=f32(alpha),
         pei_mode=jnp.asarray(signals.PEI_MODES.index(cond.pei_mode or cfg.predictor.pei_mode), jnp.int32),
         predictor=PredictorParams(kind=jnp.asarray(KINDS[cond.family], jnp.int32),

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 
 from imjax.config import ConfigError, field, require_whole_segments
-from imjax.core import actor_critic
+from imjax.core import actor_critic, signals
 from imjax.engine import store
 from imjax.engine.plan import Plan, grouped_plan
 from imjax.envs import icub_reach
@@ -58,12 +58,15 @@ class Ch5Learning:
     gamma: float = field(0.99, range=(0.0, 1.0))
     lr_critic: float = field(0.02, range=(0.0, 1.0), doc="η_c (§4.2); at most 1")
     lr_actor: float = field(0.4, range=(0.0, 1.0), doc="η_a (§4.2); at most 1")
+    actor_bias: str = field("fixed", choices=actor_critic.ACTOR_BIAS_MODES,
+                            doc="§1.2: biases fixed at 0 (eq. 3.8); [D variant] learned with input 1, the earlier default")
     tau_goal: float = field(0.008, range=(1e-6, None))
     alpha_goal: float = field(0.35, range=(0.0, 1.0))
     tau_expert: float = field(0.05, range=(1e-6, None))
     alpha_expert: float = field(0.35, range=(0.0, 1.0))
     predictor_lr: float = field(0.05, range=(0.0, 1.0), doc="TP η (§4.2)")
     pei_window: int = field(40, range=(1, None))
+    pei_mode: str = field("abs", choices=signals.PEI_MODES, doc="[D] PEI's sign (§1.4): abs | signed | positive")
     noise_scale: float = field(2.0, range=(0.0, None), doc="S of §1.5")
     noise_smoothing: float = field(0.08, range=(0.0, 1.0))
     competence_smoothing: float = field(0.0005, range=(0.0, 1.0))
@@ -97,10 +100,11 @@ def params_of(cfg: Ch5Config) -> ge.GoalExpertParams:
     lc = cfg.learning
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return ge.GoalExpertParams(
-        expert=actor_critic.ExpertParams(f(lc.gamma), f(lc.lr_critic), f(lc.lr_actor)), tau_goal=f(lc.tau_goal),
+        expert=actor_critic.params(lc.gamma, lc.lr_critic, lc.lr_actor, lc.actor_bias), tau_goal=f(lc.tau_goal),
         alpha_goal=f(lc.alpha_goal), tau_expert=f(lc.tau_expert), alpha_expert=f(lc.alpha_expert),
         predictor_lr=f(lc.predictor_lr), noise_scale=f(lc.noise_scale), noise_smoothing=f(lc.noise_smoothing),
-        competence_smoothing=f(lc.competence_smoothing))
+        competence_smoothing=f(lc.competence_smoothing),
+        pei_mode=jnp.asarray(signals.PEI_MODES.index(lc.pei_mode), jnp.int32))
 
 
 def world_of(cfg: Ch5Config, schedule: icub_reach.SphereSchedule | None = None) -> icub_reach.ICubReach:

@@ -181,7 +181,8 @@ def to_kernel(system: d.DopamineSystem, st: d.DopamineState, params: d.DopamineP
                                              params.grasp_cost, g.hand_radius, g.fovea_radius)),
                            *(g.mouth[:, j] for j in range(4)), n=N_FLOAT_PARAMS)
     ints = lanes.columns(*(jnp.broadcast_to(jnp.asarray(x, i32), (b,)) for x in
-                           (params.condition, g.snap, c.flag_rbf, c.off_retina_clip, c.grasp_noise, distractor)),
+                           (params.condition, g.snap, c.flag_rbf, c.off_retina_clip, c.grasp_noise, distractor,
+                            e.learn_bias, c.predictor_bias)),
                          n=N_INT_PARAMS)
     return state, KernelParams(floats, ints)
 
@@ -353,7 +354,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         gamma, lr_c, lr_a, eye_noise, arm_noise, p_gamma, p_lr, reward_eat, grasp_cost, hand_r, fovea_r = pf[:11]
         mouth = tuple(pf[11:15])
         condition = par.ints[0]
-        snap, flag_rbf, clip, grasp_noise, distractor = (par.ints[j] > 0 for j in range(1, 6))
+        snap, flag_rbf, clip, grasp_noise, distractor, actor_bias, pred_bias = (par.ints[j] > 0 for j in range(1, 8))
         live = (True, distractor, True)  # the predictor slots this replication has
         learns = condition == d.INTRINSIC  # the other conditions leave the predictors at 0
         touch_r = hand_r + wp.food_radius
@@ -477,9 +478,9 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
                                  jnp.where(row4 == 1, lr_a * d_eye * g_eye[1],
                                            jnp.where(row4 == 2, lr_c * d_eye, 0.0)))
             ew_new = ew + eye_coef * x_eye[None, :]
-            eb_new = tuple(eb[j] + lr_a * d_eye * g_eye[j] for j in range(2))
+            eb_new = tuple(jnp.where(actor_bias, eb[j] + lr_a * d_eye * g_eye[j], eb[j]) for j in range(2))  # §1.2
             arm_coef = [lr_a * d_arm * g for g in g_arm] + [lr_c * d_arm]
-            ab_new = tuple(ab[j] + lr_a * d_arm * g_arm[j] for j in range(3))
+            ab_new = tuple(jnp.where(actor_bias, ab[j] + lr_a * d_arm * g_arm[j], ab[j]) for j in range(3))
             arm_products(w.q0, w.q1, sens, cw, (0, 1, 2, 3), zf, coef=arm_coef)
 
             # the evaluation-only extra step (§2.3): P_{t+1} where an intrinsic trial times out, from the
@@ -507,13 +508,13 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
                                (lanes.lane(pend, 5 * e + 2), lanes.lane(pend, 5 * e + 3))) for e in range(n_ev))
             lax.cond(learns & valid, lambda: predictor_sweep(args_prev, zf, coef_prev), lambda: zero4)
             extra_dots = lax.cond(need_extra, lambda: predictor_sweep(args_x, zf), lambda: zero4)
-            new_pb = [jnp.where(learns, pb[e] + coefs[e], pb[e]) for e in range(n_ev)]
+            new_pb = [jnp.where(learns & pred_bias, pb[e] + coefs[e], pb[e]) for e in range(n_ev)]  # §2.3
             p_extra = [jax.nn.sigmoid(new_pb[e] + lanes.lane(extra_dots, e)) for e in range(n_ev)]
             coef_end = [jnp.where(live[e], p_lr * (achieved[e] + p_gamma * (not_end * p_extra[e]) - p_now[e]), 0.0)
                         for e in range(n_ev)]
             lax.cond(learns & done, lambda: predictor_sweep(args_p, zf, lanes.vector(*coef_end, *([zf] * (4 - n_ev)))),
                      lambda: zero4)
-            new_pb = [jnp.where(learns & done, new_pb[e] + coef_end[e], new_pb[e]) for e in range(n_ev)]
+            new_pb = [jnp.where(learns & done & pred_bias, new_pb[e] + coef_end[e], new_pb[e]) for e in range(n_ev)]
 
             pending = _pending_vector(args_p, p_now)
             block_f = c["block_f"] + lanes.vector(*earned, *([jnp.float32(0.0)] * (4 - n_ev)))

@@ -258,7 +258,8 @@ def to_kernel(system: CoupledArmSystem, st, inputs) -> tuple[KernelState, Kernel
     params = KernelParams(
         floats=lanes.columns(*(bc(x) for x in (p.expert.gamma, p.expert.lr_critic, p.expert.lr_actor, p.noise, p.tau, p.alpha,
                                           p.predictor.lr, p.predictor.gamma, inputs.layout.radius)), n=N_FLOAT_PARAMS),
-        ints=lanes.columns(p.signal, p.pei_mode, p.predictor.kind, p.predictor.td_rule.astype(jnp.int32), n=N_INT_PARAMS),
+        ints=lanes.columns(p.signal, p.pei_mode, p.predictor.kind, p.predictor.td_rule.astype(jnp.int32),
+                           jnp.broadcast_to(p.expert.learn_bias, p.signal.shape).astype(jnp.int32), n=N_INT_PARAMS),
         cx=inputs.layout.centres[..., 0], cy=inputs.layout.centres[..., 1])
     return state, params
 
@@ -419,9 +420,9 @@ def make_kernel(system: CoupledArmSystem, trials_per_segment: int, layout: Kerne
         outs = KernelState(*refs[n_state + 4:])
         pf = [par.floats[j] for j in range(9)]
         gamma, lr_c, lr_a, noise, tau, alpha, p_lr, p_gamma, radius = pf
-        sig, pei_mode, kind, td_rule = (par.ints[j] for j in range(4))
+        sig, pei_mode, kind, td_rule, learn_bias = (par.ints[j] for j in range(5))
         cx, cy = par.cx[...], par.cy[...]
-        expert_params = actor_critic.ExpertParams(gamma, lr_c, lr_a)
+        expert_params = actor_critic.ExpertParams(gamma, lr_c, lr_a, learn_bias > 0)
         is_kb, is_tp = kind == KIND_KB, kind == KIND_TP
         stepwise = (kind == KIND_SP) | (kind == KIND_SAP)
         uses_td_rule = stepwise & (td_rule > 0)

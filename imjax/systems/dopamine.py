@@ -19,7 +19,9 @@ from imjax.envs import arm2d, eye_arm
 TOUCH_FLAG_MODES = ("copies", "rbf")  # [D] §2.2: the flag selects a grid copy, or is one more RBF dimension
 OFF_RETINA_MODES = ("zero", "clip")  # [D] §2.1: the arm's input when the hand is off the retina
 GRASP_ERRORS = ("binary", "noise")  # [D] §2.2: the grasp unit's o^n in its actor update
+PREDICTOR_BIAS_MODES = ("none", "learned")  # §2.3: eq. 3.12 has no bias; the variant learns one with input 1
 TOUCH_FLAG, OFF_RETINA, GRASP_ERROR = TOUCH_FLAG_MODES[0], OFF_RETINA_MODES[0], GRASP_ERRORS[0]  # the defaults
+PREDICTOR_BIAS = PREDICTOR_BIAS_MODES[0]
 CONDITIONS = ("intrinsic", "extrinsic", "subtasks")
 INTRINSIC, EXTRINSIC, SUBTASKS = range(len(CONDITIONS))  # a condition's index: traced, one program for all
 
@@ -38,14 +40,18 @@ class Codings(NamedTuple):
     flag_rbf: jnp.ndarray  # the touch flag is one more RBF dimension (else it selects a grid copy)
     off_retina_clip: jnp.ndarray  # hand off the retina: its offset clipped to the retina (else the arm's input is 0)
     grasp_noise: jnp.ndarray  # the grasp unit's o^n is its noisy sigmoid (else the binary action)
+    predictor_bias: jnp.ndarray  # the event predictors' bias learns with input 1 (§2.3's variant; else none)
 
 
-def codings(touch_flag: str = TOUCH_FLAG, off_retina: str = OFF_RETINA, grasp_error: str = GRASP_ERROR) -> Codings:
+def codings(touch_flag: str = TOUCH_FLAG, off_retina: str = OFF_RETINA, grasp_error: str = GRASP_ERROR,
+            predictor_bias: str = PREDICTOR_BIAS) -> Codings:
     for name, value, choices in (("touch_flag", touch_flag, TOUCH_FLAG_MODES), ("off_retina", off_retina, OFF_RETINA_MODES),
-                                 ("grasp_error", grasp_error, GRASP_ERRORS)):
+                                 ("grasp_error", grasp_error, GRASP_ERRORS),
+                                 ("predictor_bias", predictor_bias, PREDICTOR_BIAS_MODES)):
         if value not in choices:
             raise ValueError(f"{name}: one of {choices}, got {value!r}")
-    return Codings(jnp.asarray(touch_flag == "rbf"), jnp.asarray(off_retina == "clip"), jnp.asarray(grasp_error == "noise"))
+    return Codings(jnp.asarray(touch_flag == "rbf"), jnp.asarray(off_retina == "clip"), jnp.asarray(grasp_error == "noise"),
+                   jnp.asarray(predictor_bias == "learned"))
 
 
 def flag_weights(flag: jnp.ndarray, flag_rbf) -> jnp.ndarray:
@@ -96,11 +102,12 @@ def event_prediction(w: jnp.ndarray, b: jnp.ndarray, feat: jnp.ndarray) -> jnp.n
     return jax.nn.sigmoid(b + jnp.dot(w, feat))
 
 
-def event_td_update(w, b, feat_prev, achieved, p_next, p_prev, terminal, gamma, lr):
-    """δ_p = A_t + γ_p P_t − P_{t−1} (P_t = 0 when a world event ended the trial), Δw = η_p δ_p a_{t−1},
-    the bias with input 1 [D] (§2.3); returns (w, b, δ_p)."""
+def event_td_update(w, b, feat_prev, achieved, p_next, p_prev, terminal, gamma, lr, learn_bias=False):
+    """δ_p = A_t + γ_p P_t − P_{t−1} (P_t = 0 when a world event ended the trial), Δw = η_p δ_p a_{t−1}
+    (eq. 3.12: the weights only; the bias stays at 0, or learns with input 1 in the variant learn_bias,
+    §2.3); returns (w, b, δ_p)."""
     delta = jnp.asarray(achieved, jnp.float32) + gamma * jnp.where(terminal, 0.0, p_next) - p_prev
-    return w + lr * delta * feat_prev, b + lr * delta, delta
+    return w + lr * delta * feat_prev, jnp.where(learn_bias, b + lr * delta, b), delta
 
 
 def intrinsic(achieved, prediction) -> jnp.ndarray:
@@ -271,8 +278,9 @@ class DopamineSystem:
         return jax.vmap(event_prediction)(w, b, feat)
 
     def _predictor_update(self, w, b, feat_prev, achieved, p_next, p_prev, terminal, params, gate):
-        w2, b2, _ = jax.vmap(event_td_update, in_axes=(0, 0, 0, 0, 0, 0, None, None, None))(
-            w, b, feat_prev, achieved, p_next, p_prev, terminal, params.predictor_gamma, params.predictor_lr)
+        w2, b2, _ = jax.vmap(event_td_update, in_axes=(0, 0, 0, 0, 0, 0, None, None, None, None))(
+            w, b, feat_prev, achieved, p_next, p_prev, terminal, params.predictor_gamma, params.predictor_lr,
+            params.codings.predictor_bias)
         return jnp.where(gate, w2, w), jnp.where(gate, b2, b)
 
     # -- replication -------------------------------------------------------------------------

@@ -193,6 +193,7 @@ class GoalExpertParams(NamedTuple):
     noise_smoothing: jnp.ndarray  # 0.08
     competence_smoothing: jnp.ndarray  # 0.0005
     spheres: jnp.ndarray | None = None  # [n_goals, 3] sphere centres per replication (None: the world's)
+    pei_mode: jnp.ndarray | None = None  # int32 index in signals.PEI_MODES (§1.4 [D]; None: 0, "abs")
     variant: Variant | None = None  # the replication's system inside the group's shapes (None: the spec's)
 
 
@@ -359,7 +360,8 @@ class GoalExpertSystem:
         outcome = reached.astype(jnp.float32)
         history = signals.history_push(st.history, tr.goal, jnp.abs(outcome - tr.p_start), end & tr.learns)
         v = self.variant(params)
-        signal = jnp.where(v.pe_signal, signals.competence_pe(reached, tr.p_start), signals.pei(history, tr.goal, 0))
+        pei_mode = 0 if params.pei_mode is None else params.pei_mode  # §1.4 [D]: "abs" unless the config says
+        signal = jnp.where(v.pe_signal, signals.competence_pe(reached, tr.p_start), signals.pei(history, tr.goal, pei_mode))
         tp = predictors.tp_update(st.tp, tr.goal, outcome, params.predictor_lr, end_f)
         goal_q = selector.update(st.goal_q, tr.goal, signal, params.alpha_goal, end_f)
         row = selector.update(indexing.take(st.expert_q, tr.goal), tr.expert, outcome, params.alpha_expert,

@@ -2,10 +2,10 @@
 # The committed full-scale runs, rerun on the device (run from the repository root; carry .whl with the
 # mujoco/mjx wheels (scripts/device/fetch_wheels.sh) and, to continue a resumable run on a fresh machine, its pieces in .carry/). Land what
 # comes back with scripts/device/land_runs.sh DIR.
-#   CH4=1  results/ch4/ch4_full/config.toml (2,520 replications × 400,000 trials) with the kernel layouts in
+#   CH4=1  configs/ch4_full.toml (2,520 replications × 400,000 trials) with the kernel layouts in
 #          IMJAX_CH4_KERNEL_LAYOUT; returns $OUT/ch4_full.tgz.part-aa, -ab, … (15 MB pieces of one tarball): the run directory without metrics.npz and
 #          checkpoint.npz (config, manifest, replications, metrics_compact.npz) for `imjax report` here.
-#   CH4B=1 the same on layout B (results/ch4/ch4_full_layout_b/config.toml): $OUT/ch4_full_layout_b.tgz.
+#   CH4B=1 the same on layout B (configs/ch4_full_layout_b.toml): $OUT/ch4_full_layout_b.tgz.
 #   PEI=1  sweeps/ch4_pei_modes.toml at full scale: $OUT/ch4_pei_modes.tgz (pieces too). A chapter-4 part starts only when
 #          the time left covers it (NEED_S, default 240 s); each part comes back only once complete.
 #   CH5=1  results/ch5/ch5_full/config.toml, the same way as CH3 below (resumable_part: carry its pieces).
@@ -132,8 +132,8 @@ for e in 1 2 3; do
 done
 wait
 [ -n "${CH6E1G4:-}" ] && need_mujoco && XLA_FLAGS=$ch6_flags resumable_part ch6_exp1_grail4g run configs/ch6_exp1_grail4g.toml
-[ -n "${CH4:-}" ] && ch4_part ch4_full run results/ch4/ch4_full/config.toml
-[ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run results/ch4/ch4_full_layout_b/config.toml
+[ -n "${CH4:-}" ] && ch4_part ch4_full run configs/ch4_full.toml
+[ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run configs/ch4_full_layout_b.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml
 if [ -n "${JAXCACHE:-}" ]; then
   tar czf /tmp/jax_cache.tgz -C /tmp jax_cache
