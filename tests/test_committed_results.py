@@ -113,9 +113,13 @@ def test_chapter_5_layout_b_is_its_calibrations_choice_and_chapter_6_uses_it():
     a = registry.load_config(RESULTS / "ch5" / "ch5_full" / "config.toml")
     b = registry.load_config(configs / "ch5_full_layout_b.toml")
     assert b.world.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES
-    assert cfgmod.override(b, "world.sphere_centres", a.world.sphere_centres) == a
+    # the committed runs are the learned-bias variant (models.md §1.2) until their rerun on the new defaults
+    same_bias = cfgmod.override(b, "learning.actor_bias", a.learning.actor_bias)
+    assert cfgmod.override(same_bias, "world.sphere_centres", a.world.sphere_centres) == a
     landed = RESULTS / "ch5" / "ch5_full_layout_b" / "config.toml"  # the full run on it, once it is committed
-    assert not landed.exists() or registry.load_config(landed) == b
+    if landed.exists():
+        ran = registry.load_config(landed)
+        assert cfgmod.override(b, "learning.actor_bias", ran.learning.actor_bias) == ran
     for path in sorted(configs.glob("ch6_*.toml")):
         w = registry.load_config(path).world
         assert w.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES[:len(w.sphere_centres)], path.name
