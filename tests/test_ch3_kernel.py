@@ -18,7 +18,8 @@ CFG = ch3.Ch3Config()
 ROWS = (("intrinsic", "default", "holding at the mouth"),
         ("intrinsic", "touch_flag=rbf+off_retina=clip+grasp_error=noise+carry=snap", "holding at the mouth"),
         ("extrinsic", "default", "letting go off the table"),
-        ("subtasks", "default", "a normal start"))
+        ("subtasks", "default", "a normal start"),
+        ("intrinsic", "grasp_error=change+actor_bias=learned+predictor_bias=learned", "a normal start"))
 
 
 def _joints_for(x, y):
@@ -82,7 +83,9 @@ def test_the_kernel_equals_the_xla_loop_in_both_setups(monkeypatch):
     for g, blk in ((g, st.block) for g, st in ref.items()):
         assert int(blk.eaten[:2].sum()) >= 1, g  # held at the mouth: eaten
         assert int(blk.active_steps[2]) <= 1 + 2 * 40, g  # let go off the table: its first trial fell at once
-        assert float(jnp.abs(ref[g].pred_w[:2]).max()) > 0 and float(jnp.abs(ref[g].pred_w[2:]).max()) == 0.0
+        assert float(jnp.abs(ref[g].pred_w[:2]).max()) > 0 and float(jnp.abs(ref[g].pred_w[2:4]).max()) == 0.0
+        assert float(jnp.abs(ref[g].pred_b[4]).max()) > 0 and float(jnp.abs(ref[g].pred_b[:4]).max()) == 0.0  # learned
+        assert float(jnp.abs(ref[g].arm.actor_b[3]).max()) == 0.0  # fixed biases (rows 0-2 are crafted)
 
 
 def test_groups_whose_specs_differ_beyond_the_distractor_are_refused():

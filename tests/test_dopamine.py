@@ -135,3 +135,28 @@ def test_a_chapter_3_run_of_both_setups_reports(tmp_path):
     table = json.loads((tmp_path / "run" / "replications.json").read_text())
     assert [(r["setup"], r["reward_eat"]) for r in table] == [(1, 5.0), (1, 30.0), (2, 5.0), (2, 30.0)]
     assert "| 2 | intrinsic | 30 | 1 |" in text and (tmp_path / "run" / "figures" / "curves.png").exists()
+
+
+def test_the_grasp_units_error_under_each_reading():
+    """§2.2/§2.5: o^n − o of the grasp unit is the binary action minus o ("binary"), the noisy sigmoid minus o
+    ("noise"), or binary(o + noise) − binary(o) ("change"); o = σ(b) = 0.6 here, over many noise draws."""
+    import jax
+
+    from imjax.core import actor_critic
+
+    system = d.DopamineSystem(d.DopamineSpec(), trials_per_segment=10)
+    eye = actor_critic.init(system.n_eye, 2)
+    arm = actor_critic.init(system.n_arm, 3)._replace(actor_b=jnp.asarray([0.0, 0.0, np.log(0.6 / 0.4)], jnp.float32))
+    x_eye, x_arm = jnp.zeros(system.n_eye), jnp.zeros(system.n_arm)
+    keys = jax.random.split(jax.random.key(3), 64)
+    for error in d.GRASP_ERRORS:
+        p = _params()._replace(codings=d.codings(grasp_error=error))
+        act = jax.vmap(lambda k, p=p: system.act(k, eye, arm, x_eye, x_arm, p))(keys)
+        o, o_n, grasp = act.o_arm[:, 2], act.o_arm_noisy[:, 2], act.grasp.astype(np.float32)
+        np.testing.assert_allclose(o, 0.6, rtol=1e-6)
+        assert 0 < float(grasp.mean()) < 1  # noise U[−0.2, 0.2] around 0.6 crosses 0.5 sometimes
+        expected = {"binary": grasp - o, "noise": np.clip(o + (o_n - o), 0, 1) - o, "change": grasp - 1.0}[error]
+        np.testing.assert_allclose(o_n - o, expected, atol=1e-6, err_msg=error)
+    noisy = jax.vmap(lambda k: system.act(k, eye, arm, x_eye, x_arm, _params()._replace(
+        codings=d.codings(grasp_error="noise"))))(keys)
+    assert not np.allclose(noisy.o_arm_noisy[:, 2], np.round(noisy.o_arm_noisy[:, 2]))  # not binary

@@ -181,7 +181,8 @@ def to_kernel(system: d.DopamineSystem, st: d.DopamineState, params: d.DopamineP
                                              params.grasp_cost, g.hand_radius, g.fovea_radius)),
                            *(g.mouth[:, j] for j in range(4)), n=N_FLOAT_PARAMS)
     ints = lanes.columns(*(jnp.broadcast_to(jnp.asarray(x, i32), (b,)) for x in
-                           (params.condition, g.snap, c.flag_rbf, c.off_retina_clip, c.grasp_noise, distractor,
+                           (params.condition, g.snap, c.flag_rbf, c.off_retina_clip,
+                            c.grasp_noise.astype(i32) + 2 * c.grasp_change.astype(i32), distractor,
                             e.learn_bias, c.predictor_bias)),
                          n=N_INT_PARAMS)
     return state, KernelParams(floats, ints)
@@ -354,7 +355,8 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         gamma, lr_c, lr_a, eye_noise, arm_noise, p_gamma, p_lr, reward_eat, grasp_cost, hand_r, fovea_r = pf[:11]
         mouth = tuple(pf[11:15])
         condition = par.ints[0]
-        snap, flag_rbf, clip, grasp_noise, distractor, actor_bias, pred_bias = (par.ints[j] > 0 for j in range(1, 8))
+        snap, flag_rbf, clip, _, distractor, actor_bias, pred_bias = (par.ints[j] > 0 for j in range(1, 8))
+        grasp_noise, grasp_change = par.ints[4] == 1, par.ints[4] == 2  # GRASP_ERRORS "noise", "change"
         live = (True, distractor, True)  # the predictor slots this replication has
         learns = condition == d.INTRINSIC  # the other conditions leave the predictors at 0
         touch_r = hand_r + wp.food_radius
@@ -368,7 +370,9 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             n_a = [noise((a1, a2), j) * arm_noise for j in range(3)]
             grasp = o_a[2] + n_a[2] > 0.5
             o_a_n = [jnp.clip(o_a[j] + n_a[j], 0.0, 1.0) for j in range(3)]
-            o_a_n[2] = jnp.where(grasp_noise, o_a_n[2], grasp.astype(jnp.float32))
+            binary = grasp.astype(jnp.float32)
+            change = o_a[2] + (binary - (o_a[2] > 0.5).astype(jnp.float32))  # binary(o + noise) − binary(o)
+            o_a_n[2] = jnp.where(grasp_noise, o_a_n[2], jnp.where(grasp_change, change, binary))
             eye_d = [(2.0 * o - 1.0) * spec.eye_range for o in o_e_n]
             joint_d = [(2.0 * o - 1.0) * spec.joint_range for o in o_a_n[:2]]
             return o_e_n, o_a_n, eye_d, joint_d, grasp

@@ -18,7 +18,9 @@ from imjax.envs import arm2d, eye_arm
 
 TOUCH_FLAG_MODES = ("copies", "rbf")  # [D] §2.2: the flag selects a grid copy, or is one more RBF dimension
 OFF_RETINA_MODES = ("zero", "clip")  # [D] §2.1: the arm's input when the hand is off the retina
-GRASP_ERRORS = ("binary", "noise")  # [D] §2.2: the grasp unit's o^n in its actor update
+# [D] §2.2, §2.5: the grasp unit's o^n − o in its actor update: the binary action minus the output; the noisy
+# sigmoid minus the output (eq. 3.4 as for the other units); binary(o + noise) − binary(o)
+GRASP_ERRORS = ("binary", "noise", "change")
 PREDICTOR_BIAS_MODES = ("none", "learned")  # §2.3: eq. 3.12 has no bias; the variant learns one with input 1
 TOUCH_FLAG, OFF_RETINA, GRASP_ERROR = TOUCH_FLAG_MODES[0], OFF_RETINA_MODES[0], GRASP_ERRORS[0]  # the defaults
 PREDICTOR_BIAS = PREDICTOR_BIAS_MODES[0]
@@ -40,6 +42,7 @@ class Codings(NamedTuple):
     flag_rbf: jnp.ndarray  # the touch flag is one more RBF dimension (else it selects a grid copy)
     off_retina_clip: jnp.ndarray  # hand off the retina: its offset clipped to the retina (else the arm's input is 0)
     grasp_noise: jnp.ndarray  # the grasp unit's o^n is its noisy sigmoid (else the binary action)
+    grasp_change: jnp.ndarray  # its o^n − o is binary(o + noise) − binary(o) (GRASP_ERRORS' "change")
     predictor_bias: jnp.ndarray  # the event predictors' bias learns with input 1 (§2.3's variant; else none)
 
 
@@ -51,7 +54,7 @@ def codings(touch_flag: str = TOUCH_FLAG, off_retina: str = OFF_RETINA, grasp_er
         if value not in choices:
             raise ValueError(f"{name}: one of {choices}, got {value!r}")
     return Codings(jnp.asarray(touch_flag == "rbf"), jnp.asarray(off_retina == "clip"), jnp.asarray(grasp_error == "noise"),
-                   jnp.asarray(predictor_bias == "learned"))
+                   jnp.asarray(grasp_error == "change"), jnp.asarray(predictor_bias == "learned"))
 
 
 def flag_weights(flag: jnp.ndarray, flag_rbf) -> jnp.ndarray:
@@ -252,7 +255,10 @@ class DopamineSystem:
         noise = jax.random.uniform(k_arm, (3,), minval=-1.0, maxval=1.0) * params.arm_noise
         grasp = o_a[2] + noise[2] > 0.5
         o_a_noisy = actor_critic.noisy_command(o_a, noise)
-        o_a_noisy = o_a_noisy.at[2].set(jnp.where(params.codings.grasp_noise, o_a_noisy[2], grasp.astype(jnp.float32)))
+        binary = grasp.astype(jnp.float32)
+        change = o_a[2] + (binary - (o_a[2] > 0.5).astype(jnp.float32))  # o^n − o = binary(o + noise) − binary(o)
+        o_a_noisy = o_a_noisy.at[2].set(jnp.where(params.codings.grasp_noise, o_a_noisy[2],
+                                                  jnp.where(params.codings.grasp_change, change, binary)))
         return Action(o_e, o_e_noisy, o_a, o_a_noisy, (2.0 * o_e_noisy - 1.0) * self.spec.eye_range,
                       (2.0 * o_a_noisy[:2] - 1.0) * self.spec.joint_range, grasp)
 
