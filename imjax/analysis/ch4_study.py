@@ -47,8 +47,7 @@ def mean_curve_reach(a, rows: list[int]) -> int | None:
     cfg = a.run.cfg
     tasks = list(cfg.world.learnable_tasks)
     n = cfg.protocol.test_trials_per_task
-    counts = success_counts(a.run.metrics["test_success"][np.ix_(rows, range(a.run.metrics["test_success"].shape[1]),
-                                                                   tasks)], n).sum(axis=(0, 2))
+    counts = success_counts(a.run.metrics["test_success"][rows][:, :, tasks], n).sum(axis=(0, 2))
     hit = meets(counts, n * len(tasks) * len(rows))
     return int(a.x_trials[hit.argmax()]) if hit.any() else None
 
@@ -312,6 +311,14 @@ def _selection_shares(a, c) -> np.ndarray:
     return selection_fractions(a.run.metrics["train_selections"][a.rows_of(c, a.best[c])]).mean(axis=0)
 
 
+def _almost_uniform(selections: np.ndarray) -> tuple[bool, np.ndarray]:
+    """(every task's share of these selections [tasks] lies within a factor UNIFORM_FACTOR of uniform, the
+    shares)."""
+    share = selections / selections.sum()
+    uniform = 1 / share.size
+    return bool(uniform / UNIFORM_FACTOR <= share.min() and share.max() <= uniform * UNIFORM_FACTOR), share
+
+
 def _tp_selection_sequence(a) -> Measured:
     if "PE-TP" not in a.conditions or a.run.metrics["train_selections"].shape[2] < 8:
         return not_measured("PE-TP over 8 tasks")
@@ -322,8 +329,7 @@ def _tp_selection_sequence(a) -> Measured:
     h_end = _normalised_entropy(share[-tail:].sum(axis=0))
     ours = (f"PE-TP (η = {a.label('PE-TP')}): easy tasks' share peaks at {t_easy:,} trials ({easy.max():.0%}), the "
             f"difficult tasks' at {t_hard:,} ({hard.max():.0%}); last tenth: selection entropy {h_end:.2f} of 1")
-    share_end = share[-tail:].sum(axis=0) / share[-tail:].sum()
-    spread = bool(1 / 8 / UNIFORM_FACTOR <= share_end.min() and share_end.max() <= UNIFORM_FACTOR / 8)
+    spread, share_end = _almost_uniform(share[-tail:].sum(axis=0))
     return Measured(ours + f", shares {share_end.min():.1%}-{share_end.max():.1%}", verdict_of([t_easy < t_hard, spread]))
 
 
@@ -336,9 +342,8 @@ def _kb_uniform(a) -> Measured:
     parts, checks = [], []
     for c in cs:
         share = _selection_shares(a, c).sum(axis=0)
-        top = share / share.sum()
-        uniform = 1 / top.size
-        checks.append(bool(uniform / UNIFORM_FACTOR <= top.min() and top.max() <= uniform * UNIFORM_FACTOR))
+        uniform, top = _almost_uniform(share)
+        checks.append(uniform)
         parts.append(f"{c} (η = {a.label(c)}): task shares {top.min():.1%}-{top.max():.1%}, entropy "
                      f"{_normalised_entropy(share):.2f} of 1")
     return Measured("; ".join(parts) + f" (almost uniform: every share within {UNIFORM_FACTOR:g}× of "

@@ -21,7 +21,7 @@ from pathlib import Path
 
 LOCK_FILE = ".imjax.lock"
 
-_held: dict[Path, tuple[int, int]] = {}  # resolved directory -> (file descriptor, depth) held by this process
+_held: set[Path] = set()  # the resolved directories whose lock this process holds
 
 
 class RunDirectoryBusy(RuntimeError):
@@ -57,13 +57,8 @@ def hold(run_dir: Path, create: bool = True):
         except OSError as e:
             raise RunDirectoryUnwritable(f"cannot write in run directory {run_dir}: {e.strerror or e}") from None
     key = run_dir.resolve()
-    if key in _held:
-        fd, depth = _held[key]
-        _held[key] = (fd, depth + 1)
-        try:
-            yield
-        finally:
-            _held[key] = (fd, _held[key][1] - 1)
+    if key in _held:  # held further out in this process: the outer hold releases it
+        yield
         return
     path = run_dir / LOCK_FILE
     try:
@@ -80,10 +75,10 @@ def hold(run_dir: Path, create: bool = True):
         holder = {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join(sys.argv), "since": time.time()}
         os.ftruncate(fd, 0)
         os.pwrite(fd, (json.dumps(holder) + "\n").encode(), 0)
-        _held[key] = (fd, 1)
+        _held.add(key)
         yield
     finally:
-        _held.pop(key, None)
+        _held.discard(key)
         os.ftruncate(fd, 0)
         fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)

@@ -369,12 +369,12 @@ def is_imjax_run_dir(run_dir: Path) -> bool:
     return False
 
 
-def imjax_outputs(run_dir: Path) -> list[Path]:
-    """The entries of a run directory that imjax writes (store.RUN_OUTPUTS and REPORT_OUTPUTS, checkpoints,
-    its marker, temporaries); everything else (notes, logs, report_with.toml) is the user's."""
+def imjax_outputs(run_dir: Path) -> list[str]:
+    """The names of the entries of a run directory that imjax writes (store.RUN_OUTPUTS and REPORT_OUTPUTS,
+    checkpoints, its marker, temporaries); everything else (notes, logs, report_with.toml) is the user's."""
     names = {*store.RUN_OUTPUTS, *store.REPORT_OUTPUTS, CHECKPOINT, MARKER}
-    return [e for e in run_dir.iterdir() if e.name in names or (e.name.startswith("checkpoint.") and e.suffix == ".npz")
-            or e.name.endswith(io.TEMPORARY_SUFFIX)]
+    return [e.name for e in run_dir.iterdir() if e.name in names or e.name.endswith(io.TEMPORARY_SUFFIX)
+            or (e.name.startswith("checkpoint.") and e.suffix == ".npz")]
 
 
 def remove_outputs(run_dir: Path, names) -> None:
@@ -406,8 +406,7 @@ def prepare_run_dir(run_dir: Path, resume: bool, overwrite: bool, config_text: s
                                         "checkpoint of imjax's); refusing to empty it for --overwrite")
             if check_only:
                 return
-            for entry in imjax_outputs(run_dir):
-                shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+            remove_outputs(run_dir, imjax_outputs(run_dir))
         elif not resume:
             raise RunDirectoryError(f"run directory {run_dir} already exists and is not empty; "
                                     "pass --resume to continue it or --overwrite to replace it")

@@ -159,17 +159,14 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace
     values' rows of the earlier parts, in their place (a system rerun after a fix; the manifest names them).
     The metrics are every part's metrics.npz where all have one, else their compact metrics.
     """
+    from imjax.engine.runner import prepare_run_dir
 
     if len(run_dirs) < 2:
         raise ConfigError("merge: give at least two run directories")
-    inputs = [Path(d).resolve() for d in run_dirs]
-    if Path(out).resolve() in inputs:
+    out = Path(out)
+    if out.resolve() in [Path(d).resolve() for d in run_dirs]:
         raise ConfigError(f"merge: --out {out} is one of the runs to merge; give merge's --out a new directory "
                           "(--overwrite replaces only an earlier merge's output, never an input)")
-    from imjax.engine.runner import prepare_run_dir
-
-    out = Path(out)
-
     full = all((Path(d) / store.METRICS).exists() for d in run_dirs)
     parts = [load_run(d, compact=not full, companions=False) for d in run_dirs]
     first = parts[0]
