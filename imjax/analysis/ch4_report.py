@@ -397,7 +397,7 @@ def beside_the_run(a: Analysis) -> dict:
 
 def study_table_lines(beside: dict) -> list[str]:
     return ["## The study vs imjax", "",
-            "One row per finding of the study (../shared/STUDY_RESULTS.md), measured as the study measures it: "
+            "One row per finding of the study (docs/study_results.md), measured as the study measures it: "
             "each condition's replications at every η pooled (TD and RND their own), tested within a family. "
             "\"Reaches 95%\" both ways: at least half of those replications do, and so does their mean curve. An "
             "ordering counts where it is in the study's direction and significant; \"like\" means no significant "

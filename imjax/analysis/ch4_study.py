@@ -1,4 +1,4 @@
-"""The study's chapter-4 findings (../shared/STUDY_RESULTS.md), each measured on a chapter-4 analysis.
+"""The study's chapter-4 findings (docs/study_results.md), each measured on a chapter-4 analysis.
 
 Measured as the study measures them: each condition's replications at every learning rate pooled
 (ch4_scores.pooled_scores, 9 η × n; TD and RND their own), tested within a family. "Reaches 95%" is

@@ -97,7 +97,7 @@ def layout_note(a: Analysis) -> str:
 
 def study_table_lines(by_layout: dict[str, Analysis], comparison: list[dict]) -> list[str]:
     return ["## The study vs imjax", "",
-            "One row per finding of the study (../shared/STUDY_RESULTS.md). How each verdict is decided: "
+            "One row per finding of the study (docs/study_results.md). How each verdict is decided: "
             "`imjax/analysis/ch5_study.py`; the rows are in stats.json, `study_vs_imjax`.", "",
             *study_table.markdown(comparison, {k: layout_note(x) for k, x in by_layout.items()})]
 

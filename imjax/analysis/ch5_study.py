@@ -1,4 +1,4 @@
-"""The study's chapter-5 findings (../shared/STUDY_RESULTS.md), each measured on a chapter-5 analysis.
+"""The study's chapter-5 findings (docs/study_results.md), each measured on a chapter-5 analysis.
 
 A goal's arm is the arm the system uses for it at the end (ch5_report.learnt_arms: DS, the expert its
 selector values most; CS, the same-side arm). A goal's score in a replication is the first test at which

@@ -1,6 +1,6 @@
 """The "study vs imjax" table that opens a chapter's report (issue 15).
 
-A chapter lists the study's findings (../shared/STUDY_RESULTS.md) as ``Finding`` records: what the study
+A chapter lists the study's findings (docs/study_results.md) as ``Finding`` records: what the study
 reports, in its words and values, and a function that measures the same thing on one run's analysis and
 returns ours, with n and the test, and a verdict. The table has a column pair (ours, verdict) per
 layout (the run, and the runs of the same protocol on other layouts that it names in report_with.toml),
