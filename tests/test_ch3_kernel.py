@@ -19,7 +19,8 @@ ROWS = (("intrinsic", "default", "holding at the mouth"),
         ("intrinsic", "touch_flag=rbf+off_retina=clip+grasp_error=noise+carry=snap", "holding at the mouth"),
         ("extrinsic", "default", "letting go off the table"),
         ("subtasks", "default", "a normal start"),
-        ("intrinsic", "grasp_error=change+actor_bias=learned+predictor_bias=learned", "a normal start"))
+        ("intrinsic", "grasp_error=change+actor_bias=learned+predictor_bias=learned+predictor_displacement=before_noise",
+         "a normal start"))
 
 
 def _joints_for(x, y):

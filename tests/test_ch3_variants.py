@@ -11,7 +11,7 @@ from imjax.experiments import ch3
 from imjax.systems import dopamine as d
 
 EVERY_CHOICE = ("hand_radius=0.25+fovea_radius=0.25+mouth=-4:-3:-2.3:-1.7+carry=snap+grasp_error=noise"
-                "+off_retina=clip+touch_flag=rbf")
+                "+off_retina=clip+touch_flag=rbf+predictor_displacement=before_noise")
 
 
 def test_variants_parse_and_bad_ones_are_named():
@@ -35,7 +35,8 @@ def test_a_traced_variant_equals_the_config_that_makes_its_choices():
     mixed = ch3.Ch3Config(variants=("default", EVERY_CHOICE), **base)
     direct = ch3.Ch3Config(world=ch3.Ch3World(hand_radius=0.25, fovea_radius=0.25, mouth=(-4.0, -3.0, -2.3, -1.7),
                                               carry="snap", off_retina="clip"),
-                           learning=ch3.Ch3Learning(grasp_error="noise", touch_flag="rbf"), **base)
+                           learning=ch3.Ch3Learning(grasp_error="noise", touch_flag="rbf",
+                                                     predictor_displacement="before_noise"), **base)
     rows = ch3.replication_table(mixed) + ch3.replication_table(direct)
     assert [r["variant"] for r in rows] == ["default", EVERY_CHOICE, "default"]
     assert len({str(jax.random.key_data(ch3.replication_key(mixed, r))) for r in rows}) == 1  # one key

@@ -160,3 +160,36 @@ def test_the_grasp_units_error_under_each_reading():
     noisy = jax.vmap(lambda k: system.act(k, eye, arm, x_eye, x_arm, _params()._replace(
         codings=d.codings(grasp_error="noise"))))(keys)
     assert not np.allclose(noisy.o_arm_noisy[:, 2], np.round(noisy.o_arm_noisy[:, 2]))  # not binary
+
+
+def test_the_predictors_planned_displacement_executed_or_before_noise():
+    """§2.3/§2.5: the planned displacement is the executed (noisy, clipped) move, or under "before_noise" the
+    move of the command before its noise: eye (2o − 1) · 8, hand FK(q + (2o − 1) · 25°) − FK(q), worked here
+    from the actors' outputs σ(b) with the joints far from their limits and the eye mid-table."""
+    import jax
+
+    from imjax.core import actor_critic
+    from imjax.envs import arm2d, eye_arm
+
+    system = d.DopamineSystem(d.DopamineSpec(), trials_per_segment=10)
+    eye = actor_critic.init(system.n_eye, 2)._replace(actor_b=jnp.asarray([0.1, -0.1], jnp.float32))
+    arm = actor_critic.init(system.n_arm, 3)._replace(actor_b=jnp.asarray([0.2, -0.3, 0.0], jnp.float32))
+    world = eye_arm.reset(jax.random.key(1), system.spec.world, geometry())
+    world = world._replace(q=jnp.asarray([90.0, 90.0]), eye=jnp.asarray([-3.5, 2.0]))
+    x_eye, x_arm = jnp.zeros(system.n_eye), jnp.zeros(system.n_arm)
+    for mode in d.PREDICTOR_DISPLACEMENTS:
+        p = _params()._replace(codings=d.codings(predictor_displacement=mode))
+        act = system.act(jax.random.key(2), eye, arm, x_eye, x_arm, p)
+        _, moved = eye_arm.step(world, act.eye_delta, act.joint_delta, act.grasp, system.spec.world, p.geometry)
+        planned = system.planned_moves(world, act, moved, p)
+        if mode == "executed":
+            np.testing.assert_array_equal(planned.eye, moved.eye)
+            np.testing.assert_array_equal(planned.hand, moved.hand)
+            continue
+        o_e, o_a = 1 / (1 + np.exp(-np.asarray([0.1, -0.1]))), 1 / (1 + np.exp(-np.asarray([0.2, -0.3])))
+        np.testing.assert_allclose(planned.eye, (2 * o_e - 1) * 8.0, rtol=1e-5)
+        q = np.asarray([90.0, 90.0]) + (2 * o_a - 1) * 25.0
+        hand = np.asarray(arm2d.hand_position(jnp.asarray(q, jnp.float32)) - arm2d.hand_position(world.q))
+        np.testing.assert_allclose(planned.hand, hand, rtol=1e-5, atol=1e-6)
+        assert not np.allclose(planned.eye, moved.eye, atol=1e-4)  # the noise is left out
+        assert not np.allclose(planned.hand, moved.hand, atol=1e-4)

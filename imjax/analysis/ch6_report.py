@@ -483,9 +483,10 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
          f"each (of {cfg.protocol.trials:,}), a test every {tps} trials ({cfg.protocol.test_trials_per_goal} test trials "
          f"per sphere, learning off). Backend: `{cfg.world.backend}`. Device: {device_text(manifest)}. "
          f"{wall_time_text(manifest)} {git_commit_text(manifest)}", "",
-         "Spheres: " + "; ".join(sphere_labels(cfg)) + ". The study's chapter-6 findings (docs/study_results.md) are not yet a study-vs-imjax table here (to come "
-         "with chapter 6's rerun on the study's equations); where §5.5 states an expectation "
-         "(exp. 3: no unit for the sphere lit only on its first 10 touches), it is named beside its result.", ""]
+         "Spheres: " + "; ".join(sphere_labels(cfg)) + ". The study's chapter-6 findings (docs/study_results.md) "
+         "are not yet a study-vs-imjax table here (to come with chapter 6's rerun on the study's equations); "
+         "where §5.5 states an expectation (exp. 3: no unit for the sphere lit only on its first 10 touches), "
+         "it is named beside its result.", ""]
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials.**", ""]
     L += [f"## Scores ({criterion_text(cfg)})", "", censoring_text(a.cap, "the one-way ANOVA and Tukey HSD"), "",

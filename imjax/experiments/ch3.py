@@ -35,7 +35,7 @@ DEFAULT_VARIANT = "default"
 # the [D] choices a variant may change (§2.5): name -> the config section that holds it
 VARIANT_FIELDS = {"hand_radius": "world", "fovea_radius": "world", "mouth": "world", "carry": "world",
                   "off_retina": "world", "grasp_error": "learning", "touch_flag": "learning",
-                  "actor_bias": "learning", "predictor_bias": "learning"}
+                  "actor_bias": "learning", "predictor_bias": "learning", "predictor_displacement": "learning"}
 
 
 def _value(text: str):
@@ -108,6 +108,9 @@ class Ch3Learning:
                             doc="§1.2: the actors' biases fixed at 0 (eq. 3.8); [D variant] learned, the earlier default")
     predictor_bias: str = field(d.PREDICTOR_BIAS, choices=d.PREDICTOR_BIAS_MODES,
                                 doc="§2.3: no predictor bias (eq. 3.12); [D variant] learned with input 1 (earlier default)")
+    predictor_displacement: str = field(d.PREDICTOR_DISPLACEMENT, choices=d.PREDICTOR_DISPLACEMENTS,
+                                        doc="[D] §2.3, §2.5: the predictors' planned displacement: the executed "
+                                            "(noisy, clipped) command, or the command before its noise")
 
 
 @dataclass(frozen=True)
@@ -173,7 +176,8 @@ def params_of(cfg: Ch3Config, condition: str, reward_eat: float, variant: str = 
     lc, c = cfg.learning, choices_of(cfg, variant)
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     geometry = eye_arm.geometry(c["hand_radius"], c["fovea_radius"], c["mouth"], c["carry"])
-    codings = d.codings(c["touch_flag"], c["off_retina"], c["grasp_error"], c["predictor_bias"])
+    codings = d.codings(c["touch_flag"], c["off_retina"], c["grasp_error"], c["predictor_bias"],
+                        c["predictor_displacement"])
     return d.DopamineParams(jnp.asarray(d.CONDITIONS.index(condition), jnp.int32),
                             actor_critic.params(lc.gamma, lc.lr_critic, lc.lr_actor, c["actor_bias"]), f(lc.eye_noise),
                             f(lc.arm_noise), f(lc.predictor_gamma), f(lc.predictor_lr), f(reward_eat), f(lc.grasp_cost),

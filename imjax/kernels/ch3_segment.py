@@ -52,7 +52,7 @@ EYE_LANES = 2 * EYE_PART  # food and distractor (zeros in set-up 1)
 N_SLOTS = 3
 SLOTS = {False: (0, 2), True: (0, 1, 2)}
 ARM_OUTPUTS = 4  # rows of the arm's weight tiles: Δα, Δβ, grasp (actor), V (critic)
-N_WORLD_F, N_INTS, N_PENDING, N_BIAS, N_FLOAT_PARAMS, N_INT_PARAMS = 8, 8, 16, 8, 16, 8
+N_WORLD_F, N_INTS, N_PENDING, N_BIAS, N_FLOAT_PARAMS, N_INT_PARAMS = 8, 8, 16, 8, 16, 16
 
 # the per-axis grids of the event predictors' 2-D grid (models.md §2.3): offset rows, planned columns
 EVENT_OFFSET_AXIS = rbf.RBFGrid(d.EVENT_GRID.lo[:1], d.EVENT_GRID.hi[:1], d.EVENT_GRID.sizes[:1])
@@ -183,7 +183,7 @@ def to_kernel(system: d.DopamineSystem, st: d.DopamineState, params: d.DopamineP
     ints = lanes.columns(*(jnp.broadcast_to(jnp.asarray(x, i32), (b,)) for x in
                            (params.condition, g.snap, c.flag_rbf, c.off_retina_clip,
                             c.grasp_noise.astype(i32) + 2 * c.grasp_change.astype(i32), distractor,
-                            e.learn_bias, c.predictor_bias)),
+                            e.learn_bias, c.predictor_bias, c.displacement_before_noise)),
                          n=N_INT_PARAMS)
     return state, KernelParams(floats, ints)
 
@@ -355,7 +355,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         gamma, lr_c, lr_a, eye_noise, arm_noise, p_gamma, p_lr, reward_eat, grasp_cost, hand_r, fovea_r = pf[:11]
         mouth = tuple(pf[11:15])
         condition = par.ints[0]
-        snap, flag_rbf, clip, _, distractor, actor_bias, pred_bias = (par.ints[j] > 0 for j in range(1, 8))
+        snap, flag_rbf, clip, _, distractor, actor_bias, pred_bias, before_noise = (par.ints[j] > 0 for j in range(1, 9))
         grasp_noise, grasp_change = par.ints[4] == 1, par.ints[4] == 2  # GRASP_ERRORS "noise", "change"
         live = (True, distractor, True)  # the predictor slots this replication has
         learns = condition == d.INTRINSIC  # the other conditions leave the predictors at 0
@@ -363,7 +363,8 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
         arm_ref, pw_ref = outs.arm_w, outs.pred_w  # aliased to the inputs: read and written in place
 
         def act(k1, k2, o_e, o_a):
-            """DopamineSystem.act from the actors' outputs: noise, the grasp, the commands."""
+            """DopamineSystem.act from the actors' outputs: noise, the grasp, the commands (after and before
+            the noise)."""
             (e1, e2), (a1, a2) = threefry.split2(k1, k2)
             noise = lambda kk, j: jnp.maximum(-1.0, threefry.uniform_at(*kk, jnp.uint32(j)) * 2.0 - 1.0)  # noqa: E731
             o_e_n = [jnp.clip(o_e[j] + noise((e1, e2), j) * eye_noise, 0.0, 1.0) for j in range(2)]
@@ -373,9 +374,15 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             binary = grasp.astype(jnp.float32)
             change = o_a[2] + (binary - (o_a[2] > 0.5).astype(jnp.float32))  # binary(o + noise) − binary(o)
             o_a_n[2] = jnp.where(grasp_noise, o_a_n[2], jnp.where(grasp_change, change, binary))
-            eye_d = [(2.0 * o - 1.0) * spec.eye_range for o in o_e_n]
-            joint_d = [(2.0 * o - 1.0) * spec.joint_range for o in o_a_n[:2]]
-            return o_e_n, o_a_n, eye_d, joint_d, grasp
+            eye_cmd = lambda os: [(2.0 * o - 1.0) * spec.eye_range for o in os]  # noqa: E731
+            joint_cmd = lambda os: [(2.0 * o - 1.0) * spec.joint_range for o in os]  # noqa: E731
+            return o_e_n, o_a_n, eye_cmd(o_e_n), joint_cmd(o_a_n[:2]), grasp, (eye_cmd(o_e), joint_cmd(o_a[:2]))
+
+        def planned_moves(w: _World, moved_eye, moved_hand, command, grasp, touch_r, snap, mouth):
+            """DopamineSystem.planned_moves: the executed moves, or those of the command before its noise."""
+            _, _, _, cmd_eye, cmd_hand = world_step(w, *command, grasp, touch_r, snap, mouth)
+            pick = lambda c, m: tuple(jnp.where(before_noise, a, b) for a, b in zip(c, m))  # noqa: E731
+            return pick(cmd_eye, moved_eye), pick(cmd_hand, moved_hand)
 
         def event_args(sens: _Sensors, eye_move, hand_move):
             """DopamineSystem.event_arguments as a tuple of (offset (x, y), planned (x, y)) per predictor slot."""
@@ -443,10 +450,11 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             y0, y1, y2, v_arm = arm_products(w.q0, w.q1, sens, cw, (0, 1, 2, 3), zf)
             o_e = [jax.nn.sigmoid(eb[j] + eye_rows[j]) for j in range(2)]
             o_a = [jax.nn.sigmoid(ab[j] + y) for j, y in enumerate((y0, y1, y2))]
-            o_e_n, o_a_n, eye_d, joint_d, grasp = act(*k_act, o_e, o_a)
+            o_e_n, o_a_n, eye_d, joint_d, grasp, command = act(*k_act, o_e, o_a)
             w2, eaten, fallen, moved_eye, moved_hand = world_step(w, eye_d, joint_d, grasp, touch_r, snap, mouth)
+            moved_eye, moved_hand = planned_moves(w, moved_eye, moved_hand, command, grasp, touch_r, snap, mouth)
 
-            # P_t of each predictor from the pre-step sensors and the executed displacements (§2.3)
+            # P_t of each predictor from the pre-step sensors and the planned displacements (§2.3)
             args_p = event_args(sens, moved_eye, moved_hand)
             pb = c["pred_b"]
             zero4 = zf + jnp.zeros((4,), jnp.float32)
@@ -494,8 +502,10 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             ew_e = [lanes.lane_dot(indexing.take(ew_new, j), x_eye2) for j in range(2)]
             o_e_x = [jax.nn.sigmoid(eb_new[j] + ew_e[j]) for j in range(2)]
             o_a_x = [jax.nn.sigmoid(ab_new[j] + y_extra[j]) for j in range(3)]
-            _, _, eye_dx, joint_dx, grasp_x = act(*k_eval, o_e_x, o_a_x)
+            _, _, eye_dx, joint_dx, grasp_x, command_x = act(*k_eval, o_e_x, o_a_x)
             _, _, _, moved_eye_x, moved_hand_x = world_step(w2, eye_dx, joint_dx, grasp_x, touch_r, snap, mouth)
+            moved_eye_x, moved_hand_x = planned_moves(w2, moved_eye_x, moved_hand_x, command_x, grasp_x, touch_r, snap,
+                                                      mouth)
             args_x = event_args(sens2, moved_eye_x, moved_hand_x)
 
             # the predictors' updates (§2.3): the previous step's δ = A_t + γ_p P_t − P_{t−1} with a_{t−1}, then at a

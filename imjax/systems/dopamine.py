@@ -24,6 +24,10 @@ GRASP_ERRORS = ("binary", "noise", "change")
 PREDICTOR_BIAS_MODES = ("none", "learned")  # §2.3: eq. 3.12 has no bias; the variant learns one with input 1
 TOUCH_FLAG, OFF_RETINA, GRASP_ERROR = TOUCH_FLAG_MODES[0], OFF_RETINA_MODES[0], GRASP_ERRORS[0]  # the defaults
 PREDICTOR_BIAS = PREDICTOR_BIAS_MODES[0]
+# §2.3, §2.5: the event predictors' planned displacement: the executed (noisy, clipped) command, or the command
+# before its noise (the study's "programmed displacement"; the same clipping: the table, the joint limits)
+PREDICTOR_DISPLACEMENTS = ("executed", "before_noise")
+PREDICTOR_DISPLACEMENT = PREDICTOR_DISPLACEMENTS[0]
 CONDITIONS = ("intrinsic", "extrinsic", "subtasks")
 INTRINSIC, EXTRINSIC, SUBTASKS = range(len(CONDITIONS))  # a condition's index: traced, one program for all
 
@@ -44,17 +48,20 @@ class Codings(NamedTuple):
     grasp_noise: jnp.ndarray  # the grasp unit's o^n is its noisy sigmoid (else the binary action)
     grasp_change: jnp.ndarray  # its o^n − o is binary(o + noise) − binary(o) (GRASP_ERRORS' "change")
     predictor_bias: jnp.ndarray  # the event predictors' bias learns with input 1 (§2.3's variant; else none)
+    displacement_before_noise: jnp.ndarray  # the predictors' planned displacement is the noise-free command
 
 
 def codings(touch_flag: str = TOUCH_FLAG, off_retina: str = OFF_RETINA, grasp_error: str = GRASP_ERROR,
-            predictor_bias: str = PREDICTOR_BIAS) -> Codings:
+            predictor_bias: str = PREDICTOR_BIAS, predictor_displacement: str = PREDICTOR_DISPLACEMENT) -> Codings:
     for name, value, choices in (("touch_flag", touch_flag, TOUCH_FLAG_MODES), ("off_retina", off_retina, OFF_RETINA_MODES),
                                  ("grasp_error", grasp_error, GRASP_ERRORS),
-                                 ("predictor_bias", predictor_bias, PREDICTOR_BIAS_MODES)):
+                                 ("predictor_bias", predictor_bias, PREDICTOR_BIAS_MODES),
+                                 ("predictor_displacement", predictor_displacement, PREDICTOR_DISPLACEMENTS)):
         if value not in choices:
             raise ValueError(f"{name}: one of {choices}, got {value!r}")
     return Codings(jnp.asarray(touch_flag == "rbf"), jnp.asarray(off_retina == "clip"), jnp.asarray(grasp_error == "noise"),
-                   jnp.asarray(grasp_error == "change"), jnp.asarray(predictor_bias == "learned"))
+                   jnp.asarray(grasp_error == "change"), jnp.asarray(predictor_bias == "learned"),
+                   jnp.asarray(predictor_displacement == "before_noise"))
 
 
 def flag_weights(flag: jnp.ndarray, flag_rbf) -> jnp.ndarray:
@@ -225,6 +232,8 @@ class Action(NamedTuple):
     eye_delta: jnp.ndarray  # [2] units
     joint_delta: jnp.ndarray  # [2] degrees
     grasp: jnp.ndarray  # [] bool
+    eye_command: jnp.ndarray  # [2] the eye's command before its noise (units)
+    joint_command: jnp.ndarray  # [2] the arm's joint command before its noise (degrees)
 
 
 class DopamineSystem:
@@ -259,8 +268,18 @@ class DopamineSystem:
         change = o_a[2] + (binary - (o_a[2] > 0.5).astype(jnp.float32))  # o^n − o = binary(o + noise) − binary(o)
         o_a_noisy = o_a_noisy.at[2].set(jnp.where(params.codings.grasp_noise, o_a_noisy[2],
                                                   jnp.where(params.codings.grasp_change, change, binary)))
-        return Action(o_e, o_e_noisy, o_a, o_a_noisy, (2.0 * o_e_noisy - 1.0) * self.spec.eye_range,
-                      (2.0 * o_a_noisy[:2] - 1.0) * self.spec.joint_range, grasp)
+        eye_command = lambda o: (2.0 * o - 1.0) * self.spec.eye_range  # noqa: E731  [0, 1] -> [-8, 8]
+        joint_command = lambda o: (2.0 * o - 1.0) * self.spec.joint_range  # noqa: E731  -> [-25°, 25°]
+        return Action(o_e, o_e_noisy, o_a, o_a_noisy, eye_command(o_e_noisy), joint_command(o_a_noisy[:2]), grasp,
+                      eye_command(o_e), joint_command(o_a[:2]))
+
+    def planned_moves(self, world: eye_arm.EyeArmState, act: Action, moved: eye_arm.Moved,
+                      params: DopamineParams) -> eye_arm.Moved:
+        """The predictors' planned displacements (§2.3): the step's executed moves, or (the before-noise variant,
+        §2.5) the moves of the command before its noise from the same world, under the same clipping."""
+        _, commanded = eye_arm.step(world, act.eye_command, act.joint_command, act.grasp, self.spec.world,
+                                    params.geometry)
+        return jax.tree.map(lambda c, m: jnp.where(params.codings.displacement_before_noise, c, m), commanded, moved)
 
     def event_arguments(self, sens, eye_move, hand_move) -> tuple[jnp.ndarray, jnp.ndarray]:
         """The predictors' inputs ([n_events, 2] offsets, [n_events, 2] planned displacements): fovea on food
@@ -317,7 +336,8 @@ class DopamineSystem:
         world, moved = eye_arm.step(st.world, act.eye_delta, act.joint_delta, act.grasp, s.world, params.geometry)
         # P_t from the pre-step sensors and the displacements the step executed (§2.3): a prediction made
         # before the step, as it reads nothing of the step's outcome
-        args_p = self.event_arguments(sens, moved.eye, moved.hand)
+        planned = self.planned_moves(st.world, act, moved, params)
+        args_p = self.event_arguments(sens, planned.eye, planned.hand)
         feat_p = self.event_inputs(*args_p)
         p_now = self._predictions(st.pred_w, st.pred_b, feat_p)
         # the previous step's predictor update: δ = A_t + γ_p P_t − P_{t-1}, with a_{t-1}
@@ -344,6 +364,7 @@ class DopamineSystem:
         extra = self.act(k_eval, eye, arm, x_eye2, x_arm2, params)
         _, extra_moved = eye_arm.step(world, extra.eye_delta, extra.joint_delta, extra.grasp, s.world,  # not taken
                                       params.geometry)
+        extra_moved = self.planned_moves(world, extra, extra_moved, params)
         p_extra = self._predictions(w, b, self.event_inputs(*self.event_arguments(sens2, extra_moved.eye,
                                                                                   extra_moved.hand)))
         w, b = self._predictor_update(w, b, feat_p, achieved, p_extra, p_now, event_end, params, learn_events & done)
