@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from imjax.analysis import ch3_report as r
+from imjax.analysis import ch3_study
 from imjax.analysis import study_table as st
 from imjax.engine.store import SavedRun
 from imjax.experiments import ch3
@@ -25,18 +26,18 @@ def test_test_counts_become_the_studys_fractions():
 
 
 def test_rise_and_fade_by_hand():
-    np.testing.assert_allclose(r.running_mean(np.array([2.0, 4.0, 6.0, 8.0]), 3), [3.0, 4.0, 6.0, 7.0])
+    np.testing.assert_allclose(ch3_study.running_mean(np.array([2.0, 4.0, 6.0, 8.0]), 3), [3.0, 4.0, 6.0, 7.0])
     up_down = np.concatenate([np.linspace(0.01, 0.2, 30), np.linspace(0.2, 0.02, 60)])
-    out = r.rise_and_fade(up_down)
+    out = ch3_study.rise_and_fade(up_down)
     assert out["rose"] and out["faded"] and 25 <= out["peak_block"] <= 35
     # block by block: the peak 0.2 at block 29 (the first of the two), half of it first at block 30 + 33
     # (0.2 - 33 × 0.18 / 59 = 0.0993; 32 steps leave 0.1024)
-    raw = r.rise_and_fade(up_down, 1)
+    raw = ch3_study.rise_and_fade(up_down, 1)
     assert (raw["peak_block"], raw["half_block"], raw["rose"], raw["faded"]) == (29, 63, True, True)
     assert raw["first"] == pytest.approx(0.01) and raw["peak"] == pytest.approx(0.2)
-    flat = r.rise_and_fade(np.full(50, 0.1))
+    flat = ch3_study.rise_and_fade(np.full(50, 0.1))
     assert not flat["rose"] and not flat["faded"]
-    rising = r.rise_and_fade(np.linspace(0.01, 0.3, 50))  # never fades
+    rising = ch3_study.rise_and_fade(np.linspace(0.01, 0.3, 50))  # never fades
     assert rising["rose"] and not rising["faded"]
 
 
@@ -71,11 +72,21 @@ def test_the_ordering_finding_and_the_map_per_variant(tmp_path):
     assert a.variants == ["default", "carry=snap"]
     assert float(a.final[(1, "intrinsic", 15.0, "default")]["eaten"][0]) == pytest.approx(0.8)
     rows = {row["key"]: row["ours"] for row in st.compare(r.FINDINGS, {v: r.View(a, v) for v in a.variants})}
-    assert rows["order"]["default"]["verdict"] == st.REPRODUCED  # ordered, separated groups of 6
-    assert rows["order"]["carry=snap"]["verdict"] == st.NOT_REPRODUCED  # sub-tasks beat intrinsic
-    assert rows["extrinsic"]["default"]["verdict"] == st.REPRODUCED
-    assert rows["rf"]["default"]["verdict"] == st.REPRODUCED
-    assert rows["rt"]["default"]["verdict"] == st.NOT_REPRODUCED  # Rt is 0 throughout
+    verdict = lambda key, v="default": rows[key][v]["verdict"]  # noqa: E731
+    assert verdict("s1_learn") == st.PARTLY  # intrinsic 0.8 learns (≥ 0.5), sub-tasks 0.4 does not
+    assert verdict("s1_learn", "carry=snap") == st.NOT_REPRODUCED
+    assert verdict("s1_extrinsic") == st.REPRODUCED  # 0 and 1 of 50 < 0.2
+    assert verdict("s1_fastest") == st.REPRODUCED and verdict("s1_fastest", "carry=snap") == st.NOT_REPRODUCED
+    # groups of 6 fully apart: Kruskal-Wallis H ≈ 12 / (18 · 19) · 6 (3.5² + 9.5² + 15.5²) − 57 = 15.2, p ≈ 5e-4
+    # (4.2e-4 with the ties' correction) < 0.001; adjacent Dunn z = 6 / √9.5 = 1.95, p 0.05 × 3 (Bonferroni):
+    # sub-tasks vs extrinsic not < 0.001
+    assert verdict("s1_tests") == st.PARTLY and "Kruskal-Wallis p 0.00042" in rows["s1_tests"]["default"]["ours"]
+    assert verdict("s1_rf") == st.REPRODUCED  # rises 30×, back to 0.01, halved by 8,000 trials
+    assert verdict("s1_rt") == st.NOT_REPRODUCED  # Rt is 0 throughout
+    assert verdict("s1_subtasks") == st.NOT_REPRODUCED  # the synthetic eye never foveates
+    for key in ("s1_sweep_extrinsic", "s1_sweep_pair", "s2_most", "s2_low", "s2_tests", "s2_subtasks_eye",
+                "s2_intrinsic_eye", "s2_sweep"):  # set-up 1 at Re 15 only
+        assert verdict(key) == st.NOT_MEASURED, key
     m = r.mechanisms(a, (1, "extrinsic", 15.0, "default"))
     assert (m["grasp_never"], m["grasp_always"], m["n"]) == (0, 1, 6) and m["first_eating_trial"] is None
     assert m["eaten_grasp_always"] == 0.0 and m["eaten_grasp_never"] is None  # rep 0 eats 0 + 0 of 50
@@ -89,13 +100,13 @@ def test_the_ordering_finding_and_the_map_per_variant(tmp_path):
                                 {c: r.mechanisms(a, c) for c in a.cells}, "default"))
     assert "in 1 of 1 cells (set-up, Re)" in text  # intrinsic eats most
     assert "a peak of 0.300 at 5,000 trials, and falls to half of it by 8,000 trials" in text
-    assert "*eating: intrinsic > sub-tasks > extrinsic*: reproduced by default." in text
+    assert "*set-up 1: intrinsic rises fastest and ends highest*: reproduced by default." in text
 
 
 def test_a_sensitivity_report_writes_its_map_and_figures(tmp_path):
     eaten = {(v, c): x for v in ("default", "carry=snap") for c, x in zip(d.CONDITIONS, (0.6, 0.0, 0.3))}
     text = r.write_report(_run(tmp_path, eaten))
-    assert "## The sensitivity map (§2.5)" in text and "| carry=snap | **reproduced**" in text
+    assert "## The sensitivity map (§2.5)" in text and "| carry=snap | **partly**" in text
     for name in ("curves", "zoom_intrinsic", "final_eaten", "sensitivity"):
         assert (tmp_path / "figures" / f"{name}.png").exists(), name
     assert (tmp_path / "curves.csv").read_text().count("\n") == 2 * 3 * 20 + 1

@@ -21,6 +21,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from imjax.analysis import study_table as st  # noqa: E402
+from imjax.analysis.ch3_study import FADE, FINDINGS, RISE, SMOOTH_BLOCKS, rise_and_fade  # noqa: E402
 from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
 from imjax.analysis.score_plots import THOUSANDS  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
@@ -30,14 +31,9 @@ from imjax.systems.dopamine import CONDITIONS, REWARD_EVENTS, TEST_MEASURES, tes
 
 FINAL_TESTS = 10  # [D] tests averaged for a replication's final value
 FINAL_COLUMNS = 6  # panels a row in the final-eaten figure (one row per set-up at full scale)
-SMOOTH_BLOCKS = 10  # [D] training blocks in the (centred) running mean of Rf and Rt
-RISE, FADE = 2.0, 0.5  # [D] "rises then fades": peak ≥ RISE × first value, and last ≤ FADE × peak
 EATS = 0.05  # [D] a median final eaten fraction under this is "does not eat"; the first block above it, "eats"
 GRASP_LOCK = (0.02, 0.98)  # [D] final grasp-on share of test steps: under / over = locked never-on / always-on
-ALPHA = 0.05
-# The study's ordering of the conditions by food eaten [D: this engine's reading of chapter 3, which
-# STUDY_RESULTS.md has not landed]: intrinsic most, sub-tasks less, extrinsic ≈ 0 (§2.5: "as in the study")
-STUDY_ORDER = ("intrinsic", "subtasks", "extrinsic")
+STUDY_ORDER = ("intrinsic", "subtasks", "extrinsic")  # set-up 1's ordering by food eaten (docs/study_results.md)
 COLOURS = {c: plt.cm.tab10(i) for i, c in enumerate(CONDITIONS)}
 EVENT_COLOURS = {"Rf": "tab:blue", "Rt": "tab:red", "Rf_distractor": "tab:gray"}  # one colour per event, every row
 ZOOM_TRIALS = 100_000  # §2.4: the zoom on the first 100,000 trials of intrinsic
@@ -87,19 +83,10 @@ def _label(key: tuple, variant: bool = True) -> str:
     return out + (f", {key[2]}" if variant else "")
 
 
-def running_mean(y: np.ndarray, n: int = SMOOTH_BLOCKS) -> np.ndarray:
-    """The centred mean of n values at each point (the window cut at the ends), along the last axis."""
-    y = np.asarray(y, float)
-    c = np.concatenate([np.zeros(y.shape[:-1] + (1,)), np.cumsum(y, axis=-1)], axis=-1)
-    i = np.arange(y.shape[-1])
-    lo, hi = np.maximum(i - (n - 1) // 2, 0), np.minimum(i + n // 2 + 1, y.shape[-1])
-    return (c[..., hi] - c[..., lo]) / (hi - lo)
-
-
 # -- the chapter's qualitative findings, per variant (§2.5's sensitivity map) ---------------------------
 
 class View(NamedTuple):
-    """One variant's part of an analysis (what a finding measures)."""
+    """One variant's part of an analysis (what a finding measures: analysis/ch3_study.py)."""
 
     a: Analysis
     variant: str
@@ -107,81 +94,6 @@ class View(NamedTuple):
 
 def _final_median(a: Analysis, key: tuple, condition: str, measure: str = "eaten") -> float:
     return float(np.median(a.final[(key[0], condition, key[1], key[2])][measure]))
-
-
-def _measure_order(v: View) -> st.Measured:
-    parts, checks_full, checks_bare = [], [], []
-    for key in v.a.keys(v.variant):
-        if any(not v.a.cell_rows(key, c) for c in STUDY_ORDER):
-            continue
-        med = [_final_median(v.a, key, c) for c in STUDY_ORDER]
-        ordered = med[0] > med[1] > med[2]
-        test = v.a.tests[key]
-        kruskal = (test.get("kruskal") or {}).get("p", 1.0)
-        dunn = test.get("dunn_bonferroni") or {}
-        ps = [dunn.get(x, {}).get(y, 1.0) for x, y in zip(STUDY_ORDER, STUDY_ORDER[1:])]
-        extremes = dunn.get(STUDY_ORDER[0], {}).get(STUDY_ORDER[-1], 1.0)
-        n = len(v.a.cell_rows(key, STUDY_ORDER[0]))
-        checks_bare.append(ordered)
-        checks_full.append(ordered and kruskal < ALPHA and extremes < ALPHA)
-        parts.append(f"{_label(key, False)}: " + ", ".join(f"{c} {m:.2f}" for c, m in zip(STUDY_ORDER, med))
-                     + f" ({'ordered' if ordered else 'not ordered'}; medians, n = {n}; Kruskal-Wallis p {kruskal:.2g}; "
-                     f"Dunn p {STUDY_ORDER[0]}-{STUDY_ORDER[-1]} {extremes:.2g}, adjacent "
-                     + ", ".join(f"{p:.2g}" for p in ps) + ")")
-    if not parts:
-        return st.not_measured("needs all three conditions")
-    verdict = (st.REPRODUCED if all(checks_full) else st.PARTLY if any(checks_bare) else st.NOT_REPRODUCED)
-    return st.Measured("; ".join(parts), verdict)
-
-
-def _measure_extrinsic(v: View) -> st.Measured:
-    keys = [k for k in v.a.keys(v.variant) if v.a.cell_rows(k, "extrinsic")]
-    if not keys:
-        return st.not_measured("no extrinsic condition")
-    med = [_final_median(v.a, k, "extrinsic") for k in keys]
-    return st.Measured("; ".join(f"{_label(k, False)}: median {m:.3f}" for k, m in zip(keys, med)),
-                       st.verdict_of([m < EATS for m in med]))
-
-
-def rise_and_fade(y: np.ndarray, blocks: int = SMOOTH_BLOCKS) -> dict:
-    """Of a curve over training blocks (the median over replications, smoothed by a running mean of `blocks`;
-    1: block by block): its first value, peak, peak's block, first block after it at half the peak or less
-    (None: never) and last value, and whether it rose (peak ≥ RISE × first) and faded (last ≤ FADE × peak)."""
-    s = running_mean(y, blocks) if blocks > 1 else np.asarray(y, float)
-    first, i, last = float(s[0]), int(np.argmax(s)), float(s[-1])
-    peak = float(s[i])
-    half = np.nonzero(s[i:] <= peak / 2)[0]
-    return {"first": first, "peak": peak, "peak_block": i, "half_block": i + int(half[0]) if half.size else None,
-            "last": last, "rose": peak > 0 and peak >= RISE * first, "faded": peak > 0 and last <= FADE * peak}
-
-
-def _measure_rise_fade(event: str):
-    def measure(v: View) -> st.Measured:
-        keys = [k for k in v.a.keys(v.variant) if v.a.cell_rows(k, "intrinsic")]
-        if not keys:
-            return st.not_measured("no intrinsic condition")
-        parts, checks = [], []
-        for k in keys:
-            y = np.median(v.a.rewards[v.a.cell_rows(k, "intrinsic"), :, REWARD_EVENTS.index(event)], axis=0)
-            r = rise_and_fade(y)
-            checks += [r["rose"], r["faded"]]
-            parts.append(f"{_label(k, False)}: {r['first']:.3g} → peak {r['peak']:.3g} at "
-                         f"{int(v.a.x_trials[r['peak_block']]):,} trials → {r['last']:.3g}")
-        return st.Measured("; ".join(parts), st.verdict_of(checks))
-    return measure
-
-
-FINDINGS = [
-    st.Finding("order", "eating: intrinsic > sub-tasks > extrinsic", "intrinsic eats most, sub-tasks less, extrinsic "
-               "≈ 0 [D: our reading]; reproduced: ordered medians, Kruskal-Wallis and Dunn (intrinsic vs extrinsic) "
-               "p < 0.05", _measure_order),
-    st.Finding("extrinsic", "extrinsic alone does not learn to eat", f"≈ 0 (§2.5); ours: median < {EATS}",
-               _measure_extrinsic),
-    st.Finding("rf", "intrinsic: Rf rises, then fades", "as the eye learns to foveate, then as the fovea predictor "
-               f"learns (§2.3); ours: peak ≥ {RISE:g} × start, end ≤ {FADE:g} × peak", _measure_rise_fade("Rf")),
-    st.Finding("rt", "intrinsic: Rt rises, then fades", "as the arm learns to touch, then as the touch predictor "
-               "learns", _measure_rise_fade("Rt")),
-]
 
 
 def mechanisms(a: Analysis, cell: tuple) -> dict:
@@ -420,12 +332,18 @@ def figure_sensitivity(a: Analysis, fig_dir: Path) -> None:
 # -- report.md ----------------------------------------------------------------------------------------
 
 def _map_markdown(rows: list[dict], variants: list[str]) -> list[str]:
-    """The findings, a row per variant (the transpose of study_table.markdown: many variants, few findings)."""
+    """The findings measured on some variant, a row per variant (the transpose of study_table.markdown: many
+    variants, few findings); the others are named after it."""
+    unmeasured = [r for r in rows if all(r["ours"][v]["verdict"] == st.NOT_MEASURED for v in variants)]
+    rows = [r for r in rows if r not in unmeasured]
     L = ["| variant | " + " | ".join(r["finding"] for r in rows) + " |", "|---|" + "---|" * len(rows)]
     for v in variants:
         L.append(f"| {v} | " + " | ".join(f"**{r['ours'][v]['verdict']}**: {r['ours'][v]['ours']}".replace("|", "/")
                                           for r in rows) + " |")
     L += ["", "Study side: " + "; ".join(f"{r['finding']}: {r['study']}" for r in rows) + ".", ""]
+    if unmeasured:
+        L += [f"Not measurable on this run ({len(unmeasured)} of the study's findings: they need set-up 2 or the Re "
+              "sweep): " + "; ".join(r["finding"] for r in unmeasured) + ".", ""]
     return L
 
 
