@@ -32,6 +32,7 @@ from imjax.systems.dopamine import CONDITIONS, REWARD_EVENTS, TEST_MEASURES, tes
 FINAL_TESTS = 10  # [D] tests averaged for a replication's final value
 FINAL_COLUMNS = 6  # panels a row in the final-eaten figure (one row per set-up at full scale)
 EATS = 0.05  # [D] a median final eaten fraction under this is "does not eat"; the first block above it, "eats"
+CHANCE_TRIALS = 10_000  # [D] the first training trials in which extrinsic's chance eats are counted
 GRASP_LOCK = (0.02, 0.98)  # [D] final grasp-on share of test steps: under / over = locked never-on / always-on
 STUDY_ORDER = ("intrinsic", "subtasks", "extrinsic")  # set-up 1's ordering by food eaten (docs/study_results.md)
 COLOURS = {c: plt.cm.tab10(i) for i, c in enumerate(CONDITIONS)}
@@ -321,7 +322,8 @@ def figure_sensitivity(a: Analysis, fig_dir: Path) -> None:
         for j, (ax, (_, title)) in enumerate(zip(row, panels)):
             _finish(ax, title if r == 0 else "")
             if j == 0:
-                ax.set_ylabel(variant.replace("+", "\n+"), fontsize=7, rotation=0, ha="right", va="center")
+                label = "\n+".join(part.replace("=", "=\n") if len(part) > 24 else part for part in variant.split("+"))
+                ax.set_ylabel(label, fontsize=7, rotation=0, ha="right", va="center")
     for ax in axes[-1]:
         ax.set_xlabel("training trials", fontsize=8)
     axes[0, 0].legend(fontsize=6)
@@ -369,6 +371,11 @@ def _span(values, fmt: str = ",.0f") -> str:
     return f"{lo:{fmt}}" if f"{lo:{fmt}}" == f"{hi:{fmt}}" else f"{lo:{fmt}}-{hi:{fmt}}"
 
 
+def _finding_number(key: str) -> int:
+    """A finding's row number in the study table."""
+    return [f.key for f in FINDINGS].index(key) + 1
+
+
 def reading(a: Analysis, rows: list[dict], mech: dict, variant: str) -> list[str]:
     """What the run shows, in sentences computed from its numbers (§2.5 asks for the mechanism that blocks a
     finding): who eats most, the grasp lock, the unsmoothed Rf, the sub-tasks eye, on one variant's cells;
@@ -376,14 +383,26 @@ def reading(a: Analysis, rows: list[dict], mech: dict, variant: str) -> list[str
     L, all_mech = [], mech
     mech = {c: m for c, m in mech.items() if c[3] == variant}
     keys = [k for k in a.keys(variant) if all(a.cell_rows(k, c) for c in STUDY_ORDER)]
-    if keys:
-        med = {k: {c: _final_median(a, k, c) for c in STUDY_ORDER} for k in keys}
-        top = sum(max(med[k], key=med[k].get) == "intrinsic" and med[k]["intrinsic"] >= EATS for k in keys)
-        eats = {c: sum(med[k][c] >= EATS for k in keys) for c in STUDY_ORDER}
-        L.append(f"- **Who eats.** Intrinsic has the highest median final eaten fraction (and at least {EATS:g}) in "
-                 f"{top} of {len(keys)} cells (set-up, Re). A median of at least {EATS:g} is reached by "
-                 + ", ".join(f"{c} in {eats[c]}" for c in STUDY_ORDER) + f" of {len(keys)}: finding 1's ordering "
-                 + ("fails at sub-tasks, which eats in no cell." if eats["subtasks"] == 0 else "holds where all three do."))
+    for setup in dict.fromkeys(k[0] for k in keys):
+        ks = [k for k in keys if k[0] == setup]
+        med = {k: {c: _final_median(a, k, c) for c in STUDY_ORDER} for k in ks}
+        top = sum(max(med[k], key=med[k].get) == "intrinsic" and med[k]["intrinsic"] >= EATS for k in ks)
+        L.append(f"- **Who eats, set-up {setup}.** Intrinsic has the highest median final eaten fraction (and at "
+                 f"least {EATS:g}) at {top} of {len(ks)} Re values. Medians per Re (intrinsic / sub-tasks / "
+                 "extrinsic): " + "; ".join(f"{k[1]:g}: " + " / ".join(f"{med[k][c]:.2f}" for c in STUDY_ORDER)
+                                           for k in ks) + ".")
+    ext = [c for c in mech if c[1] == "extrinsic"]
+    if ext:
+        tps = a.run.cfg.protocol.trials_per_segment
+        early = max(1, CHANCE_TRIALS // tps)
+        chance = {c: a.run.metrics["eaten_trials"][a.cells[c], :early].sum(axis=1) for c in ext}
+        onset = [mech[c]["first_eating_trial"] for c in ext if mech[c]["first_eating_trial"]]
+        L.append(f"- **Extrinsic (R = Re only).** Its arm eats by chance before it has learnt anything: "
+                 f"a median of {_span([float(np.median(x)) for x in chance.values()], '.1f')} eaten trials per "
+                 f"replication in its first {early * tps:,} training trials (per cell; at most "
+                 f"{max(int(x.max()) for x in chance.values())} in one replication), and each eat pays Re. "
+                 f"Its median training block first eats ≥ {EATS:g} at "
+                 + (f"{_span(onset)} trials ({len(onset)} of {len(ext)} cells)" if onset else "no point") + ".")
     by_condition = {cond: [m for c, m in mech.items() if c[1] == cond] for cond in CONDITIONS}
     by_condition = {cond: ms for cond, ms in by_condition.items() if ms}
     ms = [m for group in by_condition.values() for m in group]
@@ -406,7 +425,8 @@ def reading(a: Analysis, rows: list[dict], mech: dict, variant: str) -> list[str
         faded = [m for m in intrinsic if m["rf_block_faded"]]
         halved = [m for m in intrinsic if m["rf_block_half_trial"] is not None]
         first_peak = sum(m["rf_peak_trial"] == int(a.x_trials[0]) for m in intrinsic)
-        L.append(f"- **Rf, block by block (finding 3).** Without the running mean, the intrinsic median Rf goes from "
+        L.append(f"- **Rf, block by block (finding {_finding_number('s1_rf')}).** Without the running mean, the "
+                 "intrinsic median Rf goes from "
                  f"{_span([m['rf_block_first'] for m in intrinsic], '.3f')} per step in the first block to a peak of "
                  f"{_span([m['rf_block_peak'] for m in intrinsic], '.3f')} at "
                  f"{_span([m['rf_block_peak_trial'] for m in intrinsic])} trials, and falls to half of it by "
@@ -420,16 +440,23 @@ def reading(a: Analysis, rows: list[dict], mech: dict, variant: str) -> list[str
     if sub:
         look = {s: [float(np.median(a.final[c]["look_steps"])) for c, _ in sub if c[0] == s] for s in (1, 2)}
         other = [float(np.median(a.final[c]["look_distractor_steps"])) for c, _ in sub if c[0] == 2]
-        L.append("- **Sub-tasks (P ≡ 0).** Rf and Rt are permanent rewards, so the eye stays on what it is paid "
-                 "for: the food in "
-                 + (f"{_span(look[1], '.2f')} of test steps in set-up 1" if look[1] else "")
-                 + (f"; in set-up 2 the distractor in {_span(other, '.2f')} of steps, the food in "
-                    f"{_span(look[2], '.2f')}" if other else "")
-                 + f". Its arm touches in {_span([m['touch_trials'] for _, m in sub], '.2f')} of test trials and holds in "
-                 f"{_span([m['hold_trials'] for _, m in sub], '.2f')} (medians per cell); no replication eats more "
-                 f"than {max(float(a.final[c]['eaten'].max()) for c, _ in sub):.2f} of its last tests' trials, always-on "
-                 "grasps included. §2.5 names the mechanism: carrying takes the food out of the fovea, so a hold "
-                 "trades Rf for Rt, and eating ends the trial's stream of both.")
+        for setup in (1, 2):
+            cells = [(c, m) for c, m in sub if c[0] == setup]
+            if not cells:
+                continue
+            eats = [f"{c[2]:g}" for c, m in cells if m["eaten"] >= EATS]
+            eye = f"the eye on the food in {_span(look[setup], '.2f')} of test steps"
+            if setup == 2:
+                eye += f", on the distractor in {_span(other, '.2f')}"
+            L.append(f"- **Sub-tasks (P ≡ 0), set-up {setup}.** Rf and Rt never fade: every step with the food in the "
+                     f"fovea or touched pays 1. Medians per cell: {eye}; the arm touches in "
+                     f"{_span([m['touch_trials'] for _, m in cells], '.2f')} of test trials and holds in "
+                     f"{_span([m['hold_trials'] for _, m in cells], '.2f')}; it eats (median ≥ {EATS:g}) at "
+                     f"{len(eats)} of {len(cells)} Re values" + (f" ({', '.join(eats)})" if eats else "")
+                     + ". A held food keeps the touch sensor on, so a hold pays Rt = 1 a step for as long as it "
+                     "lasts (discounted, up to 1 / (1 − γ) = "
+                     f"{1 / (1 - a.run.cfg.learning.gamma):.0f} at γ = {a.run.cfg.learning.gamma:g}), where eating pays "
+                     "Re once and ends the trial.")
     variants = a.variants
     if len(variants) > 1:
         L += ["", f"Across the {len(variants)} variants (verdicts of the map above):", ""]
@@ -448,6 +475,56 @@ def reading(a: Analysis, rows: list[dict], mech: dict, variant: str) -> list[str
                   if x.size and x.max() >= EATS]
         L.append(f"- Sub-tasks replications eating at least {EATS:g} of their last tests' trials: "
                  + ("; ".join(eating) if eating else "none, in any variant") + ".")
+    return L + [""]
+
+
+def study_table_lines(a: Analysis, variant: str) -> list[str]:
+    """The study-vs-imjax table of a run of one variant, with a column per run that its report_with.toml sets
+    beside it (``[layouts]``: the earlier defaults' run, say), each measured on its own default variant."""
+    columns = st.by_layout(a, analyse)
+    views = {label: View(x, variant if x is a else "default") for label, x in columns.items()}
+    rows = st.compare(FINDINGS, views, kind="")
+    notes = {label: f"{x.run.manifest.get('git_commit', '?')[:7]}, {len(x.run.table)} replications:"
+             for label, x in columns.items()}
+    return ["## Study vs imjax: the chapter's findings", "",
+            "One row per finding of the study (docs/study_results.md), per set-up where the study gives it per "
+            "set-up (set-up 2 has its own ordering: there the study finds extrinsic ≈ sub-tasks). Each reads the "
+            f"replications' final eaten fractions (mean of the last {FINAL_TESTS} tests), medians per cell, and "
+            "Kruskal-Wallis with Dunn at the study's levels; a difference counts only in the study's direction and "
+            "when significant. The thresholds for the study's words ('learns', 'stays low', …) are [D], fixed "
+            "before the run: `imjax/analysis/ch3_study.py`, docs/decisions.md ('Chapter-3 verdict rules').", "",
+            *st.markdown(rows, notes, kind="")]
+
+
+def answers(a: Analysis, variant: str) -> list[str]:
+    """Set-up 1's sub-tasks (does it touch, grasp and eat?) and the grasp lock, in numbers, beside each run that
+    report_with.toml sets beside this one (the earlier defaults, say): what the study's equations changed."""
+    columns = st.by_layout(a, analyse)
+    runs = {label: (x, variant if x is a else "default") for label, x in columns.items()}
+
+    def sub_tasks(x: Analysis, v: str) -> str:
+        ks = [k for k in x.keys(v) if k[0] == 1 and x.cell_rows(k, "subtasks")]
+        parts = []
+        for k in ks:
+            f = x.final[(1, "subtasks", k[1], v)]
+            parts.append(f"Re {k[1]:g}: touch {np.median(f['touch_trials']):.2f}, hold {np.median(f['hold_trials']):.2f}, "
+                         f"eat {np.median(f['eaten']):.2f} ({int(np.sum(f['eaten'] >= EATS))} of {f['eaten'].size} "
+                         f"replications eat ≥ {EATS:g})")
+        return "; ".join(parts) if parts else "no set-up-1 sub-tasks cells"
+
+    def locked(x: Analysis, v: str) -> str:
+        cells = [c for c in x.cells if c[3] == v]
+        grasp = np.concatenate([x.final[c]["grasp_steps"] for c in cells])
+        never, always = int(np.sum(grasp < GRASP_LOCK[0])), int(np.sum(grasp > GRASP_LOCK[1]))
+        return f"{never + always} of {grasp.size} ({never} never-on, {always} always-on)"
+
+    L = ["## What the study's equations changed (issue 42's questions, in numbers)", "",
+         "- **Does sub-tasks learn to touch, grasp and eat in set-up 1?** Medians over replications of the final "
+         "shares of test trials with a touch, a hold and food eaten:"]
+    L += [f"  - {label}: {sub_tasks(x, v)}." for label, (x, v) in runs.items()]
+    L += [f"- **Does the grasp still lock?** Replications whose final grasp-on share of test steps is under "
+          f"{GRASP_LOCK[0]} (never on) or over {GRASP_LOCK[1]} (always on):"]
+    L += [f"  - {label}: {locked(x, v)}." for label, (x, v) in runs.items()]
     return L + [""]
 
 
@@ -473,8 +550,7 @@ def write_report(run: SavedRun) -> str:
               "from the same keys (common random numbers).", ""]
         L += _map_markdown(rows, variants) + ["![sensitivity map](figures/sensitivity.png)", ""]
     else:
-        L += ["## Study vs imjax: the chapter's qualitative findings", ""]
-        L += st.markdown(rows, {})
+        L += study_table_lines(a, main) + answers(a, main)
     L += [f"## Reading (computed from the run's numbers; variant {main})", ""] + reading(a, rows, mech, main)
     L += ["## What the replications did (the mechanisms of §2.5)", "",
           f"Medians over replications of the final values; grasp locked: final grasp-on share of test steps under "

@@ -39,16 +39,17 @@ def not_measured(what: str) -> Measured:
     return Measured(f"not in this run ({what})", NOT_MEASURED)
 
 
-def holds_on(verdicts: dict[str, str]) -> str:
-    """'all layouts', 'A only', 'A, B', 'none' …: the layouts on which a finding is reproduced (partly
-    reproduced ones are named with 'partly')."""
+def holds_on(verdicts: dict[str, str], kind: str = "layout") -> str:
+    """'every layout', 'A only', 'A, B', 'none' …: the layouts (or other columns, `kind`) on which a finding is
+    reproduced (partly reproduced ones are named with 'partly')."""
     measured = {k: v for k, v in verdicts.items() if v != NOT_MEASURED}
     full = [k for k, v in measured.items() if v == REPRODUCED]
     part = [k for k, v in measured.items() if v == PARTLY]
     if not measured:
         return "-"
     if len(full) == len(measured):
-        return "every layout" if len(measured) > 1 else "this layout"
+        word = kind or "column"
+        return f"every {word}" if len(measured) > 1 else f"this {word}"
     if not full and not part:
         return "none"
     out = ", ".join(full) + (" only" if full and len(measured) > 1 and not part else "")
@@ -66,25 +67,28 @@ def by_layout(analysis, analyse: Callable[[Any], Any]) -> dict[str, Any]:
     return {companions.get("layout", "A" if others else "this run"): analysis, **others}
 
 
-def compare(findings: list[Finding], analyses: dict[str, Any]) -> list[dict]:
-    """Every finding measured on every layout's analysis: rows for stats.json and the markdown."""
+def compare(findings: list[Finding], analyses: dict[str, Any], kind: str = "layout") -> list[dict]:
+    """Every finding measured on every layout's analysis (or other columns, `kind`): rows for stats.json and the
+    markdown."""
     rows = []
     for f in findings:
         per_layout = {label: f.measure(a)._asdict() for label, a in analyses.items()}
         rows.append({"key": f.key, "finding": f.finding, "study": f.study, "ours": per_layout,
-                     "holds_on": holds_on({k: v["verdict"] for k, v in per_layout.items()})})
+                     "holds_on": holds_on({k: v["verdict"] for k, v in per_layout.items()}, kind)})
     return rows
 
 
-def markdown(rows: list[dict], layout_notes: dict[str, str]) -> list[str]:
-    """The table, then one line per layout saying what it is; one sentence instead where no finding is
-    measured on any layout (a run of other conditions, e.g. the PEI-mode sweep)."""
+def markdown(rows: list[dict], layout_notes: dict[str, str], kind: str = "layout") -> list[str]:
+    """The table, then one line per layout (or other column: `kind` names what the columns are, "" for none)
+    saying what it is; one sentence instead where no finding is measured on any layout (a run of other
+    conditions, e.g. the PEI-mode sweep)."""
     labels = list(rows[0]["ours"]) if rows else []
     if all(r["ours"][k]["verdict"] == NOT_MEASURED for r in rows for k in labels):
         return [f"None of the study's {len(rows)} findings can be measured on this run: each needs conditions "
                 "it does not have (the rows, with what each needs, are in stats.json, `study_vs_imjax`).", ""]
     several = len(labels) > 1
-    head = "| # | finding | study | " + (" | ".join(f"imjax, layout {k} | verdict {k}" for k in labels) if several
+    named = (lambda k: f"{kind} {k}") if kind else str  # noqa: E731
+    head = "| # | finding | study | " + (" | ".join(f"imjax, {named(k)} | verdict {k}" for k in labels) if several
                                         else "imjax | verdict")
     head += " | holds on |" if several else " |"
     cols = 3 + 2 * len(labels) + several
@@ -101,7 +105,7 @@ def markdown(rows: list[dict], layout_notes: dict[str, str]) -> list[str]:
     L.append("")
     for k in labels:
         c = counts[k]
-        name = f"Layout {k}" if several else "This run"
+        name = (named(k)[:1].upper() + named(k)[1:]) if several else "This run"
         L.append(f"- {name}: {layout_notes.get(k, '')} {c[REPRODUCED]} reproduced, {c[PARTLY]} partly, "
                  f"{c[NOT_REPRODUCED]} not reproduced (of {len(rows)}).")
     L.append("")

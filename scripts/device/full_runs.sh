@@ -74,6 +74,7 @@ resumable_part() {  # NAME COMMAND SOURCE: start or continue a long run in runs/
   # up to 16 MiB each; carry them into the next call in .carry/; chapter 3 needs no .whl, chapter 6 does)
   # and, once complete, $OUT/NAME_done.tgz.part-* without metrics.npz and checkpoint.npz (for `imjax report` here)
   local name=$1 cmd=$2 src=$3
+  if [ "$(left)" -lt "${NEED_S:-120}" ]; then echo "$name skipped: $(left) s left" | tee -a "$OUT/log.txt"; return; fi
   if [ ! -d "runs/$name" ] && ls .carry/"$name".tgz.part-* >/dev/null 2>&1; then
     cat .carry/"$name".tgz.part-* | tar xz -C runs
   fi

@@ -39,12 +39,14 @@ for name in "${!TARGET[@]}"; do
   landed=$((landed + 1))
 done
 [ "$landed" -gt 0 ] || { echo "land_runs.sh: no complete run (NAME.tgz or NAME_done.tgz, whole or in pieces) in $dir" >&2; exit 1; }
-if [ -f results/ch4/ch4_full_layout_b/manifest.json ] && [ -f results/ch4/ch4_pei_modes/manifest.json ]; then
+# a report_with.toml already there is kept (it may name more runs, e.g. the learned-biases variants)
+if [ -f results/ch4/ch4_full_layout_b/manifest.json ] && [ -f results/ch4/ch4_pei_modes/manifest.json ] \
+    && [ ! -f results/ch4/ch4_full/report_with.toml ]; then
   printf 'layout = "A"\n[layouts]\nB = "../ch4_full_layout_b"\n[pei_modes]\nrun = "../ch4_pei_modes"\n' \
     > results/ch4/ch4_full/report_with.toml
   echo "wrote results/ch4/ch4_full/report_with.toml"
 fi
-if [ -f results/ch5/ch5_full_layout_b/manifest.json ]; then  # issue 16: the symmetric layout's report sets B beside it
+if [ -f results/ch5/ch5_full_layout_b/manifest.json ] && [ ! -f results/ch5/ch5_full/report_with.toml ]; then  # issue 16: the symmetric layout's report sets B beside it
   printf 'layout = "A"\n[layouts]\nB = "../ch5_full_layout_b"\n' > results/ch5/ch5_full/report_with.toml
   echo "wrote results/ch5/ch5_full/report_with.toml"
 fi
