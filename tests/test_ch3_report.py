@@ -98,7 +98,7 @@ def test_the_ordering_finding_and_the_map_per_variant(tmp_path):
     assert (mi["rf_block_peak_trial"], mi["rf_block_half_trial"]) == (5_000, 8_000)
     text = "\n".join(r.reading(a, st.compare(r.FINDINGS, {v: r.View(a, v) for v in a.variants}),
                                 {c: r.mechanisms(a, c) for c in a.cells}, "default"))
-    assert "in 1 of 1 cells (set-up, Re)" in text  # intrinsic eats most
+    assert "at 1 of 1 Re values" in text  # intrinsic eats most
     assert "a peak of 0.300 at 5,000 trials, and falls to half of it by 8,000 trials" in text
     assert "*set-up 1: intrinsic rises fastest and ends highest*: reproduced by default." in text
 
@@ -110,3 +110,13 @@ def test_a_sensitivity_report_writes_its_map_and_figures(tmp_path):
     for name in ("curves", "zoom_intrinsic", "final_eaten", "sensitivity"):
         assert (tmp_path / "figures" / f"{name}.png").exists(), name
     assert (tmp_path / "curves.csv").read_text().count("\n") == 2 * 3 * 20 + 1
+
+
+def test_the_answers_name_sub_tasks_touch_hold_eat_and_the_grasp_lock(tmp_path):
+    """The issue's questions in numbers (ch3_report.answers): set-up 1's sub-tasks touch, hold and eat per Re, and
+    the replications whose grasp ends locked (one extrinsic replication grasps at every step)."""
+    eaten = {(v, c): x for v in ("default",) for c, x in zip(d.CONDITIONS, (0.6, 0.0, 0.3))}
+    a = r.analyse(_run(tmp_path, eaten, variants=("default",)))
+    text = "\n".join(r.answers(a, "default"))
+    assert "this run: Re 15: touch 0.00, hold 0.00, eat 0.31 (6 of 6 replications eat ≥ 0.05)" in text
+    assert "this run: 1 of 18 (0 never-on, 1 always-on)" in text
