@@ -102,3 +102,25 @@ def test_the_bench_from_a_run_refuses_a_directory_without_a_chapter_6_checkpoint
     np.savez(tmp_path / "checkpoint.npz", fingerprint=np.asarray("another config's"))
     with pytest.raises(SystemExit, match="belongs to another config"):
         bench.run_state_steps(tmp_path, 10)
+
+
+def test_a_counterbalanced_replication_equals_the_config_that_swaps_the_two_spheres():
+    """§5.5 exp. 3's counterbalanced roles (world.counterbalance): the odd-numbered replications' two spheres trade
+    schedule entries (positions fixed), so such a replication takes the same trials, bit for bit, as the same
+    replication of a config whose schedule lists the two entries the other way round; the even ones are as
+    configured. Large spheres, stochastic lighting (p = 0.5 against 1) so that lighting differs by sphere."""
+    protocol = ch5.Ch5Protocol(trials=6, trials_per_segment=6, test_trials_per_goal=0, max_steps=60)
+    world = dict(sphere_radius=0.1, light_limit=(0, 0, 0, 0))
+    cfg = ch6.Ch6Config(systems=("GRAIL",), replications=2, protocol=protocol,
+                        world=ch6.Ch6World(light_probability=(1.0, 0.5, 1.0, 1.0), counterbalance=(0, 1), **world))
+    direct = dataclasses.replace(cfg, world=ch6.Ch6World(light_probability=(0.5, 1.0, 1.0, 1.0), **world))
+    table = ch6.replication_table(cfg)
+    assert [r["roles"] for r in table] == ["as configured", ch6.SWAPPED] and "roles" not in ch6.replication_table(direct)[0]
+    mixed, swapped = _segments(ch6.build_plan(cfg)), _segments(ch6.build_plan(direct))
+    for key in mixed:
+        np.testing.assert_array_equal(mixed[key][1], swapped[key][1], err_msg=key)
+    assert mixed["trial_lit"][1].sum() > 0  # events happened
+    assert not np.array_equal(mixed["trial_lit"][0], swapped["trial_lit"][0]) or not np.array_equal(
+        mixed["trial_sphere"][0], swapped["trial_sphere"][0])  # replication 0 keeps the configured roles
+    with __import__("pytest").raises(ch6.ConfigError, match="counterbalance"):
+        ch6.Ch6World(counterbalance=(1, 1)).validate()

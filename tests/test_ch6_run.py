@@ -64,6 +64,23 @@ def test_exp3_scores_over_the_spheres_a_goal_can_form_for():
         registry.load_config("configs/ch6_exp3.toml"))
 
 
+def test_exp3_roles_per_replication_and_the_trial_each_goal_formed_at():
+    """§5.5 exp. 3: a counterbalanced replication's two spheres trade roles (sphere_roles), and a sphere's goal
+    forms at the first trial whose event of it takes the ER-M activation from IR-V to 0.25 (formation_trials),
+    worked on a hand-made record of 6 trials."""
+    import numpy as np
+
+    from imjax.analysis.ch6_report import formation_trials, sphere_roles
+    cfg = registry.load_config("configs/ch6_exp3.toml")
+    assert cfg.world.counterbalance == (0, 1)
+    assert sphere_roles(cfg, {"roles": "as configured"}) == ["normal", "stochastic (p = 0.75)", "first 10 touches"]
+    assert sphere_roles(cfg, {"roles": "swapped"}) == ["stochastic (p = 0.75)", "normal", "first 10 touches"]
+    m = {"trial_lit": np.array([[[1, 1, 0], [1, 1, 1]]]), "trial_sphere": np.array([[[1, 0, -1], [1, 0, 2]]]),
+         "trial_erm_from_irv": np.array([[[0.1, 0.3, 0.0], [0.26, 0.1, 0.2]]])}
+    # sphere 0 reaches 0.25 at trial 2; sphere 1 at trial 4 (trial 1 was 0.1); sphere 2's only event stays at 0.2
+    assert formation_trials(m, 0, 3) == [2, 4, None]
+
+
 def test_a_unit_matching_two_spheres_is_associated_with_one_and_matches_both():
     """associations keeps a unit's best sphere; matching_spheres says which spheres a test can find a goal
     for, so a unit formed for sphere 2 whose pattern also exceeds 0.95 on sphere 3's event counts for both."""

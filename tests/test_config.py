@@ -53,6 +53,7 @@ def test_committed_configs_and_sweep_load():
     ({"experiment": "ch4", "conditions": []}, "conditions: name at least one condition"),
     ({"experiment": "ch5", "systems": []}, "systems: name at least one system"),
     ({"experiment": "ch6", "systems": []}, "systems: name at least one system"),
+    ({"experiment": "ch6", "world": {"counterbalance": [0, 7]}}, r"world.counterbalance: two different sphere indices"),
     ({"experiment": "ch5", "world": {"sphere_centres": [[-0.27, 0.05, 0.3], [5, 5, 5]]}},
      r"sphere 2 at \(5.0, 5.0, 5.0\) m is out of reach of both arms"),
     ({"experiment": "ch6", "world": {"sphere_centres": [[5, 5, 5]]}}, "sphere 1 .* is out of reach of both arms"),

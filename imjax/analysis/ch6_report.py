@@ -469,6 +469,94 @@ def p_text(p: float) -> str:
     return f"< {TUKEY_P_FLOOR:g}" if p < TUKEY_P_FLOOR else f"{p:.3g}"
 
 
+def sphere_roles(cfg, row: dict) -> list[str]:
+    """Each sphere's role in a replication (§5.5 exp. 3): "normal", "stochastic (p = 0.75)", "first 10 touches",
+    or "appears at …" / "lights from …"; a counterbalanced replication (its table's roles) has its pair's swapped."""
+    sch = cfg.world.schedule()
+    order = list(range(len(cfg.world.sphere_centres)))
+    if row.get("roles") == "swapped":
+        i, j = cfg.world.counterbalance
+        order[i], order[j] = order[j], order[i]
+    out = []
+    for k in order:
+        notes = [f"stochastic (p = {sch.light_probability[k]:g})"] if sch.light_probability[k] < 1 else []
+        notes += [f"first {sch.light_limit[k]} touches"] if sch.light_limit[k] else []
+        notes += [f"appears at {sch.appears_at[k]:,}"] if sch.appears_at[k] else []
+        notes += [f"lights from {sch.active_from[k]:,}"] if sch.active_from[k] else []
+        out.append(", ".join(notes) or "normal")
+    return out
+
+
+def formation_trials(m: dict, i: int, n_spheres: int) -> list[int | None]:
+    """Per sphere, the training trial (counted from 1) whose event of that sphere first took the winner's ER-M
+    activation from IR-V to the formation threshold (as figure_goal_formation marks it); None: never."""
+    lit = m["trial_lit"][i].reshape(-1) > 0
+    which = m["trial_sphere"][i].reshape(-1)
+    high = m["trial_erm_from_irv"][i].reshape(-1) >= FORMATION_THRESHOLD
+    out = []
+    for k in range(n_spheres):
+        hit = np.flatnonzero(lit & (which == k) & high)
+        out.append(int(hit[0]) + 1 if hit.size else None)
+    return out
+
+
+def first_goals(a: Analysis) -> list[dict]:
+    """Per GRAIL replication: the sphere (and its role) whose goal formed first (formation_trials), the trial it
+    formed at, and each sphere's final test success (§5.5 exp. 3's per-replication cases)."""
+    m = a.run.metrics
+    out = []
+    for s in a.units:
+        for i in a.idx[s]:
+            roles = sphere_roles(a.run.cfg, a.run.table[i])
+            formed = formation_trials(m, i, a.n_spheres)
+            row = {"system": s, "rep": a.run.table[i]["rep"], "roles": a.run.table[i].get("roles", "as configured"),
+                   **{f"formed_sphere{k + 1}": t for k, t in enumerate(formed)},
+                   **{f"success_sphere{k + 1}": float(m["test_success"][i, -1, k]) for k in range(a.n_spheres)}}
+            times = [(t, k) for k, t in enumerate(formed) if t is not None]
+            if times:
+                t, k = min(times)
+                row |= {"first_sphere": k + 1, "first_role": roles[k], "first_formed_at": t}
+            else:
+                row |= {"first_sphere": None, "first_role": "none", "first_formed_at": None}
+            row["role_success"] = {roles[k]: row[f"success_sphere{k + 1}"] for k in range(a.n_spheres)}
+            out.append(row)
+    return out
+
+
+def first_goal_lines(a: Analysis) -> list[str]:
+    """The per-replication table of first_goals and, per system, the mean final success on each role grouped by
+    the role of the first goal formed."""
+    rows = first_goals(a)
+    if not rows:
+        return []
+    spheres = range(1, a.n_spheres + 1)
+    L = ["## Which goal formed first, per replication (§5.5 exp. 3)", "",
+         "The sphere whose goal formed first (the training trial whose event of it first took the winning unit's "
+         f"ER-M activation from IR-V to {FORMATION_THRESHOLD:g}, as in the goal-formation figure) and its role in the "
+         "replication"
+         + (" (the counterbalanced spheres trade roles in the replications marked swapped)"
+            if a.run.cfg.world.counterbalance else "") + "; then, per sphere, the trial its goal formed at and its final "
+         "test success.", "",
+         "| system | rep | roles | first goal: sphere (role) | formed at trial | "
+         + " | ".join(f"sphere {k}: formed / success" for k in spheres) + " |", "|---|---|---|---|---|" + "---|" * a.n_spheres]
+    for r in rows:
+        first = f"{r['first_sphere']} ({r['first_role']})" if r["first_sphere"] else "none formed"
+        at = lambda t: f"{t:,}" if t else "-"  # noqa: E731
+        L.append(f"| {r['system']} | {r['rep']} | {r['roles']} | {first} | {at(r['first_formed_at'])} | "
+                 + " | ".join(f"{at(r[f'formed_sphere{k}'])} / {r[f'success_sphere{k}']:.2f}" for k in spheres) + " |")
+    L += ["", "Grouped by the role of the first goal formed: replications, and the mean final success on the sphere of "
+          "each role.", "", "| system | first goal's role | n | " + " | ".join(
+              f"success, {role}" for role in dict.fromkeys(x for r in rows for x in r["role_success"])) + " |"]
+    role_names = list(dict.fromkeys(x for r in rows for x in r["role_success"]))
+    L.append("|---|---|---|" + "---|" * len(role_names))
+    for s in dict.fromkeys(r["system"] for r in rows):
+        for first in dict.fromkeys(r["first_role"] for r in rows if r["system"] == s):
+            group = [r for r in rows if r["system"] == s and r["first_role"] == first]
+            L.append(f"| {s} | {first} | {len(group)} | " + " | ".join(
+                f"{np.mean([r['role_success'][role] for r in group]):.2f}" for role in role_names) + " |")
+    return L + [""]
+
+
 def formed_text(summary: dict) -> str:
     """A system's mean formed goals at the end; '—' for DS and CS (given one goal per sphere)."""
     n = summary.get("formed_goals_at_end")
@@ -537,6 +625,8 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
         for s in a.units:
             x = a.summary[s]
             L.append(f"| {s} | " + " | ".join(f"{v:.2f}" for v in x["last_training_goal_shares"]) + " |")
+    if any(p < 1 for p in cfg.world.schedule().light_probability):  # a stochastic sphere: exp. 3's cases
+        L += [""] + first_goal_lines(a)
     L += ["", "## Figures", ""]
     captions = [("test_success.png", "Test success per sphere (median over replications, interquartile range shaded) and "
                                      "the mean, vs trials, per system."),

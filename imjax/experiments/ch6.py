@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from imjax.config import ConfigError, field
 from imjax.engine import store
@@ -45,6 +46,9 @@ class Ch6World(ch5.Ch5World):
     light_probability: tuple[float, ...] = field((), range=(0.0, 1.0),
                                                  doc="per sphere, the chance a touch lights it (§5.5 exp. 3)")
     light_limit: tuple[int, ...] = field((), range=(0, None), doc="per sphere, it lights only its first K times (0: always)")
+    counterbalance: tuple[int, ...] = field((), range=(0, None),
+                                            doc="two spheres (indices) whose schedule entries trade places in the "
+                                                "odd-numbered replications, positions fixed (§5.5 exp. 3); () none")
 
     def validate(self):
         super().validate()
@@ -52,6 +56,9 @@ class Ch6World(ch5.Ch5World):
         for name in ("appears_at", "active_from", "light_probability", "light_limit"):
             if getattr(self, name) and len(getattr(self, name)) != n:
                 raise ConfigError(f"world.{name}: one entry per sphere ({n}), got {len(getattr(self, name))}")
+        pair = self.counterbalance
+        if pair and (len(pair) != 2 or pair[0] == pair[1] or max(pair) >= n):
+            raise ConfigError(f"world.counterbalance: two different sphere indices below {n}, got {list(pair)}")
 
     def schedule(self) -> icub_reach.SphereSchedule:
         always = icub_reach.SphereSchedule.always(len(self.sphere_centres))
@@ -96,9 +103,11 @@ def group_spec(cfg: Ch6Config) -> ge.GoalExpertSpec:
                             cfg.learning.pei_window)
 
 
-def params_of(cfg: Ch6Config, system: str) -> ge.GoalExpertParams:
-    """ch5's numbers and the system's Variant; the goal selector's τ is tau_goal_pe for a TP-PE system (§5.4)."""
-    p = ch5.params_of(cfg)._replace(variant=jax.tree.map(jnp.asarray, grail.system_variant(group_spec(cfg), system)))
+def params_of(cfg: Ch6Config, system: str, swapped: bool = False) -> ge.GoalExpertParams:
+    """ch5's numbers and the system's Variant; the goal selector's τ is tau_goal_pe for a TP-PE system (§5.4);
+    swapped: the replication's counterbalanced spheres trade schedules (world.counterbalance)."""
+    variant = grail.system_variant(group_spec(cfg), system)._replace(roles_swapped=np.bool_(swapped))
+    p = ch5.params_of(cfg)._replace(variant=jax.tree.map(jnp.asarray, variant))
     if SYSTEMS[system].signal == "PE":
         p = p._replace(tau_goal=jnp.asarray(cfg.learning.tau_goal_pe, jnp.float32))
     return p
@@ -117,7 +126,7 @@ def event_maps(cfg: Ch6Config):
 def build_system(cfg: Ch6Config, world=None) -> ge.GoalExpertSystem:
     """The run's one system (group_spec's shapes, EventGoals); each replication's params name its Variant."""
     world = world if world is not None else world_of(cfg)
-    goals = grail.EventGoals(event_maps(cfg), world.params.sphere_schedule)
+    goals = grail.EventGoals(event_maps(cfg), world.params.sphere_schedule, cfg.world.counterbalance)
     return ge.GoalExpertSystem(group_spec(cfg), world, cfg.protocol.trials_per_segment, goals)
 
 
@@ -131,14 +140,26 @@ def build_group(cfg: Ch6Config) -> ch5.GoalExpertGroup:
     return ch5.GoalExpertGroup(system, system.spec.n_experts)
 
 
+SWAPPED = "swapped"  # a replication whose counterbalanced spheres trade schedules (its table's "roles")
+
+
+def replication_table(cfg: Ch6Config) -> list[dict]:
+    """A row per system and replication; with world.counterbalance, "roles": "as configured" for the even-numbered
+    replications, SWAPPED for the odd ones (common keys: a replication's key does not depend on its roles)."""
+    rows = [{"system": name, "rep": r} for name in cfg.systems for r in range(cfg.replications)]
+    if cfg.world.counterbalance:
+        rows = [r | {"roles": SWAPPED if r["rep"] % 2 else "as configured"} for r in rows]
+    return rows
+
+
 def build_plan(cfg: Ch6Config) -> Plan:
     """One group of every system's cfg.replications replications (the module's docstring says why)."""
     group = build_group(cfg)
     p = cfg.protocol
     return grouped_plan(
-        "ch6", [{"system": name, "rep": r} for name in cfg.systems for r in range(cfg.replications)],
+        "ch6", replication_table(cfg),
         group_of=lambda row: "all", system_of=lambda g, _: group,
-        inputs_of=lambda row: params_of(cfg, row["system"]),
+        inputs_of=lambda row: params_of(cfg, row["system"], row.get("roles") == SWAPPED),
         key_of=lambda row: replication_key(cfg.seed, row["system"], row["rep"]),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
         test_trials=p.test_trials_per_goal)

@@ -71,7 +71,7 @@ class GoalExpertSpec:
         """The spec's own system as a Variant: every goal unit and expert taking part."""
         return Variant(goal_mask=np.ones(self.n_goals, bool), expert_mask=np.ones(self.n_experts, bool),
                        expert_arms=self.expert_arms(), decoupled=np.bool_(self.decoupled),
-                       pe_signal=np.bool_(self.signal == "PE"), given_goals=np.bool_(True))
+                       pe_signal=np.bool_(self.signal == "PE"), given_goals=np.bool_(True), roles_swapped=np.bool_(False))
 
     def variant_of(self, goal_units: int, experts_per_arm: int, decoupled: bool, signal: str,
                    given_goals: bool) -> Variant:
@@ -93,7 +93,8 @@ class GoalExpertSpec:
             arms = np.where(expert_mask, np.resize(np.asarray(self.goal_arms), self.n_experts), 0)
         return Variant(goal_mask=np.arange(self.n_goals) < goal_units, expert_mask=expert_mask,
                        expert_arms=arms.astype(np.int32), decoupled=np.bool_(decoupled),
-                       pe_signal=np.bool_(signal == "PE"), given_goals=np.bool_(given_goals))
+                       pe_signal=np.bool_(signal == "PE"), given_goals=np.bool_(given_goals),
+                       roles_swapped=np.bool_(False))
 
 
 class Variant(NamedTuple):
@@ -108,6 +109,7 @@ class Variant(NamedTuple):
     decoupled: Any  # bool
     pe_signal: Any  # bool
     given_goals: Any  # bool
+    roles_swapped: Any  # bool: the two spheres of the goals' counterbalanced pair swap schedules (§5.5 exp. 3)
 
 
 class Goals(Protocol):

@@ -23,6 +23,7 @@
 #          (mind the 8 files and 64 MiB that come back). Measured on an H200 (2026-12-20): exp. 2 and 3 at once
 #          took 105 s for their first segment each (~340 µs a loop iteration), against ~100-140 µs a GRAIL step
 #          alone in the bench: one after the other is faster, so it is not the default.
+#   CH6E1P=1 configs/ch6_exp1_pei_positive.toml (exp. 1's companion with pei_mode = "positive", issue 42), the same way.
 #   CH6E1G4=1 configs/ch6_exp1_grail4g.toml (exp. 1's GRAIL4G rerun, merged into exp. 1 with `imjax merge
 #          --replace`), the same way, after them.
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
@@ -133,6 +134,7 @@ for e in 1 2 3; do
 done
 wait
 [ -n "${CH6E1G4:-}" ] && need_mujoco && XLA_FLAGS=$ch6_flags resumable_part ch6_exp1_grail4g run configs/ch6_exp1_grail4g.toml
+[ -n "${CH6E1P:-}" ] && need_mujoco && XLA_FLAGS=$ch6_flags resumable_part ch6_exp1_pei_positive run configs/ch6_exp1_pei_positive.toml
 [ -n "${CH4:-}" ] && ch4_part ch4_full run configs/ch4_full.toml
 [ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run configs/ch4_full_layout_b.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml

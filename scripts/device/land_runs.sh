@@ -7,7 +7,7 @@
 # files of its results folder that it holds (config, manifest, replications, metrics_compact.npz):
 #   ch4_full, ch4_full_layout_b, ch4_pei_modes -> results/ch4/NAME    ch5_full, ch5_full_layout_b -> results/ch5/NAME
 #   ch5_calibration -> results/ch5_calibration    ch3_full, ch3_sensitivity -> results/ch3/NAME
-#   ch6_exp1, ch6_exp2, ch6_exp3 -> results/ch6/NAME
+#   ch6_exp1, ch6_exp2, ch6_exp3, ch6_exp1_pei_positive -> results/ch6/NAME
 # The pieces of an unfinished run (NAME.tgz.part-* of a resumable run) are not results: carry them into the
 # next call in .carry/. Once chapter 4's layout B and PEI modes are both there, results/ch4/ch4_full/
 # report_with.toml names them (issue 15); once chapter 5's layout B is, results/ch5/ch5_full/report_with.toml
@@ -16,7 +16,8 @@ set -eu -o pipefail
 dir=${1:?usage: land_runs.sh DIR (the folder holding the call\'s .tgz files)}
 [ -d "$dir" ] || { echo "land_runs.sh: no folder $dir" >&2; exit 2; }
 declare -A TARGET=([ch4_full]=ch4 [ch4_full_layout_b]=ch4 [ch4_pei_modes]=ch4 [ch5_full]=ch5 [ch5_full_layout_b]=ch5 [ch5_calibration]=.
-                   [ch3_full]=ch3 [ch3_sensitivity]=ch3 [ch6_exp1]=ch6 [ch6_exp2]=ch6 [ch6_exp3]=ch6)
+                   [ch3_full]=ch3 [ch3_sensitivity]=ch3 [ch6_exp1]=ch6 [ch6_exp2]=ch6 [ch6_exp3]=ch6
+                   [ch6_exp1_pei_positive]=ch6)
 landed=0
 for name in "${!TARGET[@]}"; do
   tgz=""
