@@ -70,7 +70,7 @@ def test_exp3_roles_per_replication_and_the_trial_each_goal_formed_at():
     worked on a hand-made record of 6 trials."""
     import numpy as np
 
-    from imjax.analysis.ch6_report import formation_trials, sphere_roles
+    from imjax.analysis.ch6_study import formation_trials, sphere_roles
     cfg = registry.load_config("configs/ch6_exp3.toml")
     assert cfg.world.counterbalance == (0, 1)
     assert sphere_roles(cfg, {"roles": "as configured"}) == ["normal", "stochastic (p = 0.75)", "first 10 touches"]

@@ -22,7 +22,14 @@ import numpy as np  # noqa: E402
 
 from imjax.analysis import study_table as st  # noqa: E402
 from imjax.analysis.ch3_study import FADE, FINDINGS, RISE, SMOOTH_BLOCKS, rise_and_fade  # noqa: E402
-from imjax.analysis.run_info import device_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
+from imjax.analysis.run_info import (  # noqa: E402
+    device_text,
+    output_dirs,
+    save_figure,
+    short_commits,
+    wall_time_text,
+    write_markdown,
+)
 from imjax.analysis.score_plots import THOUSANDS  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
 from imjax.engine import io  # noqa: E402
@@ -484,7 +491,7 @@ def study_table_lines(a: Analysis, variant: str) -> list[str]:
     columns = st.by_layout(a, analyse)
     views = {label: View(x, variant if x is a else "default") for label, x in columns.items()}
     rows = st.compare(FINDINGS, views, kind="")
-    notes = {label: f"{x.run.manifest.get('git_commit', '?')[:7]}, {len(x.run.table)} replications:"
+    notes = {label: f"{short_commits(x.run.manifest)}, {len(x.run.table)} replications:"
              for label, x in columns.items()}
     return ["## Study vs imjax: the chapter's findings", "",
             "One row per finding of the study (docs/study_results.md), per set-up where the study gives it per "

@@ -19,12 +19,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
+from imjax.analysis import study_table  # noqa: E402
+from imjax.analysis.ch6_study import FINDINGS, first_goals  # noqa: E402
 from imjax.analysis.run_info import (  # noqa: E402
     device_text,
     figure_lines,
     git_commit_text,
     output_dirs,
     save_figure,
+    short_commits,
     wall_time_text,
     write_markdown,
 )
@@ -469,60 +472,6 @@ def p_text(p: float) -> str:
     return f"< {TUKEY_P_FLOOR:g}" if p < TUKEY_P_FLOOR else f"{p:.3g}"
 
 
-def sphere_roles(cfg, row: dict) -> list[str]:
-    """Each sphere's role in a replication (§5.5 exp. 3): "normal", "stochastic (p = 0.75)", "first 10 touches",
-    or "appears at …" / "lights from …"; a counterbalanced replication (its table's roles) has its pair's swapped."""
-    sch = cfg.world.schedule()
-    order = list(range(len(cfg.world.sphere_centres)))
-    if row.get("roles") == "swapped":
-        i, j = cfg.world.counterbalance
-        order[i], order[j] = order[j], order[i]
-    out = []
-    for k in order:
-        notes = [f"stochastic (p = {sch.light_probability[k]:g})"] if sch.light_probability[k] < 1 else []
-        notes += [f"first {sch.light_limit[k]} touches"] if sch.light_limit[k] else []
-        notes += [f"appears at {sch.appears_at[k]:,}"] if sch.appears_at[k] else []
-        notes += [f"lights from {sch.active_from[k]:,}"] if sch.active_from[k] else []
-        out.append(", ".join(notes) or "normal")
-    return out
-
-
-def formation_trials(m: dict, i: int, n_spheres: int) -> list[int | None]:
-    """Per sphere, the training trial (counted from 1) whose event of that sphere first took the winner's ER-M
-    activation from IR-V to the formation threshold (as figure_goal_formation marks it); None: never."""
-    lit = m["trial_lit"][i].reshape(-1) > 0
-    which = m["trial_sphere"][i].reshape(-1)
-    high = m["trial_erm_from_irv"][i].reshape(-1) >= FORMATION_THRESHOLD
-    out = []
-    for k in range(n_spheres):
-        hit = np.flatnonzero(lit & (which == k) & high)
-        out.append(int(hit[0]) + 1 if hit.size else None)
-    return out
-
-
-def first_goals(a: Analysis) -> list[dict]:
-    """Per GRAIL replication: the sphere (and its role) whose goal formed first (formation_trials), the trial it
-    formed at, and each sphere's final test success (§5.5 exp. 3's per-replication cases)."""
-    m = a.run.metrics
-    out = []
-    for s in a.units:
-        for i in a.idx[s]:
-            roles = sphere_roles(a.run.cfg, a.run.table[i])
-            formed = formation_trials(m, i, a.n_spheres)
-            row = {"system": s, "rep": a.run.table[i]["rep"], "roles": a.run.table[i].get("roles", "as configured"),
-                   **{f"formed_sphere{k + 1}": t for k, t in enumerate(formed)},
-                   **{f"success_sphere{k + 1}": float(m["test_success"][i, -1, k]) for k in range(a.n_spheres)}}
-            times = [(t, k) for k, t in enumerate(formed) if t is not None]
-            if times:
-                t, k = min(times)
-                row |= {"first_sphere": k + 1, "first_role": roles[k], "first_formed_at": t}
-            else:
-                row |= {"first_sphere": None, "first_role": "none", "first_formed_at": None}
-            row["role_success"] = {roles[k]: row[f"success_sphere{k + 1}"] for k in range(a.n_spheres)}
-            out.append(row)
-    return out
-
-
 def first_goal_lines(a: Analysis) -> list[str]:
     """The per-replication table of first_goals and, per system, the mean final success on each role grouped by
     the role of the first goal formed."""
@@ -563,6 +512,29 @@ def formed_text(summary: dict) -> str:
     return "—" if n is None or not np.isfinite(n) else f"{n:.1f}"
 
 
+def study_table_lines(a: Analysis) -> list[str]:
+    """The study-vs-imjax table (analysis/ch6_study.py): the findings of this run's experiment, measured here and
+    on each run report_with.toml sets beside it (``[layouts]``: e.g. the earlier defaults' run); the rows of the
+    other experiments are named below it."""
+    columns = study_table.by_layout(a, analyse)
+    rows = study_table.compare(FINDINGS, columns, kind="")
+    measured = [r for r in rows if any(v["verdict"] != study_table.NOT_MEASURED for v in r["ours"].values())]
+    others = [r["finding"] for r in rows if r not in measured]
+    notes = {label: f"{short_commits(x.run.manifest)}, {len(x.run.table)} replications:"
+             for label, x in columns.items()}
+    L = ["## Study vs imjax", "",
+         "One row per finding of the study's chapter 6 (docs/study_results.md) that this run's experiment can "
+         "measure. Scores and tests are the table's below (Tukey HSD at the study's levels); an ordering counts "
+         "only in the study's direction and when significant, \"as fast as\" means no significant difference. The "
+         "thresholds for the study's words are [D], fixed before the run: `imjax/analysis/ch6_study.py`, "
+         "docs/decisions.md (\"Chapter-6 verdict rules\").", ""]
+    L += study_table.markdown(measured, notes, kind="") if measured else ["No finding of the study is measurable on "
+                                                                           "this run.", ""]
+    if others:
+        L += [f"Findings of the other experiments ({len(others)}), measured on their runs: " + "; ".join(others) + ".", ""]
+    return L
+
+
 def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
     cfg, manifest, tps = a.run.cfg, a.run.manifest, a.run.cfg.protocol.trials_per_segment
     spheres = range(1, a.n_spheres + 1)
@@ -571,10 +543,8 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
          f"each (of {cfg.protocol.trials:,}), a test every {tps} trials ({cfg.protocol.test_trials_per_goal} test trials "
          f"per sphere, learning off). Backend: `{cfg.world.backend}`. Device: {device_text(manifest)}. "
          f"{wall_time_text(manifest)} {git_commit_text(manifest)}", "",
-         "Spheres: " + "; ".join(sphere_labels(cfg)) + ". The study's chapter-6 findings (docs/study_results.md) "
-         "are not yet a study-vs-imjax table here (to come with chapter 6's rerun on the study's equations); "
-         "where §5.5 states an expectation (exp. 3: no unit for the sphere lit only on its first 10 touches), "
-         "it is named beside its result.", ""]
+         "Spheres: " + "; ".join(sphere_labels(cfg)) + ".", ""]
+    L += study_table_lines(a)
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials.**", ""]
     L += [f"## Scores ({criterion_text(cfg)})", "", censoring_text(a.cap, "the one-way ANOVA and Tukey HSD"), "",

@@ -38,6 +38,12 @@ def git_commit_text(manifest: dict) -> str:
     return f"Git commit {manifest.get('git_commit')}."
 
 
+def short_commits(manifest: dict) -> str:
+    """The run's commit as 7 hex digits; a merged run's parts' commits joined by '+'."""
+    commits = manifest.get("git_commit") or "?"
+    return "+".join(str(c)[:7] for c in (commits if isinstance(commits, list) else [commits]))
+
+
 def _calls_and_total(manifest: dict) -> tuple[list[float], float]:
     """(each call's wall seconds, their total) of a run's manifest."""
     calls = [c for c in manifest.get("calls", [manifest.get("wall_seconds_this_call")]) if c is not None]
