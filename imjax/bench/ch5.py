@@ -21,7 +21,7 @@ import numpy as np
 from mujoco import rollout
 
 from imjax.bench import add_common, batch_sizes, write_json
-from imjax.bench.segment_timing import time_training_segment
+from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.engine.runner import device_description
 from imjax.envs import icub_reach
 from imjax.experiments import ch5
@@ -102,11 +102,13 @@ def mujoco_kinematic_loop_steps_per_second(world: icub_reach.ICubReach, steps: i
     return {"steps": steps, "seconds": seconds, "control_steps_per_second": steps / seconds}
 
 
-def training_loop(batch: int, trials: int, max_steps: int) -> dict:
-    """DS training: one warm-up and one timed segment of `trials` trials of at most max_steps steps."""
+def training_loop(batch: int, trials: int, max_steps: int, kinematics: str = "mjx") -> dict:
+    """DS training: one warm-up and one timed segment of `trials` trials of at most max_steps steps, the
+    fingertips from `kinematics` (world.kinematics)."""
     cfg = ch5.Ch5Config(systems=("DS",), replications=batch,
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
-                                                 max_steps=max_steps))
+                                                 max_steps=max_steps),
+                        world=ch5.Ch5World(kinematics=kinematics))
     figures, rows = time_training_segment(ch5.build_plan(cfg))
     return {**figures, "trials_per_segment": trials, "max_steps": max_steps,
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}
@@ -127,8 +129,12 @@ def main(args) -> dict:
     dev = device_description(jax.local_devices())
     print(f"device: {dev}", flush=True)
     kin = icub_reach.ICubReach()
+    closed = icub_reach.ICubReach(icub_reach.WorldParams(kinematics="closed_form"), model=kin.mj_model)
     dyn = icub_reach.ICubReach(icub_reach.WorldParams(backend="dynamic"), model=kin.mj_model)
-    out = {"device": dev, "jax": jax.__version__, "mujoco": mujoco.__version__, "world": [], "training": []}
+    floor = empty_loop_seconds()
+    print(f"empty while_loop iteration: {floor * 1e6:.2f} µs", flush=True)
+    out = {"device": dev, "jax": jax.__version__, "mujoco": mujoco.__version__, "empty_loop_iteration_seconds": floor,
+           "world": [], "training": []}
     ref_kin = mujoco_kinematic_loop_steps_per_second(kin, args.world_steps)
     print(f"MuJoCo C, kinematic backend, Python loop (1 replication): {ref_kin['control_steps_per_second']:,.0f} "
           "control steps/s", flush=True)
@@ -141,25 +147,38 @@ def main(args) -> dict:
               f"{r['control_steps_per_second']:,.0f} control steps/s", flush=True)
     dynamic_batches = batches if args.dynamic_batches is None else batch_sizes(args.dynamic_batches)
     for b in batches:
-        for name, world in (("kinematic", kin), ("dynamic", dyn)):
+        mjx_step = None
+        for name, world in (("kinematic", kin), ("closed-form", closed), ("dynamic", dyn)):
             if name == "dynamic" and b not in dynamic_batches:
                 continue
-            r = world_steps_per_second(world, b, args.world_steps if name == "kinematic" else max(1, args.world_steps // 10))
+            r = world_steps_per_second(world, b, args.world_steps if name != "dynamic" else max(1, args.world_steps // 10))
             r["backend"] = name
+            r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
+            mjx_step = mjx_step or r["sequential_step_seconds"]  # the kinematic backend's, with mjx.kinematics
+            r["ratio_step_vs_mjx_kinematic_step"] = r["sequential_step_seconds"] / mjx_step
             r["ratio_vs_mujoco_kinematic_loop"] = r["control_steps_per_second"] / ref_kin["control_steps_per_second"]
             rollout_b = next(x for x in out["mujoco_rollout"] if x["batch"] == b)
             r["ratio_vs_mujoco_rollout"] = r["control_steps_per_second"] / rollout_b["control_steps_per_second"]
             out["world"].append(r)
-            print(f"MJX world, {name:9s} batch {b:5d}: {r['control_steps_per_second']:>13,.0f} control steps/s | "
-                  f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs | compile {r['compile_seconds']:.1f} s | "
+            print(f"MJX world, {name:11s} batch {b:5d}: {r['control_steps_per_second']:>13,.0f} control steps/s | "
+                  f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs ({r['sequential_step_vs_empty_loop']:.1f}× "
+                  f"the empty loop, {r['ratio_step_vs_mjx_kinematic_step']:.2f}× the MJX kinematic step) | "
+                  f"compile {r['compile_seconds']:.1f} s | "
                   f"{r['ratio_vs_mujoco_kinematic_loop']:,.1f}× MuJoCo kinematic loop, "
                   f"{r['ratio_vs_mujoco_rollout']:,.2f}× mujoco.rollout", flush=True)
     for b in batches:
-        r = training_loop(b, args.trials, args.max_steps)
-        r["ratio_vs_mujoco_kinematic_loop"] = r["replication_steps_per_second"] / ref_kin["control_steps_per_second"]
-        out["training"].append(r)
-        print(f"DS training loop batch {b:5d}: {r['replication_steps_per_second']:>13,.0f} replication-steps/s | "
-              f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs | compile {r['compile_seconds']:.1f} s | "
-              f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
+        mjx_step = None
+        for kinematics in icub_reach.KINEMATICS:  # MJX's first: the earlier XLA step, then the closed form
+            r = training_loop(b, args.trials, args.max_steps, kinematics)
+            r["kinematics"] = kinematics
+            r["ratio_vs_mujoco_kinematic_loop"] = r["replication_steps_per_second"] / ref_kin["control_steps_per_second"]
+            r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
+            mjx_step = mjx_step or r["sequential_step_seconds"]
+            r["ratio_step_vs_mjx_step"] = r["sequential_step_seconds"] / mjx_step
+            out["training"].append(r)
+            print(f"DS training loop ({kinematics:11s}) batch {b:5d}: {r['replication_steps_per_second']:>13,.0f} "
+                  f"replication-steps/s | sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs "
+                  f"({r['sequential_step_vs_empty_loop']:.1f}× the empty loop, {r['ratio_step_vs_mjx_step']:.2f}× the MJX "
+                  f"step) | compile {r['compile_seconds']:.1f} s | {r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
     write_json(args.out, out)
     return out

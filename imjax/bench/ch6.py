@@ -70,14 +70,16 @@ def level1_step_seconds(goals: grail.EventGoals, batch: int, steps: int) -> dict
             "sequential_step_seconds": seconds / steps, "replication_steps_per_second": batch * steps / seconds}
 
 
-def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int) -> tuple[dict, dict]:
+def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int,
+                  kinematics: str = "mjx") -> tuple[dict, dict]:
     """One warm-up and one timed segment of `trials` trials (at most max_steps steps) of one system, or of
-    several (batch // len(systems) replications each, one group: experiments/ch6.py): (figures, the timed
-    segment's metrics by row)."""
+    several (batch // len(systems) replications each, one group: experiments/ch6.py), with the fingertips from
+    `kinematics` (world.kinematics): (figures, the timed segment's metrics by row)."""
     systems = (system,) if isinstance(system, str) else system
     cfg = ch6.Ch6Config(systems=systems, replications=max(batch // len(systems), 1),
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
-                                                 max_steps=max_steps))
+                                                 max_steps=max_steps),
+                        world=ch6.Ch6World(kinematics=kinematics))
     figures, rows = time_training_segment(ch6.build_plan(cfg))
     return {**figures, "system": "+".join(systems), "trials_per_segment": trials, "max_steps": max_steps,
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}, rows
@@ -177,6 +179,7 @@ def main(args) -> dict:
             pair["GRAIL"], skip_rows = training_loop("GRAIL", b, args.trials, args.max_steps)
             if b >= len(EXP1_SYSTEMS):  # exp. 1's six systems as the run's one group
                 pair["exp1"] = training_loop(EXP1_SYSTEMS, b, args.trials, args.max_steps)[0]
+            closed, closed_rows = training_loop("GRAIL", b, args.trials, args.max_steps, kinematics="closed_form")
             grail.QUIET_STEP_SKIP = False
             every, every_rows = training_loop("GRAIL", b, args.trials, args.max_steps)
         finally:
@@ -190,10 +193,16 @@ def main(args) -> dict:
         if "exp1" in pair:
             pair["exp1"]["ratio_step_vs_grail"] = (pair["exp1"]["sequential_step_seconds"]
                                                    / pair["GRAIL"]["sequential_step_seconds"])
+        # the closed-form fingertips (robots/icub_fk.py) against the MJX step measured here, the earlier XLA step
+        closed |= {"system": "GRAIL, closed-form kinematics", "ratio_step_vs_mjx_step": (
+            closed["sequential_step_seconds"] / pair["GRAIL"]["sequential_step_seconds"]),
+            "same_trial_outcomes_as_mjx": same_arrays({k: v for k, v in skip_rows.items() if k.startswith("trial_")},
+                                                      {k: v for k, v in closed_rows.items() if k.startswith("trial_")})}
+        pair["GRAIL_closed_form"] = closed
         for name, r in pair.items():
             r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
             out["training"].append(r)
-            print(f"{name:5s} training loop batch {b:5d}: {r['replication_steps_per_second']:>12,.0f} replication-steps/s | "
+            print(f"{name:17s} training loop batch {b:5d}: {r['replication_steps_per_second']:>12,.0f} replication-steps/s | "
                   f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs "
                   f"({r['sequential_step_vs_empty_loop']:.1f}× the empty loop) | compile {r['compile_seconds']:.1f} s | "
                   f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
@@ -204,5 +213,8 @@ def main(args) -> dict:
         if "exp1" in pair:
             print(f"exp. 1's six systems in one group / GRAIL alone at batch {b}: "
                   f"{pair['exp1']['ratio_step_vs_grail']:.2f}×", flush=True)
+        print(f"GRAIL with the closed-form kinematics / with MJX's at batch {b}: "
+              f"{closed['ratio_step_vs_mjx_step']:.2f}× (same trial outcomes: {closed['same_trial_outcomes_as_mjx']})",
+              flush=True)
     write_json(args.out, out)
     return out

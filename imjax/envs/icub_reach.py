@@ -27,7 +27,7 @@ import numpy as np
 with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx
 
-from imjax.robots import icub_arms
+from imjax.robots import icub_arms, icub_fk
 
 N_ARM_JOINTS = 4
 # [D] 4 spheres (radius 4 cm) in front of the chest, two on each side of the sagittal plane y = 0,
@@ -117,6 +117,9 @@ def light_spheres(state: SphereState, schedule: SphereSchedule, touched, u, tria
     return state._replace(lit=lit, lit_count=state.lit_count + lit.astype(jnp.int32))
 
 
+KINEMATICS = ("mjx", "closed_form")  # how the fingertips are computed (WorldParams.kinematics)
+
+
 @dataclass(frozen=True)
 class WorldParams:
     """Numbers of the chapter-5 world (static)."""
@@ -125,6 +128,7 @@ class WorldParams:
     tau_v: float = 0.15  # velocity response time constant (s) [D]
     max_velocity: float = 1.0  # rad/s: command 0 → -1, 1 → +1 [D]
     backend: str = "kinematic"  # or "dynamic"
+    kinematics: str = "mjx"  # the fingertips by mjx.kinematics, or "closed_form" (robots/icub_fk.py, an option)
     sphere_centres: tuple = SPHERE_CENTRES
     sphere_radius: float = SPHERE_RADIUS
     sphere_schedule: SphereSchedule | None = None  # None: SphereSchedule.always (every sphere, every touch)
@@ -132,6 +136,8 @@ class WorldParams:
     def __post_init__(self):
         if self.backend not in ("kinematic", "dynamic"):
             raise ValueError(f"backend must be 'kinematic' or 'dynamic', got {self.backend!r}")
+        if self.kinematics not in KINEMATICS:
+            raise ValueError(f"kinematics must be one of {KINEMATICS}, got {self.kinematics!r}")
         if self.sphere_schedule is None:
             object.__setattr__(self, "sphere_schedule", SphereSchedule.always(len(self.sphere_centres)))
         if any(len(v) != len(self.sphere_centres) for v in vars(self.sphere_schedule).values()):
@@ -167,10 +173,15 @@ class ICubReach:
         self.substeps = max(1, round(params.dt / self.mj_model.opt.timestep))
         self.tip_sites = [mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_SITE, f"{s}_index_tip")
                           for s in icub_arms.SIDES]
+        self.closed_form = (icub_fk.ClosedFormFK(self.mj_model, tuple(f"{s}_index_tip" for s in icub_arms.SIDES))
+                            if params.kinematics == "closed_form" else None)
 
     # -- kinematics -------------------------------------------------------------------------
     def fingertips(self, q) -> jnp.ndarray:
-        """[2, 3]: right and left index fingertips (root frame, m) for joint angles q [8]."""
+        """[2, 3]: right and left index fingertips (root frame, m) for joint angles q [8]: mjx.kinematics, or the
+        closed form of the two chains (WorldParams.kinematics)."""
+        if self.closed_form is not None:
+            return self.closed_form.fingertips(q)
         data = mjx.kinematics(self.mjx_model, mjx.make_data(self.mjx_model).replace(qpos=q))
         return data.site_xpos[jnp.asarray(self.tip_sites)]
 

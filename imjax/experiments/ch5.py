@@ -37,6 +37,9 @@ class Ch5Protocol:
 class Ch5World:
     backend: str = field(icub_reach.WorldParams.backend, choices=("kinematic", "dynamic"),
                          doc="§4.1: kinematic (default) or mjx.step")
+    kinematics: str = field(icub_reach.WorldParams.kinematics, choices=icub_reach.KINEMATICS,
+                            doc="the fingertips by mjx.kinematics (default) or by the closed form of the two "
+                                "4-joint chains (robots/icub_fk.py, the same within 1e-6 m)")
     sphere_centres: tuple[tuple[float, float, float], ...] = field(icub_reach.SPHERE_CENTRES,
                                                                    doc="[D] sphere centres (m, root frame), one goal each")
     sphere_radius: float = field(icub_reach.SPHERE_RADIUS, range=(0.005, 0.2))
@@ -111,8 +114,8 @@ def world_of(cfg: Ch5Config, schedule: icub_reach.SphereSchedule | None = None) 
     """The world of cfg.world; schedule: the spheres' (None: every sphere there, lit by every touch)."""
     w = cfg.world
     return icub_reach.ICubReach(icub_reach.WorldParams(tau_v=w.tau_v, max_velocity=w.max_velocity, backend=w.backend,
-                                                       sphere_centres=w.sphere_centres, sphere_radius=w.sphere_radius,
-                                                       sphere_schedule=schedule))
+                                                       kinematics=w.kinematics, sphere_centres=w.sphere_centres,
+                                                       sphere_radius=w.sphere_radius, sphere_schedule=schedule))
 
 
 def build_systems(cfg: Ch5Config, world=None) -> dict[str, ge.GoalExpertSystem]:
