@@ -70,7 +70,11 @@ def _parser() -> argparse.ArgumentParser:
     p_sweep.add_argument("sweep", type=Path, help="a sweep file (base = a config, [axes] = dotted overrides)")
     _add_run_options(p_sweep)
     p_rep = sub.add_parser("report", help="(re)write scores, statistics, figures and report.md of a run")
-    p_rep.add_argument("run_dir", type=Path, help="a run directory (metrics.npz or metrics_compact.npz, config.toml, ...)")
+    p_rep.add_argument("run_dir", type=Path, help="a run directory (metrics.npz or metrics_compact.npz, config.toml, ...); "
+                                                  "with --index, a results folder")
+    p_rep.add_argument("--index", action="store_true",
+                       help="write RUN_DIR/README.md instead: one row per run directory below it (chapter, what it "
+                            "tests, layout, device, wall time, verdicts, a link to its report)")
     p_merge = sub.add_parser("merge", help="one run directory from runs that differ only in conditions (chapter 4) "
                                            "or systems (chapter 6) (then: imjax report OUT)")
     p_merge.add_argument("run_dirs", type=Path, nargs="+", help="two or more run directories of one experiment")
@@ -122,6 +126,10 @@ def main(argv: list[str] | None = None) -> int:
             from imjax.experiments.runs import run_sweep
 
             run_sweep(args.sweep, args)
+        elif args.command == "report" and args.index:
+            from imjax.analysis.index import write_index
+
+            print(f"wrote {write_index(args.run_dir).resolve()}")
         elif args.command == "report":
             from imjax.experiments.runs import report
 

@@ -124,3 +124,22 @@ def test_chapter_5_layout_b_is_its_calibrations_choice_and_chapter_6_uses_it():
         w = registry.load_config(path).world
         assert w.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES[:len(w.sphere_centres)], path.name
         assert {"pitch": w.neck_pitch, "yaw": w.neck_yaw} == icub_eye.VISION_NECK_DEG, path.name
+
+
+def test_the_results_front_page_lists_every_committed_run(tmp_path):
+    """results/README.md is `imjax report --index results` over the committed runs: one row each, with a link
+    to its report; rebuilt here from the committed files it reads, it is the same text."""
+    from imjax.analysis import index
+
+    committed = (RESULTS / index.INDEX).read_text()
+    for run_dir in RUNS:
+        assert f"]({run_dir.relative_to(RESULTS).as_posix()}/report.md)" in committed, run_dir
+    copy = tmp_path / "results"
+    for run_dir in RUNS:  # the files the index reads
+        dest = copy / run_dir.relative_to(RESULTS)
+        dest.mkdir(parents=True)
+        for name in ("manifest.json", "report.md", "config.toml", "report_with.toml"):
+            if (run_dir / name).exists():
+                shutil.copy(run_dir / name, dest / name)
+    assert main(["report", "--index", str(copy)]) == 0
+    assert (copy / index.INDEX).read_text() == committed

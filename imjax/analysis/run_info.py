@@ -44,6 +44,13 @@ def short_commits(manifest: dict) -> str:
     return "+".join(str(c)[:7] for c in (commits if isinstance(commits, list) else [commits]))
 
 
+def wall_seconds(manifest: dict) -> float:
+    """A run's total wall time (s): its calls', or a merged run's parts' together."""
+    if "parts" in manifest:
+        return sum(_calls_and_total(p)[1] for p in manifest["parts"])
+    return _calls_and_total(manifest)[1]
+
+
 def _calls_and_total(manifest: dict) -> tuple[list[float], float]:
     """(each call's wall seconds, their total) of a run's manifest."""
     calls = [c for c in manifest.get("calls", [manifest.get("wall_seconds_this_call")]) if c is not None]
