@@ -85,8 +85,9 @@ def _parser() -> argparse.ArgumentParser:
     p_bench = sub.add_parser("bench", help="measure speed (not a test); `imjax bench NAME --help` for its options",
                              formatter_class=argparse.RawDescriptionHelpFormatter,
                              epilog="benches:\n" + "\n".join(f"  {n:<8} {h}" for n, (_, h) in BENCHES.items()))
-    p_bench.add_argument("which", choices=list(BENCHES), help="which bench")
-    p_bench.add_argument("options", nargs=argparse.REMAINDER, help="the bench's options")
+    p_bench.add_argument("which", choices=list(BENCHES), metavar="NAME",
+                         help="which bench (below); its options follow it: `imjax bench NAME --help`")
+    p_bench.add_argument("options", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     return parser
 
 

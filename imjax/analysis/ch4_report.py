@@ -395,8 +395,10 @@ def beside_the_run(a: Analysis) -> dict:
             "pei_analysis": pei, "pei_modes": ch4_companions.pei_modes_numbers(pei) if pei else None}
 
 
-def study_table_lines(beside: dict) -> list[str]:
-    return ["## The study vs imjax", "",
+def study_table_lines(beside: dict, smoke: bool = False) -> list[str]:
+    head = ["## The study vs imjax" + (" (a smoke run: most findings need conditions and trials it does not have)"
+                                      if smoke else ""), ""]
+    return [*head,
             "One row per finding of the study (docs/study_results.md), measured as the study measures it: "
             "each condition's replications at every η pooled (TD and RND their own), tested within a family. "
             "\"Reaches 95%\" both ways: at least half of those replications do, and so does their mean curve. An "
@@ -426,11 +428,18 @@ def markdown(a: Analysis, picks: dict[str, dict], beside: dict) -> list[str]:
     if a.cap < cfg.protocol.trials:
         L += [f"**Partial run: {a.cap:,} of {cfg.protocol.trials:,} trials per replication** "
               f"({a.cap // tps} of {cfg.protocol.trials // tps} segments); scores are capped at {a.cap:,}.", ""]
+    smoke = cfg.protocol.trials < ch4_study.STUDY_TRIALS
+    if smoke:  # a first look: what was learnt comes first, and the study table is named for what it is
+        L += [f"**A smoke run**: {cfg.protocol.trials:,} trials per replication and {len(a.run.table):,} replications, "
+              f"against the study's {ch4_study.STUDY_TRIALS:,} and {ch4_study.STUDY_REPLICATIONS:,}. It shows whether "
+              "learning happens (the table just below); the study's findings need the study's scale, whose config is "
+              f"`{ch4_study.STUDY_CONFIG}` (its committed run: results/ch4/ch4_full/).", ""]
+        L += learning_lines(a)
     L += ["Score = first test at which the mean success over the learnable tasks "
           f"{learnable} is ≥ 95%; {a.cap:,} if never (final success reported). "
           + censoring_text(a.cap, "the rank tests (Kruskal-Wallis, Dunn, Mann-Whitney: ties at the cap)"), "",
           "![workspace](figures/workspace.png)", ""]
-    L += study_table_lines(beside)
+    L += study_table_lines(beside, smoke)
     L += ["## Scores at the best learning rate of each condition", "",
           "| rank | condition | best η | n | mean score | sd | median | reached 95% | final success |",
           "|---|---|---|---|---|---|---|---|---|"]
@@ -439,7 +448,7 @@ def markdown(a: Analysis, picks: dict[str, dict], beside: dict) -> list[str]:
         L.append(f"| {i} | {c} | {a.label(c)} | {s['n']} | {s['mean_score']:,.0f} | {s['sd_score']:,.0f} | "
                  f"{s['median_score']:,.0f} | {s['reached_fraction']:.0%} | {s['mean_final_success']:.3f} |")
     L += ["", "![ranking](figures/ranking.png)", "", "![by condition](figures/trials_to_95_by_condition.png)", ""]
-    L += learning_lines(a)
+    L += [] if smoke else learning_lines(a)
     if a.predictor_conditions:
         L += ["## Per learning rate (mean trials to 95% / fraction reaching)", "",
               "| condition | " + " | ".join(f"η={lr:g}" for lr in a.lrs) + " |", "|---|" + "---|" * len(a.lrs)]

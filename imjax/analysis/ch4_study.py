@@ -22,6 +22,8 @@ from imjax.analysis.study_table import NOT_MEASURED, Finding, Measured, not_meas
 
 # The chapter-4 layout convention (models.md §3.1): tasks 0-1 easy, 2-3 difficult, 4-7 out of reach.
 EASY_TASKS, DIFFICULT_TASKS = (0, 1), (2, 3)
+STUDY_TRIALS, STUDY_REPLICATIONS = 400_000, 2_520  # the study's scale (models.md §6): trials each, replications
+STUDY_CONFIG = "configs/ch4_full.toml"  # the config of that scale
 COMPETENCE_PREDICTORS = ("SAP", "SP", "SAP-TD", "SP-TD", "TP")  # every predictor but KB
 UNIFORM_FACTOR = 2.0  # [D] "almost uniform": every task's share of the selections within a factor 2 of 1/8
 BEST_REPLICATION_FACTOR = 2.0  # [D] "its best replication ≈ RND": within a factor 2 of RND's best

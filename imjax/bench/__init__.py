@@ -25,7 +25,8 @@ def add_common(p: argparse.ArgumentParser, batches: str | None, trials: int, tri
     if batches is not None:
         p.add_argument("--batches", default=batches, help="comma-separated batch sizes (default: %(default)s)")
     p.add_argument("--trials", type=int, default=trials, help=trials_help + " (default: %(default)s)")
-    p.add_argument("--out", type=Path, default=None, help="also write the figures as JSON here")
+    p.add_argument("--out", type=Path, default=None,
+                   help="also write the measured numbers (not figures: no plot) to this JSON file")
 
 
 def batch_sizes(text: str) -> list[int]:

@@ -307,8 +307,11 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
 
 def describe(cfg: Ch4Config, plan: Plan) -> str:
     """The line `imjax run` prints before the run."""
-    return (f"[ch4] {plan.n_rows} replications ({', '.join(f'{g}: {len(i)}' for g, i in plan.groups.items())}), "
-            f"{cfg.protocol.trials:,} trials each")
+    per = {}
+    for row in plan.table:
+        per[row["condition"]] = per.get(row["condition"], 0) + 1
+    return (f"[ch4] {plan.n_rows} replications ({', '.join(f'{c} {n}' for c, n in per.items())}; "
+            f"{len(plan.groups)} program group(s)), {cfg.protocol.trials:,} trials each")
 
 
 def compact(cfg: Ch4Config, metrics: dict, table: list[dict]) -> dict:

@@ -47,6 +47,8 @@ def run_config(path: Path, args, cfg=None, name: str | None = None, command: str
             store.write_compact(out, experiment.resolve("compact")(cfg, res.metrics, plan.table))
             if not args.no_report:
                 print(report(out))
+                print(f"[{cfg.experiment}] report: {(Path(out) / 'report.md').resolve()}; figures: "
+                      f"{(Path(out) / 'figures').resolve()}")
         else:
             print(f"[{cfg.experiment}] stopped after {res.segments_done}/{plan.n_segments} segments; "
                   f"continue with: imjax {command} {path} --out {out} --resume")
