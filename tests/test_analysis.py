@@ -203,3 +203,29 @@ def test_held_out_best_lr_is_chosen_on_the_first_replications_and_scored_on_the_
     assert scores["PE-TP"].tolist() == [700, 800]  # η 1 on replications 2-3
     assert scores["PEI-TP"].tolist() == [350, 450]
     assert scores["RND"].tolist() == [990, 1000, 980, 1000]  # no η to choose: every replication
+
+
+def test_censored_scores_are_drawn_as_censored():
+    """Issue 44: a bar whose mean holds scores of replications that never reached 95% is hatched (with its
+    legend entry), and a box plot's point of such a replication is hollow; measured ones stay plain."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from imjax.analysis.score_plots import CENSORED_HATCH, CENSORED_POINT, score_bars, score_boxplot
+
+    fig, (ax, box) = plt.subplots(1, 2)
+    summary = {"A": {"mean_score": 100.0, "sd_score": 5.0, "reached_fraction": 1.0, "mean_final_success": 1.0},
+               "B": {"mean_score": 350.0, "sd_score": 60.0, "reached_fraction": 0.5, "mean_final_success": 0.8}}
+    score_bars(ax, ["A", "B"], summary, cap=400)
+    bars = [p for p in ax.patches if np.isfinite(p.get_height())]
+    assert [b.get_hatch() for b in bars] == [None, CENSORED_HATCH]
+    assert ax.get_ylim()[1] > 400 * 1.3  # room for the legend above the cap
+    score_boxplot(box, ["A", "B"], [np.array([90, 110]), np.array([300, 400])], 400,
+                  [np.array([True, True]), np.array([True, False])])
+    hollow = [c for c in box.collections if len(c.get_offsets()) and c.get_facecolors().size == 0]
+    assert [list(c.get_offsets()[:, 1]) for c in hollow] == [[400]]  # B's replication that never reached
+    assert CENSORED_POINT in [t.get_text() for t in box.get_legend().get_texts()]
+    plt.close(fig)

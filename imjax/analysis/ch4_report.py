@@ -33,7 +33,17 @@ from imjax.analysis.ch4_scores import (  # noqa: E402
     table_rows,
 )
 from imjax.analysis.run_info import device_text, git_commit_text, output_dirs, save_figure, wall_time_text, write_markdown  # noqa: E402
-from imjax.analysis.score_plots import FINAL_NOTE, THOUSANDS, score_axis, score_bars  # noqa: E402
+from imjax.analysis.score_plots import (  # noqa: E402
+    CENSORED_BAR,
+    CENSORED_HATCH,
+    FINAL_NOTE,
+    THOUSANDS,
+    censored_counts,
+    legend_room,
+    score_axis,
+    score_bars,
+    score_boxplot,
+)
 from imjax.analysis.scores import censoring_text, trials_covered  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn, paired_rise  # noqa: E402
 from imjax.engine import io  # noqa: E402
@@ -177,6 +187,7 @@ def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
                            fontsize=7)
         ax.set_title(f"{sig} signals: mean trials to 95% ± SD (best η)")
     axes[0, 0].set_ylabel(f"trials ({FINAL_NOTE})", fontsize=8)
+    legend_room(axes[0, 0], a.summary, a.cap)
     save_figure(fig, fig_dir / "trials_to_95_by_condition.png", 120)
 
 
@@ -193,13 +204,17 @@ def figure_study_pooled_by_family(a: Analysis, fig_dir: Path) -> None:
         score_bars(bars_ax, cs, pooled, a.cap)
         box_ax.boxplot([scores[c] for c in cs], showfliers=True, flierprops={"markersize": 2})
         score_axis(box_ax, a.cap)
+        censored_counts(box_ax, range(1, len(cs) + 1), [[r["reached"] for r in a.rows if r["condition"] == c]
+                                                         for c in cs], a.cap)
         for ax in (bars_ax, box_ax):
             ax.set_xticks(range(len(cs)) if ax is bars_ax else range(1, len(cs) + 1))
             ax.set_xticklabels([f"{tick(c)}\n(n={pooled[c]['n']})" for c in cs], fontsize=7)
         bars_ax.set_title(f"{family} signals, every η pooled: mean trials to 95% (± SD)")
         box_ax.set_title(f"{family} signals, every η pooled: trials to 95% per replication")
     axes[0, 0].set_ylabel(f"trials\n({FINAL_NOTE})", fontsize=8)
-    axes[1, 0].set_ylabel("trials (box: quartiles and median;\nwhiskers 1.5 IQR; dots beyond; cap dotted)", fontsize=8)
+    legend_room(axes[0, 0], pooled, a.cap)
+    axes[1, 0].set_ylabel("trials (box: quartiles and median; whiskers 1.5 IQR;\n"
+                          "dots beyond; cap dotted; k ≥ cap: never reached)", fontsize=8)
     save_figure(fig, fig_dir / "study_pooled_by_family.png", 110)
 
 
@@ -209,14 +224,21 @@ def figure_trials_to_95_by_lr(a: Analysis, fig_dir: Path) -> None:
     fig, ax = plt.subplots(figsize=(14, 5))
     width = 0.8 / max(len(a.lrs), 1)
     for j, lr in enumerate(a.lrs):
-        vals = [a.per_lr.get((c, j), {"mean_score": np.nan})["mean_score"] for c in conds]
-        ax.bar(np.arange(len(conds)) + j * width, vals, width, label=f"η={lr:g}",
-               color=plt.cm.viridis(j / max(len(a.lrs) - 1, 1)))
+        cells = [a.per_lr.get((c, j), {"mean_score": np.nan, "reached_fraction": 1.0}) for c in conds]
+        bars = ax.bar(np.arange(len(conds)) + j * width, [x["mean_score"] for x in cells], width,
+                      color=plt.cm.viridis(j / max(len(a.lrs) - 1, 1)))
+        ax.bar([np.nan], [np.nan], color=plt.cm.viridis(j / max(len(a.lrs) - 1, 1)), label=f"η={lr:g}")  # legend only
+        for bar, x in zip(bars, cells):
+            if x["reached_fraction"] < 1.0:  # censored scores in the mean: a lower bound
+                bar.set_hatch(CENSORED_HATCH)
+                bar.set_edgecolor("white")
+    ax.bar([np.nan], [np.nan], color="0.5", hatch=CENSORED_HATCH, edgecolor="white", label=CENSORED_BAR)
     ax.set_xticks(np.arange(len(conds)) + 0.4 - width / 2)
     ax.set_xticklabels([tick(c) for c in conds], fontsize=8)
     ax.set_ylabel("mean trials to 95% (cap dotted: never)")
     score_axis(ax, a.cap)
-    ax.legend(fontsize=7, ncol=3)
+    legend_room(ax, {k: v for k, v in a.per_lr.items()}, a.cap)
+    ax.legend(fontsize=7, ncol=4, loc="upper right")
     ax.set_title("Trials to 95% per predictor learning rate")
     save_figure(fig, fig_dir / "trials_to_95_by_lr.png", 120)
 
@@ -240,12 +262,14 @@ def figure_best_worst(a: Analysis, fig_dir: Path, picks: dict[str, dict]) -> Non
     fig, axes = plt.subplots(nrow, ncol, figsize=(16, 3 * nrow + 0.6), squeeze=False, sharex=True, sharey=True)
     for ax, c in zip(axes.flat, a.conditions):
         b_i, w_i = picks[c]["best"], picks[c]["worst"]
-        ax.plot(a.x_trials, mean_learn[b_i], label=f"best: {a.rows[b_i]['score']:,} trials", color="tab:green")
-        ax.plot(a.x_trials, mean_learn[w_i], label=f"worst: {a.rows[w_i]['score']:,} trials", color="tab:red")
+        for i, which, colour in ((b_i, "best", "tab:green"), (w_i, "worst", "tab:red")):
+            score = (f"{a.rows[i]['score']:,} trials" if a.rows[i]["reached"]
+                     else f"never reached 95% (≥ {a.cap:,})")
+            ax.plot(a.x_trials, mean_learn[i], label=f"{which}: {score}", color=colour)
         ax.axhline(0.95, color="k", ls=":", lw=0.8)
         ax.set_ylim(-0.02, 1.02)
         ax.set_title(f"{c} ({'no η' if c in NO_PREDICTOR else f'η = {a.label(c)}'})", fontsize=9)
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="best")
         ax.xaxis.set_major_formatter(THOUSANDS)
     for ax in list(axes.flat)[len(a.conditions):]:
         ax.axis("off")
@@ -290,9 +314,10 @@ def figure_workspace(a: Analysis, fig_dir: Path) -> None:
 def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
     """Box plots of the scores of the conditions that reach 95% (best η)."""
     fig, ax = plt.subplots(figsize=(max(6, 1.1 * len(a.reaching)), 4.5))
-    ax.boxplot([a.groups[c] for c in a.reaching], tick_labels=[tick(c) for c in a.reaching])
-    ax.set_ylabel("trials to 95%")
-    ax.yaxis.set_major_formatter(THOUSANDS)
+    reached = [[a.rows[i]["reached"] for i in a.rows_of(c, a.best[c])] for c in a.reaching]
+    score_boxplot(ax, [tick(c) for c in a.reaching], [a.groups[c] for c in a.reaching], a.cap, reached)
+    score_axis(ax, a.cap)
+    ax.set_ylabel("trials to 95% (every replication a point)")
     ax.set_title("Trials to 95% per replication, at each condition's best η\n"
                  "(the conditions where at least half the replications reach 95%)", fontsize=10)
     plt.setp(ax.get_xticklabels(), rotation=30, fontsize=8)
@@ -351,15 +376,19 @@ def figure_td_condition(a: Analysis, fig_dir: Path) -> None:
     metrics, learnable = a.run.metrics, list(a.run.cfg.world.learnable_tasks)
     sel_frac = selection_fractions(metrics["train_selections"])
     idx = a.rows_of("TD", NO_LR)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.4))
     for task in range(metrics["test_success"].shape[2]):
-        ls = "-" if task in learnable else "--"
-        axes[0].plot(a.x_trials, metrics["test_success"][idx][:, :, task].mean(axis=0), ls=ls, label=f"task {task}")
-        axes[1].plot(a.x_trials, sel_frac[idx][:, :, task].mean(axis=0), ls=ls)
-        axes[2].plot(a.x_trials, metrics["signal_mean"][idx][:, :, task].mean(axis=0), ls=ls)
+        style = {"ls": "-" if task in learnable else "--", "color": plt.cm.tab10(task % 10)}
+        axes[0].plot(a.x_trials, metrics["test_success"][idx][:, :, task].mean(axis=0),
+                     label=f"task {task}" + ("" if task in learnable else " (out of reach)"), **style)
+        axes[1].plot(a.x_trials, sel_frac[idx][:, :, task].mean(axis=0), **style)
+        axes[2].plot(a.x_trials, metrics["signal_mean"][idx][:, :, task].mean(axis=0), **style)
     axes[0].set_title("TD: test success")
     axes[1].set_title("TD: selection frequency")
     axes[2].set_title("TD: mean TD signal per trial")
+    for ax, label in zip(axes, ("test success (mean over replications)", "share of the training selections",
+                                "mean |TD error| signal per trial")):
+        ax.set_ylabel(label)
     axes[0].legend(fontsize=7, ncol=2)
     for ax in axes:
         ax.set_xlabel("trials")
@@ -457,7 +486,7 @@ def markdown(a: Analysis, picks: dict[str, dict], beside: dict) -> list[str]:
                       f"{a.per_lr[(c, j)]['mean_score']:,.0f} / {a.per_lr[(c, j)]['reached_fraction']:.0%}")
                      for j in range(len(a.lrs))]
             L.append(f"| {c} | " + " | ".join(cells) + " |")
-        L += ["", "![by lr](figures/trials_to_95_by_lr.png)", ""]
+        L += ["", "![by lr](figures/trials_to_95_by_lr.png)", ""] if len(a.lrs) > 1 else [""]
     L += ["## Statistics", ""]
     if a.test.get("kruskal"):
         k = a.test["kruskal"]
@@ -555,7 +584,7 @@ def write_report(run: SavedRun) -> str:
     write_numbers(a, run_dir, beside)
     picks = best_and_worst(a)
     figure_trials_to_95_by_condition(a, fig_dir)
-    if a.predictor_conditions:
+    if a.predictor_conditions and len(a.lrs) > 1:  # with one η the table says it all
         figure_trials_to_95_by_lr(a, fig_dir)
     figure_best_worst(a, fig_dir, picks)
     figure_workspace(a, fig_dir)

@@ -132,7 +132,8 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
 
 def score_panel(ax, a: Analysis, title_prefix: str = "") -> None:
     """Box plots of the scores with every replication's score jittered sideways; Kruskal-Wallis p."""
-    score_boxplot(ax, a.systems, [a.score[a.idx[s]] for s in a.systems], a.cap)
+    score_boxplot(ax, a.systems, [a.score[a.idx[s]] for s in a.systems], a.cap,
+                  [[a.rows[i]["reached"] for i in a.idx[s]] for s in a.systems])
     ax.set_ylabel(f"trials to 95% (never: {a.cap:,})")
     p = a.test["kruskal"]["p"] if a.test.get("kruskal") else float("nan")
     ax.set_title(f"{title_prefix}score; Kruskal-Wallis p = {p:.3g}")

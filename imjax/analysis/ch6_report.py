@@ -276,7 +276,8 @@ def figure_test_success(a: Analysis, fig_dir: Path) -> None:
 def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
     """Box plots of the scores with every replication's score jittered sideways; ANOVA's p in the title."""
     fig, ax = plt.subplots(figsize=(1.2 * len(a.systems) + 2.5, 4.2))
-    score_boxplot(ax, a.systems, [a.score[a.idx[s]] for s in a.systems], a.cap)
+    score_boxplot(ax, a.systems, [a.score[a.idx[s]] for s in a.systems], a.cap,
+                  [[a.rows[i]["reached"] for i in a.idx[s]] for s in a.systems])
     ax.set_ylim(0, max(ax.get_ylim()[1], 1.06 * a.score.max()))  # the top box and points clear of the frame
     for t, label in schedule_changes(a.run.cfg):  # exp. 2: no score can come before sphere 4 appears
         if t <= a.cap:

@@ -14,6 +14,11 @@ from matplotlib.ticker import FuncFormatter  # noqa: E402
 THOUSANDS = FuncFormatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
 # what score_bars prints at a bar's foot, for the figures' axis labels
 FINAL_NOTE = "final success printed where not every replication reached 95%"
+# a score that never reached the criterion counts at the cap: a bar of a mean holding one is hatched (the mean
+# is a lower bound), a box plot's point of one is hollow (the replication's score is ≥ the cap)
+CENSORED_HATCH = "///"
+CENSORED_BAR = "hatched: some never reached 95%\n(counted at the cap: a lower bound)"
+CENSORED_POINT = "never reached 95% (≥ cap)"
 
 
 def score_bars(ax, cs: list[str], summary: dict[str, dict], cap: int, x=None, width: float = 0.8, **bar_kw) -> None:
@@ -22,11 +27,36 @@ def score_bars(ax, cs: list[str], summary: dict[str, dict], cap: int, x=None, wi
     x = np.arange(len(cs)) if x is None else np.asarray(x)
     bars = ax.bar(x, [summary[c]["mean_score"] for c in cs], width, yerr=[summary[c]["sd_score"] for c in cs],
                   capsize=3, ecolor="0.3", **{"color": "tab:blue", **bar_kw})
+    censored = False
     for b, c in zip(bars, cs):
-        if summary[c]["reached_fraction"] < 1.0:
+        if summary[c]["reached_fraction"] < 1.0:  # a mean with censored scores in it: a lower bound, hatched
+            censored = True
+            b.set_hatch(CENSORED_HATCH)
+            b.set_edgecolor("white")
             ax.text(b.get_x() + b.get_width() / 2, 0.04 * cap, f"final {summary[c]['mean_final_success']:.0%}",
                     ha="center", va="bottom", fontsize=7, rotation=90, color="white")
     score_axis(ax, cap)
+    if censored:
+        ax.bar([np.nan], [np.nan], color="tab:blue", hatch=CENSORED_HATCH, edgecolor="white", label=CENSORED_BAR)
+        ax.legend(fontsize=7, loc="upper left")
+    legend_room(ax, summary, cap)
+
+
+def legend_room(ax, summary: dict[str, dict], cap: int) -> None:
+    """Where some bar holds censored scores (score_bars' legend), the axis up to 1.32 × the cap: the legend
+    sits above the cap, clear of the bars and their error bars (call it last on axes that share y)."""
+    if any(v["reached_fraction"] < 1.0 for v in summary.values()):
+        ax.set_ylim(0, 1.32 * cap)
+
+
+def censored_counts(ax, positions, reached: list[np.ndarray], cap: int) -> None:
+    """Above each box whose group holds replications that never reached the criterion: a hollow marker at
+    the cap and their count ("k ≥ cap"), so that a box drawn to the cap is not read as measured there."""
+    for x, ok in zip(positions, reached):
+        k = int(np.sum(~np.asarray(ok, bool)))
+        if k:
+            ax.scatter([x], [cap], s=22, facecolors="none", edgecolors="0.2", zorder=4)
+            ax.text(x, 1.03 * cap, f"{k} ≥ cap", ha="center", va="bottom", fontsize=6.5, color="0.2")
 
 
 def score_axis(ax, cap: int) -> None:
@@ -36,15 +66,26 @@ def score_axis(ax, cap: int) -> None:
     ax.yaxis.set_major_formatter(THOUSANDS)
 
 
-def score_boxplot(ax, names: list[str], samples: list[np.ndarray], cap: int) -> None:
-    """Box plots of each group's scores with every replication's score jittered sideways; the cap dotted
-    where a replication never reached the criterion."""
+def score_boxplot(ax, names: list[str], samples: list[np.ndarray], cap: int, reached: list[np.ndarray] | None = None) -> None:
+    """Box plots of each group's scores with every replication's score jittered sideways: filled where it
+    reached the criterion, hollow where it never did (reached, per group; None: a score at the cap counts as
+    never), with the cap dotted and a legend entry for the hollow points."""
     ax.boxplot(samples, tick_labels=names, showfliers=False)
     jitter = np.random.default_rng(0)
+    any_censored = False
     for k, x in enumerate(samples):
-        ax.scatter(k + 1 + jitter.uniform(-0.12, 0.12, len(x)), x, s=10, alpha=0.6, zorder=3)
-    if any((np.asarray(x) >= cap).any() for x in samples):
+        x = np.asarray(x)
+        ok = np.asarray(reached[k], bool) if reached is not None else x < cap
+        at = k + 1 + jitter.uniform(-0.12, 0.12, len(x))
+        colour = f"C{k % 10}"
+        ax.scatter(at[ok], x[ok], s=10, alpha=0.6, zorder=3, color=colour)
+        if (~ok).any():
+            any_censored = True
+            ax.scatter(at[~ok], x[~ok], s=18, zorder=3, facecolors="none", edgecolors=colour, lw=1.0)
+    if any_censored:
         ax.axhline(cap, color="gray", ls=":")
+        ax.scatter([], [], s=18, facecolors="none", edgecolors="0.3", label=CENSORED_POINT)
+        ax.legend(fontsize=7, loc="lower right")
     ax.set_ylim(0, None)
 
 
