@@ -134,16 +134,25 @@ def _s1_fastest_highest(v) -> Measured:
                     + ", ".join(f"{c} {area[c]:.2f}" for c in CONDITIONS), verdict_of([fastest, highest]))
 
 
-def _s1_tests(v) -> Measured:
-    key = _key(v, 1)
-    if key is None:
-        return _needs(1)
-    kw = _kruskal(v, key)
-    sub_ext, t1 = _faster(v, key, "subtasks", "extrinsic", 0.001)
-    int_ext, t2 = _faster(v, key, "intrinsic", "extrinsic", 0.01)
-    q = _dunn(v, key, "subtasks", "intrinsic")
-    return Measured(f"Kruskal-Wallis p {kw:.2g}; Dunn {t1}, {t2}, subtasks-intrinsic p {q:.2g}",
-                    verdict_of([kw < 0.001, sub_ext, int_ext, q >= P_SIGNIFICANT]))
+def _tests(setup: int, kruskal_p: float, greater: tuple, alike: tuple = ()):
+    """A set-up's tests at Re 15: Kruskal-Wallis under kruskal_p; each (x, y, p) of `greater` x above y (medians)
+    with Dunn p under p; each (x, y) of `alike` with no significant Dunn difference."""
+    def measure(v) -> Measured:
+        key = _key(v, setup)
+        if key is None:
+            return _needs(setup)
+        kw = _kruskal(v, key)
+        checks, texts = [kw < kruskal_p], []
+        for x, y, p in greater:
+            ok, text = _faster(v, key, x, y, p)
+            checks.append(ok)
+            texts.append(text)
+        for x, y in alike:
+            q = _dunn(v, key, x, y)
+            checks.append(q >= P_SIGNIFICANT)
+            texts.append(f"{x}-{y} p {q:.2g}")
+        return Measured(f"Kruskal-Wallis p {kw:.2g}; Dunn " + ", ".join(texts), verdict_of(checks))
+    return measure
 
 
 def _s1_subtasks_behaviour(v) -> Measured:
@@ -221,16 +230,6 @@ def _s2_low_alike(v) -> Measured:
                     f"Dunn p {q:.2g}", verdict_of(low + [q >= P_SIGNIFICANT]))
 
 
-def _s2_tests(v) -> Measured:
-    key = _key(v, 2)
-    if key is None:
-        return _needs(2)
-    kw = _kruskal(v, key)
-    int_ext, t1 = _faster(v, key, "intrinsic", "extrinsic", 0.0001)
-    int_sub, t2 = _faster(v, key, "intrinsic", "subtasks", 0.01)
-    return Measured(f"Kruskal-Wallis p {kw:.2g}; Dunn {t1}, {t2}", verdict_of([kw < 0.0001, int_ext, int_sub]))
-
-
 def _s2_subtasks_eye(v) -> Measured:
     key = _key(v, 2)
     if key is None:
@@ -282,7 +281,9 @@ FINDINGS = [
     Finding("s1_fastest", "set-up 1: intrinsic rises fastest and ends highest",
             f"fastest [D: highest mean over the first {EARLY_TRIALS:,} trials] and highest final median", _s1_fastest_highest),
     Finding("s1_tests", "set-up 1: the tests", "Kruskal-Wallis p < 0.001; sub-tasks > extrinsic p < 0.001, intrinsic > "
-            "extrinsic p < 0.01, sub-tasks vs intrinsic not significant", _s1_tests),
+            "extrinsic p < 0.01, sub-tasks vs intrinsic not significant",
+            _tests(1, 0.001, (("subtasks", "extrinsic", 0.001), ("intrinsic", "extrinsic", 0.01)),
+                   (("subtasks", "intrinsic"),))),
     Finding("s1_subtasks", "set-up 1, sub-tasks: the eye foveates and the arm touches in part of the steps; looking "
             "drops once reaching is learnt",
             f"neither near 100% [D: final share in ({PART[0]:g}, {PART[1]:g})]; [D: final look ≤ {LOOK_DROP:g} × its peak]",
@@ -300,7 +301,8 @@ FINDINGS = [
     Finding("s2_low", "set-up 2: extrinsic and sub-tasks both stay low and do not differ",
             f"[D: medians < {LOW:g}]; Dunn not significant", _s2_low_alike),
     Finding("s2_tests", "set-up 2: the tests", "Kruskal-Wallis p < 0.0001; intrinsic > extrinsic p < 0.0001, intrinsic > "
-            "sub-tasks p < 0.01", _s2_tests),
+            "sub-tasks p < 0.01",
+            _tests(2, 0.0001, (("intrinsic", "extrinsic", 0.0001), ("intrinsic", "subtasks", 0.01)))),
     Finding("s2_subtasks_eye", "set-up 2: the sub-tasks eye locks on the distractor",
             f"[D: on it in ≥ {LOCKS:g} of the final test steps, more than on the food]", _s2_subtasks_eye),
     Finding("s2_intrinsic_eye", "set-up 2: the intrinsic eye looks at the distractor first, then at the food; looking "
