@@ -27,6 +27,8 @@
 #   CH6E1G4=1 configs/ch6_exp1_grail4g.toml (exp. 1's GRAIL4G rerun, merged into exp. 1 with `imjax merge
 #          --replace`), the same way, after them.
 #   CH6BENCH=1 `imjax bench ch6 $CH6BENCH_ARGS` ($OUT/bench_ch6.json).
+#   CH5BENCH=1 `imjax bench ch5 $CH5BENCH_ARGS` ($OUT/bench_ch5.json: MJX and the closed-form kinematics in one call).
+#   MJXDYN=1 scripts/profiling/mjx_dynamic_settings.py (mjx.step under other solver settings; $OUT/mjx_dynamic.txt).
 #   CH6FLAGS="FLAGS;FLAGS…" times `imjax bench ch6 --batches 60 --trials 3` under XLA's defaults and then under each
 #          set of XLA_FLAGS ($OUT/bench_ch6_flags0.json for the defaults, _flags1.json, …), before the runs;
 #          CH6XLA="FLAGS" runs the chapter-6 experiments under those XLA_FLAGS (compiler options: the same arrays);
@@ -105,6 +107,10 @@ fi
 [ -n "${CH5B:-}" ] && need_mujoco && resumable_part ch5_full_layout_b run configs/ch5_full_layout_b.toml
 [ -n "${CH3:-}" ] && resumable_part ch3_full run configs/ch3_full.toml
 [ -n "${CH3S:-}" ] && resumable_part ch3_sensitivity sweep sweeps/ch3_sensitivity.toml
+[ -n "${CH5BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch5 ${CH5BENCH_ARGS:-} --out "$OUT/bench_ch5.json" 2>&1 \
+  | grep -v -i warn | tee -a "$OUT/log.txt"
+[ -n "${MJXDYN:-}" ] && need_mujoco && python3 scripts/profiling/mjx_dynamic_settings.py 2>&1 | grep -v -i warn \
+  | tee "$OUT/mjx_dynamic.txt"
 [ -n "${CH6BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch6 ${CH6BENCH_ARGS:-} --out "$OUT/bench_ch6.json" 2>&1 \
   | grep -v -i warn | tee -a "$OUT/log.txt"
 [ -n "${CH5CAL:-}" ] && need_mujoco && resumable_part ch5_calibration run configs/ch5_calibration.toml
