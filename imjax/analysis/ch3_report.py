@@ -26,7 +26,6 @@ from imjax.analysis.run_info import (  # noqa: E402
     device_text,
     output_dirs,
     save_figure,
-    short_commits,
     wall_time_text,
     write_markdown,
 )
@@ -491,8 +490,7 @@ def study_table_lines(a: Analysis, variant: str) -> list[str]:
     columns = st.by_layout(a, analyse)
     views = {label: View(x, variant if x is a else "default") for label, x in columns.items()}
     rows = st.compare(FINDINGS, views, kind="")
-    notes = {label: f"{short_commits(x.run.manifest)}, {len(x.run.table)} replications:"
-             for label, x in columns.items()}
+    notes = st.run_notes(columns)
     return ["## Study vs imjax: the chapter's findings", "",
             "One row per finding of the study (docs/study_results.md), per set-up where the study gives it per "
             "set-up (set-up 2 has its own ordering: there the study finds extrinsic ≈ sub-tasks). Each reads the "

@@ -20,14 +20,13 @@ import numpy as np  # noqa: E402
 from scipy import stats  # noqa: E402
 
 from imjax.analysis import study_table  # noqa: E402
-from imjax.analysis.ch6_study import FINDINGS, first_goals  # noqa: E402
+from imjax.analysis.ch6_study import FINDINGS, first_goals, sphere_events  # noqa: E402
 from imjax.analysis.run_info import (  # noqa: E402
     device_text,
     figure_lines,
     git_commit_text,
     output_dirs,
     save_figure,
-    short_commits,
     wall_time_text,
     write_markdown,
 )
@@ -294,9 +293,7 @@ def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
 def presentations(m: dict, i: int, sphere: int) -> np.ndarray:
     """The ER-M activation from IR-V (the winner's v over the event's pixels, after learning) at each
     presentation of `sphere`'s event in replication i's training, in order."""
-    lit = m["trial_lit"][i].reshape(-1) > 0
-    which = m["trial_sphere"][i].reshape(-1)
-    return m["trial_erm_from_irv"][i].reshape(-1)[lit & (which == sphere)]
+    return m["trial_erm_from_irv"][i].reshape(-1)[sphere_events(m, i, sphere)]
 
 
 def figure_goal_formation(a: Analysis, fig_dir: Path, system: str) -> str:
@@ -521,8 +518,7 @@ def study_table_lines(a: Analysis) -> list[str]:
     rows = study_table.compare(FINDINGS, columns, kind="")
     measured = [r for r in rows if any(v["verdict"] != study_table.NOT_MEASURED for v in r["ours"].values())]
     others = [r["finding"] for r in rows if r not in measured]
-    notes = {label: f"{short_commits(x.run.manifest)}, {len(x.run.table)} replications:"
-             for label, x in columns.items()}
+    notes = study_table.run_notes(columns)
     L = ["## Study vs imjax", "",
          "One row per finding of the study's chapter 6 (docs/study_results.md) that this run's experiment can "
          "measure. Scores and tests are the table's below (Tukey HSD at the study's levels); an ordering counts "

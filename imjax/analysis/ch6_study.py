@@ -68,17 +68,24 @@ def sphere_roles(cfg, row: dict) -> list[str]:
     return out
 
 
-def formation_trials(m: dict, i: int, n_spheres: int) -> list[int | None]:
-    """Per sphere, the training trial (counted from 1) whose event of that sphere first took the winner's ER-M
-    activation from IR-V to the formation threshold (as figure_goal_formation marks it); None: never."""
+def sphere_events(m: dict, i: int, sphere: int) -> np.ndarray:
+    """The training trials (counted from 0) of replication i whose event was `sphere`'s, in order."""
     lit = m["trial_lit"][i].reshape(-1) > 0
-    which = m["trial_sphere"][i].reshape(-1)
-    high = m["trial_erm_from_irv"][i].reshape(-1) >= FORMATION_THRESHOLD
-    out = []
-    for k in range(n_spheres):
-        hit = np.flatnonzero(lit & (which == k) & high)
-        out.append(int(hit[0]) + 1 if hit.size else None)
-    return out
+    return np.flatnonzero(lit & (m["trial_sphere"][i].reshape(-1) == sphere))
+
+
+def formation(m: dict, i: int, sphere: int) -> tuple[int, int] | None:
+    """(training trial counted from 1, presentations of the event up to it) of the first event of `sphere` that
+    took the winner's ER-M activation from IR-V to the formation threshold (as figure_goal_formation marks it);
+    None: never."""
+    trials = sphere_events(m, i, sphere)
+    crossed = np.flatnonzero(m["trial_erm_from_irv"][i].reshape(-1)[trials] >= FORMATION_THRESHOLD)
+    return (int(trials[crossed[0]]) + 1, int(crossed[0]) + 1) if crossed.size else None
+
+
+def formation_trials(m: dict, i: int, n_spheres: int) -> list[int | None]:
+    """Per sphere, the training trial (from 1) its goal formed at (formation); None: never."""
+    return [None if f is None else f[0] for f in (formation(m, i, k) for k in range(n_spheres))]
 
 
 def first_goals(a) -> list[dict]:
@@ -157,16 +164,9 @@ def _exp1_experts(a) -> Measured:
 
 def _presentations_to_formation(a) -> list[int]:
     """Per GRAIL replication and sphere whose goal formed: how many presentations of its event it took (the
-    formation trial's included), ch6_report.formation_trials."""
-    m, out = a.run.metrics, []
-    for s in a.units:
-        for i in a.idx[s]:
-            lit = m["trial_lit"][i].reshape(-1) > 0
-            which = m["trial_sphere"][i].reshape(-1)
-            for k, t in enumerate(formation_trials(m, i, a.n_spheres)):
-                if t is not None:
-                    out.append(int(np.sum(lit[:t] & (which[:t] == k))))
-    return out
+    formation trial's included; formation)."""
+    found = (formation(a.run.metrics, i, k) for s in a.units for i in a.idx[s] for k in range(a.n_spheres))
+    return [f[1] for f in found if f is not None]
 
 
 def _formation_count(a) -> Measured:

@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
+from imjax.analysis.run_info import short_commits
+
 REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_MEASURED = "reproduced", "partly", "not reproduced", "not measured"
 
 
@@ -65,6 +67,11 @@ def by_layout(analysis, analyse: Callable[[Any], Any]) -> dict[str, Any]:
     companions = analysis.run.companions
     others = {label: analyse(run) for label, run in companions.get("layouts", {}).items()}
     return {companions.get("layout", "A" if others else "this run"): analysis, **others}
+
+
+def run_notes(analyses: dict[str, Any]) -> dict[str, str]:
+    """Per column, what its run is (markdown's line beside its counts): commit and replications."""
+    return {label: f"{short_commits(a.run.manifest)}, {len(a.run.table)} replications:" for label, a in analyses.items()}
 
 
 def compare(findings: list[Finding], analyses: dict[str, Any], kind: str = "layout") -> list[dict]:

@@ -33,6 +33,15 @@ def batch_sizes(text: str) -> list[int]:
     return [int(b) for b in text.split(",")]
 
 
+def training_text(r: dict, ratios: str = "") -> str:
+    """A timed training segment's line after its label: replication-steps/s, the sequential step and its ratio to
+    the empty loop (r["sequential_step_vs_empty_loop"]) with any further `ratios`, compile time, steps per trial."""
+    return (f"{r['replication_steps_per_second']:>13,.0f} replication-steps/s | sequential step "
+            f"{r['sequential_step_seconds'] * 1e6:8.1f} µs ({r['sequential_step_vs_empty_loop']:.1f}× the empty loop"
+            f"{', ' + ratios if ratios else ''}) | compile {r['compile_seconds']:.1f} s | "
+            f"{r['mean_steps_per_trial']:.0f} steps/trial")
+
+
 def same_arrays(a: dict, b: dict) -> bool:
     """Whether two runs' metrics (name -> array) are the same arrays, bit for bit."""
     import numpy as np

@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from imjax.bench import add_common, batch_sizes, write_json
+from imjax.bench import add_common, batch_sizes, training_text, write_json
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.engine.runner import device_description
 from imjax.envs import icub_reach
@@ -176,9 +176,7 @@ def main(args) -> dict:
             mjx_step = mjx_step or r["sequential_step_seconds"]
             r["ratio_step_vs_mjx_step"] = r["sequential_step_seconds"] / mjx_step
             out["training"].append(r)
-            print(f"DS training loop ({kinematics:11s}) batch {b:5d}: {r['replication_steps_per_second']:>13,.0f} "
-                  f"replication-steps/s | sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs "
-                  f"({r['sequential_step_vs_empty_loop']:.1f}× the empty loop, {r['ratio_step_vs_mjx_step']:.2f}× the MJX "
-                  f"step) | compile {r['compile_seconds']:.1f} s | {r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
+            print(f"DS training loop ({kinematics:11s}) batch {b:5d}: "
+                  + training_text(r, f"{r['ratio_step_vs_mjx_step']:.2f}× the MJX step"), flush=True)
     write_json(args.out, out)
     return out

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.bench import add_common, batch_sizes, same_arrays, write_json
+from imjax.bench import add_common, batch_sizes, same_arrays, training_text, write_json
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.core import rbf
 from imjax.engine import segment
@@ -202,10 +202,7 @@ def main(args) -> dict:
         for name, r in pair.items():
             r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
             out["training"].append(r)
-            print(f"{name:17s} training loop batch {b:5d}: {r['replication_steps_per_second']:>12,.0f} replication-steps/s | "
-                  f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs "
-                  f"({r['sequential_step_vs_empty_loop']:.1f}× the empty loop) | compile {r['compile_seconds']:.1f} s | "
-                  f"{r['mean_steps_per_trial']:.0f} steps/trial", flush=True)
+            print(f"{name:17s} training loop batch {b:5d}: " + training_text(r), flush=True)
         print(f"GRAIL / DS sequential step at batch {b}: {pair['GRAIL']['ratio_step_vs_ds']:.2f}×; GRAIL with "
               f"level 1 for only the replications with an event / for all in every step: "
               f"{pair['GRAIL']['ratio_step_vs_level1_every_step']:.2f}× (same arrays: "

@@ -164,22 +164,34 @@ class Moved(NamedTuple):
     hand: jnp.ndarray
 
 
+def _motion(state: EyeArmState, eye_delta, joint_delta, params: EyeArmParams):
+    """The eye and the arm after a command (models.md §2.1): the eye moved by eye_delta clipped to
+    ±eye_max_step, then to the table; the joints moved by joint_delta (degrees) within their limits ->
+    (eye, q, hand before, hand after)."""
+    x0, x1, y0, y1 = params.table
+    eye_delta = jnp.clip(eye_delta, -params.eye_max_step, params.eye_max_step)
+    eye = jnp.clip(state.eye + eye_delta, jnp.asarray([x0, y0]), jnp.asarray([x1, y1]))
+    q = arm2d.move(state.q, joint_delta)
+    return eye, q, arm2d.hand_position(state.q), arm2d.hand_position(q)
+
+
+def moves(state: EyeArmState, eye_delta, joint_delta, params: EyeArmParams) -> Moved:
+    """The eye's and the hand's displacements a command would make from `state` (step's, without the rest)."""
+    eye, _, hand_before, hand = _motion(state, eye_delta, joint_delta, params)
+    return Moved(eye - state.eye, hand - hand_before)
+
+
 def step(state: EyeArmState, eye_delta: jnp.ndarray, joint_delta: jnp.ndarray, grasp: jnp.ndarray,
          params: EyeArmParams, geom: Geometry) -> tuple[EyeArmState, Moved]:
     """One step (models.md §2.1). eye_delta in units (clipped to ±eye_max_step), joint_delta in degrees,
     grasp the thresholded grasp output."""
-    x0, x1, y0, y1 = params.table
-    eye_delta = jnp.clip(eye_delta, -params.eye_max_step, params.eye_max_step)
-    eye = jnp.clip(state.eye + eye_delta, jnp.asarray([x0, y0]), jnp.asarray([x1, y1]))
-    hand_before = arm2d.hand_position(state.q)
+    eye, q, hand_before, hand = _motion(state, eye_delta, joint_delta, params)
     touching = _near(hand_before, state.food, touch_distance(params, geom))
     grasp = jnp.asarray(grasp, bool)
     takes = grasp & ~state.held & touching
     held = grasp & (state.held | touching)
     grip_now = jnp.where(geom.snap, 0.0, state.food - hand_before)
     grip = jnp.where(takes, grip_now, state.grip)
-    q = arm2d.move(state.q, joint_delta)
-    hand = arm2d.hand_position(q)
     food = jnp.where(held, hand + grip, state.food)
     eaten = held & _inside(food, geom.mouth)
     fallen = ~held & ~_inside(food, params.table)

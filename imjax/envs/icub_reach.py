@@ -74,12 +74,12 @@ def same_side_arm(centre) -> int:
     return RIGHT if centre[1] >= 0 else LEFT
 
 
-@dataclass(frozen=True)
-class SphereSchedule:
+class SphereSchedule(NamedTuple):
     """What each sphere does over a run (§5.5); one entry per sphere, default: always there, lit by every
     touch. appears_at: the trial from which it is present (touchable, visible); active_from: the trial
     from which a touch lights it; light_probability: a touch lights it with this probability;
-    light_limit: it lights only on its first K lightings (0: no limit)."""
+    light_limit: it lights only on its first K lightings (0: no limit). Tuples in a world's config; arrays
+    [n] where a replication keeps its own (systems/grail.EventMemory.schedule)."""
 
     appears_at: tuple[int, ...]
     active_from: tuple[int, ...]
@@ -140,7 +140,7 @@ class WorldParams:
             raise ValueError(f"kinematics must be one of {KINEMATICS}, got {self.kinematics!r}")
         if self.sphere_schedule is None:
             object.__setattr__(self, "sphere_schedule", SphereSchedule.always(len(self.sphere_centres)))
-        if any(len(v) != len(self.sphere_centres) for v in vars(self.sphere_schedule).values()):
+        if any(len(v) != len(self.sphere_centres) for v in self.sphere_schedule):
             raise ValueError("sphere_schedule: one entry per sphere in each of its fields")
 
     @property
@@ -171,10 +171,9 @@ class ICubReach:
         self.hi = jnp.asarray(self.mj_model.jnt_range[:, 1], jnp.float32)
         self.spheres = jnp.asarray(params.sphere_centres, jnp.float32)
         self.substeps = max(1, round(params.dt / self.mj_model.opt.timestep))
-        self.tip_sites = [mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_SITE, f"{s}_index_tip")
-                          for s in icub_arms.SIDES]
-        self.closed_form = (icub_fk.ClosedFormFK(self.mj_model, tuple(f"{s}_index_tip" for s in icub_arms.SIDES))
-                            if params.kinematics == "closed_form" else None)
+        tips = tuple(f"{s}_index_tip" for s in icub_arms.SIDES)
+        self.tip_sites = [mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_SITE, t) for t in tips]
+        self.closed_form = icub_fk.ClosedFormFK(self.mj_model, tips) if params.kinematics == "closed_form" else None
 
     # -- kinematics -------------------------------------------------------------------------
     def fingertips(self, q) -> jnp.ndarray:

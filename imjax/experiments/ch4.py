@@ -12,6 +12,7 @@ kernel with one program per replication (imjax/kernels/ch4_segment.py).
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -307,9 +308,7 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
 
 def describe(cfg: Ch4Config, plan: Plan) -> str:
     """The line `imjax run` prints before the run."""
-    per = {}
-    for row in plan.table:
-        per[row["condition"]] = per.get(row["condition"], 0) + 1
+    per = Counter(row["condition"] for row in plan.table)
     return (f"[ch4] {plan.n_rows} replications ({', '.join(f'{c} {n}' for c, n in per.items())}; "
             f"{len(plan.groups)} program group(s)), {cfg.protocol.trials:,} trials each")
 

@@ -276,20 +276,23 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
                         _near(w.f0, w.f1, w.e0, w.e1, fovea_r + wp.food_radius), d_fovea,
                         _near(hx, hy, w.f0, w.f1, touch_r))
 
-    def world_step(w: _World, eye_d, joint_d, grasp, touch_r, snap, mouth):
-        """eye_arm.step -> (world, eaten, fallen, moved eye (x, y), moved hand (x, y))."""
+    def motion(w: _World, eye_d, joint_d):
+        """eye_arm._motion -> (eye x, y, joints q0, q1, hand before (x, y), hand after (x, y))."""
         x0, x1, y0, y1 = table
         ex = jnp.clip(w.e0 + jnp.clip(eye_d[0], -wp.eye_max_step, wp.eye_max_step), x0, x1)
         ey = jnp.clip(w.e1 + jnp.clip(eye_d[1], -wp.eye_max_step, wp.eye_max_step), y0, y1)
-        hbx, hby = arm2d.hand_xy(w.q0, w.q1)
+        q0 = jnp.clip(w.q0 + joint_d[0], arm2d.JOINT_LO, arm2d.JOINT_HI)
+        q1 = jnp.clip(w.q1 + joint_d[1], arm2d.JOINT_LO, arm2d.JOINT_HI)
+        return ex, ey, q0, q1, arm2d.hand_xy(w.q0, w.q1), arm2d.hand_xy(q0, q1)
+
+    def world_step(w: _World, eye_d, joint_d, grasp, touch_r, snap, mouth):
+        """eye_arm.step -> (world, eaten, fallen, moved eye (x, y), moved hand (x, y))."""
+        ex, ey, q0, q1, (hbx, hby), (hx, hy) = motion(w, eye_d, joint_d)
         touching = _near(hbx, hby, w.f0, w.f1, touch_r)
         takes = grasp & ~w.held & touching
         held = grasp & (w.held | touching)
         g0 = jnp.where(takes, jnp.where(snap, 0.0, w.f0 - hbx), w.g0)
         g1 = jnp.where(takes, jnp.where(snap, 0.0, w.f1 - hby), w.g1)
-        q0 = jnp.clip(w.q0 + joint_d[0], arm2d.JOINT_LO, arm2d.JOINT_HI)
-        q1 = jnp.clip(w.q1 + joint_d[1], arm2d.JOINT_LO, arm2d.JOINT_HI)
-        hx, hy = arm2d.hand_xy(q0, q1)
         f0 = jnp.where(held, hx + g0, w.f0)
         f1 = jnp.where(held, hy + g1, w.f1)
         eaten = held & _inside(f0, f1, mouth)
@@ -378,9 +381,10 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             joint_cmd = lambda os: [(2.0 * o - 1.0) * spec.joint_range for o in os]  # noqa: E731
             return o_e_n, o_a_n, eye_cmd(o_e_n), joint_cmd(o_a_n[:2]), grasp, (eye_cmd(o_e), joint_cmd(o_a[:2]))
 
-        def planned_moves(w: _World, moved_eye, moved_hand, command, grasp, touch_r, snap, mouth):
+        def planned_moves(w: _World, moved_eye, moved_hand, command):
             """DopamineSystem.planned_moves: the executed moves, or those of the command before its noise."""
-            _, _, _, cmd_eye, cmd_hand = world_step(w, *command, grasp, touch_r, snap, mouth)
+            ex, ey, _, _, (hbx, hby), (hx, hy) = motion(w, *command)
+            cmd_eye, cmd_hand = (ex - w.e0, ey - w.e1), (hx - hbx, hy - hby)
             pick = lambda c, m: tuple(jnp.where(before_noise, a, b) for a, b in zip(c, m))  # noqa: E731
             return pick(cmd_eye, moved_eye), pick(cmd_hand, moved_hand)
 
@@ -452,7 +456,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             o_a = [jax.nn.sigmoid(ab[j] + y) for j, y in enumerate((y0, y1, y2))]
             o_e_n, o_a_n, eye_d, joint_d, grasp, command = act(*k_act, o_e, o_a)
             w2, eaten, fallen, moved_eye, moved_hand = world_step(w, eye_d, joint_d, grasp, touch_r, snap, mouth)
-            moved_eye, moved_hand = planned_moves(w, moved_eye, moved_hand, command, grasp, touch_r, snap, mouth)
+            moved_eye, moved_hand = planned_moves(w, moved_eye, moved_hand, command)
 
             # P_t of each predictor from the pre-step sensors and the planned displacements (§2.3)
             args_p = event_args(sens, moved_eye, moved_hand)
@@ -504,8 +508,7 @@ def make_kernel(spec: d.DopamineSpec, trials_per_segment: int, row_chunk: int):
             o_a_x = [jax.nn.sigmoid(ab_new[j] + y_extra[j]) for j in range(3)]
             _, _, eye_dx, joint_dx, grasp_x, command_x = act(*k_eval, o_e_x, o_a_x)
             _, _, _, moved_eye_x, moved_hand_x = world_step(w2, eye_dx, joint_dx, grasp_x, touch_r, snap, mouth)
-            moved_eye_x, moved_hand_x = planned_moves(w2, moved_eye_x, moved_hand_x, command_x, grasp_x, touch_r, snap,
-                                                      mouth)
+            moved_eye_x, moved_hand_x = planned_moves(w2, moved_eye_x, moved_hand_x, command_x)
             args_x = event_args(sens2, moved_eye_x, moved_hand_x)
 
             # the predictors' updates (§2.3): the previous step's δ = A_t + γ_p P_t − P_{t−1} with a_{t−1}, then at a

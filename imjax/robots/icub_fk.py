@@ -49,11 +49,17 @@ def chain_of(model: mujoco.MjModel, site: str) -> Chain:
         if len(js) > 1 or any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in js):
             raise ValueError(f"body {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)!r}: the closed form takes "
                              "at most one hinge joint per body")
-        j = js[0] if js else None  # a static body: no rotation (index −1)
-        axis.append(model.jnt_axis[j] if js else (0.0, 0.0, 1.0))
-        anchor.append(model.jnt_pos[j] if js else (0.0, 0.0, 0.0))
-        index.append(model.jnt_qposadr[j] if js else -1)
-        ref.append(model.qpos0[model.jnt_qposadr[j]] if js else 0.0)
+        if js:
+            j = js[0]
+            axis.append(model.jnt_axis[j])
+            anchor.append(model.jnt_pos[j])
+            index.append(model.jnt_qposadr[j])
+            ref.append(model.qpos0[model.jnt_qposadr[j]])
+        else:  # a static body: no rotation (index −1)
+            axis.append((0.0, 0.0, 1.0))
+            anchor.append((0.0, 0.0, 0.0))
+            index.append(-1)
+            ref.append(0.0)
     f = lambda x: np.asarray(x, np.float32)  # noqa: E731
     return Chain(f(model.body_pos[bodies]), f([_quat_to_mat(model.body_quat[b]) for b in bodies]), f(axis), f(anchor),
                  np.asarray(index, np.int32), f(ref), f(model.site_pos[sid]))

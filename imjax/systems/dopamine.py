@@ -277,8 +277,7 @@ class DopamineSystem:
                       params: DopamineParams) -> eye_arm.Moved:
         """The predictors' planned displacements (§2.3): the step's executed moves, or (the before-noise variant,
         §2.5) the moves of the command before its noise from the same world, under the same clipping."""
-        _, commanded = eye_arm.step(world, act.eye_command, act.joint_command, act.grasp, self.spec.world,
-                                    params.geometry)
+        commanded = eye_arm.moves(world, act.eye_command, act.joint_command, self.spec.world)
         return jax.tree.map(lambda c, m: jnp.where(params.codings.displacement_before_noise, c, m), commanded, moved)
 
     def event_arguments(self, sens, eye_move, hand_move) -> tuple[jnp.ndarray, jnp.ndarray]:

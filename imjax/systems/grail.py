@@ -80,7 +80,7 @@ class EventMemory(NamedTuple):
     trials: jnp.ndarray  # int32: training trials finished since the run's start (the schedule's clock)
     given: jnp.ndarray  # bool: a DS or CS replication in GRAIL's group (Variant.given_goals): goal g is
     # touching sphere g, every trial learns, level 1 stays as it started
-    order: jnp.ndarray  # [n_spheres] int32: sphere k follows the schedule's entry order[k] (§5.5 exp. 3's swap)
+    schedule: icub_reach.SphereSchedule  # the replication's, as [n_spheres] arrays (§5.5 exp. 3: two entries swapped)
 
 
 class EventGoals:
@@ -105,23 +105,21 @@ class EventGoals:
     def n_spheres(self) -> int:
         return int(self.maps.shape[0])
 
-    def scheduled(self, order) -> icub_reach.SphereSchedule:
-        """The schedule as a replication's spheres follow it: sphere k takes entry order[k] of each field."""
-        return icub_reach.SphereSchedule(*(jnp.asarray(v)[order] for v in (
-            self.schedule.appears_at, self.schedule.active_from, self.schedule.light_probability,
-            self.schedule.light_limit)))
+    def scheduled(self, swapped) -> icub_reach.SphereSchedule:
+        """The schedule a replication's spheres follow, as arrays: the world's, or (swapped) with the swap pair's
+        entries traded; worked out once, at the replication's start."""
+        order = jnp.where(swapped, jnp.asarray(self.swapped_order), jnp.arange(self.n_spheres, dtype=jnp.int32))
+        return icub_reach.SphereSchedule(*(jnp.asarray(v)[order] for v in self.schedule))
 
     def init(self, key, n_goals, variant=None):
         """variant None: a GRAIL replication (goals formed from events), its spheres on the schedule as given."""
-        swapped = False if variant is None else variant.roles_swapped
-        order = jnp.where(swapped, jnp.asarray(self.swapped_order), jnp.arange(self.n_spheres, dtype=jnp.int32))
-        spheres = icub_reach.spheres_at_trial(icub_reach.spheres_init(self.n_spheres), self.scheduled(order),
-                                              jnp.int32(0))
+        schedule = self.scheduled(False if variant is None else variant.roles_swapped)
+        spheres = icub_reach.spheres_at_trial(icub_reach.spheres_init(self.n_spheres), schedule, jnp.int32(0))
         given = False if variant is None else variant.given_goals
         # the IR-V units: GRAIL4G's 4 inside 10-unit shapes (DS and CS, whose level 1 never learns: all)
         active = None if variant is None else variant.goal_mask | variant.given_goals
         return EventMemory(goal_formation.init(key, int(self.maps.shape[1]), n_goals, active), spheres,
-                           jnp.zeros((), jnp.int32), jnp.asarray(given, bool), order)
+                           jnp.zeros((), jnp.int32), jnp.asarray(given, bool), schedule)
 
     def learns(self, memory: EventMemory, goal):
         return memory.given | goal_formation.goal_formed(memory.goals, goal)
@@ -135,7 +133,7 @@ class EventGoals:
         touched = touches[arm] & memory.spheres.present
         given_achieved = indexing.take(touched, goal)
         u = jax.random.uniform(key, (self.n_spheres,))
-        lit = icub_reach.light_spheres(memory.spheres, self.scheduled(memory.order), touched, u, memory.trials)
+        lit = icub_reach.light_spheres(memory.spheres, memory.schedule, touched, u, memory.trials)
         spheres = jax.tree.map(lambda a, b: jnp.where(active, a, b), lit, memory.spheres)  # idle: as it was
         event = jnp.any(spheres.lit) & active
 
@@ -164,7 +162,7 @@ class EventGoals:
 
     def next_trial(self, memory: EventMemory, end):
         trials = memory.trials + end.astype(jnp.int32)
-        spheres = icub_reach.spheres_at_trial(memory.spheres, self.scheduled(memory.order), trials)
+        spheres = icub_reach.spheres_at_trial(memory.spheres, memory.schedule, trials)
         return memory._replace(spheres=jax.tree.map(lambda a, b: jnp.where(end, a, b), spheres, memory.spheres),
                                trials=trials)
 
