@@ -28,6 +28,8 @@ def field(default, *, range=None, choices=None, doc: str = ""):
         return dataclasses.field(default_factory=lambda: value, metadata=meta)
     if dataclasses.is_dataclass(default):
         return dataclasses.field(default_factory=lambda: default, metadata=meta)
+    if isinstance(default, dict):
+        return dataclasses.field(default_factory=lambda: dict(default), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
 
 
@@ -55,6 +57,11 @@ def _coerce(value: Any, tp, key: str):
         if not isinstance(value, dict):
             raise ConfigError(f"{key}: expected a table, got {type(value).__name__}")
         return from_dict(tp, value, prefix=key + ".")
+    if origin is dict:
+        key_type, value_type = typing.get_args(tp)
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a table, got {type(value).__name__} {value!r}")
+        return {_coerce(k, key_type, f"{key} (a key)"): _coerce(v, value_type, f"{key}.{k}") for k, v in value.items()}
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
@@ -157,6 +164,10 @@ def flatten(d: dict, prefix: str = "") -> dict:
 def _thaw(x):
     if isinstance(x, tuple):
         return [_thaw(v) for v in x]
+    if dataclasses.is_dataclass(x):
+        return to_dict(x)
+    if isinstance(x, dict):
+        return {k: _thaw(v) for k, v in x.items()}
     return x
 
 
@@ -176,16 +187,22 @@ def read_toml(path: str | Path) -> dict:
 
 def dumps_toml(d: dict, prefix: str = "") -> str:
     """A minimal TOML writer for resolved configs (tables, numbers, strings, bools, lists)."""
-    scalars, tables = [], []
+    scalars, tables, arrays = [], [], []
     for k, v in d.items():
         if isinstance(v, dict):
             tables.append((k, v))
+        elif isinstance(v, (list, tuple)) and v and all(isinstance(x, dict) for x in v):
+            arrays.append((k, v))  # an array of tables: [[k]]
         else:
             scalars.append(f"{k} = {_toml_value(v)}")
     out = "\n".join(scalars) + ("\n" if scalars else "")
     for k, v in tables:
         name = f"{prefix}{k}"
         out += f"\n[{name}]\n" + dumps_toml(v, prefix=name + ".")
+    for k, entries in arrays:
+        name = f"{prefix}{k}"
+        for entry in entries:
+            out += f"\n[[{name}]]\n" + dumps_toml(entry, prefix=name + ".")
     return out
 
 

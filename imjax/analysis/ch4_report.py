@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from imjax.analysis import ch4_companions, ch4_study, study_table  # noqa: E402
+from imjax.analysis import ch4_companions, ch4_study, ch4_user, study_table  # noqa: E402
 from imjax.analysis.ch4_scores import (  # noqa: E402
     NO_LR,
     NO_PREDICTOR,
@@ -85,17 +85,22 @@ class Analysis(NamedTuple):
     def label(self, c: str) -> str:
         return lr_label(self.lrs, self.best[c])
 
+    def eta(self, c: str, sep: str = "=") -> str:
+        """'η=0.05' at a condition's best η, 'no η' for one without a predictor (TD, RND, some user signals)."""
+        return "no η" if self.best[c] == NO_LR else f"η{sep}{self.label(c)}"
+
     def rows_of(self, c: str, lr_index: int) -> list[int]:
         """Table indices of a condition's replications at one learning rate."""
         return table_rows(self.run.table, c, lr_index)
 
     def family_with_references(self, family: str) -> list[str]:
-        """The conditions of a family (PE or PEI), then TD and RND where present."""
+        """The conditions of a family (PE, PEI or the user's signals), then TD and RND where present."""
         return [c for c in self.conditions if family_of(c) == family] + [c for c in NO_PREDICTOR if c in self.conditions]
 
     @property
     def predictor_conditions(self) -> list[str]:
-        return [c for c in self.conditions if c not in NO_PREDICTOR]
+        """The conditions with a learning rate η (a predictor)."""
+        return [c for c in self.conditions if self.best[c] != NO_LR]
 
     @property
     def panel_width(self) -> float:
@@ -104,8 +109,11 @@ class Analysis(NamedTuple):
 
     @property
     def families(self) -> list[str]:
-        """PE and PEI, those of them with a predictor condition in the run (one panel each)."""
-        return [f for f in ("PE", "PEI") if any(family_of(c) == f for c in self.predictor_conditions)] or ["PE"]
+        """PE, PEI and the user's signals, those of them with a condition in the run (one panel each)."""
+        return [f for f in FAMILY_TITLES if any(family_of(c) == f for c in self.conditions)] or ["PE"]
+
+
+FAMILY_TITLES = {"PE": "PE signals", "PEI": "PEI signals", "user": "your signals"}
 
 
 def tick(c: str) -> str:
@@ -169,6 +177,7 @@ def write_numbers(a: Analysis, run_dir: Path, beside: dict) -> None:
              "conditions_reaching_95": a.reaching, "kruskal_wallis_dunn": a.test, "learning_rise_best_lr": a.rise,
              "studys_analysis": a.study, "study_vs_imjax": beside["comparison"],
              **({"pei_modes": beside["pei_modes"]} if beside["pei_modes"] else {}),
+             **({"user_signals": beside["user_ranking"]} if beside["user_ranking"] else {}),
              "pei_mode": a.run.cfg.predictor.pei_mode}
     io.write_json(run_dir / "stats.json", stats)
 
@@ -183,9 +192,8 @@ def figure_trials_to_95_by_condition(a: Analysis, fig_dir: Path) -> None:
         cs = a.family_with_references(sig)
         score_bars(ax, cs, a.summary, a.cap)
         ax.set_xticks(range(len(cs)))
-        ax.set_xticklabels([f"{tick(c)}\n" + ("(no η)" if c in NO_PREDICTOR else f"(η={a.label(c)})") for c in cs],
-                           fontsize=7)
-        ax.set_title(f"{sig} signals: mean trials to 95% ± SD (best η)")
+        ax.set_xticklabels([f"{tick(c)}\n({a.eta(c)})" for c in cs], fontsize=7)
+        ax.set_title(f"{FAMILY_TITLES[sig]}: mean trials to 95% ± SD (best η)")
     axes[0, 0].set_ylabel(f"trials ({FINAL_NOTE})", fontsize=8)
     legend_room(axes[0, 0], a.summary, a.cap)
     save_figure(fig, fig_dir / "trials_to_95_by_condition.png", 120)
@@ -209,8 +217,8 @@ def figure_study_pooled_by_family(a: Analysis, fig_dir: Path) -> None:
         for ax in (bars_ax, box_ax):
             ax.set_xticks(range(len(cs)) if ax is bars_ax else range(1, len(cs) + 1))
             ax.set_xticklabels([f"{tick(c)}\n(n={pooled[c]['n']})" for c in cs], fontsize=7)
-        bars_ax.set_title(f"{family} signals, every η pooled: mean trials to 95% (± SD)")
-        box_ax.set_title(f"{family} signals, every η pooled: trials to 95% per replication")
+        bars_ax.set_title(f"{FAMILY_TITLES[family]}, every η pooled: mean trials to 95% (± SD)")
+        box_ax.set_title(f"{FAMILY_TITLES[family]}, every η pooled: trials to 95% per replication")
     axes[0, 0].set_ylabel(f"trials\n({FINAL_NOTE})", fontsize=8)
     legend_room(axes[0, 0], pooled, a.cap)
     axes[1, 0].set_ylabel("trials (box: quartiles and median; whiskers 1.5 IQR;\n"
@@ -268,7 +276,7 @@ def figure_best_worst(a: Analysis, fig_dir: Path, picks: dict[str, dict]) -> Non
             ax.plot(a.x_trials, mean_learn[i], label=f"{which}: {score}", color=colour)
         ax.axhline(0.95, color="k", ls=":", lw=0.8)
         ax.set_ylim(-0.02, 1.02)
-        ax.set_title(f"{c} ({'no η' if c in NO_PREDICTOR else f'η = {a.label(c)}'})", fontsize=9)
+        ax.set_title(f"{c} ({a.eta(c, ' = ')})", fontsize=9)
         ax.legend(fontsize=7, loc="best")
         ax.xaxis.set_major_formatter(THOUSANDS)
     for ax in list(axes.flat)[len(a.conditions):]:
@@ -325,8 +333,8 @@ def figure_boxplot_reaching(a: Analysis, fig_dir: Path) -> None:
 
 
 def curve_groups(a: Analysis) -> dict[str, list[str]]:
-    """The conditions of each curves figure: the PE family, the PEI family, and TD and RND."""
-    groups = {f: [c for c in a.conditions if family_of(c) == f] for f in ("PE", "PEI")}
+    """The conditions of each curves figure: the PE family, the PEI family, TD and RND, and the user's signals."""
+    groups = {f: [c for c in a.conditions if family_of(c) == f] for f in ("PE", "PEI", "user")}
     groups["TD_RND"] = [c for c in NO_PREDICTOR if c in a.conditions]
     return {name: cs for name, cs in groups.items() if cs}
 
@@ -348,8 +356,7 @@ def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
                 ax_p.plot(a.x_trials, sel_frac[idx][:, :, task].mean(axis=0), **kw)
             ax_p.plot(a.x_trials, sel_frac[idx][:, :, impossible].sum(axis=2).mean(axis=0), color="gray", ls="--",
                       label=f"the {len(impossible)} unreachable tasks (sum)")
-            eta = "no η" if c in NO_PREDICTOR else f"η = {a.label(c)}"
-            ax_s.set_ylabel(f"{c}\n{eta}, n = {len(idx)}", fontsize=9)  # the column's title names the quantity
+            ax_s.set_ylabel(f"{c}\n{a.eta(c, ' = ')}, n = {len(idx)}", fontsize=9)  # the column's title names the quantity
             ax_p.set_ylabel("selection frequency", fontsize=9)
             for ax in (ax_s, ax_p):
                 ax.set_ylim(-0.02, 1.02)
@@ -360,7 +367,7 @@ def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
         for ax in axes[-1]:
             ax.set_xlabel("training trials")
         height = fig.get_figheight()  # title, then the shared legend, then the panels (offsets in inches)
-        title = {"PE": "PE signals", "PEI": "PEI signals", "TD_RND": "TD and RND"}[name]
+        title = {**FAMILY_TITLES, "TD_RND": "TD and RND"}[name]
         at_best = "" if name == "TD_RND" else " at each condition's best η"
         fig.suptitle(f"{title}: learning and selection{at_best} (mean over replications)",
                      fontsize=11, y=1 - 0.08 / height, va="top")
@@ -399,9 +406,10 @@ def figure_td_condition(a: Analysis, fig_dir: Path) -> None:
 def figure_ranking(a: Analysis, fig_dir: Path) -> None:
     """Every condition ranked by its mean score at its best η."""
     fig, ax = plt.subplots(figsize=(8, 0.4 * len(a.ranking) + 1.5))
-    ax.barh(range(len(a.ranking)), [a.summary[c]["mean_score"] for c in a.ranking], color="tab:purple")
+    ax.barh(range(len(a.ranking)), [a.summary[c]["mean_score"] for c in a.ranking],
+            color=[ch4_user.USER_COLOUR if family_of(c) == "user" else ch4_user.OTHER_COLOUR for c in a.ranking])
     ax.set_yticks(range(len(a.ranking)))
-    ax.set_yticklabels([f"{c} (no η)" if c in NO_PREDICTOR else f"{c} (η={a.label(c)})" for c in a.ranking], fontsize=8)
+    ax.set_yticklabels([f"{c} ({a.eta(c)})" for c in a.ranking], fontsize=8)
     ax.invert_yaxis()
     ax.set_xlabel("mean trials to 95% (cap dotted: never)")
     ax.axvline(a.cap, color="gray", ls=":")
@@ -421,7 +429,8 @@ def beside_the_run(a: Analysis) -> dict:
     pei = analyse(pei_runs[0]) if pei_runs else None
     return {"comparison": study_table.compare(ch4_study.FINDINGS, layouts),
             "notes": {k: ch4_companions.layout_note(x, a) for k, x in layouts.items()},
-            "pei_analysis": pei, "pei_modes": ch4_companions.pei_modes_numbers(pei) if pei else None}
+            "pei_analysis": pei, "pei_modes": ch4_companions.pei_modes_numbers(pei) if pei else None,
+            "user_ranking": ch4_user.ranking(a)}
 
 
 def study_table_lines(beside: dict, smoke: bool = False) -> list[str]:
@@ -441,7 +450,7 @@ def study_table_lines(beside: dict, smoke: bool = False) -> list[str]:
 def pei_mode_text(a: Analysis) -> str:
     """The config's PEI mode, or the modes the conditions name (``PEI-TP:signed``) where they set their own."""
     modes = ch4_companions.pei_modes(a)
-    if not modes:
+    if not modes or not any(family_of(c) == "PEI" for c in a.conditions):
         return f"`{a.run.cfg.predictor.pei_mode}`"
     return "per condition (" + ", ".join(f"`{m}`" for m in modes) + ")"
 
@@ -468,6 +477,8 @@ def markdown(a: Analysis, picks: dict[str, dict], beside: dict) -> list[str]:
           f"{learnable} is ≥ 95%; {a.cap:,} if never (final success reported). "
           + censoring_text(a.cap, "the rank tests (Kruskal-Wallis, Dunn, Mann-Whitney: ties at the cap)"), "",
           "![workspace](figures/workspace.png)", ""]
+    if beside["user_ranking"]:
+        L += ch4_user.markdown_lines(beside["user_ranking"])
     L += study_table_lines(beside, smoke)
     L += ["## Scores at the best learning rate of each condition", "",
           "| rank | condition | best η | n | mean score | sd | median | reached 95% | final success |",
@@ -597,4 +608,6 @@ def write_report(run: SavedRun) -> str:
     figure_study_pooled_by_family(a, fig_dir)
     if beside["pei_analysis"]:
         ch4_companions.figure_pei_modes(beside["pei_analysis"], fig_dir)
+    if beside["user_ranking"]:
+        ch4_user.figure(beside["user_ranking"], fig_dir)
     return write_markdown(run_dir, markdown(a, picks, beside))

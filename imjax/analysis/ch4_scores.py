@@ -12,6 +12,8 @@ import numpy as np
 
 from imjax.analysis.scores import trials_covered, trials_to_criterion
 from imjax.analysis.stats import kruskal_dunn
+from imjax.core.signals import PEI_MODES
+from imjax.core.user_signals import is_user_name
 
 NO_PREDICTOR = ("TD", "RND")  # conditions without a learning-rate axis
 NO_LR = -1  # their lr_index in the replication table
@@ -69,8 +71,17 @@ def pooled_scores(rows: list[dict], conditions: list[str]) -> dict[str, np.ndarr
     return {c: np.array([r["score"] for r in rows if r["condition"] == c]) for c in conditions}
 
 
+def is_user_condition(condition: str) -> bool:
+    """Whether a condition is a user's signal ('module:function', or one of its points 'module:function[w=10]'),
+    not one of the study's (whose only colon is PEI's mode, 'PEI-TP:signed')."""
+    name = condition.split("[")[0]
+    return is_user_name(name) and not (name.startswith("PEI-") and name.rpartition(":")[2] in PEI_MODES)
+
+
 def family_of(condition: str) -> str | None:
-    """'PE' or 'PEI' for a predictor condition, None for TD and RND."""
+    """'PE' or 'PEI' for a predictor condition, 'user' for a user's signal, None for TD and RND."""
+    if is_user_condition(condition):
+        return "user"
     return condition.split("-")[0] if condition not in NO_PREDICTOR else None
 
 
@@ -88,8 +99,9 @@ def family_tests(scores: dict[str, np.ndarray]) -> dict[str, dict]:
 
 def held_out_best_lrs(rows: list[dict], conditions: list[str], n_choose: int) -> tuple[dict[str, int], dict]:
     """Each condition's best η chosen on its replications 0 … n_choose−1 (best_lrs on those), and the rows
-    of its other replications (rep ≥ n_choose) at that η; TD and RND, with no η to choose, keep all theirs."""
+    of its other replications (rep ≥ n_choose) at that η; TD, RND and the other conditions with no η to choose
+    keep all theirs."""
     chosen = best_lrs([r for r in rows if r["rep"] < n_choose], conditions)
     held_out = {c: [r for r in rows if r["condition"] == c and r["lr_index"] == chosen[c]
-                    and (c in NO_PREDICTOR or r["rep"] >= n_choose)] for c in conditions}
+                    and (chosen[c] == NO_LR or r["rep"] >= n_choose)] for c in conditions}
     return chosen, held_out

@@ -92,6 +92,17 @@ def train_group_step(system: GroupSystem, st, inputs, trials_per_segment: int):
     return jax.vmap(system.train_step, in_axes=(0, 0, None), axis_name=REPLICATIONS)(st, inputs, trials_per_segment)
 
 
+def train_groups(systems: dict[str, GroupSystem], states: dict, inputs: dict, trials_per_segment: int,
+                 steps_per_iteration: int = 1) -> dict:
+    """A segment's training of the groups in `states`: their replications step together in one while_loop
+    until all have done their trials_per_segment trials."""
+
+    def step(c):
+        return {g: train_group_step(systems[g], s, inputs[g], trials_per_segment) for g, s in c.items()}
+
+    return train_until_done(states, step, trials_per_segment, steps_per_iteration)
+
+
 def make_segment_fn(systems: dict[str, GroupSystem], trials_per_segment: int, test_trials: int,
                     steps_per_iteration: int = 1, trainer: Trainer | None = None):
     """segment(states, inputs, segment_index) -> (states, metrics), states / inputs / metrics being
@@ -103,15 +114,12 @@ def make_segment_fn(systems: dict[str, GroupSystem], trials_per_segment: int, te
     and its test (test_trials > 0) under the key fold_in(test_key, segment_index).
     """
 
-    def step(states, inputs):
-        return {g: train_group_step(systems[g], s, inputs[g], trials_per_segment) for g, s in states.items()}
-
     def segment(states, inputs, segment_index):
         states = {g: reset_block(systems[g], s) for g, s in states.items()}
         if trainer is not None:
             states = trainer(states, inputs)
         else:
-            states = train_until_done(states, lambda c: step(c, inputs), trials_per_segment, steps_per_iteration)
+            states = train_groups(systems, states, inputs, trials_per_segment, steps_per_iteration)
         metrics = {}
         for g, s in states.items():
             m = jax.vmap(systems[g].segment_metrics)(s)

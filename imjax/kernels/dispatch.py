@@ -3,6 +3,8 @@ grouping of its replications, resolved from the config's "auto" on the backend a
 
 from __future__ import annotations
 
+from imjax.engine import segment
+from imjax.engine.segment import GroupSystem
 from imjax.kernels import ch3_segment, ch4_segment
 from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
 from imjax.systems.predictor_families import KINDS
@@ -40,13 +42,23 @@ def group_name(grouping: str, family: str) -> str:
     return family
 
 
-def pallas_trainer(systems: dict[str, CoupledArmSystem], trials_per_segment: int):
-    """The engine's trainer (engine.segment.Trainer) that runs each group's training in one kernel."""
-    for system in systems.values():
-        ch4_segment.check_supported(system)
+def pallas_trainer(systems: dict[str, CoupledArmSystem], trials_per_segment: int,
+                   xla_groups: dict[str, GroupSystem] | None = None, steps_per_iteration: int = 1):
+    """The engine's trainer (engine.segment.Trainer) that runs each group's training in one kernel, except the
+    groups of xla_groups (group -> its GroupSystem: those with user signals, which the kernel does not run),
+    trained as the XLA loop does, in one while_loop of their own in the same segment."""
+    xla_groups = xla_groups or {}
+    for g, system in systems.items():
+        if g not in xla_groups:
+            ch4_segment.check_supported(system)
 
     def train(states, inputs):
-        return {g: ch4_segment.train_segment(systems[g], st, inputs[g], trials_per_segment) for g, st in states.items()}
+        out = {g: ch4_segment.train_segment(systems[g], st, inputs[g], trials_per_segment)
+               for g, st in states.items() if g not in xla_groups}
+        if xla_groups:
+            out.update(segment.train_groups(xla_groups, {g: states[g] for g in xla_groups}, inputs, trials_per_segment,
+                                            steps_per_iteration))
+        return {g: out[g] for g in states}
 
     return train
 

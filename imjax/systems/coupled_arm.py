@@ -1,6 +1,9 @@
 """Chapter-4 coupled system: 8 actor-critic experts, one per task, and a task selector driven by
 an IM signal (models.md §3.2-3.3), on the 2-D arm (§3.1).
 
+A group may also carry user signals (core/user_signals.py, docs/add_a_signal.md): a replication whose signal is
+SIGNAL_USER takes the value of the group's user function ``params.user_signal`` at the end of each trial.
+
 One replication is a ``ReplicationState``; ``train_step`` advances it by one arm step with
 auto-reset (a finished trial does its end-of-trial updates, draws the next task and resets the arm
 in the same step). A replication that has done its trials of the segment idles, unchanged.
@@ -14,11 +17,11 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from imjax.core import actor_critic, indexing, rbf, selector, signals
+from imjax.core import actor_critic, indexing, rbf, selector, signals, user_signals
 from imjax.envs import arm2d
 from imjax.systems.predictor_families import PredictorParams, TaskPredictors
 
-SIGNAL_PE, SIGNAL_PEI, SIGNAL_TD, SIGNAL_RND = 0, 1, 2, 3
+SIGNAL_PE, SIGNAL_PEI, SIGNAL_TD, SIGNAL_RND, SIGNAL_USER = 0, 1, 2, 3, 4
 
 # Every step draws all its random numbers at once, U[0, 1) uniforms in these slots (the Pallas kernel
 # draws the same slots one by one from the same Threefry stream): the motor noise of the two joints,
@@ -53,6 +56,8 @@ class SystemParams(NamedTuple):
     alpha: jnp.ndarray
     pei_mode: jnp.ndarray  # index into signals.PEI_MODES
     predictor: PredictorParams
+    user_signal: Any = None  # int32 index into the group's user signals (SIGNAL_USER); None: a group without any
+    user_params: Any = None  # [n] float32, that signal's parameters in its signature's order
 
 
 class TrialState(NamedTuple):
@@ -83,6 +88,7 @@ class ReplicationState(NamedTuple):
     trial: TrialState
     trials_done: jnp.ndarray  # int32, trials finished in the current segment
     block: BlockStats
+    outcomes: Any = None  # [n_tasks, 2T] attempt outcomes in the history's slots: groups with user signals only
 
 
 def block_init(n_tasks: int) -> BlockStats:
@@ -95,11 +101,13 @@ class CoupledArmSystem:
     """Builder of the pure functions of the chapter-4 system.
 
     kinds: the predictor kinds that can occur in the batch (none, tp, sp, sap, kb); static, it sets
-    the width of the predictor weights.
+    the width of the predictor weights. user: the user signals a replication of the group may use (static;
+    one case each in the step's choice of signal).
     """
 
-    def __init__(self, spec: ArmTaskSpec, kinds: tuple[str, ...]):
+    def __init__(self, spec: ArmTaskSpec, kinds: tuple[str, ...], user: tuple[user_signals.UserSignal, ...] = ()):
         self.spec = spec
+        self.user = tuple(user)
         self.predictors = TaskPredictors(spec.n_tasks, spec.state_grid, spec.state_action_grid, tuple(sorted(kinds)),
                                      spec.max_steps)
 
@@ -127,7 +135,8 @@ class CoupledArmSystem:
             selector_q=q_sel, predictor=predictor, history=signals.history_init(s.n_tasks, s.pei_window),
             trial=self._new_trial(jax.random.uniform(k_trial, (self._n_trial_uniforms,)), layout, q_sel,
                                   predictor, params),
-            trials_done=jnp.zeros((), jnp.int32), block=block_init(s.n_tasks))
+            trials_done=jnp.zeros((), jnp.int32), block=block_init(s.n_tasks),
+            outcomes=user_signals.outcomes_init(s.n_tasks, 2 * s.pei_window) if self.user else None)
 
     def train_step(self, st: ReplicationState, layout: arm2d.ObjectLayout, params: SystemParams,
                    trials_per_segment) -> ReplicationState:
@@ -170,10 +179,23 @@ class CoupledArmSystem:
         outcome = reached.astype(jnp.float32)
         error, pe, prediction = self.predictors.trial_end(pred_trial, outcome, params.predictor)
         uses_history = (params.signal == SIGNAL_PE) | (params.signal == SIGNAL_PEI)
+        if self.user:
+            uses_history = uses_history | (params.signal == SIGNAL_USER)
         history = signals.history_push(st.history, k, error, end & uses_history)
         signal = jnp.select(
             [params.signal == SIGNAL_PEI, params.signal == SIGNAL_TD, params.signal == SIGNAL_RND],
             [signals.pei(history, k, params.pei_mode), td_sum / t.astype(jnp.float32), 0.0], pe)
+        outcomes = st.outcomes
+        if self.user:
+            outcomes = user_signals.outcomes_push(outcomes, indexing.take(st.history.count, k), k, outcome,
+                                                  end & uses_history)
+            count = indexing.take(history.count, k)
+            inputs = user_signals.SignalInputs(
+                outcome, prediction, error, pe, td_sum, t, user_signals.newest_first(indexing.take(history.errors, k), count),
+                user_signals.newest_first(indexing.take(outcomes, k), count), count)
+            user_value = jnp.select([params.user_signal == j for j in range(len(self.user))],
+                                    [u(inputs, params.user_params) for u in self.user], 0.0)
+            signal = jnp.where(params.signal == SIGNAL_USER, user_value, signal)
         learns_selection = (params.signal != SIGNAL_RND).astype(jnp.float32)
         q_sel = selector.update(st.selector_q, k, signal, params.alpha, end_f * learns_selection)
 
@@ -194,7 +216,7 @@ class CoupledArmSystem:
         new_key = jnp.where(active, jax.random.key_data(key), st.key)
         return st._replace(key=new_key, experts=experts, selector_q=q_sel, predictor=predictor,
                            history=history, trial=trial, trials_done=st.trials_done + end.astype(jnp.int32),
-                           block=block)
+                           block=block, outcomes=outcomes)
 
     # -- tests -------------------------------------------------------------------------------
     def test_success(self, experts: actor_critic.ExpertState, key: jax.Array, layout: arm2d.ObjectLayout,

@@ -27,7 +27,7 @@ for r in full:
         rows.append(r)
 plan = ch4.build_plan(cfg, rows)
 state = plan.init_fn(*plan.init_args)
-systems = ch4.group_systems(ch4.task_spec(cfg), [r.condition for r in rows], plan.groups)
+systems = ch4.group_systems(ch4.task_spec(cfg), cfg, [r.condition for r in rows], plan.groups)
 for g, system in systems.items():
     st, inp = state[g], plan.inputs[g]
     def ref_train(st, n):

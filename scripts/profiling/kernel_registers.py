@@ -65,7 +65,7 @@ def capture(group: str, layout, out: Path) -> Path:
         rows = list({r.condition: r for r in ch4.replication_table(cfg)}.values())
         plan = ch4.build_plan(cfg, rows)
         state = plan.init_fn(*plan.init_args)
-        system = ch4.group_systems(ch4.task_spec(cfg), [r.condition for r in rows], plan.groups)[group]
+        system = ch4.group_systems(ch4.task_spec(cfg), cfg, [r.condition for r in rows], plan.groups)[group]
 
         def segment(s, inp):
             return ch4_segment.train_segment(system, s, inp, 500, interpret=False)
