@@ -319,7 +319,8 @@ def _assert_width_plan_lowers():
 
     plan = _kernel_plans(500, 1)[1]
     state = plan.init_fn(*plan.init_args)
-    for g, system in ch4.group_systems(ArmTaskSpec(), ch4.Ch4Config(), [r["condition"] for r in plan.table], plan.groups).items():
+    conditions = [r["condition"] for r in plan.table]
+    for g, system in ch4.group_systems(ArmTaskSpec(), ch4.Ch4Config(), conditions, plan.groups).items():
         def fn(s, inp, system=system):
             return ch4_segment.train_segment(system, s, inp, 500, interpret=False)
 

@@ -60,8 +60,9 @@ def ranking(a) -> dict | None:
     bounds = np.cumsum([0] + [len(pooled[c]) for c in conditions])
     mean_rank = {c: float(ranks[bounds[i]:bounds[i + 1]].mean()) for i, c in enumerate(conditions)}
     order = sorted(conditions, key=lambda c: (pooled[c].mean(), -reached[c]))
-    summary = {c: {"n": int(pooled[c].size), "mean_score": float(pooled[c].mean()), "median_score": float(np.median(pooled[c])),
-                   "reached_fraction": reached[c], "mean_rank": mean_rank[c], "rank": order.index(c) + 1,
+    summary = {c: {"n": int(pooled[c].size), "mean_score": float(pooled[c].mean()),
+                   "median_score": float(np.median(pooled[c])), "reached_fraction": reached[c],
+                   "mean_rank": mean_rank[c], "rank": order.index(c) + 1,
                    "source": source[c]} for c in conditions}
     versus = {}
     for u in users:

@@ -21,7 +21,7 @@ import itertools
 import zlib
 from collections import Counter
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 from typing import NamedTuple
 
 import jax
@@ -270,12 +270,12 @@ def user_points(cfg: Ch4Config) -> dict[str, UserPoint]:
     return points
 
 
-@lru_cache(maxsize=None)
+@cache
 def _load_signal(name: str) -> user_signals.UserSignal:
     return user_signals.load(name)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _check_signal(signal: user_signals.UserSignal, values: tuple, capacity: int) -> None:
     """user_signals.check once per signal, points and capacity (a config is validated at every override)."""
     user_signals.check(signal, [dict(v) for v in values], capacity)
