@@ -220,14 +220,21 @@ def _toml_value(v) -> str:
 
 def override(obj, dotted: str, value):
     """A new config with the field at dotted path (e.g. "predictor.lrs") replaced, re-validated."""
+    return override_many(obj, {dotted: value})
+
+
+def override_many(obj, changes: dict):
+    """A new config with each field at a dotted path replaced, validated once with all of them (so that fields
+    that must agree, e.g. chapter 4's conditions and signals, may change together)."""
     d = to_dict(obj)
-    node = d
-    parts = dotted.split(".")
-    for p in parts[:-1]:
-        if p not in node or not isinstance(node[p], dict):
+    for dotted, value in changes.items():
+        node = d
+        parts = dotted.split(".")
+        for p in parts[:-1]:
+            if p not in node or not isinstance(node[p], dict):
+                raise ConfigError(f"unknown key {dotted}")
+            node = node[p]
+        if parts[-1] not in node:
             raise ConfigError(f"unknown key {dotted}")
-        node = node[p]
-    if parts[-1] not in node:
-        raise ConfigError(f"unknown key {dotted}")
-    node[parts[-1]] = value
+        node[parts[-1]] = value
     return from_dict(type(obj), d)

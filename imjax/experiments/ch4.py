@@ -223,7 +223,7 @@ class Ch4Config:
             points = user_points(self)
         except user_signals.SignalError as e:
             raise ConfigError(str(e)) from None
-        clash = sorted(set(points) & set(self.conditions))
+        clash = sorted({p for p, up in points.items() if p != up.signal} & set(self.conditions))
         if clash:
             raise ConfigError(f"conditions: {clash[0]!r} is both a condition and a parameter point of a user signal")
 

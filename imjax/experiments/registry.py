@@ -125,6 +125,4 @@ def config_from_dict(data: dict, overrides: dict | None = None, source: str = "c
     if name not in EXPERIMENTS:
         raise ConfigError(f"{source}: key 'experiment' must be one of {sorted(EXPERIMENTS)}, got {name!r}")
     cfg = cfgmod.from_dict(get(name).resolve("config"), data)
-    for key, value in (overrides or {}).items():
-        cfg = cfgmod.override(cfg, key, value)
-    return cfg
+    return cfgmod.override_many(cfg, overrides) if overrides else cfg

@@ -8,6 +8,8 @@
 #   CH4B=1 the same on layout B (configs/ch4_full_layout_b.toml): $OUT/ch4_full_layout_b.tgz.
 #   PEI=1  sweeps/ch4_pei_modes.toml at full scale: $OUT/ch4_pei_modes.tgz (pieces too). A chapter-4 part starts only when
 #          the time left covers it (NEED_S, default 240 s); each part comes back only once complete.
+#   CH4U=1 / CH4UB=1 sweeps/ch4_competence_progress.toml / _b.toml (issue 45: a user signal at the study's scale, on
+#          the XLA path), started or continued the way CH3 below is (resumable_part: carry its pieces).
 #   CH5=1  results/ch5/ch5_full/config.toml, the same way as CH3 below (resumable_part: carry its pieces).
 #   CH5B=1 configs/ch5_full_layout_b.toml (issue 16's layout B) as runs/ch5_full_layout_b, the same way.
 #   CH3BENCH=1 `imjax bench ch3 --step-kernel xla,pallas` (batches 1, 64, 360: the XLA loop and the Pallas kernel on
@@ -144,6 +146,8 @@ wait
 [ -n "${CH4:-}" ] && ch4_part ch4_full run configs/ch4_full.toml
 [ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run configs/ch4_full_layout_b.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml
+[ -n "${CH4U:-}" ] && resumable_part ch4_competence_progress sweep sweeps/ch4_competence_progress.toml
+[ -n "${CH4UB:-}" ] && resumable_part ch4_competence_progress_b sweep sweeps/ch4_competence_progress_b.toml
 if [ -n "${JAXCACHE:-}" ]; then
   tar czf /tmp/jax_cache.tgz -C /tmp jax_cache
   [ "$(stat -c %s /tmp/jax_cache.tgz)" -lt 15000000 ] && cp /tmp/jax_cache.tgz "$OUT/"

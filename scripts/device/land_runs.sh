@@ -8,6 +8,8 @@
 #   ch4_full, ch4_full_layout_b, ch4_pei_modes -> results/ch4/NAME    ch5_full, ch5_full_layout_b -> results/ch5/NAME
 #   ch5_calibration -> results/ch5_calibration    ch3_full, ch3_sensitivity -> results/ch3/NAME
 #   ch6_exp1, ch6_exp2, ch6_exp3, ch6_exp1_pei_positive -> results/ch6/NAME
+#   ch4_competence_progress, ch4_competence_progress_b -> results/ch4/user_signals/NAME, with a report_with.toml
+#   whose [rank_with] names the committed 14-condition run of the same layout (issue 45)
 # The pieces of an unfinished run (NAME.tgz.part-* of a resumable run) are not results: carry them into the
 # next call in .carry/. Once chapter 4's layout B and PEI modes are both there, results/ch4/ch4_full/
 # report_with.toml names them (issue 15); once chapter 5's layout B is, results/ch5/ch5_full/report_with.toml
@@ -17,7 +19,8 @@ dir=${1:?usage: land_runs.sh DIR (the folder holding the call\'s .tgz files)}
 [ -d "$dir" ] || { echo "land_runs.sh: no folder $dir" >&2; exit 2; }
 declare -A TARGET=([ch4_full]=ch4 [ch4_full_layout_b]=ch4 [ch4_pei_modes]=ch4 [ch5_full]=ch5 [ch5_full_layout_b]=ch5 [ch5_calibration]=.
                    [ch3_full]=ch3 [ch3_sensitivity]=ch3 [ch6_exp1]=ch6 [ch6_exp2]=ch6 [ch6_exp3]=ch6
-                   [ch6_exp1_pei_positive]=ch6)
+                   [ch6_exp1_pei_positive]=ch6 [ch4_competence_progress]=ch4/user_signals
+                   [ch4_competence_progress_b]=ch4/user_signals)
 landed=0
 for name in "${!TARGET[@]}"; do
   tgz=""
@@ -47,6 +50,14 @@ if [ -f results/ch4/ch4_full_layout_b/manifest.json ] && [ -f results/ch4/ch4_pe
     > results/ch4/ch4_full/report_with.toml
   echo "wrote results/ch4/ch4_full/report_with.toml"
 fi
+# a user signal's run is ranked against the committed 14 conditions of its layout (issue 45)
+for name in ch4_competence_progress ch4_competence_progress_b; do
+  dest=results/ch4/user_signals/$name; base=ch4_full; [[ $name == *_b ]] && base=ch4_full_layout_b
+  if [ -f "$dest/manifest.json" ] && [ ! -f "$dest/report_with.toml" ]; then
+    printf '[rank_with]\n%s = "../../%s"\n' "$base" "$base" > "$dest/report_with.toml"
+    echo "wrote $dest/report_with.toml"
+  fi
+done
 if [ -f results/ch5/ch5_full_layout_b/manifest.json ] && [ ! -f results/ch5/ch5_full/report_with.toml ]; then  # issue 16: the symmetric layout's report sets B beside it
   printf 'layout = "A"\n[layouts]\nB = "../ch5_full_layout_b"\n' > results/ch5/ch5_full/report_with.toml
   echo "wrote results/ch5/ch5_full/report_with.toml"
