@@ -219,13 +219,10 @@ class Ch4Config:
                 raise ConfigError(f"signals: {name!r} is not a user signal in conditions {list(self.conditions)}")
         if len(set(named)) != len(named):
             raise ConfigError("signals: each signal may have one [[signals]] table")
-        try:
-            points = user_points(self)
+        try:  # (a point's name, signal[p=v], is no condition name: the two cannot clash)
+            user_points(self)
         except user_signals.SignalError as e:
             raise ConfigError(str(e)) from None
-        clash = sorted({p for p, up in points.items() if p != up.signal} & set(self.conditions))
-        if clash:
-            raise ConfigError(f"conditions: {clash[0]!r} is both a condition and a parameter point of a user signal")
 
 
 class UserPoint(NamedTuple):

@@ -79,7 +79,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
     _record("ch4", "chapter 4 (models.md §3): 14 IM signals select among 8 actor-critic experts on a 2-D arm", "ch4",
             "Ch4Config", "imjax.analysis.ch4_report:write_report",
             bench=("imjax.bench.ch4", "chapter 4: replication-steps/s of the training loop against a plain NumPy loop"),
-            configs=("configs/ch4_smoke.toml", "configs/ch4_full.toml"), parts_by=("conditions", "condition", ())),
+            configs=("configs/ch4_smoke.toml", "configs/ch4_full.toml"), parts_by=("conditions", "condition", ("signals",))),
     _record("ch4_calibration", "chapter 4's object layout (models.md §3.1): trials to 95% of one expert per candidate",
             "ch4_calibration", "CalibrationConfig", "imjax.analysis.calibration:write_report",
             configs=("configs/ch4_calibration_smoke.toml", "configs/ch4_calibration.toml", "configs/ch4_calibration_b.toml"),

@@ -9,6 +9,7 @@ import numpy as np
 
 from imjax import config as cfgmod
 from imjax.config import ConfigError
+from imjax.core import user_signals
 from imjax.engine import distributed, lock, run, store
 from imjax.engine.store import SavedRun
 from imjax.experiments import registry
@@ -207,8 +208,11 @@ def merge_runs(run_dirs: list[Path], out: Path, overwrite: bool = False, replace
             if value in owner:
                 replaced[value] = str(parts[owner[value]].run_dir)
             owner[value] = i
-    rows = [(i, r) for value, i in owner.items() for r, row in enumerate(parts[i].table) if row[row_key] == value]
-    merged = cfgmod.override(first.cfg, field, list(owner))
+    rows = [(i, r) for value, i in owner.items() for r, row in enumerate(parts[i].table)
+            if user_signals.is_point_of(row[row_key], value)]  # the value's rows: itself, or its parameter points
+    tables = {f: [cfgmod.to_dict(t) for v, i in owner.items() for t in getattr(parts[i].cfg, f) if t.name == v]
+              for f in may_differ if any(hasattr(t, "name") for p in parts for t in getattr(p.cfg, f))}
+    merged = cfgmod.override_many(first.cfg, {field: list(owner), **tables})  # each value's tables (ch4's signals)
     prepare_run_dir(out, resume=False, overwrite=overwrite, check_only=True)  # every refusal before any write
     with lock.hold(out):
         prepare_run_dir(out, resume=False, overwrite=overwrite)
