@@ -203,6 +203,8 @@ def test_held_out_best_lr_is_chosen_on_the_first_replications_and_scored_on_the_
     assert scores["PE-TP"].tolist() == [700, 800]  # η 1 on replications 2-3
     assert scores["PEI-TP"].tolist() == [350, 450]
     assert scores["RND"].tolist() == [990, 1000, 980, 1000]  # no η to choose: every replication
+    # one replication per η (a quick look at a config): nothing is held out, and no error
+    assert held_out_best_lrs([r for r in rows if r["rep"] == 0], conditions, n_choose=0) == ({}, {c: [] for c in conditions})
 
 
 def test_censored_scores_are_drawn_as_censored():

@@ -100,7 +100,9 @@ def family_tests(scores: dict[str, np.ndarray]) -> dict[str, dict]:
 def held_out_best_lrs(rows: list[dict], conditions: list[str], n_choose: int) -> tuple[dict[str, int], dict]:
     """Each condition's best η chosen on its replications 0 … n_choose−1 (best_lrs on those), and the rows
     of its other replications (rep ≥ n_choose) at that η; TD, RND and the other conditions with no η to choose
-    keep all theirs."""
+    keep all theirs. n_choose = 0 (one replication per η): nothing is held out, ({}, no rows)."""
+    if n_choose < 1:
+        return {}, {c: [] for c in conditions}
     chosen = best_lrs([r for r in rows if r["rep"] < n_choose], conditions)
     held_out = {c: [r for r in rows if r["condition"] == c and r["lr_index"] == chosen[c]
                     and (chosen[c] == NO_LR or r["rep"] >= n_choose)] for c in conditions}

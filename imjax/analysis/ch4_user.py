@@ -87,9 +87,10 @@ def markdown_lines(r: dict) -> list[str]:
          + (f" (the others from {', '.join(f'`{x}`' for x in sources)}, report_with.toml's rank_with)" if sources else "")
          + ". Rank 1 is the lowest mean trials to 95% (censored at the cap, "
          f"{r['cap']:,}). " + (f"Kruskal-Wallis over all of them: H = {kw['H']:.1f}, df = {kw['df']}, p = {kw['p']:.2g}; "
-                               if kw else "No Kruskal-Wallis test (all scores equal or one condition); ")
-         + f"then Dunn's test (Bonferroni) of each of your signals against each other condition: faster / slower "
-         f"where p < {ALPHA} (by mean rank), like otherwise.", "",
+                               f"then Dunn's test (Bonferroni) of each of your signals against each other condition: "
+                               f"faster / slower where p < {ALPHA} (by mean rank), like otherwise."
+                               if kw else "No Kruskal-Wallis test (all scores equal, or one condition), so no Dunn's "
+                               "test: every verdict is \"like\"."), "",
          "| condition | rank | n | mean trials to 95% | median | reached 95% | "
          + " | ".join(f"vs `{u}`" for u in users) + " |",
          "|---|---|---|---|---|---|" + "---|" * len(users)]
