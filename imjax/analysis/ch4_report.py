@@ -25,6 +25,7 @@ from imjax.analysis.ch4_scores import (  # noqa: E402
     family_of,
     family_tests,
     held_out_best_lrs,
+    is_user_condition,
     learnable_success,
     lr_label,
     pooled_scores,
@@ -356,7 +357,8 @@ def figure_curves_best_lr(a: Analysis, fig_dir: Path) -> None:
                 ax_p.plot(a.x_trials, sel_frac[idx][:, :, task].mean(axis=0), **kw)
             ax_p.plot(a.x_trials, sel_frac[idx][:, :, impossible].sum(axis=2).mean(axis=0), color="gray", ls="--",
                       label=f"the {len(impossible)} unreachable tasks (sum)")
-            ax_s.set_ylabel(f"{c}\n{a.eta(c, ' = ')}, n = {len(idx)}", fontsize=9)  # the column's title names the quantity
+            row_label = tick(c) if is_user_condition(c) else c  # a user signal's module on a line of its own
+            ax_s.set_ylabel(f"{row_label}\n{a.eta(c, ' = ')}, n = {len(idx)}", fontsize=9)  # the column's title: the quantity
             ax_p.set_ylabel("selection frequency", fontsize=9)
             for ax in (ax_s, ax_p):
                 ax.set_ylim(-0.02, 1.02)

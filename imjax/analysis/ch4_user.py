@@ -133,6 +133,7 @@ def figure(r: dict, fig_dir: Path) -> None:
     ax.barh([np.nan], [np.nan], color=USER_COLOUR, label="your signals")
     ax.barh([np.nan], [np.nan], color=OTHER_COLOUR, label="the other conditions")
     ax.barh([np.nan], [np.nan], color="0.5", hatch=CENSORED_HATCH, edgecolor="white", label=CENSORED_BAR)
-    ax.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.5 / (0.77 * fig.get_figheight())), ncol=3,
+              frameon=False)  # below the axis label, clear of the bars
     ax.set_title("Your signals ranked among the conditions (rank 1 at the top)", fontsize=10)
     save_figure(fig, fig_dir / "user_signals_ranking.png", 120)
