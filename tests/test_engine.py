@@ -54,10 +54,14 @@ def test_batch_equals_single_runs(reference):
             np.testing.assert_array_equal(single.metrics[k][0], v[i], err_msg=f"{k} row {i}")
 
 
-def test_resume_equals_uninterrupted(tmp_path, reference):
+def test_resume_equals_uninterrupted(tmp_path, reference, monkeypatch):
+    from imjax.engine import runner
+
     plan = ch4.build_plan(SMALL)
+    # the manifest names the commit checked out as the call starts, not one the checkout moved on to later
+    monkeypatch.setattr(runner, "git_commit", lambda: "later" if (tmp_path / "r" / "checkpoint.npz").exists() else "start")
     part = run(plan, tmp_path / "r", progress=False, max_segments=2, checkpoint_every=1, config_text="x")
-    assert part.segments_done == 2 and not part.manifest["complete"]
+    assert part.segments_done == 2 and not part.manifest["complete"] and part.manifest["git_commit"] == "start"
     ints = [k for k, v in reference.metrics.items() if v.dtype.kind in "iu"]
     with np.load(tmp_path / "r" / "checkpoint.npz") as z:  # its metrics packed, as metrics_compact.npz is
         assert ints and all(f"metric_{k}.dtype" in z.files and z[f"metric_{k}"].itemsize < 4 for k in ints)

@@ -461,6 +461,7 @@ def run(plan: Plan, run_dir: Path | None = None, *, resume: bool = False, overwr
 
 def _run_locked(plan, run_dir, resume, overwrite, checkpoint_every, devices, progress, config_text, max_segments,
                 should_stop, seed, max_seconds, t_start) -> RunResult:
+    commit = git_commit()  # the code this call runs: HEAD as it starts (a checkout may move on during a long run)
     fingerprint = config_fingerprint(plan, config_text)
     main = distributed.is_main()
     progress = progress and main
@@ -531,7 +532,7 @@ def _run_locked(plan, run_dir, resume, overwrite, checkpoint_every, devices, pro
     loop_seconds = time.perf_counter() - t_loop
     metrics = stack_metrics(metrics_list)
     manifest = {
-        "experiment": plan.name, "seed": seed, "git_commit": git_commit(), "versions": versions(),
+        "experiment": plan.name, "seed": seed, "git_commit": commit, "versions": versions(),
         "device": device_description(runner.devices), "n_replications": plan.n_rows,
         "segments_done": segments_done, "n_segments": plan.n_segments,
         "trials_per_segment": plan.trials_per_segment, "compile_seconds": runner.compile_seconds,
