@@ -10,6 +10,7 @@ import json
 import re
 from pathlib import Path
 
+from imjax.analysis.ch4_scores import is_user_condition
 from imjax.analysis.run_info import device_text, wall_seconds
 from imjax.config import read_toml
 from imjax.engine import io
@@ -34,7 +35,7 @@ def _title(report: str) -> str:
 def _label(run_dir: Path) -> str:
     """What sets the run apart: its layout (its report_with.toml's own label), the variant folder it is kept in
     (variants/NAME/), what its config sweeps beyond the study's conditions (chapter 3's §2.5 variants, chapter
-    4's PEI modes); '-' for none."""
+    4's PEI modes, its user signals); '-' for none."""
     out = []
     with_file = run_dir / "report_with.toml"
     layout = str(read_toml(with_file).get("layout") or "") if with_file.exists() else ""
@@ -46,8 +47,12 @@ def _label(run_dir: Path) -> str:
     cfg = read_toml(run_dir / "config.toml") if (run_dir / "config.toml").exists() else {}
     if len(cfg.get("variants", [])) > 1:
         out.append(f"{len(cfg['variants'])} §2.5 variants")
-    if any(":" in c for c in cfg.get("conditions", [])):
+    conditions = cfg.get("conditions", [])
+    if any(":" in c and not is_user_condition(c) for c in conditions):
         out.append("PEI modes")
+    users = [c for c in conditions if is_user_condition(c)]
+    if users:
+        out.append("user signal " + ", ".join(c.rpartition(":")[2] for c in users))
     return "; ".join(out) or "-"
 
 
