@@ -171,14 +171,19 @@ def test_a_signal_from_a_file_and_the_config_round_trip(tmp_path, monkeypatch):
 
 def test_history_ring_newest_first():
     """After 6 pushes into a ring of 4 (slots 0 1 2 3 0 1), newest first is the values 6 5 4 3; after 2, 2 1 0 0."""
+    from imjax.core import signals
+
+    def before(count):  # the error ring as it is before the push: its count says the slot
+        return signals.ErrorHistory(jnp.zeros((1, 4)), jnp.asarray([count], jnp.int32))
+
     outcomes = user_signals.outcomes_init(1, 4)
     for i in range(6):
-        outcomes = user_signals.outcomes_push(outcomes, jnp.int32(i), 0, jnp.float32(i + 1), jnp.bool_(True))
+        outcomes = user_signals.outcomes_push(outcomes, before(i), 0, jnp.float32(i + 1), jnp.bool_(True))
         if i == 1:
             np.testing.assert_array_equal(user_signals.newest_first(outcomes[0], 2), [2, 1, 0, 0])
     np.testing.assert_array_equal(outcomes[0], [5, 6, 3, 4])
     np.testing.assert_array_equal(user_signals.newest_first(outcomes[0], 6), [6, 5, 4, 3])
-    kept = user_signals.outcomes_push(outcomes, jnp.int32(6), 0, jnp.float32(9), jnp.bool_(False))
+    kept = user_signals.outcomes_push(outcomes, before(6), 0, jnp.float32(9), jnp.bool_(False))
     np.testing.assert_array_equal(kept, outcomes)  # a gated-off push changes nothing
 
 

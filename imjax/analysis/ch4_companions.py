@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from imjax import config as cfgmod  # noqa: E402
-from imjax.analysis.ch4_scores import is_user_condition, pooled_scores  # noqa: E402
+from imjax.analysis.ch4_scores import names_pei_mode, pooled_scores  # noqa: E402
 from imjax.analysis.run_info import save_figure  # noqa: E402
 from imjax.analysis.score_plots import FINAL_NOTE, score_bars  # noqa: E402
 from imjax.analysis.stats import kruskal_dunn  # noqa: E402
@@ -43,7 +43,7 @@ def modes_by_predictor(a) -> dict[str, list[str]]:
     """'PEI-TP' -> ['PEI-TP:abs', 'PEI-TP:signed', …]: the conditions of a PEI-mode run per predictor."""
     out: dict[str, list[str]] = {}
     for c in a.conditions:
-        if ":" in c and not is_user_condition(c):
+        if names_pei_mode(c):
             out.setdefault(c.split(":")[0], []).append(c)
     return out
 

@@ -71,11 +71,16 @@ def pooled_scores(rows: list[dict], conditions: list[str]) -> dict[str, np.ndarr
     return {c: np.array([r["score"] for r in rows if r["condition"] == c]) for c in conditions}
 
 
+def names_pei_mode(condition: str) -> bool:
+    """Whether a condition is one of the study's PEI conditions with its mode fixed ('PEI-TP:signed')."""
+    return condition.startswith("PEI-") and condition.rpartition(":")[2] in PEI_MODES
+
+
 def is_user_condition(condition: str) -> bool:
     """Whether a condition is a user's signal ('module:function', or one of its points 'module:function[w=10]'),
     not one of the study's (whose only colon is PEI's mode, 'PEI-TP:signed')."""
     name = condition.split("[")[0]
-    return is_user_name(name) and not (name.startswith("PEI-") and name.rpartition(":")[2] in PEI_MODES)
+    return is_user_name(name) and not names_pei_mode(name)
 
 
 def family_of(condition: str) -> str | None:

@@ -10,7 +10,7 @@ import json
 import re
 from pathlib import Path
 
-from imjax.analysis.ch4_scores import is_user_condition
+from imjax.analysis.ch4_scores import is_user_condition, names_pei_mode
 from imjax.analysis.run_info import device_text, wall_seconds
 from imjax.config import read_toml
 from imjax.engine import io
@@ -48,7 +48,7 @@ def _label(run_dir: Path) -> str:
     if len(cfg.get("variants", [])) > 1:
         out.append(f"{len(cfg['variants'])} §2.5 variants")
     conditions = cfg.get("conditions", [])
-    if any(":" in c and not is_user_condition(c) for c in conditions):
+    if any(names_pei_mode(c) for c in conditions):
         out.append("PEI modes")
     users = [c for c in conditions if is_user_condition(c)]
     if users:

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.core import indexing
+from imjax.core import signals
 
 
 class SignalError(ValueError):
@@ -75,11 +75,10 @@ def outcomes_init(n_tasks: int, capacity: int) -> jnp.ndarray:
     return jnp.zeros((n_tasks, capacity), jnp.float32)
 
 
-def outcomes_push(outcomes: jnp.ndarray, count_before, k, outcome, gate) -> jnp.ndarray:
-    """Record task k's attempt outcome in slot count_before % capacity (signals.history_push's slot)."""
-    row = indexing.take(outcomes, k)
-    slot = (jnp.arange(outcomes.shape[1]) == count_before % outcomes.shape[1]) & gate
-    return indexing.set_at(outcomes, k, jnp.where(slot, outcome, row))
+def outcomes_push(outcomes: jnp.ndarray, history: signals.ErrorHistory, k, outcome, gate) -> jnp.ndarray:
+    """Record task k's attempt outcome in the slot where signals.history_push records its error (history: the
+    error ring before that push, whose counts say the slot)."""
+    return signals.history_push(history._replace(errors=outcomes), k, outcome, gate).errors
 
 
 def newest_first(row: jnp.ndarray, count) -> jnp.ndarray:

@@ -432,7 +432,7 @@ def build_plan(cfg: Ch4Config, rows: list[Replication] | None = None) -> Plan:
                                                     jax.default_backend())
     p = cfg.protocol
     trainer_of = None
-    xla_groups = sorted({group_of(cfg, grouping, r.condition) for r in rows} & user_groups(cfg, rows, grouping))
+    xla_groups = sorted(user_groups(cfg, rows, grouping))
     if step_kernel == "pallas":
         trainer_of = lambda groups: dispatch.pallas_trainer(  # noqa: E731
             {g: s.system for g, s in groups.items()}, p.trials_per_segment,

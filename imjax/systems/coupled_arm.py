@@ -187,8 +187,7 @@ class CoupledArmSystem:
             [signals.pei(history, k, params.pei_mode), td_sum / t.astype(jnp.float32), 0.0], pe)
         outcomes = st.outcomes
         if self.user:
-            outcomes = user_signals.outcomes_push(outcomes, indexing.take(st.history.count, k), k, outcome,
-                                                  end & uses_history)
+            outcomes = user_signals.outcomes_push(outcomes, st.history, k, outcome, end & uses_history)
             count = indexing.take(history.count, k)
             inputs = user_signals.SignalInputs(
                 outcome, prediction, error, pe, td_sum, t, user_signals.newest_first(indexing.take(history.errors, k), count),
