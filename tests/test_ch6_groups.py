@@ -58,18 +58,19 @@ def _segments(plan, with_state=False):
 
 def test_skipping_level_1_in_quiet_steps_changes_no_array(monkeypatch):
     """Level 1 (event map, matching, learning) runs for only the replications that see an event in a step
-    (replications.only_where), and steps in which no trial ends skip the next trial's start candidates'
-    kinematics (a 0-or-1-iteration loop on whether any replication of the engine's vmapped group has one): the
+    (replications.only_where), and steps in which no trial ends skip a trial's end (its selector, TP, history and
+    record updates and the next trial's draw with its start candidates' kinematics: a 0-or-1-iteration loop on
+    whether any replication of the engine's vmapped group has one, icub_goal_expert.TRIAL_END_SKIP): the
     same metrics and final state (IR-V and ER-M weights included), bit for bit, as computing both for every
     replication in every step; the run has events (lit trials), trial ends and quiet steps."""
     cfg = ch6.Ch6Config(systems=("GRAIL",), replications=3, world=ch6.Ch6World(sphere_radius=0.1),  # touched often
                         protocol=ch5.Ch5Protocol(trials=8, trials_per_segment=8, test_trials_per_goal=0, max_steps=150))
     # no test phase: both skips are in train_step alone (test_success computes level 1 its own way)
     skipping = _segments(ch6.build_plan(cfg), with_state=True)
-    assert ch6.build_system(cfg).start_touch_skip  # on the CPU both skips are on by default
+    assert ch6.build_system(cfg).trial_end_skip  # on the CPU both skips are on by default
     monkeypatch.setattr(grail, "QUIET_STEP_SKIP", False)
-    monkeypatch.setattr(ge, "START_TOUCH_SKIP", False)
-    assert not ch6.build_system(cfg).goals.quiet_step_skip and not ch6.build_system(cfg).start_touch_skip
+    monkeypatch.setattr(ge, "TRIAL_END_SKIP", False)
+    assert not ch6.build_system(cfg).goals.quiet_step_skip and not ch6.build_system(cfg).trial_end_skip
     every_step = _segments(ch6.build_plan(cfg), with_state=True)
     assert 0 < skipping["trial_lit"].sum() < skipping["trial_steps"].sum()
     for key in every_step:

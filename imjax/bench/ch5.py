@@ -5,8 +5,12 @@
   steps per iteration of a jitted fori_loop;
 - the same world stepped by MuJoCo's C library: ``mujoco.rollout`` (dynamic, batch of B, threads)
   and a Python loop of ``mj_kinematics`` (kinematic, one replication), for the ratios;
-- the whole DS training loop (train step with learning and auto-reset) at each batch size:
-  replication-steps/s over one timed segment, sequential step, compile time, mean steps per trial.
+- the dynamic backend also with its joint limits out of mjx.step's solver (world.dynamic_limits = "clip"),
+  against mujoco.rollout of the model as compiled;
+- the whole DS training loop (train step with learning and auto-reset) at each batch size under each speed
+  setting of STEP_SETTINGS: replication-steps/s over one timed segment, the sequential step and its ratio to
+  the empty while_loop iteration and to the earlier XLA step timed in the same call, whether its arrays are
+  the earlier step's, compile time, mean steps per trial.
 """
 
 from __future__ import annotations
@@ -20,11 +24,12 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from imjax.bench import add_common, batch_sizes, training_text, write_json
+from imjax.bench import add_common, batch_sizes, same_arrays, training_text, write_json
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.engine.runner import device_description
 from imjax.envs import icub_reach
 from imjax.experiments import ch5
+from imjax.systems import icub_goal_expert as ge
 
 
 def _timed(fn, *args):
@@ -102,16 +107,30 @@ def mujoco_kinematic_loop_steps_per_second(world: icub_reach.ICubReach, steps: i
     return {"steps": steps, "seconds": seconds, "control_steps_per_second": steps / seconds}
 
 
-def training_loop(batch: int, trials: int, max_steps: int, kinematics: str = "mjx") -> dict:
-    """DS training: one warm-up and one timed segment of `trials` trials of at most max_steps steps, the
-    fingertips from `kinematics` (world.kinematics)."""
+# (label, world.kinematics, icub_goal_expert.TRIAL_END_SKIP, engine.steps_per_iteration): the earlier XLA step first
+# (MJX's fingertips, no skip, one step per loop iteration: the GPU's step before issue 43), then the speed settings
+STEP_SETTINGS = (("earlier XLA step", "mjx", False, 1), ("trial-end skip", "mjx", True, 1),
+                 ("trial-end skip, 2 steps per iteration", "mjx", True, 2),
+                 ("closed-form kinematics", "closed_form", False, 1))
+
+
+def training_loop(batch: int, trials: int, max_steps: int, setting: tuple = STEP_SETTINGS[0]) -> tuple[dict, dict]:
+    """DS training: one warm-up and one timed segment of `trials` trials of at most max_steps steps under the
+    speed `setting` (a row of STEP_SETTINGS): (figures, the timed segment's metrics by row)."""
+    label, kinematics, trial_end_skip, steps_per_iteration = setting
     cfg = ch5.Ch5Config(systems=("DS",), replications=batch,
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps),
-                        world=ch5.Ch5World(kinematics=kinematics))
-    figures, rows = time_training_segment(ch5.build_plan(cfg))
-    return {**figures, "trials_per_segment": trials, "max_steps": max_steps,
-            "mean_steps_per_trial": float(rows["trial_steps"].mean())}
+                        world=ch5.Ch5World(kinematics=kinematics),
+                        engine=ch5.Ch5Engine(steps_per_iteration=steps_per_iteration))
+    ge.TRIAL_END_SKIP = trial_end_skip  # read when the system is built
+    try:
+        plan = ch5.build_plan(cfg)
+    finally:
+        ge.TRIAL_END_SKIP = None
+    figures, rows = time_training_segment(plan)
+    return {**figures, "setting": label, "kinematics": kinematics, "trials_per_segment": trials,
+            "max_steps": max_steps, "mean_steps_per_trial": float(rows["trial_steps"].mean())}, rows
 
 
 def add_arguments(p) -> None:
@@ -131,6 +150,7 @@ def main(args) -> dict:
     kin = icub_reach.ICubReach()
     closed = icub_reach.ICubReach(icub_reach.WorldParams(kinematics="closed_form"), model=kin.mj_model)
     dyn = icub_reach.ICubReach(icub_reach.WorldParams(backend="dynamic"), model=kin.mj_model)
+    dyn_clip = icub_reach.ICubReach(icub_reach.WorldParams(backend="dynamic", dynamic_limits="clip"), model=kin.mj_model)
     floor = empty_loop_seconds()
     print(f"empty while_loop iteration: {floor * 1e6:.2f} µs", flush=True)
     out = {"device": dev, "jax": jax.__version__, "mujoco": mujoco.__version__, "empty_loop_iteration_seconds": floor,
@@ -148,10 +168,11 @@ def main(args) -> dict:
     dynamic_batches = batches if args.dynamic_batches is None else batch_sizes(args.dynamic_batches)
     for b in batches:
         mjx_step = None
-        for name, world in (("kinematic", kin), ("closed-form", closed), ("dynamic", dyn)):
-            if name == "dynamic" and b not in dynamic_batches:
+        for name, world in (("kinematic", kin), ("closed-form", closed), ("dynamic", dyn), ("dynamic, clip", dyn_clip)):
+            dynamic = name.startswith("dynamic")
+            if dynamic and b not in dynamic_batches:
                 continue
-            r = world_steps_per_second(world, b, args.world_steps if name != "dynamic" else max(1, args.world_steps // 10))
+            r = world_steps_per_second(world, b, args.world_steps if not dynamic else max(1, args.world_steps // 10))
             r["backend"] = name
             r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
             mjx_step = mjx_step or r["sequential_step_seconds"]  # the kinematic backend's, with mjx.kinematics
@@ -160,23 +181,25 @@ def main(args) -> dict:
             rollout_b = next(x for x in out["mujoco_rollout"] if x["batch"] == b)
             r["ratio_vs_mujoco_rollout"] = r["control_steps_per_second"] / rollout_b["control_steps_per_second"]
             out["world"].append(r)
-            print(f"MJX world, {name:11s} batch {b:5d}: {r['control_steps_per_second']:>13,.0f} control steps/s | "
+            print(f"MJX world, {name:13s} batch {b:5d}: {r['control_steps_per_second']:>13,.0f} control steps/s | "
                   f"sequential step {r['sequential_step_seconds'] * 1e6:8.1f} µs ({r['sequential_step_vs_empty_loop']:.1f}× "
                   f"the empty loop, {r['ratio_step_vs_mjx_kinematic_step']:.2f}× the MJX kinematic step) | "
                   f"compile {r['compile_seconds']:.1f} s | "
                   f"{r['ratio_vs_mujoco_kinematic_loop']:,.1f}× MuJoCo kinematic loop, "
                   f"{r['ratio_vs_mujoco_rollout']:,.2f}× mujoco.rollout", flush=True)
     for b in batches:
-        mjx_step = None
-        for kinematics in icub_reach.KINEMATICS:  # MJX's first: the earlier XLA step, then the closed form
-            r = training_loop(b, args.trials, args.max_steps, kinematics)
-            r["kinematics"] = kinematics
+        earlier = earlier_rows = None
+        for setting in STEP_SETTINGS:
+            r, rows = training_loop(b, args.trials, args.max_steps, setting)
+            if earlier is None:
+                earlier, earlier_rows = r, rows
             r["ratio_vs_mujoco_kinematic_loop"] = r["replication_steps_per_second"] / ref_kin["control_steps_per_second"]
             r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
-            mjx_step = mjx_step or r["sequential_step_seconds"]
-            r["ratio_step_vs_mjx_step"] = r["sequential_step_seconds"] / mjx_step
+            r["ratio_step_vs_earlier_xla_step"] = r["sequential_step_seconds"] / earlier["sequential_step_seconds"]
+            r["same_arrays_as_earlier_xla_step"] = same_arrays(rows, earlier_rows)
             out["training"].append(r)
-            print(f"DS training loop ({kinematics:11s}) batch {b:5d}: "
-                  + training_text(r, f"{r['ratio_step_vs_mjx_step']:.2f}× the MJX step"), flush=True)
+            print(f"DS {setting[0]:38s} batch {b:5d}: " + training_text(
+                r, f"{r['ratio_step_vs_earlier_xla_step']:.2f}× the earlier XLA step, same arrays: "
+                   f"{r['same_arrays_as_earlier_xla_step']}"), flush=True)
     write_json(args.out, out)
     return out

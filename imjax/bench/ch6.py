@@ -3,18 +3,17 @@
 - level 1 alone (systems/grail.EventGoals.step: the touch's lighting, the event map, goal matching and
   goal formation) at each batch size: B steps per iteration of a jitted fori_loop, every step an event
   (the costly case), µs per sequential step;
-- the GRAIL and the DS training loops on the chapter-6 world (a touch of any sphere ends a trial) at each
-  batch size: replication-steps/s over one timed segment, sequential step, compile time; GRAIL's cost as
-  a ratio to DS's measured in the same call; the empty while_loop iteration (the loop floor);
-- exp. 1's six systems (batch // 6 replications each) as the run's one group, as a ratio to GRAIL alone;
+- the DS and GRAIL training loops on the chapter-6 world (a touch of any sphere ends a trial) and exp. 1's six
+  systems (batch // 6 replications each) as the run's one group, at each batch size and under each speed
+  setting of STEP_SETTINGS: replication-steps/s over one timed segment, the sequential step and its ratio to the
+  empty while_loop iteration (the loop floor) and to the earlier XLA step (every skip off, one step per loop
+  iteration: the GPU's step before issue 43) timed in the same call, and whether its arrays are the earlier
+  step's (the skips give the same arrays; an unrolled body may round otherwise); GRAIL with the closed-form
+  kinematics (robots/icub_fk.py) against its MJX step;
 - with --from-run DIR: instead of the above, steps of a chapter-6 run's group from its checkpoint (the state a
   long run is in: trained weights, its rates of events and trial ends), with the CPU's speed settings as the
   runs use them and each turned off (grail.QUIET_STEP_SKIP, rbf.ONE_HOT_OUTER_PRODUCT), the same arrays
-  every way (checked);
-- GRAIL with level 1 computed for every replication in every step (grail.QUIET_STEP_SKIP off), as the ratio
-  of GRAIL's step running level 1 for only the replications that see an event (the other lines) to it: the
-  same arrays either way (the runs skip on the CPU only: systems/grail.py), which the bench checks on its
-  backend.
+  every way (checked).
 """
 
 from __future__ import annotations
@@ -40,6 +39,7 @@ from imjax.engine.runner import (
 )
 from imjax.experiments import ch5, ch6, registry, runs
 from imjax.systems import grail
+from imjax.systems import icub_goal_expert as ge
 
 EXP1_SYSTEMS = ch6.Ch6Config().systems  # exp. 1's six (§5.5)
 
@@ -70,18 +70,33 @@ def level1_step_seconds(goals: grail.EventGoals, batch: int, steps: int) -> dict
             "sequential_step_seconds": seconds / steps, "replication_steps_per_second": batch * steps / seconds}
 
 
+# (label, icub_goal_expert.TRIAL_END_SKIP, grail.QUIET_STEP_SKIP, engine.steps_per_iteration): the earlier XLA step
+# first (every skip off, one step per loop iteration: the GPU's step before issue 43), then the speed settings
+STEP_SETTINGS = (("earlier XLA step", False, False, 1), ("trial-end skip", True, False, 1),
+                 ("trial-end + quiet-step skips", True, True, 1), ("trial-end skip, 2 steps per iteration", True, False, 2))
+
+
 def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int,
-                  kinematics: str = "mjx") -> tuple[dict, dict]:
+                  kinematics: str = "mjx", setting: tuple = STEP_SETTINGS[0]) -> tuple[dict, dict]:
     """One warm-up and one timed segment of `trials` trials (at most max_steps steps) of one system, or of
     several (batch // len(systems) replications each, one group: experiments/ch6.py), with the fingertips from
-    `kinematics` (world.kinematics): (figures, the timed segment's metrics by row)."""
+    `kinematics` (world.kinematics) and the speed `setting` (a row of STEP_SETTINGS): (figures, the timed
+    segment's metrics by row)."""
     systems = (system,) if isinstance(system, str) else system
+    label, trial_end_skip, quiet_step_skip, steps_per_iteration = setting
     cfg = ch6.Ch6Config(systems=systems, replications=max(batch // len(systems), 1),
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps),
-                        world=ch6.Ch6World(kinematics=kinematics))
-    figures, rows = time_training_segment(ch6.build_plan(cfg))
-    return {**figures, "system": "+".join(systems), "trials_per_segment": trials, "max_steps": max_steps,
+                        world=ch6.Ch6World(kinematics=kinematics),
+                        engine=ch5.Ch5Engine(steps_per_iteration=steps_per_iteration))
+    ge.TRIAL_END_SKIP, grail.QUIET_STEP_SKIP = trial_end_skip, quiet_step_skip  # read when the system is built
+    try:
+        plan = ch6.build_plan(cfg)
+    finally:
+        ge.TRIAL_END_SKIP = grail.QUIET_STEP_SKIP = None
+    figures, rows = time_training_segment(plan)
+    return {**figures, "system": "+".join(systems), "setting": label, "kinematics": kinematics,
+            "trials_per_segment": trials, "max_steps": max_steps,
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}, rows
 
 
@@ -173,45 +188,31 @@ def main(args) -> dict:
               f"{r['sequential_step_seconds'] * 1e6:8.1f} µs | {r['replication_steps_per_second']:>12,.0f} "
               f"replication-steps/s | compile {r['compile_seconds']:.1f} s", flush=True)
     for b in batches:
-        grail.QUIET_STEP_SKIP = True  # read when the plan's system is built: here both ways, whatever the backend
-        try:
-            pair = {"DS": training_loop("DS", b, args.trials, args.max_steps)[0]}
-            pair["GRAIL"], skip_rows = training_loop("GRAIL", b, args.trials, args.max_steps)
-            if b >= len(EXP1_SYSTEMS):  # exp. 1's six systems as the run's one group
-                pair["exp1"] = training_loop(EXP1_SYSTEMS, b, args.trials, args.max_steps)[0]
-            closed, closed_rows = training_loop("GRAIL", b, args.trials, args.max_steps, kinematics="closed_form")
-            grail.QUIET_STEP_SKIP = False
-            every, every_rows = training_loop("GRAIL", b, args.trials, args.max_steps)
-        finally:
-            grail.QUIET_STEP_SKIP = None
-        # the skip is a speed choice only: on this backend too (XLA may compile a branch otherwise than inline)
-        pair["GRAIL"]["same_arrays_as_level1_every_step"] = same_arrays(skip_rows, every_rows)
-        pair["GRAIL"]["ratio_step_vs_ds"] = pair["GRAIL"]["sequential_step_seconds"] / pair["DS"]["sequential_step_seconds"]
-        pair["GRAIL_level1_every_step"] = {**every, "system": "GRAIL, level 1 in every step"}
-        pair["GRAIL"]["ratio_step_vs_level1_every_step"] = (pair["GRAIL"]["sequential_step_seconds"]
-                                                            / every["sequential_step_seconds"])
-        if "exp1" in pair:
-            pair["exp1"]["ratio_step_vs_grail"] = (pair["exp1"]["sequential_step_seconds"]
-                                                   / pair["GRAIL"]["sequential_step_seconds"])
-        # the closed-form fingertips (robots/icub_fk.py) against the MJX step measured here, the earlier XLA step
-        closed |= {"system": "GRAIL, closed-form kinematics", "ratio_step_vs_mjx_step": (
-            closed["sequential_step_seconds"] / pair["GRAIL"]["sequential_step_seconds"]),
-            "same_trial_outcomes_as_mjx": same_arrays({k: v for k, v in skip_rows.items() if k.startswith("trial_")},
-                                                      {k: v for k, v in closed_rows.items() if k.startswith("trial_")})}
-        pair["GRAIL_closed_form"] = closed
-        for name, r in pair.items():
-            r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
-            out["training"].append(r)
-            print(f"{name:17s} training loop batch {b:5d}: " + training_text(r), flush=True)
-        print(f"GRAIL / DS sequential step at batch {b}: {pair['GRAIL']['ratio_step_vs_ds']:.2f}×; GRAIL with "
-              f"level 1 for only the replications with an event / for all in every step: "
-              f"{pair['GRAIL']['ratio_step_vs_level1_every_step']:.2f}× (same arrays: "
-              f"{pair['GRAIL']['same_arrays_as_level1_every_step']})", flush=True)
-        if "exp1" in pair:
-            print(f"exp. 1's six systems in one group / GRAIL alone at batch {b}: "
-                  f"{pair['exp1']['ratio_step_vs_grail']:.2f}×", flush=True)
-        print(f"GRAIL with the closed-form kinematics / with MJX's at batch {b}: "
-              f"{closed['ratio_step_vs_mjx_step']:.2f}× (same trial outcomes: {closed['same_trial_outcomes_as_mjx']})",
-              flush=True)
+        systems = [("DS", "DS"), ("GRAIL", "GRAIL")] + ([("exp1", EXP1_SYSTEMS)] if b >= len(EXP1_SYSTEMS) else [])
+        for name, system in systems:
+            earlier = earlier_rows = None
+            for setting in STEP_SETTINGS:
+                r, rows = training_loop(system, b, args.trials, args.max_steps, setting=setting)
+                if earlier is None:
+                    earlier, earlier_rows = r, rows
+                r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
+                r["ratio_step_vs_earlier_xla_step"] = r["sequential_step_seconds"] / earlier["sequential_step_seconds"]
+                r["same_arrays_as_earlier_xla_step"] = same_arrays(rows, earlier_rows)
+                out["training"].append(r)
+                print(f"{name:5s} {setting[0]:38s} batch {b:5d}: " + training_text(
+                    r, f"{r['ratio_step_vs_earlier_xla_step']:.2f}× the earlier XLA step, same arrays: "
+                       f"{r['same_arrays_as_earlier_xla_step']}"), flush=True)
+            if name == "GRAIL":  # the closed-form fingertips (robots/icub_fk.py) against the MJX step, same settings
+                closed, closed_rows = training_loop(system, b, args.trials, args.max_steps, kinematics="closed_form")
+                closed["sequential_step_vs_empty_loop"] = closed["sequential_step_seconds"] / floor
+                closed["ratio_step_vs_earlier_xla_step"] = (closed["sequential_step_seconds"]
+                                                            / earlier["sequential_step_seconds"])
+                closed["same_trial_outcomes_as_mjx"] = same_arrays(
+                    {k: v for k, v in earlier_rows.items() if k.startswith("trial_")},
+                    {k: v for k, v in closed_rows.items() if k.startswith("trial_")})
+                out["training"].append(closed)
+                print(f"GRAIL closed-form kinematics (earlier step)    batch {b:5d}: " + training_text(
+                    closed, f"{closed['ratio_step_vs_earlier_xla_step']:.2f}× the MJX step, same trial outcomes: "
+                            f"{closed['same_trial_outcomes_as_mjx']}"), flush=True)
     write_json(args.out, out)
     return out

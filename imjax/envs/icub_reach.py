@@ -13,6 +13,7 @@ velocity actuators (ctrl = v_cmd) for Δt / timestep substeps. Touch = fingertip
 from __future__ import annotations
 
 import contextlib
+import copy
 import functools
 import io
 from dataclasses import dataclass
@@ -118,6 +119,10 @@ def light_spheres(state: SphereState, schedule: SphereSchedule, touched, u, tria
 
 
 KINEMATICS = ("mjx", "closed_form")  # how the fingertips are computed (WorldParams.kinematics)
+# where the dynamic backend keeps the joints in range (WorldParams.dynamic_limits): the model's joint-limit
+# constraints in mjx.step's solver (the MJCF as compiled), or out of the solver (mjDSBL_LIMIT), the control
+# step's clip at the limits alone holding the arm in range (an option with its own trajectories; issue 43)
+DYNAMIC_LIMITS = ("solver", "clip")
 
 
 @dataclass(frozen=True)
@@ -129,6 +134,7 @@ class WorldParams:
     max_velocity: float = 1.0  # rad/s: command 0 → -1, 1 → +1 [D]
     backend: str = "kinematic"  # or "dynamic"
     kinematics: str = "mjx"  # the fingertips by mjx.kinematics, or "closed_form" (robots/icub_fk.py, an option)
+    dynamic_limits: str = "solver"  # DYNAMIC_LIMITS: the dynamic backend's joint limits in the solver or clipped
     sphere_centres: tuple = SPHERE_CENTRES
     sphere_radius: float = SPHERE_RADIUS
     sphere_schedule: SphereSchedule | None = None  # None: SphereSchedule.always (every sphere, every touch)
@@ -138,6 +144,8 @@ class WorldParams:
             raise ValueError(f"backend must be 'kinematic' or 'dynamic', got {self.backend!r}")
         if self.kinematics not in KINEMATICS:
             raise ValueError(f"kinematics must be one of {KINEMATICS}, got {self.kinematics!r}")
+        if self.dynamic_limits not in DYNAMIC_LIMITS:
+            raise ValueError(f"dynamic_limits must be one of {DYNAMIC_LIMITS}, got {self.dynamic_limits!r}")
         if self.sphere_schedule is None:
             object.__setattr__(self, "sphere_schedule", SphereSchedule.always(len(self.sphere_centres)))
         if any(len(v) != len(self.sphere_centres) for v in self.sphere_schedule):
@@ -167,6 +175,10 @@ class ICubReach:
         self.params = params
         self.mj_model = model if model is not None else icub_arms.load_model(fuse_static=True)
         self.mjx_model = mjx.put_model(self.mj_model)
+        if params.backend == "dynamic" and params.dynamic_limits == "clip":  # the limit rows out of mjx.step's solver
+            stepped = copy.deepcopy(self.mj_model)
+            stepped.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT
+            self.mjx_model = mjx.put_model(stepped)
         self.lo = jnp.asarray(self.mj_model.jnt_range[:, 0], jnp.float32)
         self.hi = jnp.asarray(self.mj_model.jnt_range[:, 1], jnp.float32)
         self.spheres = jnp.asarray(params.sphere_centres, jnp.float32)

@@ -40,6 +40,9 @@ class Ch5World:
     kinematics: str = field(icub_reach.WorldParams.kinematics, choices=icub_reach.KINEMATICS,
                             doc="the fingertips by mjx.kinematics (default) or by the closed form of the two "
                                 "4-joint chains (robots/icub_fk.py, the same within 1e-6 m)")
+    dynamic_limits: str = field(icub_reach.WorldParams.dynamic_limits, choices=icub_reach.DYNAMIC_LIMITS,
+                                doc="the dynamic backend's joint limits: in mjx.step's solver (default) or out of it, "
+                                    "the control step's clip alone (faster on a GPU; its own trajectories)")
     sphere_centres: tuple[tuple[float, float, float], ...] = field(icub_reach.SPHERE_CENTRES,
                                                                    doc="[D] sphere centres (m, root frame), one goal each")
     sphere_radius: float = field(icub_reach.SPHERE_RADIUS, range=(0.005, 0.2))
@@ -78,6 +81,10 @@ class Ch5Learning:
 @dataclass(frozen=True)
 class Ch5Engine:
     checkpoint_every: int = field(5, range=(1, None), doc="segments between checkpoints")
+    steps_per_iteration: int = field(1, range=(1, 64),
+                                     doc="control steps per while_loop iteration (unrolled): fewer loop iterations, "
+                                         "speed only (the same trials up to float rounding: XLA fuses the unrolled "
+                                         "body differently)")
 
 
 @dataclass(frozen=True)
@@ -114,7 +121,8 @@ def world_of(cfg: Ch5Config, schedule: icub_reach.SphereSchedule | None = None) 
     """The world of cfg.world; schedule: the spheres' (None: every sphere there, lit by every touch)."""
     w = cfg.world
     return icub_reach.ICubReach(icub_reach.WorldParams(tau_v=w.tau_v, max_velocity=w.max_velocity, backend=w.backend,
-                                                       kinematics=w.kinematics, sphere_centres=w.sphere_centres,
+                                                       kinematics=w.kinematics, dynamic_limits=w.dynamic_limits,
+                                                       sphere_centres=w.sphere_centres,
                                                        sphere_radius=w.sphere_radius, sphere_schedule=schedule))
 
 
@@ -184,7 +192,7 @@ def build_plan(cfg: Ch5Config) -> Plan:
         group_of=lambda row: row["system"], system_of=lambda g, _: GoalExpertGroup(systems[g], columns),
         inputs_of=lambda _: params, key_of=lambda row: replication_key(cfg.seed, row["system"], row["rep"]),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
-        test_trials=p.test_trials_per_goal)
+        test_trials=p.test_trials_per_goal, steps_per_iteration=cfg.engine.steps_per_iteration)
 
 
 def describe(cfg: Ch5Config, plan: Plan) -> str:

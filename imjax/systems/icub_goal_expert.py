@@ -27,10 +27,11 @@ from imjax.envs import icub_reach
 
 N_JOINTS = icub_reach.N_ARM_JOINTS
 EXPERTS_PER_ARM = 4  # DS's experts per arm (§4.2: 4 + 4)
-# speed only (the same arrays): the next trial's start candidates' kinematics only in steps where some
-# replication's trial ends; None: on where JAX's default backend is the CPU, off elsewhere
-# (core/backend.cpu_default, the rule of grail.QUIET_STEP_SKIP too)
-START_TOUCH_SKIP: bool | None = None
+# speed only (the same arrays): a trial's end (its updates of the selectors, TP, PEI history, d_e and the
+# block, and the next trial's draw with its start candidates' kinematics) computed only in steps where some
+# replication's trial ends (replications.if_any_replication); None: on where JAX's default backend is the CPU,
+# off elsewhere (core/backend.cpu_default, the rule of grail.QUIET_STEP_SKIP too). `imjax bench ch6` times both.
+TRIAL_END_SKIP: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -252,7 +253,7 @@ class GoalExpertSystem:
             raise ValueError("the two arms' joint ranges differ: one RBF grid cannot serve both")
         self.grid = rbf.RBFGrid(tuple(map(float, lo)), tuple(map(float, hi)), (spec.grid_size,) * N_JOINTS)
         self.own_variant = spec.variant()
-        self.start_touch_skip = backend.cpu_default(START_TOUCH_SKIP)
+        self.trial_end_skip = backend.cpu_default(TRIAL_END_SKIP)
 
     def variant(self, params: GoalExpertParams) -> Variant:
         """The replication's system (params.variant, else the spec's own)."""
@@ -337,7 +338,7 @@ class GoalExpertSystem:
                                                                     params)
         cands = self._start_candidates(k_next)
         touching = jax.vmap(lambda c: self.world.touching(c, params.spheres))
-        if self.start_touch_skip:  # the step's fingertips; the next trial's candidates' below, if a trial ends
+        if self.trial_end_skip:  # the step's fingertips; the next trial's candidates' in trial_end, if one ends
             touches = touching(arms_next.q[None])
         else:  # one kinematics call: this step's fingertips and the next trial's start candidates
             touches = touching(jnp.concatenate([arms_next.q[None], cands]))
@@ -346,47 +347,56 @@ class GoalExpertSystem:
         t = tr.t + 1
         timeout = (~ends) & (t >= s.max_steps)
         done = ends | timeout
-        cand_touches = touches[1:]
-        if self.start_touch_skip:
-            cand_touches = replications.if_any_replication(
-                done & active, lambda _: touching(cands), jnp.zeros((s.start_candidates,) + touches.shape[1:], bool))
         feat_next = rbf.activations(self.grid, self.arm_angles(arms_next.q, arm))
         delta = actor_critic.td_error(reached.astype(jnp.float32), actor_critic.value(expert, feat),
                                       actor_critic.value(expert, feat_next), ends, params.expert.gamma)
         experts = actor_critic.put(st.experts, tr.expert, actor_critic.update(
             expert, feat, o, o_noisy, delta, params.expert, active.astype(jnp.float32) * learns))
-
-        # end of trial: TP-PEI (or TP-PE) for the goal selector, success for the expert selector and d_e
-        end = done & active
-        end_f = end.astype(jnp.float32) * learns
-        outcome = reached.astype(jnp.float32)
-        history = signals.history_push(st.history, tr.goal, jnp.abs(outcome - tr.p_start), end & tr.learns)
-        v = self.variant(params)
-        pei_mode = 0 if params.pei_mode is None else params.pei_mode  # §1.4 [D]: "abs" unless the config says
-        signal = jnp.where(v.pe_signal, signals.competence_pe(reached, tr.p_start), signals.pei(history, tr.goal, pei_mode))
-        tp = predictors.tp_update(st.tp, tr.goal, outcome, params.predictor_lr, end_f)
-        goal_q = selector.update(st.goal_q, tr.goal, signal, params.alpha_goal, end_f)
-        row = selector.update(indexing.take(st.expert_q, tr.goal), tr.expert, outcome, params.alpha_expert,
-                              end_f * v.decoupled.astype(jnp.float32))
-        expert_q = indexing.set_at(st.expert_q, tr.goal, row)
-        competence = indexing.add_at(st.competence, tr.expert, end_f * params.competence_smoothing
-                                     * (outcome - indexing.take(st.competence, tr.expert)))
         b = st.block
-        slot = (jnp.arange(self.tps) == st.trials_done) & end
-        put = lambda value, old: jnp.where(slot, value, old)  # noqa: E731
-        block = Block(goal=put(tr.goal, b.goal), expert=put(tr.expert, b.expert),
-                      success=put(reached.astype(jnp.int32), b.success), steps=put(t, b.steps),
-                      signal=put(signal, b.signal), active_steps=b.active_steps + active.astype(jnp.int32),
-                      record={k: put(v, b.record[k]) for k, v in record.items()})
+        block = b._replace(active_steps=b.active_steps + active.astype(jnp.int32))
+        end = done & active
+        cont = Trial(tr.goal, tr.expert, t, noise, tr.p_start, tr.learns)
 
+        def trial_end(c):
+            """The updates of a trial that ends here (masked by `end` and `done`), the next trial's draw."""
+            history, tp, goal_q, expert_q, competence, block, memory, trial, arms = c
+            # TP-PEI (or TP-PE) for the goal selector, success for the expert selector and d_e
+            end_f = end.astype(jnp.float32) * learns
+            outcome = reached.astype(jnp.float32)
+            history = signals.history_push(history, tr.goal, jnp.abs(outcome - tr.p_start), end & tr.learns)
+            v = self.variant(params)
+            pei_mode = 0 if params.pei_mode is None else params.pei_mode  # §1.4 [D]: "abs" unless the config says
+            signal = jnp.where(v.pe_signal, signals.competence_pe(reached, tr.p_start),
+                               signals.pei(history, tr.goal, pei_mode))
+            tp = predictors.tp_update(tp, tr.goal, outcome, params.predictor_lr, end_f)
+            goal_q = selector.update(goal_q, tr.goal, signal, params.alpha_goal, end_f)
+            row = selector.update(indexing.take(expert_q, tr.goal), tr.expert, outcome, params.alpha_expert,
+                                  end_f * v.decoupled.astype(jnp.float32))
+            expert_q = indexing.set_at(expert_q, tr.goal, row)
+            competence = indexing.add_at(competence, tr.expert, end_f * params.competence_smoothing
+                                         * (outcome - indexing.take(competence, tr.expert)))
+            slot = (jnp.arange(self.tps) == st.trials_done) & end
+            put = lambda value, old: jnp.where(slot, value, old)  # noqa: E731
+            block = block._replace(goal=put(tr.goal, block.goal), expert=put(tr.expert, block.expert),
+                                   success=put(reached.astype(jnp.int32), block.success), steps=put(t, block.steps),
+                                   signal=put(signal, block.signal),
+                                   record={k: put(value, block.record[k]) for k, value in record.items()})
+            memory = self.goals.next_trial(memory, end)  # unchanged where idle: Goals.step, end = done & active
+            cand_touches = touching(cands) if self.trial_end_skip else touches[1:]
+            fresh_arms, fresh = self._new_trial(k_next, arms, goal_q, expert_q, tp, params, (cands, cand_touches),
+                                                memory)
+            trial = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh, trial)
+            arms = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh_arms, arms)
+            return history, tp, goal_q, expert_q, competence, block, memory, trial, arms
+
+        carry = (st.history, st.tp, st.goal_q, st.expert_q, st.competence, block, memory, cont, arms_next)
+        if self.trial_end_skip:
+            carry = replications.if_any_replication(end, trial_end, carry)
+        else:
+            carry = trial_end(carry)
+        history, tp, goal_q, expert_q, competence, block, memory, trial, arms = carry
         # an idle replication stays as it was
         keep = lambda new, old: jax.tree.map(lambda a, c: jnp.where(active, a, c), new, old)  # noqa: E731
-        memory = self.goals.next_trial(memory, end)  # unchanged where idle: Goals.step, end = done & active
-        fresh_arms, fresh = self._new_trial(k_next, arms_next, goal_q, expert_q, tp, params, (cands, cand_touches),
-                                            memory)
-        cont = Trial(tr.goal, tr.expert, t, noise, tr.p_start, tr.learns)
-        trial = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh, cont)
-        arms = jax.tree.map(lambda a, c: jnp.where(done, a, c), fresh_arms, arms_next)
         return st._replace(key=jnp.where(active, jax.random.key_data(key), st.key), arms=keep(arms, st.arms),
                            experts=experts, competence=competence, goal_q=goal_q, expert_q=expert_q, tp=tp,
                            history=history, trial=keep(trial, tr), trials_done=st.trials_done + end.astype(jnp.int32),
