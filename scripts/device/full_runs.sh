@@ -122,7 +122,7 @@ if [ -n "${CH6FLAGS:-}" ]; then  # the chapter-6 step under other compiler optio
   for i in "${!flagsets[@]}"; do
     echo "XLA_FLAGS=${flagsets[$i]}" | tee -a "$OUT/log.txt"
     XLA_FLAGS=${flagsets[$i]} python3 -m imjax bench ch6 --batches 60 --trials 3 --level1-steps 200 \
-      --out "$OUT/bench_ch6_flags$i.json" 2>&1 | grep -v -i warn | grep -E "training loop|level 1|rror" | tee -a "$OUT/log.txt"
+      --out "$OUT/bench_ch6_flags$i.json" 2>&1 | grep -v -i warn | grep -E "replication-steps|level 1|rror" | tee -a "$OUT/log.txt"
   done
 fi
 CH6_COMMAND_BUFFERS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE,DYNAMIC_SLICE_FUSION"
