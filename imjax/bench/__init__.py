@@ -49,6 +49,44 @@ def same_arrays(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
 
 
+def add_settings_argument(p: argparse.ArgumentParser, settings: tuple) -> None:
+    """--settings: which rows of a bench's STEP_SETTINGS (label first) it times; the first row, the earlier XLA
+    step every ratio refers to, always."""
+    labels = "; ".join(f"{i}: {s[0]}" for i, s in enumerate(settings))
+    p.add_argument("--settings", default=",".join(map(str, range(len(settings)))),
+                   help=f"comma-separated speed settings to time ({labels}; default: all; 0 is always timed)")
+
+
+def chosen_settings(text: str, settings: tuple) -> tuple:
+    """The rows of `settings` that --settings names, the first row first (the reference)."""
+    try:
+        picked = sorted({0} | {int(i) for i in text.split(",") if i.strip()})
+    except ValueError:
+        raise SystemExit(f"--settings: comma-separated indices, got {text!r}") from None
+    if picked[-1] >= len(settings):
+        raise SystemExit(f"--settings: {picked[-1]} is not a setting (0-{len(settings) - 1})")
+    return tuple(settings[i] for i in picked)
+
+
+def time_settings(name: str, batch: int, settings: tuple, run, floor: float) -> tuple[list[dict], dict]:
+    """run(setting) -> (figures, metrics by row) for each speed setting, its sequential step's ratios to the empty
+    loop (floor, seconds) and to the first setting's step (the earlier XLA step, timed in the same call), and
+    whether its arrays are the first's; one line printed each. Returns (the figures, the first's metrics)."""
+    out, first_rows = [], None
+    for setting in settings:
+        r, rows = run(setting)
+        if first_rows is None:
+            first, first_rows = r, rows
+        r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
+        r["ratio_step_vs_earlier_xla_step"] = r["sequential_step_seconds"] / first["sequential_step_seconds"]
+        r["same_arrays_as_earlier_xla_step"] = same_arrays(rows, first_rows)
+        out.append(r)
+        print(f"{name:5s} {setting[0]:38s} batch {batch:5d}: " + training_text(
+            r, f"{r['ratio_step_vs_earlier_xla_step']:.2f}× the earlier XLA step, same arrays: "
+               f"{r['same_arrays_as_earlier_xla_step']}"), flush=True)
+    return out, first_rows
+
+
 def write_json(out: Path | None, figures: dict) -> None:
     """The figures, with the XLA_FLAGS they were measured under (compiler options change the timings)."""
     if out is not None:

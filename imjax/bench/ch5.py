@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from imjax.bench import add_common, batch_sizes, same_arrays, training_text, write_json
+from imjax.bench import add_common, add_settings_argument, batch_sizes, chosen_settings, time_settings, write_json
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.engine.runner import device_description
 from imjax.envs import icub_reach
@@ -141,6 +141,7 @@ def add_arguments(p) -> None:
     p.add_argument("--dynamic-batches", default=None,
                    help="batch sizes of the dynamic-backend world (default: --batches; on a 2-core CPU the dynamic world "
                         "at 2,048 takes over 10 minutes)")
+    add_settings_argument(p, STEP_SETTINGS)
 
 
 def main(args) -> dict:
@@ -187,19 +188,12 @@ def main(args) -> dict:
                   f"compile {r['compile_seconds']:.1f} s | "
                   f"{r['ratio_vs_mujoco_kinematic_loop']:,.1f}× MuJoCo kinematic loop, "
                   f"{r['ratio_vs_mujoco_rollout']:,.2f}× mujoco.rollout", flush=True)
+    settings = chosen_settings(args.settings, STEP_SETTINGS)
     for b in batches:
-        earlier = earlier_rows = None
-        for setting in STEP_SETTINGS:
-            r, rows = training_loop(b, args.trials, args.max_steps, setting)
-            if earlier is None:
-                earlier, earlier_rows = r, rows
+        timed, _ = time_settings("DS", b, settings, lambda st, b=b: training_loop(b, args.trials, args.max_steps, st),
+                                 floor)
+        for r in timed:
             r["ratio_vs_mujoco_kinematic_loop"] = r["replication_steps_per_second"] / ref_kin["control_steps_per_second"]
-            r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
-            r["ratio_step_vs_earlier_xla_step"] = r["sequential_step_seconds"] / earlier["sequential_step_seconds"]
-            r["same_arrays_as_earlier_xla_step"] = same_arrays(rows, earlier_rows)
-            out["training"].append(r)
-            print(f"DS {setting[0]:38s} batch {b:5d}: " + training_text(
-                r, f"{r['ratio_step_vs_earlier_xla_step']:.2f}× the earlier XLA step, same arrays: "
-                   f"{r['same_arrays_as_earlier_xla_step']}"), flush=True)
+        out["training"].extend(timed)
     write_json(args.out, out)
     return out

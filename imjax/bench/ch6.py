@@ -25,7 +25,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from imjax.bench import add_common, batch_sizes, same_arrays, training_text, write_json
+from imjax.bench import (
+    add_common,
+    add_settings_argument,
+    batch_sizes,
+    chosen_settings,
+    same_arrays,
+    time_settings,
+    training_text,
+    write_json,
+)
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.core import rbf
 from imjax.engine import segment
@@ -166,6 +175,11 @@ def add_arguments(p) -> None:
     p.add_argument("--from-run", type=Path, default=None,
                    help="a chapter-6 run's directory: time --steps steps of its group from its checkpoint instead")
     p.add_argument("--steps", type=int, default=2000, help="steps timed with --from-run (default: %(default)s)")
+    p.add_argument("--systems", default="DS,GRAIL,exp1",
+                   help="what to time: DS, GRAIL, exp1 (its six systems as one group) (default: %(default)s)")
+    add_settings_argument(p, STEP_SETTINGS)
+    p.add_argument("--no-closed-form", dest="closed_form", action="store_false",
+                   help="skip GRAIL with the closed-form kinematics")
 
 
 def main(args) -> dict:
@@ -176,6 +190,10 @@ def main(args) -> dict:
         out = {"device": dev, "jax": jax.__version__, "from_run": run_state_steps(args.from_run, args.steps)}
         write_json(args.out, out)
         return out
+    unknown = set(args.systems.split(",")) - {"DS", "GRAIL", "exp1"}
+    if unknown:
+        raise SystemExit(f"--systems: {sorted(unknown)} unknown (DS, GRAIL, exp1)")
+    settings = chosen_settings(args.settings, STEP_SETTINGS)
     cfg = ch6.Ch6Config()
     goals = grail.EventGoals(ch6.event_maps(cfg), cfg.world.schedule())
     floor = empty_loop_seconds()
@@ -188,30 +206,23 @@ def main(args) -> dict:
               f"{r['sequential_step_seconds'] * 1e6:8.1f} µs | {r['replication_steps_per_second']:>12,.0f} "
               f"replication-steps/s | compile {r['compile_seconds']:.1f} s", flush=True)
     for b in batches:
-        systems = [("DS", "DS"), ("GRAIL", "GRAIL")] + ([("exp1", EXP1_SYSTEMS)] if b >= len(EXP1_SYSTEMS) else [])
+        systems = [(n, EXP1_SYSTEMS if n == "exp1" else n) for n in args.systems.split(",")
+                   if n != "exp1" or b >= len(EXP1_SYSTEMS)]
         for name, system in systems:
-            earlier = earlier_rows = None
-            for setting in STEP_SETTINGS:
-                r, rows = training_loop(system, b, args.trials, args.max_steps, setting=setting)
-                if earlier is None:
-                    earlier, earlier_rows = r, rows
-                r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
-                r["ratio_step_vs_earlier_xla_step"] = r["sequential_step_seconds"] / earlier["sequential_step_seconds"]
-                r["same_arrays_as_earlier_xla_step"] = same_arrays(rows, earlier_rows)
-                out["training"].append(r)
-                print(f"{name:5s} {setting[0]:38s} batch {b:5d}: " + training_text(
-                    r, f"{r['ratio_step_vs_earlier_xla_step']:.2f}× the earlier XLA step, same arrays: "
-                       f"{r['same_arrays_as_earlier_xla_step']}"), flush=True)
-            if name == "GRAIL":  # the closed-form fingertips (robots/icub_fk.py) against the MJX step, same settings
+            timed, earlier_rows = time_settings(
+                name, b, settings, lambda st, system=system: training_loop(system, b, args.trials, args.max_steps,
+                                                                           setting=st), floor)
+            out["training"].extend(timed)
+            if name == "GRAIL" and args.closed_form:  # the closed-form fingertips (robots/icub_fk.py), earlier step
                 closed, closed_rows = training_loop(system, b, args.trials, args.max_steps, kinematics="closed_form")
                 closed["sequential_step_vs_empty_loop"] = closed["sequential_step_seconds"] / floor
                 closed["ratio_step_vs_earlier_xla_step"] = (closed["sequential_step_seconds"]
-                                                            / earlier["sequential_step_seconds"])
+                                                            / timed[0]["sequential_step_seconds"])
                 closed["same_trial_outcomes_as_mjx"] = same_arrays(
                     {k: v for k, v in earlier_rows.items() if k.startswith("trial_")},
                     {k: v for k, v in closed_rows.items() if k.startswith("trial_")})
                 out["training"].append(closed)
-                print(f"GRAIL closed-form kinematics (earlier step)    batch {b:5d}: " + training_text(
+                print(f"{'GRAIL':5s} {'closed-form kinematics, earlier step':38s} batch {b:5d}: " + training_text(
                     closed, f"{closed['ratio_step_vs_earlier_xla_step']:.2f}× the MJX step, same trial outcomes: "
                             f"{closed['same_trial_outcomes_as_mjx']}"), flush=True)
     write_json(args.out, out)
