@@ -108,6 +108,34 @@ def test_dynamic_backend_follows_the_command(world):
     np.testing.assert_allclose(s.q[4:], q0[4:], atol=1e-3)  # the left one stayed
 
 
+def test_dynamic_backend_with_clipped_limits_follows_the_solver_inside_the_range_and_stays_in_it(world):
+    """world.dynamic_limits = "clip" takes the joint-limit rows out of mjx.step's solver (issue 43, point 4): away
+    from the limits it moves as the solver-limited world does (no limit row then acts); pushed against them, the
+    control step's clip holds every joint inside its range and stops it there."""
+    solver = w.ICubReach(w.WorldParams(backend="dynamic"), model=world.mj_model)
+    clip = w.ICubReach(w.WorldParams(backend="dynamic", dynamic_limits="clip"), model=world.mj_model)
+    assert clip.mjx_model.opt.disableflags != solver.mjx_model.opt.disableflags
+    q0 = jnp.asarray((np.asarray(world.lo) + np.asarray(world.hi)) / 2)
+    start = w.ArmsState(q0, jnp.zeros(8))
+    steps = [jax.jit(lambda st, c, dyn=dyn: dyn.step(st, w.RIGHT, c)) for dyn in (solver, clip)]
+    for command, n in ((jnp.full(4, 0.6), 3), (jnp.ones(4), 120)):
+        runs = []
+        for step in steps if n == 3 else steps[1:]:
+            s = start
+            for _ in range(n):
+                s = step(s, command)
+            runs.append(s)
+        if n == 3:  # mid-range, slow: no limit reached
+            np.testing.assert_allclose(runs[1].q, runs[0].q, atol=1e-5)
+        else:
+            q, v = np.asarray(runs[0].q), np.asarray(runs[0].v)
+            assert np.all(q >= np.asarray(world.lo)) and np.all(q <= np.asarray(world.hi))
+            at_limit = np.isclose(q, np.asarray(world.hi))[:4]
+            assert at_limit.any() and np.all(v[:4][at_limit] == 0.0)  # the right arm reached a limit, held there
+    with pytest.raises(ValueError, match="dynamic_limits"):
+        w.WorldParams(dynamic_limits="soft")
+
+
 def test_sphere_schedule_appears_lights_with_probability_and_a_limit():
     """models.md §5.5's sphere kinds as pure functions: one appears at trial 25,000, one lights only from
     15,000, one with probability 0.75, one on its first 10 lightings only."""

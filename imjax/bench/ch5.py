@@ -74,7 +74,7 @@ def mujoco_rollout_steps_per_second(model: mujoco.MjModel, batch: int, control_s
     mujoco.mj_getState(model, d0, state, spec)
     init[:] = state
     ctrl = np.random.default_rng(0).uniform(-1, 1, (batch, control_steps * substeps, model.nu))
-    rollout.rollout(model, data, init[:1], ctrl[:1, :10])  # warm-up
+    rollout.rollout(model, data, init, ctrl[:, :substeps])  # warm-up: every trajectory, one control step
     t0 = time.perf_counter()
     rollout.rollout(model, data, init, ctrl)
     seconds = time.perf_counter() - t0
@@ -162,7 +162,8 @@ def main(args) -> dict:
     out["mujoco_kinematic_python_loop"] = ref_kin
     out["mujoco_rollout"] = []
     for b in batches:
-        r = mujoco_rollout_steps_per_second(kin.mj_model, b, max(1, args.world_steps // max(b, 1) // 4), dyn.substeps)
+        # at least 20 control steps: with one, the threads' start weighs in the rate (it did in the calls before 2026-12-25)
+        r = mujoco_rollout_steps_per_second(kin.mj_model, b, max(20, args.world_steps // max(b, 1) // 4), dyn.substeps)
         out["mujoco_rollout"].append(r)
         print(f"MuJoCo C, dynamic, mujoco.rollout batch {b:5d} ({r['threads']} threads): "
               f"{r['control_steps_per_second']:,.0f} control steps/s", flush=True)
