@@ -62,7 +62,10 @@ def test_skipping_level_1_in_quiet_steps_changes_no_array(monkeypatch):
     record updates and the next trial's draw with its start candidates' kinematics: a 0-or-1-iteration loop on
     whether any replication of the engine's vmapped group has one, icub_goal_expert.TRIAL_END_SKIP): the
     same metrics and final state (IR-V and ER-M weights included), bit for bit, as computing both for every
-    replication in every step; the run has events (lit trials), trial ends and quiet steps."""
+    replication in every step; the run has events (lit trials), trial ends and quiet steps. At XLA's default
+    optimisation level, the runs': the whole suite runs it in its background worker (tests/conftest.py), since
+    with LLVM's optimisation off (the main process's MAIN_XLA_FLAGS) the two programs round some arm angles
+    differently in the last bit (measured: 8 of the final state's 24, 1.2e-7 rad)."""
     cfg = ch6.Ch6Config(systems=("GRAIL",), replications=3, world=ch6.Ch6World(sphere_radius=0.1),  # touched often
                         protocol=ch5.Ch5Protocol(trials=8, trials_per_segment=8, test_trials_per_goal=0, max_steps=150))
     # no test phase: both skips are in train_step alone (test_success computes level 1 its own way)

@@ -266,9 +266,10 @@ def figure_best_worst(a: Analysis, fig_dir: Path, picks: dict[str, dict]) -> Non
     """Mean test success on the learnable tasks of each condition's best and worst replication (best η);
     the y label on each row's first panel, clear of the tick labels."""
     mean_learn = learnable_success(a.run.cfg, a.run.metrics)
-    ncol = 4
+    ncol = min(4, len(a.conditions))  # a run of fewer conditions (a user signal's) gets no empty panels
     nrow = math.ceil(len(a.conditions) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(16, 3 * nrow + 0.6), squeeze=False, sharex=True, sharey=True)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(max(4 * ncol, 7), 3 * nrow + 0.6 + 0.3 * (ncol < 3)),
+                             squeeze=False, sharex=True, sharey=True)
     for ax, c in zip(axes.flat, a.conditions):
         b_i, w_i = picks[c]["best"], picks[c]["worst"]
         for i, which, colour in ((b_i, "best", "tab:green"), (w_i, "worst", "tab:red")):
@@ -287,7 +288,8 @@ def figure_best_worst(a: Analysis, fig_dir: Path, picks: dict[str, dict]) -> Non
     for ax in list(axes.flat)[max(0, len(a.conditions) - ncol):len(a.conditions)]:  # the lowest panel of each column
         ax.xaxis.set_tick_params(labelbottom=True)
         ax.set_xlabel("training trials")
-    fig.suptitle("Best and worst replication of each condition at its best η (trials to 95%; dotted: 95%)", fontsize=11)
+    fig.suptitle("Best and worst replication of each condition at its best η"
+                 + ("\n" if ncol < 3 else " ") + "(trials to 95%; dotted: 95%)", fontsize=11)
     save_figure(fig, fig_dir / "best_worst_replication.png", 110)
 
 
