@@ -33,7 +33,8 @@ BACKGROUND = ("tests/test_ch5_learning.py",
               "tests/test_ch5_system.py", "tests/test_icub_world.py", "tests/test_icub_model.py",
               "tests/test_engine.py::test_sharded_equals_unsharded_and_the_scaling_bench",
               "tests/test_grail.py", "tests/test_ch6_run.py",
-              "tests/test_ch6_groups.py::test_skipping_level_1_in_quiet_steps_changes_no_array", "tests/test_cli.py::test_merge_of_parts_equals_the_whole_run",
+              "tests/test_ch6_groups.py::test_skipping_level_1_in_quiet_steps_changes_no_array",
+              "tests/test_cli.py::test_merge_of_parts_equals_the_whole_run",
               "tests/test_user_signals.py::test_the_report_ranks_a_user_signal_against_a_run_of_the_built_in_ones",
               "tests/test_committed_results.py")  # the last: the committed reports rebuilt, drawing without compiling
 MAIN_XLA_FLAGS = "--xla_backend_optimization_level=0"
