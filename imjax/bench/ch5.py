@@ -111,7 +111,7 @@ def mujoco_kinematic_loop_steps_per_second(world: icub_reach.ICubReach, steps: i
 # (MJX's fingertips, no skip, one step per loop iteration: the GPU's step before issue 43), then the speed settings
 STEP_SETTINGS = (("earlier XLA step", "mjx", False, 1), ("trial-end skip", "mjx", True, 1),
                  ("trial-end skip, 2 steps per iteration", "mjx", True, 2),
-                 ("closed-form kinematics", "closed_form", False, 1))
+                 ("closed-form kinematics", "closed_form", False, 1), ("2 steps per iteration", "mjx", False, 2))
 
 
 def training_loop(batch: int, trials: int, max_steps: int, setting: tuple = STEP_SETTINGS[0]) -> tuple[dict, dict]:

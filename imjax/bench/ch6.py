@@ -82,7 +82,8 @@ def level1_step_seconds(goals: grail.EventGoals, batch: int, steps: int) -> dict
 # (label, icub_goal_expert.TRIAL_END_SKIP, grail.QUIET_STEP_SKIP, engine.steps_per_iteration): the earlier XLA step
 # first (every skip off, one step per loop iteration: the GPU's step before issue 43), then the speed settings
 STEP_SETTINGS = (("earlier XLA step", False, False, 1), ("trial-end skip", True, False, 1),
-                 ("trial-end + quiet-step skips", True, True, 1), ("trial-end skip, 2 steps per iteration", True, False, 2))
+                 ("trial-end + quiet-step skips", True, True, 1), ("trial-end skip, 2 steps per iteration", True, False, 2),
+                 ("2 steps per iteration", False, False, 2))
 
 
 def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int,
