@@ -8,6 +8,7 @@ An experiment's bench is declared in its registry record; ``scaling`` (the engin
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -47,6 +48,20 @@ def same_arrays(a: dict, b: dict) -> bool:
     import numpy as np
 
     return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+@contextlib.contextmanager
+def module_flags(*flags):
+    """(module, name, value) flags set for the block, then back to what they were: the speed settings a system
+    reads when it is built or traced (icub_goal_expert.TRIAL_END_SKIP, grail.QUIET_STEP_SKIP, …)."""
+    old = [(module, name, getattr(module, name)) for module, name, _ in flags]
+    for module, name, value in flags:
+        setattr(module, name, value)
+    try:
+        yield
+    finally:
+        for module, name, value in old:
+            setattr(module, name, value)
 
 
 def add_settings_argument(p: argparse.ArgumentParser, settings: tuple) -> None:

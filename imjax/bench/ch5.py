@@ -24,7 +24,15 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from imjax.bench import add_common, add_settings_argument, batch_sizes, chosen_settings, time_settings, write_json
+from imjax.bench import (
+    add_common,
+    add_settings_argument,
+    batch_sizes,
+    chosen_settings,
+    module_flags,
+    time_settings,
+    write_json,
+)
 from imjax.bench.segment_timing import empty_loop_seconds, time_training_segment
 from imjax.engine.runner import device_description
 from imjax.envs import icub_reach
@@ -114,22 +122,23 @@ STEP_SETTINGS = (("earlier XLA step", "mjx", False, 1), ("trial-end skip", "mjx"
                  ("closed-form kinematics", "closed_form", False, 1), ("2 steps per iteration", "mjx", False, 2))
 
 
-def training_loop(batch: int, trials: int, max_steps: int, setting: tuple = STEP_SETTINGS[0]) -> tuple[dict, dict]:
-    """DS training: one warm-up and one timed segment of `trials` trials of at most max_steps steps under the
-    speed `setting` (a row of STEP_SETTINGS): (figures, the timed segment's metrics by row)."""
-    label, kinematics, trial_end_skip, steps_per_iteration = setting
+def plan_of(batch: int, trials: int, max_steps: int, setting: tuple = STEP_SETTINGS[0]):
+    """The plan of DS's training at `batch` replications: segments of `trials` trials of at most max_steps steps, no
+    test, under the speed `setting` (a row of STEP_SETTINGS)."""
+    _, kinematics, trial_end_skip, steps_per_iteration = setting
     cfg = ch5.Ch5Config(systems=("DS",), replications=batch,
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps),
                         world=ch5.Ch5World(kinematics=kinematics),
                         engine=ch5.Ch5Engine(steps_per_iteration=steps_per_iteration))
-    ge.TRIAL_END_SKIP = trial_end_skip  # read when the system is built
-    try:
-        plan = ch5.build_plan(cfg)
-    finally:
-        ge.TRIAL_END_SKIP = None
-    figures, rows = time_training_segment(plan)
-    return {**figures, "setting": label, "kinematics": kinematics, "trials_per_segment": trials,
+    with module_flags((ge, "TRIAL_END_SKIP", trial_end_skip)):  # read when the system is built
+        return ch5.build_plan(cfg)
+
+
+def training_loop(batch: int, trials: int, max_steps: int, setting: tuple = STEP_SETTINGS[0]) -> tuple[dict, dict]:
+    """DS training: one warm-up and one timed segment of plan_of's: (figures, the timed segment's metrics by row)."""
+    figures, rows = time_training_segment(plan_of(batch, trials, max_steps, setting))
+    return {**figures, "setting": setting[0], "kinematics": setting[1], "trials_per_segment": trials,
             "max_steps": max_steps, "mean_steps_per_trial": float(rows["trial_steps"].mean())}, rows
 
 

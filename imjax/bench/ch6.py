@@ -30,6 +30,7 @@ from imjax.bench import (
     add_settings_argument,
     batch_sizes,
     chosen_settings,
+    module_flags,
     same_arrays,
     time_settings,
     training_text,
@@ -86,26 +87,28 @@ STEP_SETTINGS = (("earlier XLA step", False, False, 1), ("trial-end skip", True,
                  ("2 steps per iteration", False, False, 2))
 
 
-def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int,
-                  kinematics: str = "mjx", setting: tuple = STEP_SETTINGS[0]) -> tuple[dict, dict]:
-    """One warm-up and one timed segment of `trials` trials (at most max_steps steps) of one system, or of
-    several (batch // len(systems) replications each, one group: experiments/ch6.py), with the fingertips from
-    `kinematics` (world.kinematics) and the speed `setting` (a row of STEP_SETTINGS): (figures, the timed
-    segment's metrics by row)."""
+def plan_of(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int, kinematics: str = "mjx",
+            setting: tuple = STEP_SETTINGS[0]):
+    """The plan of one system's training, or of several (batch // len(systems) replications each, one group:
+    experiments/ch6.py): segments of `trials` trials of at most max_steps steps, no test, the fingertips from
+    `kinematics` (world.kinematics), under the speed `setting` (a row of STEP_SETTINGS)."""
     systems = (system,) if isinstance(system, str) else system
-    label, trial_end_skip, quiet_step_skip, steps_per_iteration = setting
+    _, trial_end_skip, quiet_step_skip, steps_per_iteration = setting
     cfg = ch6.Ch6Config(systems=systems, replications=max(batch // len(systems), 1),
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps),
                         world=ch6.Ch6World(kinematics=kinematics),
                         engine=ch5.Ch5Engine(steps_per_iteration=steps_per_iteration))
-    ge.TRIAL_END_SKIP, grail.QUIET_STEP_SKIP = trial_end_skip, quiet_step_skip  # read when the system is built
-    try:
-        plan = ch6.build_plan(cfg)
-    finally:
-        ge.TRIAL_END_SKIP = grail.QUIET_STEP_SKIP = None
-    figures, rows = time_training_segment(plan)
-    return {**figures, "system": "+".join(systems), "setting": label, "kinematics": kinematics,
+    with module_flags((ge, "TRIAL_END_SKIP", trial_end_skip), (grail, "QUIET_STEP_SKIP", quiet_step_skip)):
+        return ch6.build_plan(cfg)  # the flags are read when the system is built
+
+
+def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int,
+                  kinematics: str = "mjx", setting: tuple = STEP_SETTINGS[0]) -> tuple[dict, dict]:
+    """One warm-up and one timed segment of plan_of's: (figures, the timed segment's metrics by row)."""
+    systems = (system,) if isinstance(system, str) else system
+    figures, rows = time_training_segment(plan_of(systems, batch, trials, max_steps, kinematics, setting))
+    return {**figures, "system": "+".join(systems), "setting": setting[0], "kinematics": kinematics,
             "trials_per_segment": trials, "max_steps": max_steps,
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}, rows
 
@@ -136,8 +139,8 @@ def run_state_steps(run_dir: Path, steps: int) -> dict:
            "batch": int(state[group_name].trials_done.shape[0]), "settings": []}
     final = None
     for label, quiet_skip, one_hot in RUN_STATE_SETTINGS:
-        grail.QUIET_STEP_SKIP, rbf.ONE_HOT_OUTER_PRODUCT = quiet_skip, one_hot  # read at build and trace time
-        try:
+        # read at build and trace time
+        with module_flags((grail, "QUIET_STEP_SKIP", quiet_skip), (rbf, "ONE_HOT_OUTER_PRODUCT", one_hot)):
             group = ch6.build_group(cfg)
 
             @jax.jit
@@ -149,8 +152,6 @@ def run_state_steps(run_dir: Path, steps: int) -> dict:
             t0 = time.perf_counter()
             compiled = loop.lower(state[group_name], runner.inputs[group_name]).compile()
             compile_s = time.perf_counter() - t0
-        finally:
-            grail.QUIET_STEP_SKIP = rbf.ONE_HOT_OUTER_PRODUCT = None
         t0 = time.perf_counter()
         end = jax.block_until_ready(compiled(state[group_name], runner.inputs[group_name]))
         seconds = time.perf_counter() - t0

@@ -174,11 +174,11 @@ class ICubReach:
     def __init__(self, params: WorldParams = WorldParams(), model: mujoco.MjModel | None = None):
         self.params = params
         self.mj_model = model if model is not None else icub_arms.load_model(fuse_static=True)
-        self.mjx_model = mjx.put_model(self.mj_model)
+        stepped = self.mj_model
         if params.backend == "dynamic" and params.dynamic_limits == "clip":  # the limit rows out of mjx.step's solver
             stepped = copy.deepcopy(self.mj_model)
             stepped.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT
-            self.mjx_model = mjx.put_model(stepped)
+        self.mjx_model = mjx.put_model(stepped)
         self.lo = jnp.asarray(self.mj_model.jnt_range[:, 0], jnp.float32)
         self.hi = jnp.asarray(self.mj_model.jnt_range[:, 1], jnp.float32)
         self.spheres = jnp.asarray(params.sphere_centres, jnp.float32)

@@ -15,16 +15,18 @@ from pathlib import Path
 
 import jax
 
+from imjax.bench import ch5 as bench_ch5
+from imjax.bench import ch6 as bench_ch6
 from imjax.engine.runner import SegmentRunner
-from imjax.experiments import ch5, ch6
+from imjax.experiments import ch6
 
 
 def plan_of(chapter: str, systems: str, batch: int, trials: int, max_steps: int):
-    protocol = ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0, max_steps=max_steps)
+    """The benches' training plan (the earlier XLA step's settings): chapter 5's DS, or chapter-6 systems."""
     if chapter == "ch5":
-        return ch5.build_plan(ch5.Ch5Config(systems=("DS",), replications=batch, protocol=protocol))
+        return bench_ch5.plan_of(batch, trials, max_steps)
     names = tuple(systems.split(",")) if systems not in ("", "-") else ch6.Ch6Config().systems
-    return ch6.build_plan(ch6.Ch6Config(systems=names, replications=max(batch // len(names), 1), protocol=protocol))
+    return bench_ch6.plan_of(names, batch, trials, max_steps)
 
 
 def main(argv):
