@@ -12,6 +12,7 @@
 #          the XLA path), started or continued the way CH3 below is (resumable_part: carry its pieces).
 #   CH5=1  results/ch5/ch5_full/config.toml, the same way as CH3 below (resumable_part: carry its pieces).
 #   CH5B=1 configs/ch5_full_layout_b.toml (issue 16's layout B) as runs/ch5_full_layout_b, the same way.
+#   CH5C=1 configs/ch5_full_layout_c.toml (issue 42: the rule's pick on the new defaults) as runs/ch5_full_layout_c, the same way.
 #   CH3BENCH=1 `imjax bench ch3 --step-kernel xla,pallas` (batches 1, 64, 360: the XLA loop and the Pallas kernel on
 #          the same replications, their ratio and agreement; $OUT/bench_ch3.json; more arguments in
 #          CH3BENCH_ARGS, e.g. "--batches 64,360"), before the runs below;
@@ -107,6 +108,7 @@ fi
 # the chapter-5 runs first: they are nearly done (issue 16)
 [ -n "${CH5:-}" ] && need_mujoco && resumable_part ch5_full run results/ch5/ch5_full/config.toml
 [ -n "${CH5B:-}" ] && need_mujoco && resumable_part ch5_full_layout_b run configs/ch5_full_layout_b.toml
+[ -n "${CH5C:-}" ] && need_mujoco && resumable_part ch5_full_layout_c run configs/ch5_full_layout_c.toml
 [ -n "${CH3:-}" ] && resumable_part ch3_full run configs/ch3_full.toml
 [ -n "${CH3S:-}" ] && resumable_part ch3_sensitivity sweep sweeps/ch3_sensitivity.toml
 [ -n "${CH5BENCH:-}" ] && need_mujoco && python3 -m imjax bench ch5 ${CH5BENCH_ARGS:-} --out "$OUT/bench_ch5.json" 2>&1 \

@@ -17,7 +17,7 @@
 set -eu -o pipefail
 dir=${1:?usage: land_runs.sh DIR (the folder holding the call\'s .tgz files)}
 [ -d "$dir" ] || { echo "land_runs.sh: no folder $dir" >&2; exit 2; }
-declare -A TARGET=([ch4_full]=ch4 [ch4_full_layout_b]=ch4 [ch4_pei_modes]=ch4 [ch5_full]=ch5 [ch5_full_layout_b]=ch5 [ch5_calibration]=.
+declare -A TARGET=([ch4_full]=ch4 [ch4_full_layout_b]=ch4 [ch4_pei_modes]=ch4 [ch5_full]=ch5 [ch5_full_layout_b]=ch5 [ch5_full_layout_c]=ch5 [ch5_calibration]=.
                    [ch3_full]=ch3 [ch3_sensitivity]=ch3 [ch6_exp1]=ch6 [ch6_exp2]=ch6 [ch6_exp3]=ch6
                    [ch6_exp1_pei_positive]=ch6 [ch4_competence_progress]=ch4/user_signals
                    [ch4_competence_progress_b]=ch4/user_signals)
