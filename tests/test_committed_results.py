@@ -95,35 +95,45 @@ def test_layout_b_is_its_calibrations_choice_and_shares_nothing_with_the_first()
     assert not set(first) & set(second)
 
 
-def test_chapter_5_layout_b_is_its_calibrations_choice_and_chapter_6_uses_it():
-    """configs/ch5_full_layout_b.toml and icub_reach.CALIBRATED_SPHERE_CENTRES hold the spheres the layout rule
-    chose from results/ch5_calibration (layout.json, which the report rebuild above checks), and the config
-    differs from the symmetric run's in nothing else; every chapter-6 config uses those spheres (exp. 3 the
-    first three) with the eye's neck at icub_eye.VISION_NECK_DEG."""
+def _layout_centres(calibration: Path) -> tuple:
     import json
 
+    layout = json.loads((calibration / "layout.json").read_text())
+    return layout["meets_rule"], tuple((s["x"], s["y"], s["z"]) for s in layout["spheres"])
+
+
+def test_chapter_5_layouts_b_and_c_are_their_calibrations_choices_and_chapter_6_uses_b():
+    """configs/ch5_full_layout_b.toml and icub_reach.CALIBRATED_SPHERE_CENTRES hold the spheres the layout rule
+    chose from the calibration on the learned biases (results/ch5/variants/learned_biases/ch5_calibration, which
+    meets the rule), configs/ch5_full_layout_c.toml those it chose from the rerun on the new defaults
+    (results/ch5_calibration: no set meets the rule there, the closest is used); each layout.json is checked by
+    the report rebuild above. Each config differs from the symmetric run's in the spheres alone (layout B's
+    committed runs, the learned-bias variant, in the actor bias too); every chapter-6 config uses layout B
+    (exp. 3 the first three) with the eye's neck at icub_eye.VISION_NECK_DEG."""
     from imjax.envs import icub_reach
     from imjax.experiments import registry
     from imjax.robots import icub_eye
 
-    layout = json.loads((RESULTS / "ch5_calibration" / "layout.json").read_text())
-    assert layout["meets_rule"]
-    assert tuple((s["x"], s["y"], s["z"]) for s in layout["spheres"]) == icub_reach.CALIBRATED_SPHERE_CENTRES
+    meets_b, centres_b = _layout_centres(RESULTS / "ch5" / "variants" / "learned_biases" / "ch5_calibration")
+    meets_c, centres_c = _layout_centres(RESULTS / "ch5_calibration")
+    assert meets_b and centres_b == icub_reach.CALIBRATED_SPHERE_CENTRES
+    assert not meets_c and len(set(centres_c)) == 4
     configs = RESULTS.parent / "configs"
-    a = registry.load_config(RESULTS / "ch5" / "ch5_full" / "config.toml")
+    a = registry.load_config(configs / "ch5_full.toml")
+    for name, centres in (("ch5_full_layout_b.toml", centres_b), ("ch5_full_layout_c.toml", centres_c)):
+        layout = registry.load_config(configs / name)
+        assert layout.world.sphere_centres == centres, name
+        assert cfgmod.override(layout, "world.sphere_centres", a.world.sphere_centres) == a, name
     b = registry.load_config(configs / "ch5_full_layout_b.toml")
-    assert b.world.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES
-    # the committed runs are the learned-bias variant (models.md §1.2) until their rerun on the new defaults
-    same_bias = cfgmod.override(b, "learning.actor_bias", a.learning.actor_bias)
-    assert cfgmod.override(same_bias, "world.sphere_centres", a.world.sphere_centres) == a
-    landed = RESULTS / "ch5" / "ch5_full_layout_b" / "config.toml"  # the full run on it, once it is committed
-    if landed.exists():
+    for landed in RESULTS.glob("ch5/**/ch5_full_layout_[bc]/config.toml"):  # the full runs on them, as committed
         ran = registry.load_config(landed)
-        assert cfgmod.override(b, "learning.actor_bias", ran.learning.actor_bias) == ran
+        layout = registry.load_config(configs / f"{landed.parent.name}.toml")
+        assert cfgmod.override(layout, "learning.actor_bias", ran.learning.actor_bias) == ran, landed
     for path in sorted(configs.glob("ch6_*.toml")):
         w = registry.load_config(path).world
         assert w.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES[:len(w.sphere_centres)], path.name
         assert {"pitch": w.neck_pitch, "yaw": w.neck_yaw} == icub_eye.VISION_NECK_DEG, path.name
+    assert b.world.sphere_centres == icub_reach.CALIBRATED_SPHERE_CENTRES
 
 
 def test_the_results_front_page_lists_every_committed_run(tmp_path):

@@ -35,8 +35,10 @@ N_ARM_JOINTS = 4
 # each reachable by both arms (tests/test_icub_world.py finds a touching configuration per arm)
 SPHERE_CENTRES = ((-0.27, 0.05, 0.30), (-0.30, 0.05, 0.12), (-0.27, -0.05, 0.30), (-0.30, -0.05, 0.12))
 # [D] layout B (issue 16): the 4 spheres the layout rule (analysis/ch5_calibration.layout_rule) chose from the
-# per-arm calibration in results/ch5_calibration/layout.json: the opposite arm learns spheres 1, 2 and 4 faster,
-# the same-side arm sphere 3 (tests/test_committed_results.py checks the two agree); chapter 6's default
+# per-arm calibration on the learned actor biases (results/ch5/variants/learned_biases/ch5_calibration/layout.json):
+# the opposite arm learns spheres 1, 2 and 4 faster, the same-side arm sphere 3 (tests/test_committed_results.py
+# checks the two agree); chapter 6's default, kept when the calibration's rerun on the new defaults picked layout C
+# (configs/ch5_full_layout_c.toml; docs/decisions.md, "Chapter 5's calibration rerun")
 CALIBRATED_SPHERE_CENTRES = ((-0.36, 0.05, 0.28), (-0.36, 0.10, 0.10), (-0.30, -0.10, 0.22), (-0.36, -0.10, 0.10))
 SPHERE_RADIUS = 0.04
 RIGHT, LEFT = 0, 1
