@@ -50,6 +50,16 @@ def same_arrays(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
 
 
+def equal_fraction(a: dict, b: dict) -> float:
+    """The fraction of the integer metrics' entries (each trial's goal, expert, success, steps, …) that two runs
+    share: 1.0 where the runs are the same trials; below where float rounding tipped a discrete event."""
+    import numpy as np
+
+    pairs = [(np.asarray(a[k]), np.asarray(b[k])) for k in a if k in b and np.asarray(a[k]).dtype.kind in "iub"]
+    total = sum(x.size for x, _ in pairs)
+    return float(sum(np.sum(x == y) for x, y in pairs if x.shape == y.shape) / total) if total else 1.0
+
+
 @contextlib.contextmanager
 def module_flags(*flags):
     """(module, name, value) flags set for the block, then back to what they were: the speed settings a system
@@ -95,10 +105,12 @@ def time_settings(name: str, batch: int, settings: tuple, run, floor: float) -> 
         r["sequential_step_vs_empty_loop"] = r["sequential_step_seconds"] / floor
         r["ratio_step_vs_earlier_xla_step"] = r["sequential_step_seconds"] / first["sequential_step_seconds"]
         r["same_arrays_as_earlier_xla_step"] = same_arrays(rows, first_rows)
+        r["integer_entries_equal_fraction"] = equal_fraction(rows, first_rows)
         out.append(r)
         print(f"{name:5s} {setting[0]:38s} batch {batch:5d}: " + training_text(
             r, f"{r['ratio_step_vs_earlier_xla_step']:.2f}× the earlier XLA step, same arrays: "
-               f"{r['same_arrays_as_earlier_xla_step']}"), flush=True)
+               f"{r['same_arrays_as_earlier_xla_step']} (integer entries equal: "
+               f"{100 * r['integer_entries_equal_fraction']:.1f}%)"), flush=True)
     return out, first_rows
 
 

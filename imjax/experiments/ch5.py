@@ -17,6 +17,7 @@ from imjax.core import actor_critic, signals
 from imjax.engine import store
 from imjax.engine.plan import Plan, grouped_plan
 from imjax.envs import icub_reach
+from imjax.kernels import ch5_step, dispatch
 from imjax.systems import icub_goal_expert as ge
 
 SYSTEMS = ("DS", "CS")
@@ -192,7 +193,22 @@ def build_plan(cfg: Ch5Config) -> Plan:
         group_of=lambda row: row["system"], system_of=lambda g, _: GoalExpertGroup(systems[g], columns),
         inputs_of=lambda _: params, key_of=lambda row: replication_key(cfg.seed, row["system"], row["rep"]),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
-        test_trials=p.test_trials_per_goal, steps_per_iteration=cfg.engine.steps_per_iteration)
+        test_trials=p.test_trials_per_goal, steps_per_iteration=cfg.engine.steps_per_iteration,
+        **step_engine(systems, cfg.engine.steps_per_iteration))
+
+
+def step_engine(systems: dict[str, ge.GoalExpertSystem], steps_per_iteration: int = 1) -> dict:
+    """grouped_plan's trainer_of and engine record for the step kernel in force (ch5_step.step_kernel_setting:
+    "xla" unless IMJAX_CH5_STEP_KERNEL says; "auto" resolved on the backend at hand): {} for the XLA loop. "pallas"
+    for systems the kernel cannot run is a ConfigError naming why (before any compute)."""
+    why = next(filter(None, (ch5_step.unsupported(s) for s in systems.values())), None)
+    step_kernel = dispatch.resolve_step_kernel(ch5_step.step_kernel_setting(), jax.default_backend(), why is None)
+    if step_kernel == "xla":
+        return {}
+    if why is not None:
+        raise ConfigError(f"{ch5_step.STEP_KERNEL_ENV} = 'pallas': {why}")
+    return {"trainer_of": lambda groups: dispatch.ch5_pallas_trainer(groups, steps_per_iteration),
+            "engine": {"step_kernel": step_kernel}}
 
 
 def describe(cfg: Ch5Config, plan: Plan) -> str:

@@ -95,7 +95,8 @@ def build_plan(cfg: Ch5CalibrationConfig) -> Plan:
         inputs_of=lambda row: params._replace(spheres=jnp.asarray([[row["x"], row["y"], row["z"]]], jnp.float32)),
         key_of=lambda row: jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(
             jax.random.key(cfg.seed), row["candidate"]), ARMS.index(row["arm"])), row["rep"]),
-        n_segments=cfg.max_trials // cfg.block_trials, trials_per_segment=cfg.block_trials, test_trials=0)
+        n_segments=cfg.max_trials // cfg.block_trials, trials_per_segment=cfg.block_trials, test_trials=0,
+        **ch5.step_engine(systems))
 
 
 def describe(cfg: Ch5CalibrationConfig, plan: Plan) -> str:

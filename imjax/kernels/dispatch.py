@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from imjax.engine import segment
 from imjax.engine.segment import GroupSystem
-from imjax.kernels import ch3_segment, ch4_segment
+from imjax.kernels import ch3_segment, ch4_segment, ch5_step
 from imjax.systems.coupled_arm import ArmTaskSpec, CoupledArmSystem
 from imjax.systems.predictor_families import KINDS
 
@@ -70,5 +70,18 @@ def ch3_pallas_trainer(systems: dict, trials_per_segment: int, layout: ch3_segme
 
     def train(states, inputs):
         return ch3_segment.train_groups(systems, states, inputs, trials_per_segment, layout=layout)
+
+    return train
+
+
+def ch5_pallas_trainer(groups: dict, steps_per_iteration: int = 1):
+    """The engine's trainer that runs every chapter-5 group's control steps as one Pallas kernel a step beside
+    MJX's kinematics, all groups in one while_loop (kernels/ch5_step.py); groups: name -> a GroupSystem holding
+    its GoalExpertSystem as `.system`, checked here, before any compute."""
+    systems = {g: s.system for g, s in groups.items()}
+    ch5_step.check_supported(systems)
+
+    def train(states, inputs):
+        return ch5_step.train_groups(systems, states, inputs, steps_per_iteration=steps_per_iteration)
 
     return train

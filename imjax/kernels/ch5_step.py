@@ -1,0 +1,494 @@
+"""Chapter 5's training step (DS and CS, TouchGoals) as one Pallas kernel a control step around MJX's
+kinematics (models.md §1.2-1.5, §4.1-4.3; issue 43; docs/fused_segment_kernel.md, "Chapters 5 and 6").
+
+The reference is `GoalExpertSystem.train_step`. A loop iteration here is
+  1. MJX: the fingertips of the step's new configuration and of the next trial's 4 start candidates
+     (one batched kinematics call, as the reference makes it), and the touches;
+  2. XLA: the step's random numbers, drawn from the replication's key exactly as the reference draws them;
+  3. the kernel, one program per replication: the step's learning (touch, TD error, the expert's update in
+     place of its rows), a trial's end (TP-PEI history, TP, the selectors, d_e, the block's record, the next
+     trial's draw and start), then the next step's action (the expert's RBF features, actor output, §1.5's
+     noise and the kinematic world's velocity step), which the next iteration's kinematics call judges.
+So a step is one kernel launch beside MJX's, where the XLA step is ~60 (docs/performance.md). The arrays
+are the reference's padded to powers of two (RBF units to 1,024 lanes, the PEI ring to 128, the block to
+512): pads hold 0 and are masked out of every sum and draw, so the results equal the reference's up to float
+rounding (the order of the sums), which can tip a discrete event (a touch, a draw) on a later step.
+
+`train_segment(system, states, params, interpret)` converts a group's batched GoalExpertState to the
+kernel's arrays, runs the segment's loop and converts back. Only what the kernel implements is accepted
+(`unsupported` names the rest): TouchGoals, the kinematic world.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jax.experimental import pallas as pl
+from jax.experimental.pallas import triton as pltriton
+
+from imjax.core import actor_critic, selector, signals
+from imjax.envs import icub_reach
+from imjax.kernels import lanes
+from imjax.systems import icub_goal_expert as ge
+
+N_JOINTS = ge.N_JOINTS  # per arm; q and v hold both arms' 2 × 4
+# which step chapter 5's runs use (speed only, like icub_goal_expert.TRIAL_END_SKIP: not a config field, so that a
+# run's config and checkpoints do not depend on it): "xla" (GoalExpertSystem.train_step in the XLA loop), "pallas"
+# (this kernel) or "auto" (pallas on a GPU where the systems are supported); the environment variable overrides it
+STEP_KERNEL = "xla"
+STEP_KERNEL_ENV = "IMJAX_CH5_STEP_KERNEL"
+NUM_WARPS = 4
+# trial_i's lanes
+GOAL, EXPERT, T, LEARNS, TRIALS_DONE, ACTIVE_STEPS = range(6)
+# the floats of StepParams.floats
+(GAMMA, LR_CRITIC, LR_ACTOR, TAU_GOAL, ALPHA_GOAL, TAU_EXPERT, ALPHA_EXPERT, PREDICTOR_LR, NOISE_SCALE,
+ NOISE_SMOOTHING, COMPETENCE_SMOOTHING) = range(11)
+# the ints of StepParams.ints
+DECOUPLED, PE_SIGNAL, PEI_MODE, LEARN_BIAS = range(4)
+
+
+def step_kernel_setting() -> str:
+    """STEP_KERNEL, or the value of IMJAX_CH5_STEP_KERNEL where it is set (a ValueError naming a bad one)."""
+    value = os.environ.get(STEP_KERNEL_ENV, STEP_KERNEL)
+    if value not in ("auto", "xla", "pallas"):
+        raise ValueError(f"{STEP_KERNEL_ENV} = {value!r}: one of 'auto', 'xla', 'pallas'")
+    return value
+
+
+class StepState(NamedTuple):
+    """A group's state as the kernel keeps it ([B, ...], padded). The first fields are GoalExpertState's
+    (trial_i: goal, expert, t, learns, trials_done, block's active_steps; trial_f: p_start); the last five are
+    the pending action of the next step (its new joint angles and velocities, o, o^n and noise n), which the
+    next iteration's kinematics call and learning judge."""
+
+    actor_w: jnp.ndarray  # [B, E, 4, F]
+    actor_b: jnp.ndarray  # [B, E, 4]
+    critic_w: jnp.ndarray  # [B, E, F]
+    q: jnp.ndarray  # [B, 8]
+    v: jnp.ndarray  # [B, 8]
+    competence: jnp.ndarray  # [B, E]
+    goal_q: jnp.ndarray  # [B, G]
+    expert_q: jnp.ndarray  # [B, G, E]
+    tp: jnp.ndarray  # [B, G]
+    history: jnp.ndarray  # [B, G, H]
+    history_count: jnp.ndarray  # [B, G] int32
+    noise: jnp.ndarray  # [B, 4]
+    trial_f: jnp.ndarray  # [B, 2]
+    trial_i: jnp.ndarray  # [B, 8] int32
+    block_i: jnp.ndarray  # [B, 4, NB] int32: each trial's goal, expert, success, steps
+    block_signal: jnp.ndarray  # [B, NB]
+    next_q: jnp.ndarray  # [B, 8]
+    next_v: jnp.ndarray  # [B, 8]
+    next_o: jnp.ndarray  # [B, 4]
+    next_o_noisy: jnp.ndarray  # [B, 4]
+    next_noise: jnp.ndarray  # [B, 4]
+
+
+class StepInputs(NamedTuple):
+    """A step's inputs from XLA ([B, ...])."""
+
+    touches: jnp.ndarray  # [B, R, L] int32: row 0 the step's new configuration, rows 1..C the candidates; lane a·S + s
+    candidates: jnp.ndarray  # [B, C, 8] the next trial's start candidates (world.start_candidates)
+    uniforms: jnp.ndarray  # [B, 2]: the next trial's goal and expert draws
+    normal: jnp.ndarray  # [B, 4]: N(0, 1) of the next step's noise (§1.5)
+
+
+class StepParams(NamedTuple):
+    """Per-replication numbers ([B, ...])."""
+
+    floats: jnp.ndarray  # [B, 16] (GAMMA, …)
+    ints: jnp.ndarray  # [B, 8] int32 (DECOUPLED, …)
+    goal_mask: jnp.ndarray  # [B, G] int32
+    expert_mask: jnp.ndarray  # [B, E] int32
+    expert_arms: jnp.ndarray  # [B, E] int32
+    lo: jnp.ndarray  # [B, 8] joint limits
+    hi: jnp.ndarray  # [B, 8]
+
+
+def unsupported(system: ge.GoalExpertSystem) -> str | None:
+    """Why the kernel cannot run this system (None: it can)."""
+    if not isinstance(system.goals, ge.TouchGoals):
+        return f"goals {type(system.goals).__name__}: the kernel implements TouchGoals (chapter 5's DS and CS)"
+    if system.world.params.backend != "kinematic":
+        return f"world backend {system.world.params.backend!r}: the kernel steps the kinematic world"
+    c = system.spec.start_candidates
+    if c & (c - 1):
+        return f"start_candidates = {c}: the kernel needs a power of two"
+    return None
+
+
+class Shapes(NamedTuple):
+    experts: int
+    goals: int
+    features: int
+    history: int
+    block: int
+    rows: int  # touch rows (1 + candidates, padded)
+    lanes: int  # touch lanes (2 arms × spheres, padded)
+    spheres: int
+
+
+def shapes_of(system: ge.GoalExpertSystem) -> Shapes:
+    s = system.spec
+    n_spheres = system.world.params.n_spheres
+    return Shapes(lanes.padded(s.n_experts), lanes.padded(s.n_goals), lanes.padded(system.grid.n_units),
+                  lanes.padded(2 * s.pei_window), lanes.padded(system.tps), lanes.padded(1 + s.start_candidates),
+                  lanes.padded(2 * n_spheres), n_spheres)
+
+
+# -- conversions -------------------------------------------------------------------------------------------
+def _pad(a, shape):
+    return jnp.pad(a, [(0, n - m) for m, n in zip(a.shape, shape)])
+
+
+def to_kernel(system: ge.GoalExpertSystem, st: ge.GoalExpertState, params: ge.GoalExpertParams):
+    """(StepState without its pending action filled, StepParams) of a group's batched state and params."""
+    sh = shapes_of(system)
+    b = st.trials_done.shape[0]
+    e, g = sh.experts, sh.goals
+    ex = st.experts
+    tr = st.trial
+    i32 = lambda x: jnp.asarray(x, jnp.int32)  # noqa: E731
+    trial_i = jnp.stack([i32(tr.goal), i32(tr.expert), i32(tr.t), i32(tr.learns), i32(st.trials_done),
+                         i32(st.block.active_steps)] + [jnp.zeros((b,), jnp.int32)] * 2, axis=1)
+    blk = st.block
+    zeros4 = jnp.zeros((b, N_JOINTS), jnp.float32)
+    state = StepState(
+        actor_w=_pad(ex.actor_w, (b, e, N_JOINTS, sh.features)), actor_b=_pad(ex.actor_b, (b, e, N_JOINTS)),
+        critic_w=_pad(ex.critic_w, (b, e, sh.features)), q=st.arms.q, v=st.arms.v,
+        competence=_pad(st.competence, (b, e)), goal_q=_pad(st.goal_q, (b, g)), expert_q=_pad(st.expert_q, (b, g, e)),
+        tp=_pad(st.tp, (b, g)), history=_pad(st.history.errors, (b, g, sh.history)),
+        history_count=_pad(st.history.count, (b, g)), noise=tr.noise,
+        trial_f=jnp.stack([tr.p_start, jnp.zeros((b,), jnp.float32)], axis=1), trial_i=trial_i,
+        block_i=_pad(jnp.stack([blk.goal, blk.expert, blk.success, blk.steps], axis=1), (b, 4, sh.block)),
+        block_signal=_pad(blk.signal, (b, sh.block)),
+        next_q=st.arms.q, next_v=st.arms.v, next_o=zeros4, next_o_noisy=zeros4, next_noise=zeros4)
+    variant = params.variant if params.variant is not None else jax.tree.map(  # the spec's own, per replication
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (b,) + jnp.shape(x)), system.own_variant)
+    p, pe = params, params.expert
+    f32 = lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float32), (b,))  # noqa: E731
+    floats = jnp.stack([f32(x) for x in (pe.gamma, pe.lr_critic, pe.lr_actor, p.tau_goal, p.alpha_goal, p.tau_expert,
+                                         p.alpha_expert, p.predictor_lr, p.noise_scale, p.noise_smoothing,
+                                         p.competence_smoothing)] + [jnp.zeros((b,), jnp.float32)] * 5, axis=1)
+    pei_mode = jnp.zeros((b,), jnp.int32) if p.pei_mode is None else jnp.broadcast_to(i32(p.pei_mode), (b,))
+    ints = jnp.stack([i32(variant.decoupled), i32(variant.pe_signal), pei_mode, jnp.broadcast_to(i32(pe.learn_bias), (b,))]
+                     + [jnp.zeros((b,), jnp.int32)] * 4, axis=1)
+    world = system.world
+    par = StepParams(floats=floats, ints=ints, goal_mask=_pad(i32(variant.goal_mask), (b, g)),
+                     expert_mask=_pad(i32(variant.expert_mask), (b, e)), expert_arms=_pad(i32(variant.expert_arms), (b, e)),
+                     lo=jnp.broadcast_to(world.lo, (b, 2 * N_JOINTS)), hi=jnp.broadcast_to(world.hi, (b, 2 * N_JOINTS)))
+    return state, par
+
+
+def from_kernel(system: ge.GoalExpertSystem, ks: StepState, st: ge.GoalExpertState) -> ge.GoalExpertState:
+    """The group's GoalExpertState of the kernel's (st: the state the segment started from, for its shapes and
+    the fields the kernel does not hold: keys, memory, the block's record)."""
+    s = system.spec
+    e, g, f, tps = s.n_experts, s.n_goals, system.grid.n_units, system.tps
+    ti = ks.trial_i
+    tr = st.trial
+    trial = ge.Trial(goal=ti[:, GOAL].astype(tr.goal.dtype), expert=ti[:, EXPERT].astype(tr.expert.dtype),
+                     t=ti[:, T].astype(tr.t.dtype), noise=ks.noise, p_start=ks.trial_f[:, 0],
+                     learns=ti[:, LEARNS] > 0)
+    blk = st.block._replace(goal=ks.block_i[:, 0, :tps], expert=ks.block_i[:, 1, :tps],
+                            success=ks.block_i[:, 2, :tps], steps=ks.block_i[:, 3, :tps],
+                            signal=ks.block_signal[:, :tps], active_steps=ti[:, ACTIVE_STEPS])
+    experts = actor_critic.ExpertState(ks.actor_w[:, :e, :, :f], ks.actor_b[:, :e], ks.critic_w[:, :e, :f])
+    return st._replace(arms=icub_reach.ArmsState(ks.q, ks.v), experts=experts, competence=ks.competence[:, :e],
+                       goal_q=ks.goal_q[:, :g], expert_q=ks.expert_q[:, :g, :e], tp=ks.tp[:, :g],
+                       history=signals.ErrorHistory(ks.history[:, :g, :2 * s.pei_window], ks.history_count[:, :g]),
+                       trial=trial, trials_done=ti[:, TRIALS_DONE], block=blk)
+
+
+# -- the kernel --------------------------------------------------------------------------------------------
+def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
+    """The body of one program (refs: StepState, StepInputs, StepParams, then StepState out). learn=False: the
+    next step's action alone (a segment's first step)."""
+    s = system.spec
+    sh = shapes_of(system)
+    wp = system.world.params
+    grid = system.grid
+    ring = 2 * s.pei_window
+    n_state, n_in, n_par = len(StepState._fields), len(StepInputs._fields), len(StepParams._fields)
+    tps = system.tps
+
+    def arm_angles(q, arm):
+        """The moving arm's 4 joint angles as scalars (q [8], arm 0 right, 1 left)."""
+        return tuple(lanes.lane(q, arm * N_JOINTS + j) for j in range(N_JOINTS))
+
+    def features(q, arm):
+        return lanes.grid_features(grid, arm_angles(q, arm), sh.features)
+
+    def row_of(a, k, n):
+        """a[k] of a small [n, ...] value."""
+        m = lanes.row_mask(k, n).reshape((n,) + (1,) * (a.ndim - 1))
+        return jnp.sum(m * a, axis=0)
+
+    def kernel(*refs):
+        ins = StepState(*refs[:n_state])
+        inp = StepInputs(*refs[n_state:n_state + n_in])
+        par = StepParams(*refs[n_state + n_in:n_state + n_in + n_par])
+        out = StepState(*refs[n_state + n_in + n_par:])
+        pf, pi = par.floats[...], par.ints[...]
+        num = lambda j: lanes.lane(pf, j)  # noqa: E731
+        flag = lambda j: lanes.lane(pi, j)  # noqa: E731
+        expert_params = actor_critic.ExpertParams(num(GAMMA), num(LR_CRITIC), num(LR_ACTOR), flag(LEARN_BIAS) > 0)
+        expert_arms, expert_mask, goal_mask = par.expert_arms[...], par.expert_mask[...] > 0, par.goal_mask[...] > 0
+        lo, hi = par.lo[...], par.hi[...]
+
+        ti = ins.trial_i[...]
+        goal, expert, t_done, learns_i, trials_done, active_steps = (lanes.lane(ti, j) for j in range(6))
+        q, v = ins.q[...], ins.v[...]
+        noise, p_start = ins.noise[...], lanes.lane(ins.trial_f[...], 0)
+        ab_all, competence = ins.actor_b[...], ins.competence[...]
+        goal_q, expert_q, tp = ins.goal_q[...], ins.expert_q[...], ins.tp[...]
+        history, history_count = ins.history[...], ins.history_count[...]
+        k_written, new_rows = None, None
+
+        if learn:
+            # the step judged: the pending action's new configuration (GoalExpertSystem.train_step)
+            active = trials_done < tps
+            learns = learns_i > 0
+            arm = lanes.lane(expert_arms, expert)
+            q_next, v_next = ins.next_q[...], ins.next_v[...]
+            feat, feat_next = features(q, arm), features(q_next, arm)
+            k = expert
+            expert_w = actor_critic.ExpertState(out.actor_w[k], row_of(ab_all, k, sh.experts), out.critic_w[k])
+            o, o_noisy = ins.next_o[...], ins.next_o_noisy[...]
+            touches = inp.touches[...]  # [R, L]
+            lane_l = lax.iota(jnp.int32, sh.lanes)
+            row_r = lax.iota(jnp.int32, sh.rows)
+            now = jnp.sum(jnp.where((row_r == 0)[:, None], touches, 0), axis=0)  # [L]
+            reached = jnp.sum(jnp.where(lane_l == arm * sh.spheres + goal, now, 0)) > 0  # TouchGoals.step
+            ends = reached
+            t = t_done + 1
+            timeout = (~ends) & (t >= s.max_steps)
+            done = ends | timeout
+            outcome = reached.astype(jnp.float32)
+            delta = actor_critic.td_error(outcome, lanes.value(expert_w, feat), lanes.value(expert_w, feat_next), ends,
+                                          expert_params.gamma)
+            gate = active.astype(jnp.float32) * learns.astype(jnp.float32)
+            new = actor_critic.update(expert_w, feat, o, o_noisy, delta, expert_params, gate)
+            out.actor_w[k] = new.actor_w
+            out.critic_w[k] = new.critic_w
+            k_written, new_rows = k, new
+            m_k = lanes.row_mask(k, sh.experts)[:, None]
+            ab_all = ab_all * (1.0 - m_k) + m_k * new.actor_b[None, :]
+            active_steps = active_steps + active.astype(jnp.int32)
+            end = done & active
+
+            # a trial's end (trial_end of train_step; each update gated by `end`)
+            end_f = end.astype(jnp.float32) * learns.astype(jnp.float32)
+            row, history_count = lanes.history_push_row(row_of(history, goal, sh.goals), history_count, goal,
+                                                        jnp.abs(outcome - p_start), end & learns, ring)
+            m_g = lanes.row_mask(goal, sh.goals)
+            history = jnp.where(m_g[:, None] > 0, row[None, :], history)
+            pei = lanes.pei_row(row, lanes.lane(history_count, goal), flag(PEI_MODE), ring)
+            signal = jnp.where(flag(PE_SIGNAL) > 0, signals.competence_pe(reached, p_start), pei)
+            tp = tp + m_g * (end_f * num(PREDICTOR_LR) * (outcome - lanes.lane(tp, goal)))
+            goal_q = selector.update(goal_q, goal, signal, num(ALPHA_GOAL), end_f)
+            decoupled = flag(DECOUPLED) > 0
+            eq_row = selector.update(row_of(expert_q, goal, sh.goals), expert, outcome, num(ALPHA_EXPERT),
+                                     end_f * decoupled.astype(jnp.float32))
+            expert_q = jnp.where(m_g[:, None] > 0, eq_row[None, :], expert_q)
+            competence = competence + lanes.row_mask(expert, sh.experts) * (
+                end_f * num(COMPETENCE_SMOOTHING) * (outcome - lanes.lane(competence, expert)))
+
+            @pl.when(end)
+            def _record():
+                slot = lax.iota(jnp.int32, sh.block) == trials_done
+                entry = lax.iota(jnp.int32, 4)[:, None]
+                value = jnp.where(entry == 0, goal, jnp.where(entry == 1, expert,
+                                                               jnp.where(entry == 2, reached.astype(jnp.int32), t)))
+                out.block_i[...] = jnp.where(slot[None, :], value, ins.block_i[...])
+                out.block_signal[...] = jnp.where(slot, signal, ins.block_signal[...])
+
+            # the next trial's draw and start (_new_trial; TouchGoals: it learns)
+            u = inp.uniforms[...]
+            goal_new = selector.draw_from_uniform(lanes.lane(u, 0), goal_q, num(TAU_GOAL), mask=goal_mask)
+            expert_drawn = selector.draw_from_uniform(lanes.lane(u, 1), row_of(expert_q, goal_new, sh.goals),
+                                                      num(TAU_EXPERT), uniform=False, mask=expert_mask)
+            expert_new = jnp.where(decoupled, expert_drawn, goal_new).astype(jnp.int32)
+            arm_new = lanes.lane(expert_arms, expert_new)
+            cand_hits = jnp.max(jnp.where(((lane_l // sh.spheres) == arm_new)[None, :]
+                                          & (lane_l < 2 * sh.spheres)[None, :], touches, 0), axis=1)  # [R]
+            n_cand = s.start_candidates
+            hits = jnp.sum(jnp.where(row_r[:, None] == 1 + lax.iota(jnp.int32, n_cand)[None, :], cand_hits[:, None], 0),
+                           axis=0)  # [C]: candidate c's row 1 + c
+            pick = lanes.first_true(hits == 0)
+            cands = inp.candidates[...]  # [C, 8]
+            start = jnp.sum(jnp.where(lax.iota(jnp.int32, n_cand)[:, None] == pick, cands, 0.0), axis=0)  # [8]
+            moving = (lax.iota(jnp.int32, 2 * N_JOINTS) // N_JOINTS) == arm_new
+            fresh_q, fresh_v = jnp.where(moving, start, q_next), jnp.where(moving, 0.0, v_next)
+            p_new = lanes.lane(tp, goal_new)
+
+            # the committed state: reset where the trial ended, as it was where idle (keep)
+            q_c = jnp.where(active, jnp.where(end, fresh_q, q_next), q)
+            v_c = jnp.where(active, jnp.where(end, fresh_v, v_next), v)
+            pending_noise = ins.next_noise[...]
+            noise = jnp.where(active, jnp.where(end, 0.0, pending_noise), noise)
+            p_start = jnp.where(active & end, p_new, p_start)
+            goal = jnp.where(active & end, goal_new, goal)
+            expert = jnp.where(active & end, expert_new, expert)
+            learns_i = jnp.where(active & end, 1, learns_i)
+            t_done = jnp.where(active, jnp.where(end, 0, t), t_done)
+            trials_done = trials_done + end.astype(jnp.int32)
+            q, v = q_c, v_c
+            out.q[...] = q
+            out.v[...] = v
+            out.actor_b[...] = ab_all
+            out.competence[...] = competence
+            out.goal_q[...] = goal_q
+            out.expert_q[...] = expert_q
+            out.tp[...] = tp
+            out.history[...] = history
+            out.history_count[...] = history_count
+            out.noise[...] = noise
+            out.trial_f[...] = lanes.vector(p_start, jnp.zeros((), jnp.float32))
+            zi = jnp.zeros((), jnp.int32)
+            out.trial_i[...] = lanes.vector(goal, expert, t_done, learns_i, trials_done, active_steps, zi, zi)
+
+        # the next step's action (_act and the kinematic world's step, §1.2, §1.5, §4.1)
+        arm = lanes.lane(expert_arms, expert)
+        feat = features(q, arm)
+        k = expert
+        aw, cw = out.actor_w[k], out.critic_w[k]
+        if k_written is not None:  # this program's own write of that row, not a read of it back
+            aw = jnp.where(k == k_written, new_rows.actor_w, aw)
+            cw = jnp.where(k == k_written, new_rows.critic_w, cw)
+        expert_w = actor_critic.ExpertState(aw, row_of(ab_all, k, sh.experts), cw)
+        o = lanes.actor_output(expert_w, feat)
+        sd = num(NOISE_SCALE) * (1.0 - lanes.lane(competence, k))
+        noise_next = noise + num(NOISE_SMOOTHING) * (sd * inp.normal[...] - noise)
+        o_noisy = actor_critic.noisy_command(o, noise_next)
+        joint = lax.iota(jnp.int32, 2 * N_JOINTS)
+        command = jnp.sum(jnp.where((joint % N_JOINTS)[:, None] == lax.iota(jnp.int32, N_JOINTS)[None, :],
+                                    o_noisy[None, :], 0.0), axis=1)  # [8]: o^n of joint j % 4
+        v_cmd = jnp.where(joint // N_JOINTS == arm, (2.0 * jnp.clip(command, 0.0, 1.0) - 1.0) * wp.max_velocity, 0.0)
+        v_new = v + (wp.dt / wp.tau_v) * (v_cmd - v)
+        q_free = q + v_new * wp.dt
+        q_new = jnp.clip(q_free, lo, hi)
+        out.next_q[...] = q_new
+        out.next_v[...] = jnp.where(q_free == q_new, v_new, 0.0)
+        out.next_o[...] = o
+        out.next_o_noisy[...] = o_noisy
+        out.next_noise[...] = noise_next
+
+    return kernel
+
+
+def step_call(system: ge.GoalExpertSystem, learn: bool = True, interpret: bool = False):
+    """(StepState, StepInputs, StepParams) -> StepState: one pallas_call, one program per replication."""
+    kernel = make_kernel(system, learn)
+
+    def spec(a):
+        return pl.BlockSpec((None, *a.shape[1:]), lambda i: (i,) + (0,) * (a.ndim - 1))
+
+    def call(ks: StepState, si: StepInputs, sp: StepParams) -> StepState:
+        args = (*ks, *si, *sp)
+        out = pl.pallas_call(
+            kernel, grid=(ks.q.shape[0],), in_specs=[spec(a) for a in args], out_specs=[spec(a) for a in ks],
+            out_shape=[jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ks],
+            input_output_aliases={i: i for i in range(len(ks))}, interpret=interpret,
+            compiler_params=pltriton.CompilerParams(num_warps=NUM_WARPS))(*args)
+        return StepState(*out)
+
+    return call
+
+
+# -- the segment -------------------------------------------------------------------------------------------
+def step_randoms(system: ge.GoalExpertSystem, key_data):
+    """(the key after the step, k_next's uniforms [2] for the next trial's goal and expert, the step's
+    normal [4] and start candidates [C, 8]) of one replication's step from its key, as train_step draws them."""
+    key, k_noise, k_next = jax.random.split(jax.random.wrap_key_data(key_data), 3)
+    k_goal, k_expert, _ = jax.random.split(k_next, 3)
+    uniforms = jnp.stack([jax.random.uniform(k_goal), jax.random.uniform(k_expert)])
+    normal = jax.random.normal(k_noise, (N_JOINTS,))
+    return jax.random.key_data(key), uniforms, normal, system._start_candidates(k_next)
+
+
+def touch_rows(world: icub_reach.ICubReach, next_q, cands, spheres, sh: Shapes) -> jnp.ndarray:
+    """[B, R, L] int32: the touches of each replication's new configuration next_q [B, 8] (row 0) and of its start
+    candidates cands [B, C, 8] (rows 1..C), with its own spheres [B, S, 3], in one kinematics call; lane a · S + s
+    is arm a's fingertip in sphere s."""
+    qs = jnp.concatenate([next_q[:, None, :], cands], axis=1)  # [B, 1 + C, 8]
+    hit = jax.vmap(lambda qq, sph: jax.vmap(lambda c: world.touching(c, sph))(qq))(qs, spheres)
+    b, rows = hit.shape[:2]
+    return _pad(hit.reshape(b, rows, -1).astype(jnp.int32), (b, sh.rows, sh.lanes))
+
+
+def check_supported(systems) -> None:
+    """A ValueError naming the first system the kernel cannot run (before any compute)."""
+    for name, system in systems.items():
+        why = unsupported(system)
+        if why is not None:
+            raise ValueError(f"the chapter-5 step kernel cannot run group {name!r}: {why}")
+
+
+def train_groups(systems: dict, states: dict, params: dict, interpret: bool | None = None,
+                 steps_per_iteration: int = 1) -> dict:
+    """A segment's training of the groups (name -> GoalExpertSystem, its batched GoalExpertState and
+    GoalExpertParams) in one while_loop, as the engine's XLA loop steps them together (the reference:
+    segment.train_until_done over GoalExpertSystem.train_step); steps_per_iteration control steps per loop
+    iteration (a replication that has done its trials idles, unchanged, in the extra ones)."""
+    check_supported(systems)
+    if interpret is None:
+        interpret = jax.default_backend() != "gpu"
+    names = sorted(systems)
+    parts = {}
+    for g in names:
+        system, sh = systems[g], shapes_of(systems[g])
+        world, spheres = system.world, params[g].spheres
+        randoms = jax.vmap(lambda kd, system=system: step_randoms(system, kd))
+
+        if spheres is None:  # the world's own spheres for every replication (world.touching's default)
+            spheres = jnp.broadcast_to(world.spheres, (states[g].trials_done.shape[0],) + world.spheres.shape)
+        touches_of = (lambda next_q, cands, world=world, spheres=spheres, sh=sh:  # noqa: E731
+                      touch_rows(world, next_q, cands, spheres, sh))
+        parts[g] = (system, sh, randoms, touches_of, step_call(system, False, interpret),
+                    step_call(system, True, interpret))
+
+    def first_action(g):
+        """The segment's first action, from the state's key's normal (the action-only kernel), and the kernel's
+        params."""
+        system, sh, randoms, _, act, _ = parts[g]
+        ks, sp = to_kernel(system, states[g], params[g])
+        drawn = randoms(states[g].key)
+        b = ks.q.shape[0]
+        zero = jnp.zeros((b, sh.rows, sh.lanes), jnp.int32)
+        return act(ks, StepInputs(zero, drawn[3], jnp.zeros((b, 2), jnp.float32), drawn[2]), sp), sp, drawn
+
+    started = {g: first_action(g) for g in names}
+    kernel_params = {g: started[g][1] for g in names}
+
+    def step(g, ks, keys, drawn):
+        """One control step of group g: its touches, its random numbers (drawn from the key in the step before;
+        the key advances only where the replication is active, as train_step keeps it) and the kernel."""
+        system, _, randoms, touches_of, _, learn = parts[g]
+        key_after, uniforms, _, cands = drawn
+        active = ks.trial_i[:, TRIALS_DONE] < system.tps
+        keys_next = jnp.where(active[:, None], key_after, keys)
+        drawn_next = randoms(keys_next)  # the next step's: its normal enters this kernel's action
+        ks = learn(ks, StepInputs(touches_of(ks.next_q, cands), cands, uniforms, drawn_next[2]), kernel_params[g])
+        return ks, keys_next, drawn_next
+
+    def body(c):
+        for _ in range(steps_per_iteration):
+            c = {g: step(g, *c[g]) for g in names}
+        return c
+
+    def cond(c):
+        return jnp.any(jnp.stack([jnp.any(c[g][0].trial_i[:, TRIALS_DONE] < systems[g].tps) for g in names]))
+
+    done = lax.while_loop(cond, body, {g: (started[g][0], states[g].key, started[g][2]) for g in names})
+    return {g: from_kernel(systems[g], done[g][0], states[g])._replace(key=done[g][1]) for g in names}
+
+
+def train_segment(system: ge.GoalExpertSystem, st: ge.GoalExpertState, params: ge.GoalExpertParams,
+                  interpret: bool | None = None, steps_per_iteration: int = 1) -> ge.GoalExpertState:
+    """One group's training segment (train_groups of that group alone)."""
+    return train_groups({"g": system}, {"g": st}, {"g": params}, interpret, steps_per_iteration)["g"]

@@ -1,0 +1,117 @@
+"""Chapter 5's step kernel (imjax/kernels/ch5_step.py) against the XLA engine: the same runs (integers equal,
+floats to 1e-5) in interpret mode on the CPU for DS and CS; the calibration's per-replication spheres reach its
+touches; both kernels lower for the GPU with Pallas' Triton backend; what it cannot run is refused with the
+reason, before any compute."""
+
+import jax
+import numpy as np
+import pytest
+
+from imjax.bench import module_flags
+from imjax.config import ConfigError
+from imjax.engine.runner import SegmentRunner
+from imjax.experiments import ch5, ch5_calibration, ch6
+from imjax.kernels import ch5_step
+
+from .test_kernels import _gpu_module_text
+
+
+def _ch5_config(steps_per_iteration=1, **world):
+    return ch5.Ch5Config(replications=2, protocol=ch5.Ch5Protocol(trials=8, trials_per_segment=4, test_trials_per_goal=0,
+                                                                 max_steps=120),
+                         world=ch5.Ch5World(**world), engine=ch5.Ch5Engine(steps_per_iteration=steps_per_iteration))
+
+
+def _calibration_config():
+    return ch5_calibration.Ch5CalibrationConfig(replications=1, max_trials=5, block_trials=5, x=(-0.30,), y=(-0.10, 0.10),
+                                                z=(0.22,), reach_samples=2000, protocol=ch5.Ch5Protocol(max_steps=80))
+
+
+def _plans(build, cfg):
+    """(XLA plan, kernel plan) of one config."""
+    xla = build(cfg)
+    with module_flags((ch5_step, "STEP_KERNEL", "pallas")):
+        return xla, build(cfg)
+
+
+def _run(plan, segments):
+    runner = SegmentRunner(plan)
+    state, metrics = runner.initial_state(), []
+    for i in range(segments):
+        state, m = runner.segment(state, i)
+        metrics.append(runner.rows_of(m))
+    return state, metrics
+
+
+def _assert_same(run_xla, run_kernel):
+    (s_x, m_x), (s_k, m_k) = run_xla, run_kernel
+    for a, b in zip(jax.tree.leaves(s_x), jax.tree.leaves(s_k), strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(b, a, atol=1e-5, rtol=1e-5)
+        else:
+            np.testing.assert_array_equal(b, a)
+    for mx, mk in zip(m_x, m_k, strict=True):
+        assert mx.keys() == mk.keys()
+        for name in mx:
+            np.testing.assert_allclose(mk[name], mx[name], atol=1e-5, rtol=1e-5, err_msg=name)
+    return m_x
+
+
+def test_the_kernel_equals_the_xla_engine():
+    """Two segments of 4 trials of DS and CS (2 replications each, trials of at most 120 steps; replications that
+    finish first idle in the loop's last steps): the kernel's runs are the XLA loop's, with touches and
+    time-outs both among the trials. (The tests after a segment run the same code on either path: left out.)"""
+    xla, kernel = _plans(ch5.build_plan, _ch5_config())
+    assert kernel.engine == {"step_kernel": "pallas"} and xla.engine == {}
+    m = _assert_same(_run(xla, 2), _run(kernel, 2))
+    success = np.concatenate([mm["trial_success"].ravel() for mm in m])
+    assert 0 < success.sum() < success.size  # trials that reached their goal and trials that timed out
+
+
+def test_the_calibration_takes_the_kernel_and_per_replication_spheres_reach_it():
+    """The calibration's plan trains through the kernel when it is asked for, and the kernel's touches read each
+    replication's own spheres (GoalExpertParams.spheres): a sphere moved onto one replication's right fingertip
+    is touched there (row 0, lane 0) and nowhere else."""
+    with module_flags((ch5_step, "STEP_KERNEL", "pallas")):
+        assert ch5_calibration.build_plan(_calibration_config()).engine == {"step_kernel": "pallas"}
+    system = ch5.build_systems(_ch5_config())["CS"]
+    world, sh = system.world, ch5_step.shapes_of(system)
+    lo, hi = np.asarray(world.lo), np.asarray(world.hi)
+    q = np.stack([lo + 0.3 * (hi - lo), lo + 0.6 * (hi - lo)]).astype(np.float32)  # [2 replications, 8]
+    cands = np.tile(q[:, None], (1, system.spec.start_candidates, 1))
+    spheres = np.tile(np.asarray(world.spheres)[None], (2, 1, 1)) + 1.0  # far from both arms
+    spheres[1, 0] = np.asarray(world.fingertips(q[1]))[0]
+    rows = np.asarray(ch5_step.touch_rows(world, q, cands, spheres, sh))
+    assert rows.shape == (2, sh.rows, sh.lanes)
+    expected = np.zeros_like(rows)
+    expected[1, :1 + system.spec.start_candidates, 0] = 1  # the configuration and its 4 copies as candidates
+    np.testing.assert_array_equal(rows, expected)
+
+
+def test_the_kernels_lower_for_the_gpu():
+    """Both kernels (the first action alone, and a step's learning with the next action) of a DS and a CS group
+    lower with Pallas' Triton backend."""
+    cfg = _ch5_config()
+    systems = ch5.build_systems(cfg)
+    plan = ch5.build_plan(cfg)
+    state = SegmentRunner(plan).initial_state()
+    text = _gpu_module_text(lambda st, p: ch5_step.train_groups(systems, st, p, interpret=False),
+                            {g: state[g] for g in systems}, {g: plan.inputs[g] for g in systems})
+    assert text.lower().count("triton") >= 2
+
+
+def test_what_the_kernel_cannot_run_is_refused(monkeypatch):
+    """Chapter 6's goals formed from events and the dynamic world are named as the reason, as is a bad value of
+    IMJAX_CH5_STEP_KERNEL; 'auto' on the CPU is the XLA loop."""
+    assert "TouchGoals" in ch5_step.unsupported(ch6.build_system(ch6.Ch6Config(systems=("DS",), replications=1)))
+    dynamic = ch5.build_systems(_ch5_config(backend="dynamic"))["DS"]
+    assert "kinematic world" in ch5_step.unsupported(dynamic)
+    monkeypatch.setenv(ch5_step.STEP_KERNEL_ENV, "pallas")
+    with pytest.raises(ConfigError, match="kinematic world"):
+        ch5.build_plan(_ch5_config(backend="dynamic"))
+    monkeypatch.setenv(ch5_step.STEP_KERNEL_ENV, "fast")
+    with pytest.raises(ValueError, match="IMJAX_CH5_STEP_KERNEL = 'fast'"):
+        ch5.build_plan(_ch5_config())
+    monkeypatch.setenv(ch5_step.STEP_KERNEL_ENV, "auto")
+    assert ch5.build_plan(_ch5_config()).engine == {}  # the CPU: the XLA loop
