@@ -58,11 +58,13 @@ def _assert_same(run_xla, run_kernel):
     return m_x
 
 
-def test_the_kernel_equals_the_xla_engine():
+@pytest.mark.parametrize("kinematics", ["mjx", "closed_form"])
+def test_the_kernel_equals_the_xla_engine(kinematics):
     """Two segments of 4 trials of DS and CS (2 replications each, trials of at most 120 steps; replications that
     finish first idle in the loop's last steps): the kernel's runs are the XLA loop's, with touches and
-    time-outs both among the trials. (The tests after a segment run the same code on either path: left out.)"""
-    xla, kernel = _plans(ch5.build_plan, _ch5_config())
+    time-outs both among the trials, with MJX's kinematics between the kernel's steps and with the closed form
+    inside the kernel. (The tests after a segment run the same code on either path: left out.)"""
+    xla, kernel = _plans(ch5.build_plan, _ch5_config(kinematics=kinematics))
     assert kernel.engine == {"step_kernel": "pallas"} and xla.engine == {}
     m = _assert_same(_run(xla, 2), _run(kernel, 2))
     success = np.concatenate([mm["trial_success"].ravel() for mm in m])
@@ -89,10 +91,34 @@ def test_the_calibration_takes_the_kernel_and_per_replication_spheres_reach_it()
     np.testing.assert_array_equal(rows, expected)
 
 
-def test_the_kernels_lower_for_the_gpu():
+def test_the_closed_form_touches_in_the_kernel_equal_mjxs():
+    """closed_form_touch_rows (the kernel's touches with world.kinematics = "closed_form") against touch_rows over
+    MJX's kinematics: 400 random configurations and their 4 candidates each, a sphere placed near each
+    configuration's right or left fingertip (0.1 mm inside the radius for the left)."""
+    mjx_world = ch5.build_systems(_ch5_config())["DS"].world
+    system = ch5.build_systems(_ch5_config(kinematics="closed_form"))["DS"]
+    world, sh = system.world, ch5_step.shapes_of(system)
+    lo, hi = np.asarray(world.lo), np.asarray(world.hi)
+    q = (lo + np.random.default_rng(0).uniform(size=(400, 5, 8)) * (hi - lo)).astype(np.float32)
+    tips = np.asarray(jax.vmap(mjx_world.fingertips)(q[:, 0]))
+    spheres = np.tile(np.asarray(world.spheres)[None], (400, 1, 1))
+    spheres[::2, 1] = tips[::2, 0] + [0.03, 0.0, 0.0]  # inside: 3 cm off the right fingertip
+    spheres[1::2, 2] = tips[1::2, 1] - [0.0, 0.0, 0.0399]  # inside by 0.1 mm, below the left one
+    expected = np.asarray(ch5_step.touch_rows(mjx_world, q[:, 0], q[:, 1:], spheres, sh))
+    lanes = ch5_step.sphere_lanes(world, jax.numpy.asarray(spheres), 400, sh)
+    configs = np.zeros((400, sh.rows, 8), np.float32)
+    configs[:, :5] = q
+    got = jax.vmap(lambda c, sl: ch5_step.closed_form_touch_rows(world.closed_form.chains, c, sl,
+                                                                  world.params.sphere_radius, sh.spheres))(configs, lanes)
+    assert expected[:, 0].sum() >= 400 and expected[:, 1:].sum() > 0
+    np.testing.assert_array_equal(np.asarray(got), expected)
+
+
+@pytest.mark.parametrize("kinematics", ["mjx", "closed_form"])
+def test_the_kernels_lower_for_the_gpu(kinematics):
     """Both kernels (the first action alone, and a step's learning with the next action) of a DS and a CS group
-    lower with Pallas' Triton backend."""
-    cfg = _ch5_config()
+    lower with Pallas' Triton backend, with MJX's touches as an input and with the closed form inside."""
+    cfg = _ch5_config(kinematics=kinematics)
     systems = ch5.build_systems(cfg)
     plan = ch5.build_plan(cfg)
     state = SegmentRunner(plan).initial_state()

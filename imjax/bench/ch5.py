@@ -123,7 +123,9 @@ STEP_SETTINGS = (("earlier XLA step", "mjx", False, 1, "xla"), ("trial-end skip"
                  ("trial-end skip, 2 steps per iteration", "mjx", True, 2, "xla"),
                  ("closed-form kinematics", "closed_form", False, 1, "xla"), ("2 steps per iteration", "mjx", False, 2, "xla"),
                  ("Pallas step kernel", "mjx", False, 1, "pallas"),
-                 ("Pallas step kernel, 4 steps per iteration", "mjx", False, 4, "pallas"))
+                 ("Pallas step kernel, 4 steps per iteration", "mjx", False, 4, "pallas"),
+                 ("Pallas step kernel, closed-form kinematics", "closed_form", False, 1, "pallas"),
+                 ("Pallas step kernel, closed form, 4 steps/iteration", "closed_form", False, 4, "pallas"))
 
 
 def plan_of(batch: int, trials: int, max_steps: int, setting: tuple = STEP_SETTINGS[0]):

@@ -9,7 +9,9 @@ The reference is `GoalExpertSystem.train_step`. A loop iteration here is
      place of its rows), a trial's end (TP-PEI history, TP, the selectors, d_e, the block's record, the next
      trial's draw and start), then the next step's action (the expert's RBF features, actor output, §1.5's
      noise and the kinematic world's velocity step), which the next iteration's kinematics call judges.
-So a step is one kernel launch beside MJX's, where the XLA step is ~60 (docs/performance.md). The arrays
+So a step is one kernel launch beside MJX's, where the XLA step is ~60 (docs/performance.md). With world.kinematics =
+"closed_form" the kernel computes the touches itself (the closed form of robots/icub_fk, in lane form), so a step
+is the kernel and the random numbers alone. The arrays
 are the reference's padded to powers of two (RBF units to 1,024 lanes, the PEI ring to 128, the block to
 512): pads hold 0 and are masked out of every sum and draw, so the results equal the reference's up to float
 rounding (the order of the sums), which can tip a discrete event (a touch, a draw) on a later step.
@@ -107,6 +109,7 @@ class StepParams(NamedTuple):
     expert_arms: jnp.ndarray  # [B, E] int32
     lo: jnp.ndarray  # [B, 8] joint limits
     hi: jnp.ndarray  # [B, 8]
+    sphere_lanes: jnp.ndarray  # [B, 4, L]: rows x, y, z of the sphere of touch lane a · S + s (the kernel's closed form)
 
 
 def unsupported(system: ge.GoalExpertSystem) -> str | None:
@@ -180,8 +183,17 @@ def to_kernel(system: ge.GoalExpertSystem, st: ge.GoalExpertState, params: ge.Go
     world = system.world
     par = StepParams(floats=floats, ints=ints, goal_mask=_pad(i32(variant.goal_mask), (b, g)),
                      expert_mask=_pad(i32(variant.expert_mask), (b, e)), expert_arms=_pad(i32(variant.expert_arms), (b, e)),
-                     lo=jnp.broadcast_to(world.lo, (b, 2 * N_JOINTS)), hi=jnp.broadcast_to(world.hi, (b, 2 * N_JOINTS)))
+                     lo=jnp.broadcast_to(world.lo, (b, 2 * N_JOINTS)), hi=jnp.broadcast_to(world.hi, (b, 2 * N_JOINTS)),
+                     sphere_lanes=sphere_lanes(world, params.spheres, b, sh))
     return state, par
+
+
+def sphere_lanes(world: icub_reach.ICubReach, spheres, b: int, sh: Shapes) -> jnp.ndarray:
+    """[B, 4, L]: the centre (rows x, y, z; row 3 zero) of the sphere of each touch lane a · S + s (0 past 2 S), from
+    the replications' spheres [B, S, 3] (None: the world's)."""
+    spheres = jnp.broadcast_to(world.spheres if spheres is None else spheres, (b, sh.spheres, 3))
+    per_lane = jnp.concatenate([spheres, spheres], axis=1)  # lane a · S + s: sphere s, either arm
+    return _pad(jnp.swapaxes(per_lane, 1, 2), (b, 4, sh.lanes))
 
 
 def from_kernel(system: ge.GoalExpertSystem, ks: StepState, st: ge.GoalExpertState) -> ge.GoalExpertState:
@@ -204,6 +216,79 @@ def from_kernel(system: ge.GoalExpertSystem, ks: StepState, st: ge.GoalExpertSta
                        trial=trial, trials_done=ti[:, TRIALS_DONE], block=blk)
 
 
+# -- the closed-form kinematics in lane form (robots/icub_fk.site_position, one [R] vector per entry) ----------
+def _mul(a, b):
+    """a · b, a and b a Python float (a constant of the chain) or an array; products with 0 and 1 folded."""
+    if isinstance(a, float) and isinstance(b, float):
+        return a * b
+    if isinstance(a, float) or isinstance(b, float):
+        c, x = (a, b) if isinstance(a, float) else (b, a)
+        return 0.0 if c == 0.0 else x if c == 1.0 else c * x
+    return a * b
+
+
+def _sum(*terms):
+    terms = [t for t in terms if not (isinstance(t, float) and t == 0.0)]
+    if not terms:
+        return 0.0
+    out = terms[0]
+    for t in terms[1:]:
+        out = out + t
+    return out
+
+
+def _matvec(m, v):
+    return [_sum(*(_mul(m[i][j], v[j]) for j in range(3))) for i in range(3)]
+
+
+def _matmul(a, b):
+    return [[_sum(*(_mul(a[i][k], b[k][j]) for k in range(3))) for j in range(3)] for i in range(3)]
+
+
+def _constant(a) -> list:
+    return [[float(x) for x in row] for row in a] if a.ndim == 2 else [float(x) for x in a]
+
+
+def chain_site_rows(chain, angle_of) -> list:
+    """[x, y, z] of the chain's site (icub_fk.site_position, the same products) for the configurations whose joint
+    angle of qpos entry i is angle_of(i) (an [R] vector)."""
+    eye = [[1.0 if i == j else 0.0 for j in range(3)] for i in range(3)]
+    rot, pos = eye, [0.0, 0.0, 0.0]
+    for i in range(chain.body_pos.shape[0]):
+        pos = [_sum(p, d) for p, d in zip(pos, _matvec(rot, _constant(chain.body_pos[i])))]
+        rot = _matmul(rot, _constant(chain.body_rot[i]))
+        if chain.qpos_index[i] < 0:
+            continue
+        joint_pos = _constant(chain.joint_pos[i])
+        anchor = [_sum(p, d) for p, d in zip(pos, _matvec(rot, joint_pos))]
+        angle = angle_of(int(chain.qpos_index[i])) - float(chain.qpos0[i])
+        sin, one_minus_cos = jnp.sin(angle), 1.0 - jnp.cos(angle)
+        x, y, z = (float(a) for a in chain.joint_axis[i])
+        k = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]  # Rodrigues: I + sin θ K + (1 - cos θ) K²
+        k2 = [[sum(k[a][c] * k[c][b] for c in range(3)) for b in range(3)] for a in range(3)]
+        turn = [[_sum(eye[a][b], _mul(k[a][b], sin), _mul(k2[a][b], one_minus_cos)) for b in range(3)] for a in range(3)]
+        rot = _matmul(rot, turn)
+        pos = [_sum(a, _mul(-1.0, d)) for a, d in zip(anchor, _matvec(rot, joint_pos))]
+    return [_sum(p, d) for p, d in zip(pos, _matvec(rot, _constant(chain.site_pos)))]
+
+
+def closed_form_touch_rows(chains, configs, sphere_rows, radius: float, n_spheres: int) -> jnp.ndarray:
+    """[R, L] int32 touches (touch_rows' layout) of the configurations configs [R, 8] by the closed form of the two
+    arms' chains (icub_fk.ClosedFormFK.chains), sphere_rows [4, L] the lanes' sphere centres (sphere_lanes)."""
+    n_lanes = sphere_rows.shape[1]
+    column = lax.iota(jnp.int32, configs.shape[1])[None, :]
+    angle_of = lambda i: jnp.sum(jnp.where(column == i, configs, 0.0), axis=1)  # noqa: E731
+    tips = [chain_site_rows(c, angle_of) for c in chains]  # per arm [x, y, z], each [R] (or a constant)
+    lane = lax.iota(jnp.int32, n_lanes)[None, :]
+    right = lane < n_spheres
+    squared = 0.0
+    for d in range(3):
+        tip = jnp.where(right, tips[0][d][:, None], tips[1][d][:, None])
+        centre = jnp.sum(jnp.where(lax.iota(jnp.int32, 4)[:, None] == d, sphere_rows, 0.0), axis=0)[None, :]
+        squared = squared + (tip - centre) ** 2
+    return ((jnp.sqrt(squared) < radius) & (lane < 2 * n_spheres)).astype(jnp.int32)
+
+
 # -- the kernel --------------------------------------------------------------------------------------------
 def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
     """The body of one program (refs: StepState, StepInputs, StepParams, then StepState out). learn=False: the
@@ -213,6 +298,8 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
     wp = system.world.params
     grid = system.grid
     ring = 2 * s.pei_window
+    # world.kinematics = "closed_form": the touches computed in the kernel (no kinematics call between steps)
+    chains = system.world.closed_form.chains if system.world.closed_form is not None else None
     n_state, n_in, n_par = len(StepState._fields), len(StepInputs._fields), len(StepParams._fields)
     tps = system.tps
 
@@ -259,9 +346,16 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
             k = expert
             expert_w = actor_critic.ExpertState(out.actor_w[k], row_of(ab_all, k, sh.experts), out.critic_w[k])
             o, o_noisy = ins.next_o[...], ins.next_o_noisy[...]
-            touches = inp.touches[...]  # [R, L]
             lane_l = lax.iota(jnp.int32, sh.lanes)
             row_r = lax.iota(jnp.int32, sh.rows)
+            if chains is None:  # MJX's, from XLA
+                touches = inp.touches[...]  # [R, L]
+            else:  # the closed form here: the step's configuration (row 0) and the candidates (rows 1..C)
+                n_c = s.start_candidates
+                from_cands = jnp.sum(jnp.where((row_r[:, None] == 1 + lax.iota(jnp.int32, n_c)[None, :])[:, :, None],
+                                               inp.candidates[...][None], 0.0), axis=1)  # [R, 8]
+                configs = jnp.where((row_r == 0)[:, None], q_next[None, :], from_cands)
+                touches = closed_form_touch_rows(chains, configs, par.sphere_lanes[...], wp.sphere_radius, sh.spheres)
             now = jnp.sum(jnp.where((row_r == 0)[:, None], touches, 0), axis=0)  # [L]
             reached = jnp.sum(jnp.where(lane_l == arm * sh.spheres + goal, now, 0)) > 0  # TouchGoals.step
             ends = reached
@@ -447,8 +541,11 @@ def train_groups(systems: dict, states: dict, params: dict, interpret: bool | No
 
         if spheres is None:  # the world's own spheres for every replication (world.touching's default)
             spheres = jnp.broadcast_to(world.spheres, (states[g].trials_done.shape[0],) + world.spheres.shape)
-        touches_of = (lambda next_q, cands, world=world, spheres=spheres, sh=sh:  # noqa: E731
-                      touch_rows(world, next_q, cands, spheres, sh))
+        if world.closed_form is None:
+            touches_of = (lambda next_q, cands, world=world, spheres=spheres, sh=sh:  # noqa: E731
+                          touch_rows(world, next_q, cands, spheres, sh))
+        else:  # the kernel computes them (closed_form_touch_rows): an input of zeros
+            touches_of = (lambda next_q, cands, sh=sh: jnp.zeros((next_q.shape[0], sh.rows, sh.lanes), jnp.int32))  # noqa: E731
         parts[g] = (system, sh, randoms, touches_of, step_call(system, False, interpret),
                     step_call(system, True, interpret))
 
