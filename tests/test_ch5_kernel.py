@@ -29,7 +29,8 @@ def _calibration_config():
 
 def _plans(build, cfg):
     """(XLA plan, kernel plan) of one config."""
-    xla = build(cfg)
+    with module_flags((ch5_step, "STEP_KERNEL", "xla")):
+        xla = build(cfg)
     with module_flags((ch5_step, "STEP_KERNEL", "pallas")):
         return xla, build(cfg)
 

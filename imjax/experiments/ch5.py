@@ -199,7 +199,7 @@ def build_plan(cfg: Ch5Config) -> Plan:
 
 def step_engine(systems: dict[str, ge.GoalExpertSystem], steps_per_iteration: int = 1) -> dict:
     """grouped_plan's trainer_of and engine record for the step kernel in force (ch5_step.step_kernel_setting:
-    "xla" unless IMJAX_CH5_STEP_KERNEL says; "auto" resolved on the backend at hand): {} for the XLA loop. "pallas"
+    "auto" unless IMJAX_CH5_STEP_KERNEL says, resolved on the backend at hand): {} for the XLA loop. "pallas"
     for systems the kernel cannot run is a ConfigError naming why (before any compute)."""
     why = next(filter(None, (ch5_step.unsupported(s) for s in systems.values())), None)
     step_kernel = dispatch.resolve_step_kernel(ch5_step.step_kernel_setting(), jax.default_backend(), why is None)

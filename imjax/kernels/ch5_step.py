@@ -40,8 +40,10 @@ from imjax.systems import icub_goal_expert as ge
 N_JOINTS = ge.N_JOINTS  # per arm; q and v hold both arms' 2 × 4
 # which step chapter 5's runs use (speed only, like icub_goal_expert.TRIAL_END_SKIP: not a config field, so that a
 # run's config and checkpoints do not depend on it): "xla" (GoalExpertSystem.train_step in the XLA loop), "pallas"
-# (this kernel) or "auto" (pallas on a GPU where the systems are supported); the environment variable overrides it
-STEP_KERNEL = "xla"
+# (this kernel) or "auto" (pallas on a GPU where the systems are supported, else xla: on an H100 the kernel's step
+# was 0.68x the XLA step at batch 60 and 0.88x at 2,048, the same arrays bit for bit; docs/performance.md); the
+# environment variable overrides it
+STEP_KERNEL = "auto"
 STEP_KERNEL_ENV = "IMJAX_CH5_STEP_KERNEL"
 NUM_WARPS = 4
 # trial_i's lanes
