@@ -136,7 +136,8 @@ def score_panel(ax, a: Analysis, title_prefix: str = "") -> None:
                   [[a.rows[i]["reached"] for i in a.idx[s]] for s in a.systems])
     ax.set_ylabel(f"trials to 95% (never: {a.cap:,})")
     p = a.test["kruskal"]["p"] if a.test.get("kruskal") else float("nan")
-    ax.set_title(f"{title_prefix}score; Kruskal-Wallis p = {p:.3g}")
+    test = "no test (all scores identical)" if not np.isfinite(p) else f"Kruskal-Wallis p = {p:.3g}"
+    ax.set_title(f"{title_prefix}score\n{test}" if title_prefix else f"score; {test}")
 
 
 def figure_score_boxplot(a: Analysis, fig_dir: Path) -> None:
