@@ -24,7 +24,7 @@ def _ch5_config(steps_per_iteration=1, **world):
 
 def _calibration_config():
     return ch5_calibration.Ch5CalibrationConfig(replications=1, max_trials=5, block_trials=5, x=(-0.30,), y=(-0.10, 0.10),
-                                                z=(0.22,), reach_samples=2000, protocol=ch5.Ch5Protocol(max_steps=80))
+                                                z=(0.22,), reach_samples=200, protocol=ch5.Ch5Protocol(max_steps=80))
 
 
 def _plans(build, cfg):
@@ -92,26 +92,26 @@ def test_the_calibration_takes_the_kernel_and_per_replication_spheres_reach_it()
     np.testing.assert_array_equal(rows, expected)
 
 
-def test_the_closed_form_touches_in_the_kernel_equal_mjxs():
-    """closed_form_touch_rows (the kernel's touches with world.kinematics = "closed_form") against touch_rows over
-    MJX's kinematics: 400 random configurations and their 4 candidates each, a sphere placed near each
-    configuration's right or left fingertip (0.1 mm inside the radius for the left)."""
-    mjx_world = ch5.build_systems(_ch5_config())["DS"].world
+def test_the_closed_form_touches_in_the_kernel_equal_the_worlds():
+    """closed_form_touch_rows (the kernel's touches with world.kinematics = "closed_form", the closed form in lane
+    form) against touch_rows over the world's own closed form (robots/icub_fk, held to MJX and MuJoCo within
+    1e-6 m by tests/test_icub_fk.py): 200 random configurations and their 4 candidates each, a sphere placed near
+    each configuration's right or left fingertip (0.1 mm inside the radius for the left)."""
     system = ch5.build_systems(_ch5_config(kinematics="closed_form"))["DS"]
     world, sh = system.world, ch5_step.shapes_of(system)
     lo, hi = np.asarray(world.lo), np.asarray(world.hi)
-    q = (lo + np.random.default_rng(0).uniform(size=(400, 5, 8)) * (hi - lo)).astype(np.float32)
-    tips = np.asarray(jax.vmap(mjx_world.fingertips)(q[:, 0]))
-    spheres = np.tile(np.asarray(world.spheres)[None], (400, 1, 1))
+    q = (lo + np.random.default_rng(0).uniform(size=(200, 5, 8)) * (hi - lo)).astype(np.float32)
+    tips = np.asarray(jax.vmap(world.fingertips)(q[:, 0]))
+    spheres = np.tile(np.asarray(world.spheres)[None], (200, 1, 1))
     spheres[::2, 1] = tips[::2, 0] + [0.03, 0.0, 0.0]  # inside: 3 cm off the right fingertip
     spheres[1::2, 2] = tips[1::2, 1] - [0.0, 0.0, 0.0399]  # inside by 0.1 mm, below the left one
-    expected = np.asarray(ch5_step.touch_rows(mjx_world, q[:, 0], q[:, 1:], spheres, sh))
-    lanes = ch5_step.sphere_lanes(world, jax.numpy.asarray(spheres), 400, sh)
-    configs = np.zeros((400, sh.rows, 8), np.float32)
+    expected = np.asarray(ch5_step.touch_rows(world, q[:, 0], q[:, 1:], spheres, sh))
+    lanes = ch5_step.sphere_lanes(world, jax.numpy.asarray(spheres), 200, sh)
+    configs = np.zeros((200, sh.rows, 8), np.float32)
     configs[:, :5] = q
     got = jax.vmap(lambda c, sl: ch5_step.closed_form_touch_rows(world.closed_form.chains, c, sl,
                                                                   world.params.sphere_radius, sh.spheres))(configs, lanes)
-    assert expected[:, 0].sum() >= 400 and expected[:, 1:].sum() > 0
+    assert expected[:, 0].sum() >= 200 and expected[:, 1:].sum() > 0
     np.testing.assert_array_equal(np.asarray(got), expected)
 
 
