@@ -1,5 +1,5 @@
 """Chapter 5's step kernel (imjax/kernels/ch5_step.py) against the XLA engine: the same runs (integers equal,
-floats to 1e-5) in interpret mode on the CPU for DS and CS; the calibration's per-replication spheres reach its
+floats to 1e-5) in interpret mode on the CPU for DS and CS; per-replication spheres (the calibration's) reach its
 touches; both kernels lower for the GPU with Pallas' Triton backend; what it cannot run is refused with the
 reason, before any compute."""
 
@@ -72,12 +72,10 @@ def test_the_kernel_equals_the_xla_engine(kinematics):
     assert 0 < success.sum() < success.size  # trials that reached their goal and trials that timed out
 
 
-def test_the_calibration_takes_the_kernel_and_per_replication_spheres_reach_it():
-    """The calibration's plan trains through the kernel when it is asked for, and the kernel's touches read each
-    replication's own spheres (GoalExpertParams.spheres): a sphere moved onto one replication's right fingertip
-    is touched there (row 0, lane 0) and nowhere else."""
-    with module_flags((ch5_step, "STEP_KERNEL", "pallas")):
-        assert ch5_calibration.build_plan(_calibration_config()).engine == {"step_kernel": "pallas"}
+def test_per_replication_spheres_reach_the_kernels_touches():
+    """The kernel's touches read each replication's own spheres (GoalExpertParams.spheres, the calibration's
+    candidates): a sphere moved onto one replication's right fingertip is touched there (row 0, lane 0) and
+    nowhere else."""
     system = ch5.build_systems(_ch5_config())["CS"]
     world, sh = system.world, ch5_step.shapes_of(system)
     lo, hi = np.asarray(world.lo), np.asarray(world.hi)
@@ -115,13 +113,20 @@ def test_the_closed_form_touches_in_the_kernel_equal_the_worlds():
     np.testing.assert_array_equal(np.asarray(got), expected)
 
 
-@pytest.mark.parametrize("kinematics", ["mjx", "closed_form"])
-def test_the_kernels_lower_for_the_gpu(kinematics):
-    """Both kernels (the first action alone, and a step's learning with the next action) of a DS and a CS group
-    lower with Pallas' Triton backend, with MJX's touches as an input and with the closed form inside."""
-    cfg = _ch5_config(kinematics=kinematics)
-    systems = ch5.build_systems(cfg)
-    plan = ch5.build_plan(cfg)
+@pytest.mark.parametrize("case", ["mjx", "closed_form", "calibration"])
+def test_the_kernels_lower_for_the_gpu(case):
+    """Both kernels (the first action alone, and a step's learning with the next action) lower with Pallas' Triton
+    backend: a DS and a CS group with MJX's touches as an input and with the closed form inside, and the
+    calibration's one-goal, one-expert groups (arrays of one row)."""
+    if case == "calibration":
+        cfg = _calibration_config()
+        with module_flags((ch5_step, "STEP_KERNEL", "pallas")):
+            plan = ch5_calibration.build_plan(cfg)
+        assert plan.engine == {"step_kernel": "pallas"}  # the calibration trains through the kernel when asked
+        systems = ch5_calibration.systems_of(cfg, ch5.world_of(cfg))
+    else:
+        cfg = _ch5_config(kinematics=case)
+        systems, plan = ch5.build_systems(cfg), ch5.build_plan(cfg)
     state = SegmentRunner(plan).initial_state()
     text = _gpu_module_text(lambda st, p: ch5_step.train_groups(systems, st, p, interpret=False),
                             {g: state[g] for g in systems}, {g: plan.inputs[g] for g in systems})

@@ -75,17 +75,21 @@ def candidates(cfg: Ch5CalibrationConfig, world) -> list[tuple[float, float, flo
     return [c for c, ok in zip(g, reachable_by_both(cfg, world, g)) if ok]
 
 
+def systems_of(cfg: Ch5CalibrationConfig, world) -> dict[str, ge.GoalExpertSystem]:
+    """Each arm's one-goal CS (its sphere traced per replication)."""
+    return {arm: ge.GoalExpertSystem(ge.GoalExpertSpec(goal_arms=(i,), decoupled=False, experts_per_arm=1,
+                                                       max_steps=cfg.protocol.max_steps, pei_window=cfg.learning.pei_window),
+                                     world, cfg.block_trials)
+            for i, arm in enumerate(ARMS)}
+
+
 def build_plan(cfg: Ch5CalibrationConfig) -> Plan:
     """Two groups (right arm, left arm): every candidate × replication, the one-goal CS on that arm."""
     world = ch5.world_of(cfg)
     cands = candidates(cfg, world)
     if not cands:
         raise ConfigError("ch5_calibration: no candidate of the grid is reachable by both arms")
-    p = cfg.protocol
-    systems = {arm: ge.GoalExpertSystem(ge.GoalExpertSpec(goal_arms=(i,), decoupled=False, experts_per_arm=1,
-                                                          max_steps=p.max_steps, pei_window=cfg.learning.pei_window),
-                                        world, cfg.block_trials)
-               for i, arm in enumerate(ARMS)}
+    systems = systems_of(cfg, world)
     params = ch5.params_of(cfg)
     rows = [{"candidate": i, "x": c[0], "y": c[1], "z": c[2], "arm": arm, "rep": r}
             for i, c in enumerate(cands) for arm in ARMS for r in range(cfg.replications)]
