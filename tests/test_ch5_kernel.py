@@ -62,10 +62,14 @@ def _assert_same(run_xla, run_kernel):
 @pytest.mark.parametrize("kinematics", ["mjx", "closed_form"])
 def test_the_kernel_equals_the_xla_engine(kinematics):
     """Two segments of 4 trials of DS and CS (2 replications each, trials of at most 120 steps; replications that
-    finish first idle in the loop's last steps): the kernel's runs are the XLA loop's, with touches and
+    finish first idle in the loop's last steps; the kernel's loop unrolled to 2 steps an iteration): the kernel's
+    runs are the XLA loop's (one step an iteration), with touches and
     time-outs both among the trials, with MJX's kinematics between the kernel's steps and with the closed form
     inside the kernel. (The tests after a segment run the same code on either path: left out.)"""
-    xla, kernel = _plans(ch5.build_plan, _ch5_config(kinematics=kinematics))
+    xla = _plans(ch5.build_plan, _ch5_config(kinematics=kinematics))[0]
+    # the kernel's loop with 2 steps an iteration (its arithmetic a step is the same; a replication that has done
+    # its trials idles in the extra one)
+    kernel = _plans(ch5.build_plan, _ch5_config(steps_per_iteration=2, kinematics=kinematics))[1]
     assert kernel.engine == {"step_kernel": "pallas"} and xla.engine == {}
     m = _assert_same(_run(xla, 2), _run(kernel, 2))
     success = np.concatenate([mm["trial_success"].ravel() for mm in m])
