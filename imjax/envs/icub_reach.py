@@ -167,6 +167,16 @@ class ArmsState(NamedTuple):
     v: jnp.ndarray  # [8] joint velocities (rad/s)
 
 
+def kinematic_step(state: ArmsState, v_cmd, lo, hi, p: WorldParams) -> ArmsState:
+    """The kinematic backend's control step (§4.1): the velocity follows the command with time constant tau_v, the
+    angles move and stop at the joint limits lo, hi (where a joint is clipped its velocity is 0). lo and hi are
+    arguments so that a Pallas kernel can pass them in (kernels/ch5_step.py)."""
+    v = state.v + (p.dt / p.tau_v) * (v_cmd - state.v)
+    q_free = state.q + v * p.dt
+    q = jnp.clip(q_free, lo, hi)
+    return ArmsState(q, jnp.where(q_free == q, v, 0.0))
+
+
 class ICubReach:
     """Pure functions of the world on one replication (vmap them for a batch).
 
@@ -222,12 +232,7 @@ class ICubReach:
         return self._dynamic_step(state, v_cmd)
 
     def _kinematic_step(self, state: ArmsState, v_cmd) -> ArmsState:
-        p = self.params
-        v = state.v + (p.dt / p.tau_v) * (v_cmd - state.v)
-        q_free = state.q + v * p.dt
-        q = jnp.clip(q_free, self.lo, self.hi)
-        v = jnp.where(q_free == q, v, 0.0)
-        return ArmsState(q, v)
+        return kinematic_step(state, v_cmd, self.lo, self.hi, self.params)
 
     def _dynamic_step(self, state: ArmsState, v_cmd) -> ArmsState:
         data = mjx.make_data(self.mjx_model).replace(qpos=state.q, qvel=state.v, ctrl=v_cmd)

@@ -32,7 +32,7 @@ from jax import lax
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
-from imjax.core import actor_critic, selector, signals
+from imjax.core import actor_critic, indexing, predictors, selector, signals
 from imjax.envs import icub_reach
 from imjax.kernels import lanes
 from imjax.systems import icub_goal_expert as ge
@@ -312,11 +312,6 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
     def features(q, arm):
         return lanes.grid_features(grid, arm_angles(q, arm), sh.features)
 
-    def row_of(a, k, n):
-        """a[k] of a small [n, ...] value."""
-        m = lanes.row_mask(k, n).reshape((n,) + (1,) * (a.ndim - 1))
-        return jnp.sum(m * a, axis=0)
-
     def kernel(*refs):
         ins = StepState(*refs[:n_state])
         inp = StepInputs(*refs[n_state:n_state + n_in])
@@ -346,7 +341,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
             q_next, v_next = ins.next_q[...], ins.next_v[...]
             feat, feat_next = features(q, arm), features(q_next, arm)
             k = expert
-            expert_w = actor_critic.ExpertState(out.actor_w[k], row_of(ab_all, k, sh.experts), out.critic_w[k])
+            expert_w = actor_critic.ExpertState(out.actor_w[k], indexing.take(ab_all, k), out.critic_w[k])
             o, o_noisy = ins.next_o[...], ins.next_o_noisy[...]
             lane_l = lax.iota(jnp.int32, sh.lanes)
             row_r = lax.iota(jnp.int32, sh.rows)
@@ -372,27 +367,25 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
             out.actor_w[k] = new.actor_w
             out.critic_w[k] = new.critic_w
             k_written, new_rows = k, new
-            m_k = lanes.row_mask(k, sh.experts)[:, None]
-            ab_all = ab_all * (1.0 - m_k) + m_k * new.actor_b[None, :]
+            ab_all = indexing.set_at(ab_all, k, new.actor_b)
             active_steps = active_steps + active.astype(jnp.int32)
             end = done & active
 
             # a trial's end (trial_end of train_step; each update gated by `end`)
             end_f = end.astype(jnp.float32) * learns.astype(jnp.float32)
-            row, history_count = lanes.history_push_row(row_of(history, goal, sh.goals), history_count, goal,
+            row, history_count = lanes.history_push_row(indexing.take(history, goal), history_count, goal,
                                                         jnp.abs(outcome - p_start), end & learns, ring)
-            m_g = lanes.row_mask(goal, sh.goals)
-            history = jnp.where(m_g[:, None] > 0, row[None, :], history)
+            history = indexing.set_at(history, goal, row)
             pei = lanes.pei_row(row, lanes.lane(history_count, goal), flag(PEI_MODE), ring)
             signal = jnp.where(flag(PE_SIGNAL) > 0, signals.competence_pe(reached, p_start), pei)
-            tp = tp + m_g * (end_f * num(PREDICTOR_LR) * (outcome - lanes.lane(tp, goal)))
+            tp = predictors.tp_update(tp, goal, outcome, num(PREDICTOR_LR), end_f)
             goal_q = selector.update(goal_q, goal, signal, num(ALPHA_GOAL), end_f)
             decoupled = flag(DECOUPLED) > 0
-            eq_row = selector.update(row_of(expert_q, goal, sh.goals), expert, outcome, num(ALPHA_EXPERT),
+            eq_row = selector.update(indexing.take(expert_q, goal), expert, outcome, num(ALPHA_EXPERT),
                                      end_f * decoupled.astype(jnp.float32))
-            expert_q = jnp.where(m_g[:, None] > 0, eq_row[None, :], expert_q)
-            competence = competence + lanes.row_mask(expert, sh.experts) * (
-                end_f * num(COMPETENCE_SMOOTHING) * (outcome - lanes.lane(competence, expert)))
+            expert_q = indexing.set_at(expert_q, goal, eq_row)
+            competence = indexing.add_at(competence, expert, end_f * num(COMPETENCE_SMOOTHING)
+                                         * (outcome - indexing.take(competence, expert)))
 
             @pl.when(end)
             def _record():
@@ -406,7 +399,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
             # the next trial's draw and start (_new_trial; TouchGoals: it learns)
             u = inp.uniforms[...]
             goal_new = selector.draw_from_uniform(lanes.lane(u, 0), goal_q, num(TAU_GOAL), mask=goal_mask)
-            expert_drawn = selector.draw_from_uniform(lanes.lane(u, 1), row_of(expert_q, goal_new, sh.goals),
+            expert_drawn = selector.draw_from_uniform(lanes.lane(u, 1), indexing.take(expert_q, goal_new),
                                                       num(TAU_EXPERT), uniform=False, mask=expert_mask)
             expert_new = jnp.where(decoupled, expert_drawn, goal_new).astype(jnp.int32)
             arm_new = lanes.lane(expert_arms, expert_new)
@@ -456,7 +449,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
         if k_written is not None:  # this program's own write of that row, not a read of it back
             aw = jnp.where(k == k_written, new_rows.actor_w, aw)
             cw = jnp.where(k == k_written, new_rows.critic_w, cw)
-        expert_w = actor_critic.ExpertState(aw, row_of(ab_all, k, sh.experts), cw)
+        expert_w = actor_critic.ExpertState(aw, indexing.take(ab_all, k), cw)
         o = lanes.actor_output(expert_w, feat)
         sd = num(NOISE_SCALE) * (1.0 - lanes.lane(competence, k))
         noise_next = noise + num(NOISE_SMOOTHING) * (sd * inp.normal[...] - noise)
@@ -464,12 +457,10 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
         joint = lax.iota(jnp.int32, 2 * N_JOINTS)
         command = jnp.sum(jnp.where((joint % N_JOINTS)[:, None] == lax.iota(jnp.int32, N_JOINTS)[None, :],
                                     o_noisy[None, :], 0.0), axis=1)  # [8]: o^n of joint j % 4
-        v_cmd = jnp.where(joint // N_JOINTS == arm, (2.0 * jnp.clip(command, 0.0, 1.0) - 1.0) * wp.max_velocity, 0.0)
-        v_new = v + (wp.dt / wp.tau_v) * (v_cmd - v)
-        q_free = q + v_new * wp.dt
-        q_new = jnp.clip(q_free, lo, hi)
-        out.next_q[...] = q_new
-        out.next_v[...] = jnp.where(q_free == q_new, v_new, 0.0)
+        v_cmd = jnp.where(joint // N_JOINTS == arm, system.world.command_to_velocity(command), 0.0)
+        moved = icub_reach.kinematic_step(icub_reach.ArmsState(q, v), v_cmd, lo, hi, wp)
+        out.next_q[...] = moved.q
+        out.next_v[...] = moved.v
         out.next_o[...] = o
         out.next_o_noisy[...] = o_noisy
         out.next_noise[...] = noise_next
@@ -543,23 +534,23 @@ def train_groups(systems: dict, states: dict, params: dict, interpret: bool | No
 
         if spheres is None:  # the world's own spheres for every replication (world.touching's default)
             spheres = jnp.broadcast_to(world.spheres, (states[g].trials_done.shape[0],) + world.spheres.shape)
+        no_touches = jnp.zeros((states[g].trials_done.shape[0], sh.rows, sh.lanes), jnp.int32)
         if world.closed_form is None:
             touches_of = (lambda next_q, cands, world=world, spheres=spheres, sh=sh:  # noqa: E731
                           touch_rows(world, next_q, cands, spheres, sh))
-        else:  # the kernel computes them (closed_form_touch_rows): an input of zeros
-            touches_of = (lambda next_q, cands, sh=sh: jnp.zeros((next_q.shape[0], sh.rows, sh.lanes), jnp.int32))  # noqa: E731
-        parts[g] = (system, sh, randoms, touches_of, step_call(system, False, interpret),
+        else:  # the kernel computes them (closed_form_touch_rows): the input unused
+            touches_of = lambda next_q, cands, no_touches=no_touches: no_touches  # noqa: E731
+        parts[g] = (system, no_touches, randoms, touches_of, step_call(system, False, interpret),
                     step_call(system, True, interpret))
 
     def first_action(g):
         """The segment's first action, from the state's key's normal (the action-only kernel), and the kernel's
         params."""
-        system, sh, randoms, _, act, _ = parts[g]
+        system, no_touches, randoms, _, act, _ = parts[g]
         ks, sp = to_kernel(system, states[g], params[g])
         drawn = randoms(states[g].key)
-        b = ks.q.shape[0]
-        zero = jnp.zeros((b, sh.rows, sh.lanes), jnp.int32)
-        return act(ks, StepInputs(zero, drawn[3], jnp.zeros((b, 2), jnp.float32), drawn[2]), sp), sp, drawn
+        no_uniforms = jnp.zeros((ks.q.shape[0], 2), jnp.float32)
+        return act(ks, StepInputs(no_touches, drawn[3], no_uniforms, drawn[2]), sp), sp, drawn
 
     started = {g: first_action(g) for g in names}
     kernel_params = {g: started[g][1] for g in names}
