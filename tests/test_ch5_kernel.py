@@ -12,8 +12,13 @@ from imjax.config import ConfigError
 from imjax.engine.runner import SegmentRunner
 from imjax.experiments import ch5, ch5_calibration, ch6
 from imjax.kernels import ch5_step
+from imjax.systems import icub_goal_expert as ge
 
 from .test_kernels import _gpu_module_text
+
+
+class _OtherGoals(ge.TouchGoals):
+    """Goals the kernel does not know (a subclass: its step may differ from TouchGoals')."""
 
 
 def _ch5_config(steps_per_iteration=1, **world):
@@ -35,9 +40,9 @@ def _plans(build, cfg):
         return xla, build(cfg)
 
 
-def _run(plan, segments):
+def _run(plan, segments, state=None):
     runner = SegmentRunner(plan)
-    state, metrics = runner.initial_state(), []
+    state, metrics = runner.initial_state() if state is None else state, []
     for i in range(segments):
         state, m = runner.segment(state, i)
         metrics.append(runner.rows_of(m))
@@ -74,6 +79,42 @@ def test_the_kernel_equals_the_xla_engine(kinematics):
     m = _assert_same(_run(xla, 2), _run(kernel, 2))
     success = np.concatenate([mm["trial_success"].ravel() for mm in m])
     assert 0 < success.sum() < success.size  # trials that reached their goal and trials that timed out
+
+
+def _ch6_config(steps_per_iteration=1):
+    return ch6.Ch6Config(systems=("GRAIL", "DS", "CS", "GRAIL4G"), replications=1,
+                         protocol=ch5.Ch5Protocol(trials=16, trials_per_segment=8, test_trials_per_goal=0, max_steps=100),
+                         engine=ch5.Ch5Engine(steps_per_iteration=steps_per_iteration))
+
+
+def _with_goals_formed(plan):
+    """The plan's first state with GRAIL's goal units formed on every sphere's event map and one of GRAIL4G's on
+    sphere 1's (v = 0.26 there, above the formation threshold 0.25): their trials learn, and the goals match an
+    event on those maps (ER-M 0.26 + 0.7 > 0.95)."""
+    state = SegmentRunner(plan).initial_state()
+    maps = np.asarray(ch6.build_system(_ch6_config()).goals.maps)
+    v = np.array(state["all"].memory.goals.v)
+    v[0] = np.where(maps.any(axis=0), 0.26, 0.0)  # rows: GRAIL, DS, CS, GRAIL4G
+    v[3, 0] = np.where(maps[1], 0.26, 0.0)
+    goals = state["all"].memory.goals._replace(v=jax.numpy.asarray(v))
+    return {"all": state["all"]._replace(memory=state["all"].memory._replace(goals=goals))}
+
+
+def test_the_kernel_equals_the_xla_engine_on_chapter_6():
+    """Chapter 6's systems (EventGoals: GRAIL, DS, CS and GRAIL4G in one group, one replication each, two segments of
+    8 trials of at most 100 steps), some of GRAIL's goals formed at the start: the kernel's runs are the XLA loop's,
+    level 1 included (its weights, each trial's lit sphere, IR-V winner and ER-M peak, the goals formed), with
+    events, matched goals, given goals reached and time-outs among the trials."""
+    xla = _plans(ch6.build_plan, _ch6_config())[0]
+    kernel = _plans(ch6.build_plan, _ch6_config(steps_per_iteration=2))[1]
+    assert kernel.engine == {"step_kernel": "pallas"} and xla.engine == {}
+    m = _assert_same(_run(xla, 2, _with_goals_formed(xla)), _run(kernel, 2, _with_goals_formed(kernel)))
+    lit = np.concatenate([mm["trial_lit"] for mm in m], axis=1)  # [replications, trials]
+    success = np.concatenate([mm["trial_success"] for mm in m], axis=1)
+    winner = np.concatenate([mm["trial_winner"] for mm in m], axis=1)
+    assert lit[0].sum() >= 2 and (winner[lit > 0] >= 0).all() and (winner[lit == 0] == -1).all()
+    assert success[0].sum() >= 1 and success[1:3].sum() >= 1  # a GRAIL goal matched; a given goal reached
+    assert 0 < success.sum() < success.size
 
 
 def test_per_replication_spheres_reach_the_kernels_touches():
@@ -117,12 +158,18 @@ def test_the_closed_form_touches_in_the_kernel_equal_the_worlds():
     np.testing.assert_array_equal(np.asarray(got), expected)
 
 
-@pytest.mark.parametrize("case", ["mjx", "closed_form", "calibration"])
+@pytest.mark.parametrize("case", ["mjx", "closed_form", "calibration", "ch6"])
 def test_the_kernels_lower_for_the_gpu(case):
     """Both kernels (the first action alone, and a step's learning with the next action) lower with Pallas' Triton
-    backend: a DS and a CS group with MJX's touches as an input and with the closed form inside, and the
-    calibration's one-goal, one-expert groups (arrays of one row)."""
-    if case == "calibration":
+    backend: a DS and a CS group with MJX's touches as an input and with the closed form inside, the
+    calibration's one-goal, one-expert groups (arrays of one row) and chapter 6's group (level 1's passes in a
+    branch)."""
+    if case == "ch6":
+        cfg = _ch6_config()
+        with module_flags((ch5_step, "STEP_KERNEL", "pallas")):
+            plan = ch6.build_plan(cfg)
+        systems = {"all": ch6.build_system(cfg)}
+    elif case == "calibration":
         cfg = _calibration_config()
         with module_flags((ch5_step, "STEP_KERNEL", "pallas")):
             plan = ch5_calibration.build_plan(cfg)
@@ -138,9 +185,12 @@ def test_the_kernels_lower_for_the_gpu(case):
 
 
 def test_what_the_kernel_cannot_run_is_refused(monkeypatch):
-    """Chapter 6's goals formed from events and the dynamic world are named as the reason, as is a bad value of
+    """Goals of another kind and the dynamic world are named as the reason, as is a bad value of
     IMJAX_CH5_STEP_KERNEL; 'auto' on the CPU is the XLA loop."""
-    assert "TouchGoals" in ch5_step.unsupported(ch6.build_system(ch6.Ch6Config(systems=("DS",), replications=1)))
+    assert ch5_step.unsupported(ch6.build_system(ch6.Ch6Config(systems=("DS",), replications=1))) is None
+    touch_system = ch5.build_systems(_ch5_config())["DS"]
+    other_goals = ge.GoalExpertSystem(touch_system.spec, touch_system.world, 4, goals=_OtherGoals())
+    assert "TouchGoals" in ch5_step.unsupported(other_goals)
     dynamic = ch5.build_systems(_ch5_config(backend="dynamic"))["DS"]
     assert "kinematic world" in ch5_step.unsupported(dynamic)
     monkeypatch.setenv(ch5_step.STEP_KERNEL_ENV, "pallas")

@@ -8,8 +8,8 @@
   setting of STEP_SETTINGS: replication-steps/s over one timed segment, the sequential step and its ratio to the
   empty while_loop iteration (the loop floor) and to the earlier XLA step (every skip off, one step per loop
   iteration: the GPU's step before issue 43) timed in the same call, and whether its arrays are the earlier
-  step's (the skips give the same arrays; an unrolled body may round otherwise); GRAIL with the closed-form
-  kinematics (robots/icub_fk.py) against its MJX step;
+  step's (the skips give the same arrays; an unrolled body or the Pallas step kernel may round otherwise); GRAIL
+  with the closed-form kinematics (robots/icub_fk.py) against its MJX step;
 - with --from-run DIR: instead of the above, steps of a chapter-6 run's group from its checkpoint (the state a
   long run is in: trained weights, its rates of events and trial ends), with the CPU's speed settings as the
   runs use them and each turned off (grail.QUIET_STEP_SKIP, rbf.ONE_HOT_OUTER_PRODUCT), the same arrays
@@ -48,6 +48,7 @@ from imjax.engine.runner import (
     load_checkpoint,
 )
 from imjax.experiments import ch5, ch6, registry, runs
+from imjax.kernels import ch5_step
 from imjax.systems import grail
 from imjax.systems import icub_goal_expert as ge
 
@@ -80,35 +81,42 @@ def level1_step_seconds(goals: grail.EventGoals, batch: int, steps: int) -> dict
             "sequential_step_seconds": seconds / steps, "replication_steps_per_second": batch * steps / seconds}
 
 
-# (label, icub_goal_expert.TRIAL_END_SKIP, grail.QUIET_STEP_SKIP, engine.steps_per_iteration): the earlier XLA step
-# first (every skip off, one step per loop iteration: the GPU's step before issue 43), then the speed settings
-STEP_SETTINGS = (("earlier XLA step", False, False, 1), ("trial-end skip", True, False, 1),
-                 ("trial-end + quiet-step skips", True, True, 1), ("trial-end skip, 2 steps per iteration", True, False, 2),
-                 ("2 steps per iteration", False, False, 2))
+# (label, world.kinematics, icub_goal_expert.TRIAL_END_SKIP, grail.QUIET_STEP_SKIP, engine.steps_per_iteration,
+# ch5_step.STEP_KERNEL): the earlier XLA step first (MJX's fingertips, every skip off, one step per loop iteration: the
+# GPU's step before issue 43), then the speed settings
+STEP_SETTINGS = (("earlier XLA step", "mjx", False, False, 1, "xla"), ("trial-end skip", "mjx", True, False, 1, "xla"),
+                 ("trial-end + quiet-step skips", "mjx", True, True, 1, "xla"),
+                 ("trial-end skip, 2 steps per iteration", "mjx", True, False, 2, "xla"),
+                 ("2 steps per iteration", "mjx", False, False, 2, "xla"),
+                 ("Pallas step kernel", "mjx", False, False, 1, "pallas"),
+                 ("Pallas step kernel, 4 steps per iteration", "mjx", False, False, 4, "pallas"),
+                 ("Pallas step kernel, closed-form kinematics", "closed_form", False, False, 1, "pallas"),
+                 ("Pallas step kernel, closed form, 4 steps/iteration", "closed_form", False, False, 4, "pallas"))
 
 
-def plan_of(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int, kinematics: str = "mjx",
+def plan_of(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int, kinematics: str | None = None,
             setting: tuple = STEP_SETTINGS[0]):
     """The plan of one system's training, or of several (batch // len(systems) replications each, one group:
-    experiments/ch6.py): segments of `trials` trials of at most max_steps steps, no test, the fingertips from
-    `kinematics` (world.kinematics), under the speed `setting` (a row of STEP_SETTINGS)."""
+    experiments/ch6.py): segments of `trials` trials of at most max_steps steps, no test, under the speed `setting`
+    (a row of STEP_SETTINGS), the fingertips from `kinematics` (world.kinematics; None: the setting's)."""
     systems = (system,) if isinstance(system, str) else system
-    _, trial_end_skip, quiet_step_skip, steps_per_iteration = setting
+    _, setting_kinematics, trial_end_skip, quiet_step_skip, steps_per_iteration, step_kernel = setting
     cfg = ch6.Ch6Config(systems=systems, replications=max(batch // len(systems), 1),
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps),
-                        world=ch6.Ch6World(kinematics=kinematics),
+                        world=ch6.Ch6World(kinematics=kinematics or setting_kinematics),
                         engine=ch5.Ch5Engine(steps_per_iteration=steps_per_iteration))
-    with module_flags((ge, "TRIAL_END_SKIP", trial_end_skip), (grail, "QUIET_STEP_SKIP", quiet_step_skip)):
-        return ch6.build_plan(cfg)  # the flags are read when the system is built
+    with module_flags((ge, "TRIAL_END_SKIP", trial_end_skip), (grail, "QUIET_STEP_SKIP", quiet_step_skip),
+                      (ch5_step, "STEP_KERNEL", step_kernel)):
+        return ch6.build_plan(cfg)  # the flags are read when the system and its trainer are built
 
 
 def training_loop(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int,
-                  kinematics: str = "mjx", setting: tuple = STEP_SETTINGS[0]) -> tuple[dict, dict]:
+                  kinematics: str | None = None, setting: tuple = STEP_SETTINGS[0]) -> tuple[dict, dict]:
     """One warm-up and one timed segment of plan_of's: (figures, the timed segment's metrics by row)."""
     systems = (system,) if isinstance(system, str) else system
     figures, rows = time_training_segment(plan_of(systems, batch, trials, max_steps, kinematics, setting))
-    return {**figures, "system": "+".join(systems), "setting": setting[0], "kinematics": kinematics,
+    return {**figures, "system": "+".join(systems), "setting": setting[0], "kinematics": kinematics or setting[1],
             "trials_per_segment": trials, "max_steps": max_steps,
             "mean_steps_per_trial": float(rows["trial_steps"].mean())}, rows
 

@@ -162,7 +162,8 @@ def build_plan(cfg: Ch6Config) -> Plan:
         inputs_of=lambda row: params_of(cfg, row["system"], row.get("roles") == SWAPPED),
         key_of=lambda row: replication_key(cfg.seed, row["system"], row["rep"]),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
-        test_trials=p.test_trials_per_goal, steps_per_iteration=cfg.engine.steps_per_iteration)
+        test_trials=p.test_trials_per_goal, steps_per_iteration=cfg.engine.steps_per_iteration,
+        **ch5.step_engine({"all": group.system}, cfg.engine.steps_per_iteration))
 
 
 def describe(cfg: Ch6Config, plan: Plan) -> str:

@@ -1,5 +1,6 @@
-"""Chapter 5's training step (DS and CS, TouchGoals) as one Pallas kernel a control step around MJX's
-kinematics (models.md §1.2-1.5, §4.1-4.3; issue 43; docs/fused_segment_kernel.md, "Chapters 5 and 6").
+"""The iCub goal-expert training step of chapters 5 and 6 (DS and CS with TouchGoals; GRAIL, DS and CS with
+systems/grail.EventGoals) as one Pallas kernel a control step around MJX's kinematics (models.md §1.2-1.5,
+§4.1-4.3, §5.1-5.4; issue 43; docs/fused_segment_kernel.md, "Chapters 5 and 6").
 
 The reference is `GoalExpertSystem.train_step`. A loop iteration here is
   1. MJX: the fingertips of the step's new configuration and of the next trial's 4 start candidates
@@ -9,6 +10,10 @@ The reference is `GoalExpertSystem.train_step`. A loop iteration here is
      place of its rows), a trial's end (TP-PEI history, TP, the selectors, d_e, the block's record, the next
      trial's draw and start), then the next step's action (the expert's RBF features, actor output, §1.5's
      noise and the kinematic world's velocity step), which the next iteration's kinematics call judges.
+With EventGoals (chapter 6) the learning also lights the touched spheres as their schedules say and, in a step
+whose event map is not blank (about once a trial), matches the event against the selected goal and lets level 1
+learn from it (core/goal_formation.learn: IR-V's winner and ER-M's Hebbian weights), in passes over the 4,800
+pixels in chunks of PIXEL_CHUNK under a branch that the other programs skip.
 So a step is one kernel launch beside MJX's, where the XLA step is ~60 (docs/performance.md). With world.kinematics =
 "closed_form" the kernel computes the touches itself (the closed form of robots/icub_fk, in lane form), so a step
 is the kernel and the random numbers alone. The arrays
@@ -18,7 +23,7 @@ rounding (the order of the sums), which can tip a discrete event (a touch, a dra
 
 `train_segment(system, states, params, interpret)` converts a group's batched GoalExpertState to the
 kernel's arrays, runs the segment's loop and converts back. Only what the kernel implements is accepted
-(`unsupported` names the rest): TouchGoals, the kinematic world.
+(`unsupported` names the rest): TouchGoals and EventGoals, the kinematic world.
 """
 
 from __future__ import annotations
@@ -32,9 +37,10 @@ from jax import lax
 from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
-from imjax.core import actor_critic, indexing, predictors, selector, signals
+from imjax.core import actor_critic, goal_formation, indexing, predictors, selector, signals
 from imjax.envs import icub_reach
 from imjax.kernels import lanes
+from imjax.systems import grail
 from imjax.systems import icub_goal_expert as ge
 
 N_JOINTS = ge.N_JOINTS  # per arm; q and v hold both arms' 2 × 4
@@ -46,13 +52,20 @@ N_JOINTS = ge.N_JOINTS  # per arm; q and v hold both arms' 2 × 4
 STEP_KERNEL = "auto"
 STEP_KERNEL_ENV = "IMJAX_CH5_STEP_KERNEL"
 NUM_WARPS = 4
-# trial_i's lanes
-GOAL, EXPERT, T, LEARNS, TRIALS_DONE, ACTIVE_STEPS = range(6)
+PIXEL_CHUNK = 512  # level 1's pixels a pass handles at a time (EventGoals): [goal rows, PIXEL_CHUNK] arrays
+# trial_i's lanes (CLOCK: EventMemory.trials, the spheres' schedule clock)
+GOAL, EXPERT, T, LEARNS, TRIALS_DONE, ACTIVE_STEPS, CLOCK = range(7)
 # the floats of StepParams.floats
 (GAMMA, LR_CRITIC, LR_ACTOR, TAU_GOAL, ALPHA_GOAL, TAU_EXPERT, ALPHA_EXPERT, PREDICTOR_LR, NOISE_SCALE,
  NOISE_SMOOTHING, COMPETENCE_SMOOTHING) = range(11)
-# the ints of StepParams.ints
-DECOUPLED, PE_SIGNAL, PEI_MODE, LEARN_BIAS = range(4)
+# the ints of StepParams.ints (GIVEN: EventMemory.given, a DS or CS replication in GRAIL's group)
+DECOUPLED, PE_SIGNAL, PEI_MODE, LEARN_BIAS, GIVEN = range(5)
+# the rows of StepState.block_i (SPHERE, LIT, WINNER: EventGoals' record) and of block_f (ERM_FROM_IRV: EventGoals')
+B_GOAL, B_EXPERT, B_SUCCESS, B_STEPS, B_SPHERE, B_LIT, B_WINNER = range(7)
+B_SIGNAL, B_ERM_FROM_IRV = range(2)
+# the rows of StepState.sphere_i (EventMemory.spheres) and of StepParams.schedule_i (the replication's schedule)
+PRESENT, LIT_NOW, LIT_COUNT = range(3)
+APPEARS_AT, ACTIVE_FROM, LIGHT_LIMIT = range(3)
 
 
 def step_kernel_setting() -> str:
@@ -65,9 +78,10 @@ def step_kernel_setting() -> str:
 
 class StepState(NamedTuple):
     """A group's state as the kernel keeps it ([B, ...], padded). The first fields are GoalExpertState's
-    (trial_i: goal, expert, t, learns, trials_done, block's active_steps; trial_f: p_start); the last five are
-    the pending action of the next step (its new joint angles and velocities, o, o^n and noise n), which the
-    next iteration's kinematics call and learning judge."""
+    (trial_i: goal, expert, t, learns, trials_done, block's active_steps, the goals' clock; trial_f: p_start);
+    then EventGoals' memory (level 1's weights in pixel chunks, the goals formed, the spheres' state; arrays of one
+    entry with TouchGoals); the last five are the pending action of the next step (its new joint angles and
+    velocities, o, o^n and noise n), which the next iteration's kinematics call and learning judge."""
 
     actor_w: jnp.ndarray  # [B, E, 4, F]
     actor_b: jnp.ndarray  # [B, E, 4]
@@ -83,8 +97,12 @@ class StepState(NamedTuple):
     noise: jnp.ndarray  # [B, 4]
     trial_f: jnp.ndarray  # [B, 2]
     trial_i: jnp.ndarray  # [B, 8] int32
-    block_i: jnp.ndarray  # [B, 4, NB] int32: each trial's goal, expert, success, steps
-    block_signal: jnp.ndarray  # [B, NB]
+    block_i: jnp.ndarray  # [B, 4 or 8, NB] int32: each trial's goal, expert, success, steps (+ sphere, lit, winner)
+    block_f: jnp.ndarray  # [B, 1 or 2, NB]: each trial's signal (+ erm_from_irv)
+    irv_w: jnp.ndarray  # [B, NC, G, C] level 1's IR-V weights w_gj, pixel j = chunk · C + lane (EventGoals)
+    irv_v: jnp.ndarray  # [B, NC, G, C] IR-V -> ER-M weights v_gj
+    formed: jnp.ndarray  # [B, G] int32: goal g formed (max_j v_gj ≥ 0.25), kept beside v
+    sphere_i: jnp.ndarray  # [B, 4, S] int32: rows present, lit this step, times lit (EventMemory.spheres)
     next_q: jnp.ndarray  # [B, 8]
     next_v: jnp.ndarray  # [B, 8]
     next_o: jnp.ndarray  # [B, 4]
@@ -99,6 +117,7 @@ class StepInputs(NamedTuple):
     candidates: jnp.ndarray  # [B, C, 8] the next trial's start candidates (world.start_candidates)
     uniforms: jnp.ndarray  # [B, 2]: the next trial's goal and expert draws
     normal: jnp.ndarray  # [B, 4]: N(0, 1) of the next step's noise (§1.5)
+    light: jnp.ndarray  # [B, S]: the uniforms of the step's lighting draws (EventGoals.step; [B, 1] unused otherwise)
 
 
 class StepParams(NamedTuple):
@@ -112,12 +131,22 @@ class StepParams(NamedTuple):
     lo: jnp.ndarray  # [B, 8] joint limits
     hi: jnp.ndarray  # [B, 8]
     sphere_lanes: jnp.ndarray  # [B, 4, L]: rows x, y, z of the sphere of touch lane a · S + s (the kernel's closed form)
+    goal_active: jnp.ndarray  # [B, G] int32: level 1's units (GoalMemory.active; EventGoals)
+    schedule_i: jnp.ndarray  # [B, 4, S] int32: rows appears_at, active_from, light_limit (EventMemory.schedule)
+    schedule_f: jnp.ndarray  # [B, S]: light_probability (0 past the spheres: a pad never lights)
+
+
+class StepShared(NamedTuple):
+    """Inputs every program reads alike (one block for all)."""
+
+    maps: jnp.ndarray  # [NC, S, C] float 0/1: sphere s's event map, pixel chunk · C + lane (EventGoals)
 
 
 def unsupported(system: ge.GoalExpertSystem) -> str | None:
     """Why the kernel cannot run this system (None: it can)."""
-    if not isinstance(system.goals, ge.TouchGoals):
-        return f"goals {type(system.goals).__name__}: the kernel implements TouchGoals (chapter 5's DS and CS)"
+    if type(system.goals) not in (ge.TouchGoals, grail.EventGoals):  # a subclass may step otherwise
+        return (f"goals {type(system.goals).__name__}: the kernel implements TouchGoals (chapter 5's DS and CS) and "
+                "EventGoals (chapter 6)")
     if system.world.params.backend != "kinematic":
         return f"world backend {system.world.params.backend!r}: the kernel steps the kinematic world"
     c = system.spec.start_candidates
@@ -135,14 +164,23 @@ class Shapes(NamedTuple):
     rows: int  # touch rows (1 + candidates, padded)
     lanes: int  # touch lanes (2 arms × spheres, padded)
     spheres: int
+    events: bool  # EventGoals (chapter 6)
+    sphere_lanes: int  # spheres, padded (EventGoals; 1 otherwise)
+    pixels: int  # level 1's pixels (EventGoals; 0 otherwise)
+    chunks: int  # pixel chunks a pass goes over (ceil(pixels / PIXEL_CHUNK))
+    chunk_rows: int  # the chunks the arrays hold (chunks, padded)
 
 
 def shapes_of(system: ge.GoalExpertSystem) -> Shapes:
     s = system.spec
     n_spheres = system.world.params.n_spheres
+    events = isinstance(system.goals, grail.EventGoals)
+    pixels = int(system.goals.maps.shape[1]) if events else 0
+    chunks = -(-pixels // PIXEL_CHUNK)
     return Shapes(lanes.padded(s.n_experts), lanes.padded(s.n_goals), lanes.padded(system.grid.n_units),
                   lanes.padded(2 * s.pei_window), lanes.padded(system.tps), lanes.padded(1 + s.start_candidates),
-                  lanes.padded(2 * n_spheres), n_spheres)
+                  lanes.padded(2 * n_spheres), n_spheres, events, lanes.padded(n_spheres) if events else 1, pixels,
+                  chunks, lanes.padded(chunks) if events else 1)
 
 
 # -- conversions -------------------------------------------------------------------------------------------
@@ -158,10 +196,28 @@ def to_kernel(system: ge.GoalExpertSystem, st: ge.GoalExpertState, params: ge.Go
     ex = st.experts
     tr = st.trial
     i32 = lambda x: jnp.asarray(x, jnp.int32)  # noqa: E731
+    mem = st.memory if sh.events else None
+    clock = i32(mem.trials) if sh.events else jnp.zeros((b,), jnp.int32)
     trial_i = jnp.stack([i32(tr.goal), i32(tr.expert), i32(tr.t), i32(tr.learns), i32(st.trials_done),
-                         i32(st.block.active_steps)] + [jnp.zeros((b,), jnp.int32)] * 2, axis=1)
+                         i32(st.block.active_steps), clock, jnp.zeros((b,), jnp.int32)], axis=1)
     blk = st.block
     zeros4 = jnp.zeros((b, N_JOINTS), jnp.float32)
+    block_i, block_f = [blk.goal, blk.expert, blk.success, blk.steps], [blk.signal]
+    if sh.events:
+        block_i += [blk.record["sphere"], blk.record["lit"], blk.record["winner"]]
+        block_f += [blk.record["erm_from_irv"]]
+    block_i, block_f = jnp.stack(block_i, axis=1), jnp.stack(block_f, axis=1)
+    block_i = _pad(block_i, (b, lanes.padded(block_i.shape[1]), sh.block))
+    block_f = _pad(block_f, (b, block_f.shape[1], sh.block))
+    if sh.events:
+        spheres = mem.spheres
+        sphere_i = _pad(jnp.stack([i32(spheres.present), i32(spheres.lit), i32(spheres.lit_count)], axis=1),
+                        (b, 4, sh.sphere_lanes))
+        irv_w, irv_v = (to_chunks(a, sh) for a in (mem.goals.w, mem.goals.v))
+        formed = _pad(i32(jax.vmap(goal_formation.formed)(mem.goals)), (b, g))
+    else:
+        sphere_i, irv_w, irv_v = jnp.zeros((b, 1, 1), jnp.int32), *(jnp.zeros((b, 1, 1, 1), jnp.float32),) * 2
+        formed = jnp.zeros((b, 1), jnp.int32)
     state = StepState(
         actor_w=_pad(ex.actor_w, (b, e, N_JOINTS, sh.features)), actor_b=_pad(ex.actor_b, (b, e, N_JOINTS)),
         critic_w=_pad(ex.critic_w, (b, e, sh.features)), q=st.arms.q, v=st.arms.v,
@@ -169,8 +225,7 @@ def to_kernel(system: ge.GoalExpertSystem, st: ge.GoalExpertState, params: ge.Go
         tp=_pad(st.tp, (b, g)), history=_pad(st.history.errors, (b, g, sh.history)),
         history_count=_pad(st.history.count, (b, g)), noise=tr.noise,
         trial_f=jnp.stack([tr.p_start, jnp.zeros((b,), jnp.float32)], axis=1), trial_i=trial_i,
-        block_i=_pad(jnp.stack([blk.goal, blk.expert, blk.success, blk.steps], axis=1), (b, 4, sh.block)),
-        block_signal=_pad(blk.signal, (b, sh.block)),
+        block_i=block_i, block_f=block_f, irv_w=irv_w, irv_v=irv_v, formed=formed, sphere_i=sphere_i,
         next_q=st.arms.q, next_v=st.arms.v, next_o=zeros4, next_o_noisy=zeros4, next_noise=zeros4)
     variant = params.variant if params.variant is not None else jax.tree.map(  # the spec's own, per replication
         lambda x: jnp.broadcast_to(jnp.asarray(x), (b,) + jnp.shape(x)), system.own_variant)
@@ -180,14 +235,48 @@ def to_kernel(system: ge.GoalExpertSystem, st: ge.GoalExpertState, params: ge.Go
                                          p.alpha_expert, p.predictor_lr, p.noise_scale, p.noise_smoothing,
                                          p.competence_smoothing)] + [jnp.zeros((b,), jnp.float32)] * 5, axis=1)
     pei_mode = jnp.zeros((b,), jnp.int32) if p.pei_mode is None else jnp.broadcast_to(i32(p.pei_mode), (b,))
-    ints = jnp.stack([i32(variant.decoupled), i32(variant.pe_signal), pei_mode, jnp.broadcast_to(i32(pe.learn_bias), (b,))]
-                     + [jnp.zeros((b,), jnp.int32)] * 4, axis=1)
+    given = i32(mem.given) if sh.events else jnp.zeros((b,), jnp.int32)
+    ints = jnp.stack([i32(variant.decoupled), i32(variant.pe_signal), pei_mode, jnp.broadcast_to(i32(pe.learn_bias), (b,)),
+                      given] + [jnp.zeros((b,), jnp.int32)] * 3, axis=1)
+    if sh.events:
+        sched = mem.schedule
+        schedule_i = _pad(jnp.stack([i32(sched.appears_at), i32(sched.active_from), i32(sched.light_limit)], axis=1),
+                          (b, 4, sh.sphere_lanes))
+        schedule_f = _pad(jnp.asarray(sched.light_probability, jnp.float32), (b, sh.sphere_lanes))
+        goal_active = _pad(i32(mem.goals.active), (b, g))
+    else:
+        schedule_i, schedule_f, goal_active = jnp.zeros((b, 1, 1), jnp.int32), jnp.zeros((b, 1)), jnp.zeros((b, 1), jnp.int32)
     world = system.world
     par = StepParams(floats=floats, ints=ints, goal_mask=_pad(i32(variant.goal_mask), (b, g)),
                      expert_mask=_pad(i32(variant.expert_mask), (b, e)), expert_arms=_pad(i32(variant.expert_arms), (b, e)),
                      lo=jnp.broadcast_to(world.lo, (b, 2 * N_JOINTS)), hi=jnp.broadcast_to(world.hi, (b, 2 * N_JOINTS)),
-                     sphere_lanes=sphere_lanes(world, params.spheres, b, sh))
+                     sphere_lanes=sphere_lanes(world, params.spheres, b, sh), goal_active=goal_active,
+                     schedule_i=schedule_i, schedule_f=schedule_f)
     return state, par
+
+
+def shared_of(system: ge.GoalExpertSystem) -> StepShared:
+    """The inputs every program reads alike: the spheres' event maps in pixel chunks (EventGoals)."""
+    sh = shapes_of(system)
+    if not sh.events:
+        return StepShared(maps=jnp.zeros((1, 1, 1), jnp.float32))
+    maps = system.goals.maps.astype(jnp.float32)  # [S, pixels]
+    return StepShared(maps=to_chunks(maps[None], sh, rows=sh.sphere_lanes)[0])
+
+
+def to_chunks(a, sh: Shapes, rows: int | None = None):
+    """[B, n, pixels] -> [B, chunk_rows, rows (default sh.goals), PIXEL_CHUNK], zero-padded: pixel j at chunk
+    j // PIXEL_CHUNK, lane j % PIXEL_CHUNK."""
+    b, n = a.shape[:2]
+    rows = sh.goals if rows is None else rows
+    a = _pad(a, (b, rows, sh.chunk_rows * PIXEL_CHUNK)).reshape(b, rows, sh.chunk_rows, PIXEL_CHUNK)
+    return jnp.swapaxes(a, 1, 2)
+
+
+def from_chunks(a, n: int, pixels: int):
+    """to_chunks' inverse: [B, NC, rows, C] -> [B, n, pixels]."""
+    b, nc, rows, c = a.shape
+    return jnp.swapaxes(a, 1, 2).reshape(b, rows, nc * c)[:, :n, :pixels]
 
 
 def sphere_lanes(world: icub_reach.ICubReach, spheres, b: int, sh: Shapes) -> jnp.ndarray:
@@ -200,7 +289,8 @@ def sphere_lanes(world: icub_reach.ICubReach, spheres, b: int, sh: Shapes) -> jn
 
 def from_kernel(system: ge.GoalExpertSystem, ks: StepState, st: ge.GoalExpertState) -> ge.GoalExpertState:
     """The group's GoalExpertState of the kernel's (st: the state the segment started from, for its shapes and
-    the fields the kernel does not hold: keys, memory, the block's record)."""
+    the fields the kernel does not hold: keys; TouchGoals' memory and record; EventGoals' given flag, schedule and
+    level 1's active units)."""
     s = system.spec
     e, g, f, tps = s.n_experts, s.n_goals, system.grid.n_units, system.tps
     ti = ks.trial_i
@@ -208,14 +298,25 @@ def from_kernel(system: ge.GoalExpertSystem, ks: StepState, st: ge.GoalExpertSta
     trial = ge.Trial(goal=ti[:, GOAL].astype(tr.goal.dtype), expert=ti[:, EXPERT].astype(tr.expert.dtype),
                      t=ti[:, T].astype(tr.t.dtype), noise=ks.noise, p_start=ks.trial_f[:, 0],
                      learns=ti[:, LEARNS] > 0)
-    blk = st.block._replace(goal=ks.block_i[:, 0, :tps], expert=ks.block_i[:, 1, :tps],
-                            success=ks.block_i[:, 2, :tps], steps=ks.block_i[:, 3, :tps],
-                            signal=ks.block_signal[:, :tps], active_steps=ti[:, ACTIVE_STEPS])
+    bi, bf = ks.block_i[:, :, :tps], ks.block_f[:, :, :tps]
+    record = st.block.record
+    memory = st.memory
+    if isinstance(system.goals, grail.EventGoals):
+        record = {"sphere": bi[:, B_SPHERE], "lit": bi[:, B_LIT], "winner": bi[:, B_WINNER],
+                  "erm_from_irv": bf[:, B_ERM_FROM_IRV]}
+        n_spheres, pixels = system.world.params.n_spheres, int(system.goals.maps.shape[1])
+        si = ks.sphere_i[:, :, :n_spheres]
+        spheres = icub_reach.SphereState(present=si[:, PRESENT] > 0, lit=si[:, LIT_NOW] > 0,
+                                         lit_count=si[:, LIT_COUNT].astype(memory.spheres.lit_count.dtype))
+        goals = memory.goals._replace(w=from_chunks(ks.irv_w, g, pixels), v=from_chunks(ks.irv_v, g, pixels))
+        memory = memory._replace(goals=goals, spheres=spheres, trials=ti[:, CLOCK].astype(memory.trials.dtype))
+    blk = st.block._replace(goal=bi[:, B_GOAL], expert=bi[:, B_EXPERT], success=bi[:, B_SUCCESS], steps=bi[:, B_STEPS],
+                            signal=bf[:, B_SIGNAL], active_steps=ti[:, ACTIVE_STEPS], record=record)
     experts = actor_critic.ExpertState(ks.actor_w[:, :e, :, :f], ks.actor_b[:, :e], ks.critic_w[:, :e, :f])
     return st._replace(arms=icub_reach.ArmsState(ks.q, ks.v), experts=experts, competence=ks.competence[:, :e],
                        goal_q=ks.goal_q[:, :g], expert_q=ks.expert_q[:, :g, :e], tp=ks.tp[:, :g],
                        history=signals.ErrorHistory(ks.history[:, :g, :2 * s.pei_window], ks.history_count[:, :g]),
-                       trial=trial, trials_done=ti[:, TRIALS_DONE], block=blk)
+                       trial=trial, trials_done=ti[:, TRIALS_DONE], block=blk, memory=memory)
 
 
 # -- the closed-form kinematics in lane form (robots/icub_fk.site_position, one [R] vector per entry) ----------
@@ -292,9 +393,69 @@ def closed_form_touch_rows(chains, configs, sphere_rows, radius: float, n_sphere
 
 
 # -- the kernel --------------------------------------------------------------------------------------------
+def level1_event(sh: Shapes, irv_w, irv_v, maps, lit, goal, gate, goal_active):
+    """(matched, winner, erm_from_irv, formed [G]) of a step whose lit spheres `lit` [S] make an event (the level1 of
+    EventGoals.step, §5.2-5.3): the event map is the union of their maps; the selected goal is matched against it
+    with level 1 as it was; then the IR-V winner and, where `gate` (GRAIL, not a given goal), core/goal_formation.learn
+    on the refs irv_w, irv_v ([NC, G, C], written in place); erm_from_irv and formed of level 1 after it. Four passes
+    over the pixel chunks: the map's size and the match, the winner's sums, v's update (and the winner's new row's
+    norm), w's winning row."""
+    f32 = jnp.float32
+    row_g = lax.iota(jnp.int32, sh.goals)
+
+    def union(c):  # [C]: the event map's chunk c (vision.event_map)
+        return jnp.max(jnp.where(lit[:, None], maps[c], 0.0), axis=0)
+
+    def size_and_match(c, carry):
+        count, match = carry
+        m = union(c)
+        erm = irv_v[c, goal] + goal_formation.MAP_WEIGHT * m  # goal_formation.erm_activation, the goal's row
+        return count + jnp.sum(m), jnp.maximum(match, jnp.max((erm > goal_formation.MATCH_THRESHOLD).astype(jnp.int32)))
+
+    count, match = lax.fori_loop(0, sh.chunks, size_and_match, (jnp.zeros((), f32), jnp.zeros((), jnp.int32)))
+    norm = jnp.sqrt(count)  # goal_formation.normalised: x = map / ||map||
+    denom = jnp.where(norm > 0, norm, 1.0)
+
+    def sums(c, dots):
+        return dots + jnp.sum(irv_w[c] * (union(c) / denom)[None, :], axis=1)
+
+    dots = lax.fori_loop(0, sh.chunks, sums, jnp.zeros((sh.goals,), f32))
+    scores = jnp.where(goal_active, dots, -jnp.inf)
+    winner = lanes.first_true(scores == jnp.max(scores))
+    is_winner = row_g == winner
+    pre = is_winner.astype(f32) - 1.0 / jnp.sum(goal_active.astype(f32))  # 1/n_goals of the active units
+    hebb = goal_formation.HEBB_LR * pre
+
+    def learn_v(c, carry):
+        sumsq, v_max, erm = carry
+        m = union(c)
+        x = m / denom
+        r = irv_w[c, winner] + goal_formation.WTA_LR * x  # the winner's row before its normalisation
+        v = irv_v[c]
+        post = goal_formation.MAP_WEIGHT * x + jnp.sum(jnp.where(is_winner[:, None], v, 0.0), axis=0)
+        v = jnp.where(gate, jnp.clip(v + hebb[:, None] * post[None, :], 0.0, goal_formation.V_MAX), v)
+        irv_v[c] = v
+        v_winner = jnp.sum(jnp.where(is_winner[:, None], v, 0.0), axis=0)
+        return (sumsq + jnp.sum(r * r), jnp.maximum(v_max, jnp.max(v, axis=1)),
+                jnp.maximum(erm, jnp.max(jnp.where(m > 0, v_winner, 0.0))))
+
+    zero = jnp.zeros((), f32)
+    sumsq, v_max, erm = lax.fori_loop(0, sh.chunks, learn_v, (zero, jnp.zeros((sh.goals,), f32), zero))
+    row_norm = jnp.sqrt(sumsq)
+    row_denom = jnp.where(row_norm > 0, row_norm, 1.0)
+
+    def learn_w(c, carry):
+        w = irv_w[c, winner]
+        irv_w[c, winner] = jnp.where(gate, (w + goal_formation.WTA_LR * (union(c) / denom)) / row_denom, w)
+        return carry
+
+    lax.fori_loop(0, sh.chunks, learn_w, 0)
+    return match > 0, winner, erm, (v_max >= goal_formation.FORMATION_THRESHOLD).astype(jnp.int32)
+
+
 def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
-    """The body of one program (refs: StepState, StepInputs, StepParams, then StepState out). learn=False: the
-    next step's action alone (a segment's first step)."""
+    """The body of one program (refs: StepState, StepInputs, StepParams, StepShared, then StepState out).
+    learn=False: the next step's action alone (a segment's first step)."""
     s = system.spec
     sh = shapes_of(system)
     wp = system.world.params
@@ -303,6 +464,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
     # world.kinematics = "closed_form": the touches computed in the kernel (no kinematics call between steps)
     chains = system.world.closed_form.chains if system.world.closed_form is not None else None
     n_state, n_in, n_par = len(StepState._fields), len(StepInputs._fields), len(StepParams._fields)
+    n_shared = len(StepShared._fields)
     tps = system.tps
 
     def arm_angles(q, arm):
@@ -316,7 +478,8 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
         ins = StepState(*refs[:n_state])
         inp = StepInputs(*refs[n_state:n_state + n_in])
         par = StepParams(*refs[n_state + n_in:n_state + n_in + n_par])
-        out = StepState(*refs[n_state + n_in + n_par:])
+        shared = StepShared(*refs[n_state + n_in + n_par:n_state + n_in + n_par + n_shared])
+        out = StepState(*refs[n_state + n_in + n_par + n_shared:])
         pf, pi = par.floats[...], par.ints[...]
         num = lambda j: lanes.lane(pf, j)  # noqa: E731
         flag = lambda j: lanes.lane(pi, j)  # noqa: E731
@@ -325,7 +488,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
         lo, hi = par.lo[...], par.hi[...]
 
         ti = ins.trial_i[...]
-        goal, expert, t_done, learns_i, trials_done, active_steps = (lanes.lane(ti, j) for j in range(6))
+        goal, expert, t_done, learns_i, trials_done, active_steps, clock = (lanes.lane(ti, j) for j in range(7))
         q, v = ins.q[...], ins.v[...]
         noise, p_start = ins.noise[...], lanes.lane(ins.trial_f[...], 0)
         ab_all, competence = ins.actor_b[...], ins.competence[...]
@@ -354,8 +517,39 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
                 configs = jnp.where((row_r == 0)[:, None], q_next[None, :], from_cands)
                 touches = closed_form_touch_rows(chains, configs, par.sphere_lanes[...], wp.sphere_radius, sh.spheres)
             now = jnp.sum(jnp.where((row_r == 0)[:, None], touches, 0), axis=0)  # [L]
-            reached = jnp.sum(jnp.where(lane_l == arm * sh.spheres + goal, now, 0)) > 0  # TouchGoals.step
-            ends = reached
+            if sh.events:  # EventGoals.step
+                given = flag(GIVEN) > 0
+                s_lane = lax.iota(jnp.int32, sh.sphere_lanes)
+                spheres_i, sched_i = ins.sphere_i[...], par.schedule_i[...]
+                present, lit_before, lit_count = (indexing.take(spheres_i, j) for j in (PRESENT, LIT_NOW, LIT_COUNT))
+                touched = ((jnp.sum(jnp.where(lane_l[None, :] == arm * sh.spheres + s_lane[:, None], now[None, :], 0),
+                                    axis=1) > 0) & (present > 0))
+                given_achieved = lanes.lane(touched.astype(jnp.int32), goal) > 0
+                limit = indexing.take(sched_i, LIGHT_LIMIT)  # icub_reach.light_spheres
+                lit = (touched & (clock >= indexing.take(sched_i, ACTIVE_FROM)) & (inp.light[...] < par.schedule_f[...])
+                       & ((limit == 0) | (lit_count < limit)))
+                lit_now = jnp.where(active, lit.astype(jnp.int32), lit_before)
+                lit_count = jnp.where(active, lit_count + lit.astype(jnp.int32), lit_count)
+                event = (jnp.max(lit_now) > 0) & active
+
+                def quiet(goal, formed):  # values computed from the operands (Triton's cond yields no literals)
+                    zero = goal * 0
+                    return zero > 0, zero, zero.astype(jnp.float32), formed
+
+                def level1(goal, formed):
+                    return level1_event(sh, out.irv_w, out.irv_v, shared.maps, lit_now > 0, goal, ~given,
+                                        par.goal_active[...] > 0)
+
+                matched, winner, erm, formed = lax.cond(event, level1, quiet, goal, ins.formed[...])
+                reached = jnp.where(event, jnp.where(given, given_achieved, matched), given & given_achieved)
+                ends = jnp.max(touched.astype(jnp.int32)) > 0
+                record_i = (jnp.where(ends, lanes.first_true(touched), -1), event.astype(jnp.int32),
+                            jnp.where(event, winner, -1))
+                record_f = (jnp.where(event, erm, 0.0),)
+            else:  # TouchGoals.step
+                reached = jnp.sum(jnp.where(lane_l == arm * sh.spheres + goal, now, 0)) > 0
+                ends = reached
+                record_i, record_f = (), ()
             t = t_done + 1
             timeout = (~ends) & (t >= s.max_steps)
             done = ends | timeout
@@ -390,17 +584,29 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
             @pl.when(end)
             def _record():
                 slot = lax.iota(jnp.int32, sh.block) == trials_done
-                entry = lax.iota(jnp.int32, 4)[:, None]
-                value = jnp.where(entry == 0, goal, jnp.where(entry == 1, expert,
-                                                               jnp.where(entry == 2, reached.astype(jnp.int32), t)))
-                out.block_i[...] = jnp.where(slot[None, :], value, ins.block_i[...])
-                out.block_signal[...] = jnp.where(slot, signal, ins.block_signal[...])
+                entries_i = (goal, expert, reached.astype(jnp.int32), t) + record_i
+                entries_i += (jnp.zeros((), jnp.int32),) * (lanes.padded(len(entries_i)) - len(entries_i))
+                out.block_i[...] = jnp.where(slot[None, :], lanes.vector(*entries_i)[:, None], ins.block_i[...])
+                out.block_f[...] = jnp.where(slot[None, :], lanes.vector(signal, *record_f)[:, None], ins.block_f[...])
 
-            # the next trial's draw and start (_new_trial; TouchGoals: it learns)
+            # the next trial (EventGoals.next_trial: the schedule's clock, the spheres there, none lit) and its draw
+            # and start (_new_trial; it learns unless its goal is GRAIL's and not formed yet, Goals.learns)
+            if sh.events:
+                clock = clock + end.astype(jnp.int32)
+                present = jnp.where(end, (clock >= indexing.take(sched_i, APPEARS_AT)).astype(jnp.int32), present)
+                lit_now = jnp.where(end, 0, lit_now)
+                out.sphere_i[...] = jnp.where(lax.iota(jnp.int32, 4)[:, None] == PRESENT, present[None, :],
+                                              jnp.where(lax.iota(jnp.int32, 4)[:, None] == LIT_NOW, lit_now[None, :],
+                                                        jnp.where(lax.iota(jnp.int32, 4)[:, None] == LIT_COUNT,
+                                                                  lit_count[None, :], 0)))
+                out.formed[...] = formed
             u = inp.uniforms[...]
             goal_new = selector.draw_from_uniform(lanes.lane(u, 0), goal_q, num(TAU_GOAL), mask=goal_mask)
+            # TouchGoals: every trial learns (a constant: Triton's lowering takes no literal where a value may be)
+            learns_new = (given | (lanes.lane(formed, goal_new) > 0)) if sh.events else None
             expert_drawn = selector.draw_from_uniform(lanes.lane(u, 1), indexing.take(expert_q, goal_new),
-                                                      num(TAU_EXPERT), uniform=False, mask=expert_mask)
+                                                      num(TAU_EXPERT), uniform=False if learns_new is None else ~learns_new,
+                                                      mask=expert_mask)
             expert_new = jnp.where(decoupled, expert_drawn, goal_new).astype(jnp.int32)
             arm_new = lanes.lane(expert_arms, expert_new)
             cand_hits = jnp.max(jnp.where(((lane_l // sh.spheres) == arm_new)[None, :]
@@ -423,7 +629,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
             p_start = jnp.where(active & end, p_new, p_start)
             goal = jnp.where(active & end, goal_new, goal)
             expert = jnp.where(active & end, expert_new, expert)
-            learns_i = jnp.where(active & end, 1, learns_i)
+            learns_i = jnp.where(active & end, 1 if learns_new is None else learns_new.astype(jnp.int32), learns_i)
             t_done = jnp.where(active, jnp.where(end, 0, t), t_done)
             trials_done = trials_done + end.astype(jnp.int32)
             q, v = q_c, v_c
@@ -439,7 +645,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
             out.noise[...] = noise
             out.trial_f[...] = lanes.vector(p_start, jnp.zeros((), jnp.float32))
             zi = jnp.zeros((), jnp.int32)
-            out.trial_i[...] = lanes.vector(goal, expert, t_done, learns_i, trials_done, active_steps, zi, zi)
+            out.trial_i[...] = lanes.vector(goal, expert, t_done, learns_i, trials_done, active_steps, clock, zi)
 
         # the next step's action (_act and the kinematic world's step, §1.2, §1.5, §4.1)
         arm = lanes.lane(expert_arms, expert)
@@ -469,16 +675,20 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
 
 
 def step_call(system: ge.GoalExpertSystem, learn: bool = True, interpret: bool = False):
-    """(StepState, StepInputs, StepParams) -> StepState: one pallas_call, one program per replication."""
+    """(StepState, StepInputs, StepParams, StepShared) -> StepState: one pallas_call, one program per replication."""
     kernel = make_kernel(system, learn)
 
     def spec(a):
         return pl.BlockSpec((None, *a.shape[1:]), lambda i: (i,) + (0,) * (a.ndim - 1))
 
-    def call(ks: StepState, si: StepInputs, sp: StepParams) -> StepState:
-        args = (*ks, *si, *sp)
+    def shared_spec(a):
+        return pl.BlockSpec(a.shape, lambda i: (0,) * a.ndim)
+
+    def call(ks: StepState, si: StepInputs, sp: StepParams, shared: StepShared) -> StepState:
+        args = (*ks, *si, *sp, *shared)
         out = pl.pallas_call(
-            kernel, grid=(ks.q.shape[0],), in_specs=[spec(a) for a in args], out_specs=[spec(a) for a in ks],
+            kernel, grid=(ks.q.shape[0],), in_specs=[spec(a) for a in (*ks, *si, *sp)] + [shared_spec(a) for a in shared],
+            out_specs=[spec(a) for a in ks],
             out_shape=[jax.ShapeDtypeStruct(a.shape, a.dtype) for a in ks],
             input_output_aliases={i: i for i in range(len(ks))}, interpret=interpret,
             compiler_params=pltriton.CompilerParams(num_warps=NUM_WARPS))(*args)
@@ -490,12 +700,18 @@ def step_call(system: ge.GoalExpertSystem, learn: bool = True, interpret: bool =
 # -- the segment -------------------------------------------------------------------------------------------
 def step_randoms(system: ge.GoalExpertSystem, key_data):
     """(the key after the step, k_next's uniforms [2] for the next trial's goal and expert, the step's
-    normal [4] and start candidates [C, 8]) of one replication's step from its key, as train_step draws them."""
+    normal [4], start candidates [C, 8] and lighting uniforms [S] (EventGoals.step's; [1] zero otherwise)) of one
+    replication's step from its key, as train_step draws them."""
     key, k_noise, k_next = jax.random.split(jax.random.wrap_key_data(key_data), 3)
     k_goal, k_expert, _ = jax.random.split(k_next, 3)
     uniforms = jnp.stack([jax.random.uniform(k_goal), jax.random.uniform(k_expert)])
     normal = jax.random.normal(k_noise, (N_JOINTS,))
-    return jax.random.key_data(key), uniforms, normal, system._start_candidates(k_next)
+    sh = shapes_of(system)
+    if sh.events:
+        light = _pad(jax.random.uniform(jax.random.fold_in(k_noise, 1), (sh.spheres,)), (sh.sphere_lanes,))
+    else:
+        light = jnp.zeros((1,), jnp.float32)
+    return jax.random.key_data(key), uniforms, normal, system._start_candidates(k_next), light
 
 
 def touch_rows(world: icub_reach.ICubReach, next_q, cands, spheres, sh: Shapes) -> jnp.ndarray:
@@ -541,16 +757,16 @@ def train_groups(systems: dict, states: dict, params: dict, interpret: bool | No
         else:  # the kernel computes them (closed_form_touch_rows): the input unused
             touches_of = lambda next_q, cands, no_touches=no_touches: no_touches  # noqa: E731
         parts[g] = (system, no_touches, randoms, touches_of, step_call(system, False, interpret),
-                    step_call(system, True, interpret))
+                    step_call(system, True, interpret), shared_of(system))
 
     def first_action(g):
         """The segment's first action, from the state's key's normal (the action-only kernel), and the kernel's
         params."""
-        system, no_touches, randoms, _, act, _ = parts[g]
+        system, no_touches, randoms, _, act, _, shared = parts[g]
         ks, sp = to_kernel(system, states[g], params[g])
         drawn = randoms(states[g].key)
         no_uniforms = jnp.zeros((ks.q.shape[0], 2), jnp.float32)
-        return act(ks, StepInputs(no_touches, drawn[3], no_uniforms, drawn[2]), sp), sp, drawn
+        return act(ks, StepInputs(no_touches, drawn[3], no_uniforms, drawn[2], drawn[4]), sp, shared), sp, drawn
 
     started = {g: first_action(g) for g in names}
     kernel_params = {g: started[g][1] for g in names}
@@ -558,12 +774,13 @@ def train_groups(systems: dict, states: dict, params: dict, interpret: bool | No
     def step(g, ks, keys, drawn):
         """One control step of group g: its touches, its random numbers (drawn from the key in the step before;
         the key advances only where the replication is active, as train_step keeps it) and the kernel."""
-        system, _, randoms, touches_of, _, learn = parts[g]
-        key_after, uniforms, _, cands = drawn
+        system, _, randoms, touches_of, _, learn, shared = parts[g]
+        key_after, uniforms, _, cands, light = drawn
         active = ks.trial_i[:, TRIALS_DONE] < system.tps
         keys_next = jnp.where(active[:, None], key_after, keys)
         drawn_next = randoms(keys_next)  # the next step's: its normal enters this kernel's action
-        ks = learn(ks, StepInputs(touches_of(ks.next_q, cands), cands, uniforms, drawn_next[2]), kernel_params[g])
+        ks = learn(ks, StepInputs(touches_of(ks.next_q, cands), cands, uniforms, drawn_next[2], light), kernel_params[g],
+                   shared)
         return ks, keys_next, drawn_next
 
     def body(c):
