@@ -2,9 +2,10 @@
 jax.profiler.ProfileData: the kernels launched per loop iteration, each kind's share of the GPU's busy time, and
 how much of the step the GPU is idle (launch gaps, the loop's predicate read on the host).
 
-Usage: python scripts/profiling/step_timeline.py ch6 [SYSTEMS] [BATCH] [TRIALS] [MAX_STEPS] > FILE
-       python scripts/profiling/step_timeline.py ch5 - [BATCH] [TRIALS] [MAX_STEPS]
-SYSTEMS: comma-separated chapter-6 systems (default exp. 1's six); ch5: DS alone.
+Usage: python scripts/profiling/step_timeline.py ch6 [SYSTEMS] [BATCH] [TRIALS] [MAX_STEPS] [SETTING] > FILE
+       python scripts/profiling/step_timeline.py ch5 - [BATCH] [TRIALS] [MAX_STEPS] [SETTING]
+SYSTEMS: comma-separated chapter-6 systems (default exp. 1's six); ch5: DS alone. SETTING: a row of the bench's
+STEP_SETTINGS (default 0, the earlier XLA step; 5: the Pallas step kernel).
 """
 
 import collections
@@ -21,19 +22,19 @@ from imjax.engine.runner import SegmentRunner
 from imjax.experiments import ch6
 
 
-def plan_of(chapter: str, systems: str, batch: int, trials: int, max_steps: int):
-    """The benches' training plan (the earlier XLA step's settings): chapter 5's DS, or chapter-6 systems."""
+def plan_of(chapter: str, systems: str, batch: int, trials: int, max_steps: int, setting: int = 0):
+    """The benches' training plan under their speed setting number `setting`: chapter 5's DS, or chapter-6 systems."""
     if chapter == "ch5":
-        return bench_ch5.plan_of(batch, trials, max_steps)
+        return bench_ch5.plan_of(batch, trials, max_steps, bench_ch5.STEP_SETTINGS[setting])
     names = tuple(systems.split(",")) if systems not in ("", "-") else ch6.Ch6Config().systems
-    return bench_ch6.plan_of(names, batch, trials, max_steps)
+    return bench_ch6.plan_of(names, batch, trials, max_steps, setting=bench_ch6.STEP_SETTINGS[setting])
 
 
 def main(argv):
     chapter = argv[0]
     systems = argv[1] if len(argv) > 1 else "-"
-    batch, trials, max_steps = (int(a) for a in (argv[2:5] + ["60", "3", "800"][len(argv[2:5]):]))
-    runner = SegmentRunner(plan_of(chapter, systems, batch, trials, max_steps))
+    batch, trials, max_steps, setting = (int(a) for a in (argv[2:6] + ["60", "3", "800", "0"][len(argv[2:6]):]))
+    runner = SegmentRunner(plan_of(chapter, systems, batch, trials, max_steps, setting))
     state = runner.initial_state()
     runner.compile(state)
     state, m = runner.segment(state, 0)
@@ -47,8 +48,8 @@ def main(argv):
         (path,) = Path(d).rglob("*.xplane.pb")
         data = jax.profiler.ProfileData.from_file(str(path))
     iterations = int(runner.rows_of(m)["steps"].max())
-    print(f"{chapter} {systems} batch {batch}: {iterations} loop iterations, {wall * 1e6 / iterations:.1f} µs per "
-          f"iteration (wall, under the profiler)")
+    print(f"{chapter} {systems} setting {setting} batch {batch}: {iterations} loop iterations, "
+          f"{wall * 1e6 / iterations:.1f} µs per iteration (wall, under the profiler)")
     for plane in data.planes:
         if not plane.name.startswith("/device:GPU"):
             continue
