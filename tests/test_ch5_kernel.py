@@ -117,6 +117,36 @@ def test_the_kernel_equals_the_xla_engine_on_chapter_6():
     assert 0 < success.sum() < success.size
 
 
+def test_the_kernels_random_numbers_are_the_reference_stream():
+    """draw_randoms (the kernel's random numbers, kernels/threefry in lane form) equals step_randoms (jax.random, as
+    train_step draws them) bit for bit, for 30 keys: the normal of the action, the next trial's two uniforms, the 4
+    start candidates and chapter 6's lighting uniforms."""
+    system = ch6.build_system(_ch6_config())
+    world, sh = system.world, ch5_step.shapes_of(system)
+    keys = jax.vmap(jax.random.key_data)(jax.random.split(jax.random.key(3), 30))
+    expected = jax.vmap(lambda k: ch5_step.step_randoms(system, k))(keys)
+    got = jax.vmap(lambda k: ch5_step.draw_randoms(k[0], k[1], world.lo, world.hi, system.spec.start_candidates,
+                                                   sh.sphere_lanes))(keys)
+    normal, uniforms, candidates, light = got
+    np.testing.assert_array_equal(normal, expected[2])
+    np.testing.assert_array_equal(uniforms, expected[1])
+    np.testing.assert_array_equal(candidates, expected[3])
+    np.testing.assert_array_equal(light[:, :sh.spheres], expected[4][:, :sh.spheres])
+
+
+def test_the_kernel_with_xlas_random_numbers_runs_the_same_steps():
+    """ch5_step.RANDOMS = "xla" (the random numbers drawn by XLA between the kernels) gives the segment the
+    kernel's own draws give (chapter 5's DS and CS, one segment): integers equal, floats to 1e-5 (the start
+    candidates' scaling lo + u (hi - lo) may become one multiply-add inside the kernel: an ulp apart)."""
+    cfg = _ch5_config()
+    systems, plan = ch5.build_systems(cfg), _plans(ch5.build_plan, cfg)[1]
+    state = SegmentRunner(plan).initial_state()
+    runs = [ch5_step.train_groups(systems, {g: state[g] for g in systems}, {g: plan.inputs[g] for g in systems},
+                                  randoms=r) for r in ("kernel", "xla")]
+    _assert_same((runs[0], []), (runs[1], []))
+    assert int(np.asarray(runs[0]["DS"].trials_done).min()) == cfg.protocol.trials_per_segment
+
+
 def test_per_replication_spheres_reach_the_kernels_touches():
     """The kernel's touches read each replication's own spheres (GoalExpertParams.spheres, the calibration's
     candidates): a sphere moved onto one replication's right fingertip is touched there (row 0, lane 0) and

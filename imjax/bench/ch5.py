@@ -116,29 +116,32 @@ def mujoco_kinematic_loop_steps_per_second(world: icub_reach.ICubReach, steps: i
     return {"steps": steps, "seconds": seconds, "control_steps_per_second": steps / seconds}
 
 
-# (label, world.kinematics, icub_goal_expert.TRIAL_END_SKIP, engine.steps_per_iteration, ch5_step.STEP_KERNEL): the
-# earlier XLA step first (MJX's fingertips, no skip, one step per loop iteration: the GPU's step before issue 43), then
-# the speed settings
-STEP_SETTINGS = (("earlier XLA step", "mjx", False, 1, "xla"), ("trial-end skip", "mjx", True, 1, "xla"),
-                 ("trial-end skip, 2 steps per iteration", "mjx", True, 2, "xla"),
-                 ("closed-form kinematics", "closed_form", False, 1, "xla"), ("2 steps per iteration", "mjx", False, 2, "xla"),
-                 ("Pallas step kernel", "mjx", False, 1, "pallas"),
-                 ("Pallas step kernel, 4 steps per iteration", "mjx", False, 4, "pallas"),
-                 ("Pallas step kernel, closed-form kinematics", "closed_form", False, 1, "pallas"),
-                 ("Pallas step kernel, closed form, 4 steps/iteration", "closed_form", False, 4, "pallas"))
+# (label, world.kinematics, icub_goal_expert.TRIAL_END_SKIP, engine.steps_per_iteration, ch5_step.STEP_KERNEL,
+# ch5_step.RANDOMS): the earlier XLA step first (MJX's fingertips, no skip, one step per loop iteration: the GPU's
+# step before issue 43), then the speed settings
+STEP_SETTINGS = (("earlier XLA step", "mjx", False, 1, "xla", "kernel"), ("trial-end skip", "mjx", True, 1, "xla", "kernel"),
+                 ("trial-end skip, 2 steps per iteration", "mjx", True, 2, "xla", "kernel"),
+                 ("closed-form kinematics", "closed_form", False, 1, "xla", "kernel"),
+                 ("2 steps per iteration", "mjx", False, 2, "xla", "kernel"),
+                 ("Pallas step kernel", "mjx", False, 1, "pallas", "kernel"),
+                 ("Pallas step kernel, 4 steps per iteration", "mjx", False, 4, "pallas", "kernel"),
+                 ("Pallas step kernel, closed-form kinematics", "closed_form", False, 1, "pallas", "kernel"),
+                 ("Pallas step kernel, closed form, 4 steps/iteration", "closed_form", False, 4, "pallas", "kernel"),
+                 ("Pallas step kernel, random numbers drawn by XLA", "mjx", False, 1, "pallas", "xla"))
 
 
 def plan_of(batch: int, trials: int, max_steps: int, setting: tuple = STEP_SETTINGS[0]):
     """The plan of DS's training at `batch` replications: segments of `trials` trials of at most max_steps steps, no
     test, under the speed `setting` (a row of STEP_SETTINGS)."""
-    _, kinematics, trial_end_skip, steps_per_iteration, step_kernel = setting
+    _, kinematics, trial_end_skip, steps_per_iteration, step_kernel, randoms = setting
     cfg = ch5.Ch5Config(systems=("DS",), replications=batch,
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps),
                         world=ch5.Ch5World(kinematics=kinematics),
                         engine=ch5.Ch5Engine(steps_per_iteration=steps_per_iteration))
     # read when the system and its trainer are built
-    with module_flags((ge, "TRIAL_END_SKIP", trial_end_skip), (ch5_step, "STEP_KERNEL", step_kernel)):
+    with module_flags((ge, "TRIAL_END_SKIP", trial_end_skip), (ch5_step, "STEP_KERNEL", step_kernel),
+                      (ch5_step, "RANDOMS", randoms)):
         return ch5.build_plan(cfg)
 
 

@@ -82,16 +82,18 @@ def level1_step_seconds(goals: grail.EventGoals, batch: int, steps: int) -> dict
 
 
 # (label, world.kinematics, icub_goal_expert.TRIAL_END_SKIP, grail.QUIET_STEP_SKIP, engine.steps_per_iteration,
-# ch5_step.STEP_KERNEL): the earlier XLA step first (MJX's fingertips, every skip off, one step per loop iteration: the
-# GPU's step before issue 43), then the speed settings
-STEP_SETTINGS = (("earlier XLA step", "mjx", False, False, 1, "xla"), ("trial-end skip", "mjx", True, False, 1, "xla"),
-                 ("trial-end + quiet-step skips", "mjx", True, True, 1, "xla"),
-                 ("trial-end skip, 2 steps per iteration", "mjx", True, False, 2, "xla"),
-                 ("2 steps per iteration", "mjx", False, False, 2, "xla"),
-                 ("Pallas step kernel", "mjx", False, False, 1, "pallas"),
-                 ("Pallas step kernel, 4 steps per iteration", "mjx", False, False, 4, "pallas"),
-                 ("Pallas step kernel, closed-form kinematics", "closed_form", False, False, 1, "pallas"),
-                 ("Pallas step kernel, closed form, 4 steps/iteration", "closed_form", False, False, 4, "pallas"))
+# ch5_step.STEP_KERNEL, ch5_step.RANDOMS): the earlier XLA step first (MJX's fingertips, every skip off, one step
+# per loop iteration: the GPU's step before issue 43), then the speed settings
+STEP_SETTINGS = (("earlier XLA step", "mjx", False, False, 1, "xla", "kernel"),
+                 ("trial-end skip", "mjx", True, False, 1, "xla", "kernel"),
+                 ("trial-end + quiet-step skips", "mjx", True, True, 1, "xla", "kernel"),
+                 ("trial-end skip, 2 steps per iteration", "mjx", True, False, 2, "xla", "kernel"),
+                 ("2 steps per iteration", "mjx", False, False, 2, "xla", "kernel"),
+                 ("Pallas step kernel", "mjx", False, False, 1, "pallas", "kernel"),
+                 ("Pallas step kernel, 4 steps per iteration", "mjx", False, False, 4, "pallas", "kernel"),
+                 ("Pallas step kernel, closed-form kinematics", "closed_form", False, False, 1, "pallas", "kernel"),
+                 ("Pallas step kernel, closed form, 4 steps/iteration", "closed_form", False, False, 4, "pallas", "kernel"),
+                 ("Pallas step kernel, random numbers drawn by XLA", "mjx", False, False, 1, "pallas", "xla"))
 
 
 def plan_of(system: str | tuple[str, ...], batch: int, trials: int, max_steps: int, kinematics: str | None = None,
@@ -100,14 +102,14 @@ def plan_of(system: str | tuple[str, ...], batch: int, trials: int, max_steps: i
     experiments/ch6.py): segments of `trials` trials of at most max_steps steps, no test, under the speed `setting`
     (a row of STEP_SETTINGS), the fingertips from `kinematics` (world.kinematics; None: the setting's)."""
     systems = (system,) if isinstance(system, str) else system
-    _, setting_kinematics, trial_end_skip, quiet_step_skip, steps_per_iteration, step_kernel = setting
+    _, setting_kinematics, trial_end_skip, quiet_step_skip, steps_per_iteration, step_kernel, randoms = setting
     cfg = ch6.Ch6Config(systems=systems, replications=max(batch // len(systems), 1),
                         protocol=ch5.Ch5Protocol(trials=2 * trials, trials_per_segment=trials, test_trials_per_goal=0,
                                                  max_steps=max_steps),
                         world=ch6.Ch6World(kinematics=kinematics or setting_kinematics),
                         engine=ch5.Ch5Engine(steps_per_iteration=steps_per_iteration))
     with module_flags((ge, "TRIAL_END_SKIP", trial_end_skip), (grail, "QUIET_STEP_SKIP", quiet_step_skip),
-                      (ch5_step, "STEP_KERNEL", step_kernel)):
+                      (ch5_step, "STEP_KERNEL", step_kernel), (ch5_step, "RANDOMS", randoms)):
         return ch6.build_plan(cfg)  # the flags are read when the system and its trainer are built
 
 

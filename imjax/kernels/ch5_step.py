@@ -39,7 +39,7 @@ from jax.experimental.pallas import triton as pltriton
 
 from imjax.core import actor_critic, goal_formation, indexing, predictors, selector, signals
 from imjax.envs import icub_reach
-from imjax.kernels import lanes
+from imjax.kernels import lanes, threefry
 from imjax.systems import grail
 from imjax.systems import icub_goal_expert as ge
 
@@ -51,6 +51,10 @@ N_JOINTS = ge.N_JOINTS  # per arm; q and v hold both arms' 2 × 4
 # environment variable overrides it
 STEP_KERNEL = "auto"
 STEP_KERNEL_ENV = "IMJAX_CH5_STEP_KERNEL"
+# where the kernel's step gets its random numbers (speed only, the same stream): "kernel" (drawn inside it from the
+# replication's key by kernels/threefry, jax.random's threefry in uint32 arithmetic: a step is then MJX's
+# kinematics call and the kernel) or "xla" (step_randoms, drawn by XLA between the kernels)
+RANDOMS = "kernel"
 NUM_WARPS = 4
 PIXEL_CHUNK = 512  # level 1's pixels a pass handles at a time (EventGoals): [goal rows, PIXEL_CHUNK] arrays
 # trial_i's lanes (CLOCK: EventMemory.trials, the spheres' schedule clock)
@@ -108,10 +112,16 @@ class StepState(NamedTuple):
     next_o: jnp.ndarray  # [B, 4]
     next_o_noisy: jnp.ndarray  # [B, 4]
     next_noise: jnp.ndarray  # [B, 4]
+    # the replication's key and the random numbers the pending step's learning will use (RANDOMS = "kernel": drawn
+    # by the kernel from that key with the pending action's normal; unused with "xla")
+    key: jnp.ndarray  # [B, 2] uint32: the key data of the pending step (GoalExpertState.key after the steps done)
+    pending_candidates: jnp.ndarray  # [B, C, 8]
+    pending_uniforms: jnp.ndarray  # [B, 2]
+    pending_light: jnp.ndarray  # [B, S]
 
 
 class StepInputs(NamedTuple):
-    """A step's inputs from XLA ([B, ...])."""
+    """A step's inputs from XLA ([B, ...]; with RANDOMS = "kernel" only the touches, the rest unused)."""
 
     touches: jnp.ndarray  # [B, R, L] int32: row 0 the step's new configuration, rows 1..C the candidates; lane a·S + s
     candidates: jnp.ndarray  # [B, C, 8] the next trial's start candidates (world.start_candidates)
@@ -226,7 +236,9 @@ def to_kernel(system: ge.GoalExpertSystem, st: ge.GoalExpertState, params: ge.Go
         history_count=_pad(st.history.count, (b, g)), noise=tr.noise,
         trial_f=jnp.stack([tr.p_start, jnp.zeros((b,), jnp.float32)], axis=1), trial_i=trial_i,
         block_i=block_i, block_f=block_f, irv_w=irv_w, irv_v=irv_v, formed=formed, sphere_i=sphere_i,
-        next_q=st.arms.q, next_v=st.arms.v, next_o=zeros4, next_o_noisy=zeros4, next_noise=zeros4)
+        next_q=st.arms.q, next_v=st.arms.v, next_o=zeros4, next_o_noisy=zeros4, next_noise=zeros4,
+        key=jnp.asarray(st.key, jnp.uint32), pending_candidates=jnp.zeros((b, system.spec.start_candidates, 2 * N_JOINTS)),
+        pending_uniforms=jnp.zeros((b, 2)), pending_light=jnp.zeros((b, sh.sphere_lanes)))
     variant = params.variant if params.variant is not None else jax.tree.map(  # the spec's own, per replication
         lambda x: jnp.broadcast_to(jnp.asarray(x), (b,) + jnp.shape(x)), system.own_variant)
     p, pe = params, params.expert
@@ -289,8 +301,8 @@ def sphere_lanes(world: icub_reach.ICubReach, spheres, b: int, sh: Shapes) -> jn
 
 def from_kernel(system: ge.GoalExpertSystem, ks: StepState, st: ge.GoalExpertState) -> ge.GoalExpertState:
     """The group's GoalExpertState of the kernel's (st: the state the segment started from, for its shapes and
-    the fields the kernel does not hold: keys; TouchGoals' memory and record; EventGoals' given flag, schedule and
-    level 1's active units)."""
+    the fields the kernel does not hold: the test key; TouchGoals' memory and record; EventGoals' given flag,
+    schedule and level 1's active units)."""
     s = system.spec
     e, g, f, tps = s.n_experts, s.n_goals, system.grid.n_units, system.tps
     ti = ks.trial_i
@@ -316,7 +328,8 @@ def from_kernel(system: ge.GoalExpertSystem, ks: StepState, st: ge.GoalExpertSta
     return st._replace(arms=icub_reach.ArmsState(ks.q, ks.v), experts=experts, competence=ks.competence[:, :e],
                        goal_q=ks.goal_q[:, :g], expert_q=ks.expert_q[:, :g, :e], tp=ks.tp[:, :g],
                        history=signals.ErrorHistory(ks.history[:, :g, :2 * s.pei_window], ks.history_count[:, :g]),
-                       trial=trial, trials_done=ti[:, TRIALS_DONE], block=blk, memory=memory)
+                       trial=trial, trials_done=ti[:, TRIALS_DONE], block=blk, memory=memory,
+                       key=ks.key.astype(st.key.dtype))
 
 
 # -- the closed-form kinematics in lane form (robots/icub_fk.site_position, one [R] vector per entry) ----------
@@ -453,9 +466,25 @@ def level1_event(sh: Shapes, irv_w, irv_v, maps, lit, goal, gate, goal_active):
     return match > 0, winner, erm, (v_max >= goal_formation.FORMATION_THRESHOLD).astype(jnp.int32)
 
 
-def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
+def draw_randoms(k1, k2, lo, hi, n_candidates: int, n_light: int):
+    """step_randoms in lane form from the raw key (k1, k2): (normal [4], uniforms [2], start candidates [C, 8],
+    lighting uniforms [n_light]), the same numbers bit for bit (kernels/threefry)."""
+    k_noise, k_next = threefry.split_at(k1, k2, 1), threefry.split_at(k1, k2, 2)
+    k_goal, k_expert, k_start = (threefry.split_at(*k_next, i) for i in range(3))
+    first = jnp.zeros((), jnp.uint32)
+    uniforms = lanes.vector(threefry.uniform_at(*k_goal, first), threefry.uniform_at(*k_expert, first))
+    normal = threefry.normal_at(*k_noise, lax.iota(jnp.uint32, N_JOINTS))
+    # world.start_candidates: u [C, 4] row-major, candidate c's joint j at u[c, j % 4], scaled to the limits
+    counters = (lax.iota(jnp.uint32, n_candidates)[:, None] * N_JOINTS
+                + lax.iota(jnp.uint32, 2 * N_JOINTS)[None, :] % N_JOINTS)
+    candidates = lo[None, :] + threefry.uniform_at(*k_start, counters) * (hi - lo)[None, :]
+    light = threefry.uniform_at(*threefry.split_at(*k_noise, 1), lax.iota(jnp.uint32, n_light))  # fold_in(k_noise, 1)
+    return normal, uniforms, candidates, light
+
+
+def make_kernel(system: ge.GoalExpertSystem, learn: bool = True, randoms: str = "kernel"):
     """The body of one program (refs: StepState, StepInputs, StepParams, StepShared, then StepState out).
-    learn=False: the next step's action alone (a segment's first step)."""
+    learn=False: the next step's action alone (a segment's first step). randoms: RANDOMS' values."""
     s = system.spec
     sh = shapes_of(system)
     wp = system.world.params
@@ -495,6 +524,12 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
         goal_q, expert_q, tp = ins.goal_q[...], ins.expert_q[...], ins.tp[...]
         history, history_count = ins.history[...], ins.history_count[...]
         k_written, new_rows = None, None
+        if randoms == "kernel":  # the pending step's, drawn by the kernel before
+            cands_now, uniforms_now, light_now = (ins.pending_candidates[...], ins.pending_uniforms[...],
+                                                  ins.pending_light[...])
+            key_now = (ins.key[0], ins.key[1])
+        else:
+            cands_now, uniforms_now, light_now = inp.candidates[...], inp.uniforms[...], inp.light[...]
 
         if learn:
             # the step judged: the pending action's new configuration (GoalExpertSystem.train_step)
@@ -513,7 +548,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
             else:  # the closed form here: the step's configuration (row 0) and the candidates (rows 1..C)
                 n_c = s.start_candidates
                 from_cands = jnp.sum(jnp.where((row_r[:, None] == 1 + lax.iota(jnp.int32, n_c)[None, :])[:, :, None],
-                                               inp.candidates[...][None], 0.0), axis=1)  # [R, 8]
+                                               cands_now[None], 0.0), axis=1)  # [R, 8]
                 configs = jnp.where((row_r == 0)[:, None], q_next[None, :], from_cands)
                 touches = closed_form_touch_rows(chains, configs, par.sphere_lanes[...], wp.sphere_radius, sh.spheres)
             now = jnp.sum(jnp.where((row_r == 0)[:, None], touches, 0), axis=0)  # [L]
@@ -526,7 +561,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
                                     axis=1) > 0) & (present > 0))
                 given_achieved = lanes.lane(touched.astype(jnp.int32), goal) > 0
                 limit = indexing.take(sched_i, LIGHT_LIMIT)  # icub_reach.light_spheres
-                lit = (touched & (clock >= indexing.take(sched_i, ACTIVE_FROM)) & (inp.light[...] < par.schedule_f[...])
+                lit = (touched & (clock >= indexing.take(sched_i, ACTIVE_FROM)) & (light_now < par.schedule_f[...])
                        & ((limit == 0) | (lit_count < limit)))
                 lit_now = jnp.where(active, lit.astype(jnp.int32), lit_before)
                 lit_count = jnp.where(active, lit_count + lit.astype(jnp.int32), lit_count)
@@ -600,7 +635,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
                                                         jnp.where(lax.iota(jnp.int32, 4)[:, None] == LIT_COUNT,
                                                                   lit_count[None, :], 0)))
                 out.formed[...] = formed
-            u = inp.uniforms[...]
+            u = uniforms_now
             goal_new = selector.draw_from_uniform(lanes.lane(u, 0), goal_q, num(TAU_GOAL), mask=goal_mask)
             # TouchGoals: every trial learns (a constant: Triton's lowering takes no literal where a value may be)
             learns_new = (given | (lanes.lane(formed, goal_new) > 0)) if sh.events else None
@@ -615,7 +650,7 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
             hits = jnp.sum(jnp.where(row_r[:, None] == 1 + lax.iota(jnp.int32, n_cand)[None, :], cand_hits[:, None], 0),
                            axis=0)  # [C]: candidate c's row 1 + c
             pick = lanes.first_true(hits == 0)
-            cands = inp.candidates[...]  # [C, 8]
+            cands = cands_now  # [C, 8]
             start = jnp.sum(jnp.where(lax.iota(jnp.int32, n_cand)[:, None] == pick, cands, 0.0), axis=0)  # [8]
             moving = (lax.iota(jnp.int32, 2 * N_JOINTS) // N_JOINTS) == arm_new
             fresh_q, fresh_v = jnp.where(moving, start, q_next), jnp.where(moving, 0.0, v_next)
@@ -658,7 +693,19 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
         expert_w = actor_critic.ExpertState(aw, indexing.take(ab_all, k), cw)
         o = lanes.actor_output(expert_w, feat)
         sd = num(NOISE_SCALE) * (1.0 - lanes.lane(competence, k))
-        noise_next = noise + num(NOISE_SMOOTHING) * (sd * inp.normal[...] - noise)
+        if randoms == "kernel":  # the next step's random numbers from its key (the key advances where active)
+            k1, k2 = key_now
+            if learn:
+                a1, a2 = threefry.split_at(k1, k2, 0)
+                k1, k2 = jnp.where(active, a1, k1), jnp.where(active, a2, k2)
+            normal, pending_u, pending_c, pending_l = draw_randoms(k1, k2, lo, hi, s.start_candidates, sh.sphere_lanes)
+            out.key[...] = lanes.vector(k1, k2)
+            out.pending_candidates[...] = pending_c
+            out.pending_uniforms[...] = pending_u
+            out.pending_light[...] = pending_l
+        else:
+            normal = inp.normal[...]
+        noise_next = noise + num(NOISE_SMOOTHING) * (sd * normal - noise)
         o_noisy = actor_critic.noisy_command(o, noise_next)
         joint = lax.iota(jnp.int32, 2 * N_JOINTS)
         command = jnp.sum(jnp.where((joint % N_JOINTS)[:, None] == lax.iota(jnp.int32, N_JOINTS)[None, :],
@@ -674,9 +721,9 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True):
     return kernel
 
 
-def step_call(system: ge.GoalExpertSystem, learn: bool = True, interpret: bool = False):
+def step_call(system: ge.GoalExpertSystem, learn: bool = True, interpret: bool = False, randoms: str = "kernel"):
     """(StepState, StepInputs, StepParams, StepShared) -> StepState: one pallas_call, one program per replication."""
-    kernel = make_kernel(system, learn)
+    kernel = make_kernel(system, learn, randoms)
 
     def spec(a):
         return pl.BlockSpec((None, *a.shape[1:]), lambda i: (i,) + (0,) * (a.ndim - 1))
@@ -733,12 +780,16 @@ def check_supported(systems) -> None:
 
 
 def train_groups(systems: dict, states: dict, params: dict, interpret: bool | None = None,
-                 steps_per_iteration: int = 1) -> dict:
+                 steps_per_iteration: int = 1, randoms: str | None = None) -> dict:
     """A segment's training of the groups (name -> GoalExpertSystem, its batched GoalExpertState and
     GoalExpertParams) in one while_loop, as the engine's XLA loop steps them together (the reference:
     segment.train_until_done over GoalExpertSystem.train_step); steps_per_iteration control steps per loop
-    iteration (a replication that has done its trials idles, unchanged, in the extra ones)."""
+    iteration (a replication that has done its trials idles, unchanged, in the extra ones); randoms: where the
+    random numbers are drawn (RANDOMS' values; None: RANDOMS)."""
     check_supported(systems)
+    randoms = RANDOMS if randoms is None else randoms
+    if randoms not in ("kernel", "xla"):
+        raise ValueError(f"randoms = {randoms!r}: 'kernel' or 'xla'")
     if interpret is None:
         interpret = jax.default_backend() != "gpu"
     names = sorted(systems)
@@ -746,42 +797,49 @@ def train_groups(systems: dict, states: dict, params: dict, interpret: bool | No
     for g in names:
         system, sh = systems[g], shapes_of(systems[g])
         world, spheres = system.world, params[g].spheres
-        randoms = jax.vmap(lambda kd, system=system: step_randoms(system, kd))
-
+        b = states[g].trials_done.shape[0]
         if spheres is None:  # the world's own spheres for every replication (world.touching's default)
-            spheres = jnp.broadcast_to(world.spheres, (states[g].trials_done.shape[0],) + world.spheres.shape)
-        no_touches = jnp.zeros((states[g].trials_done.shape[0], sh.rows, sh.lanes), jnp.int32)
+            spheres = jnp.broadcast_to(world.spheres, (b,) + world.spheres.shape)
+        no_touches = jnp.zeros((b, sh.rows, sh.lanes), jnp.int32)
         if world.closed_form is None:
             touches_of = (lambda next_q, cands, world=world, spheres=spheres, sh=sh:  # noqa: E731
                           touch_rows(world, next_q, cands, spheres, sh))
         else:  # the kernel computes them (closed_form_touch_rows): the input unused
             touches_of = lambda next_q, cands, no_touches=no_touches: no_touches  # noqa: E731
-        parts[g] = (system, no_touches, randoms, touches_of, step_call(system, False, interpret),
-                    step_call(system, True, interpret), shared_of(system))
+        unused = StepInputs(no_touches, jnp.zeros((b, 1, 1)), jnp.zeros((b, 1)), jnp.zeros((b, 1)), jnp.zeros((b, 1)))
+        parts[g] = (system, jax.vmap(lambda kd, system=system: step_randoms(system, kd)), touches_of, unused,
+                    step_call(system, False, interpret, randoms), step_call(system, True, interpret, randoms),
+                    shared_of(system))
 
     def first_action(g):
-        """The segment's first action, from the state's key's normal (the action-only kernel), and the kernel's
-        params."""
-        system, no_touches, randoms, _, act, _, shared = parts[g]
+        """The segment's first action (the action-only kernel: with the random numbers drawn by XLA, the state's
+        key's normal), the kernel's params and (XLA's random numbers) the numbers of the first step."""
+        system, draw, _, unused, act, _, shared = parts[g]
         ks, sp = to_kernel(system, states[g], params[g])
-        drawn = randoms(states[g].key)
-        no_uniforms = jnp.zeros((ks.q.shape[0], 2), jnp.float32)
-        return act(ks, StepInputs(no_touches, drawn[3], no_uniforms, drawn[2], drawn[4]), sp, shared), sp, drawn
+        if randoms == "kernel":
+            return act(ks, unused, sp, shared), sp, ()
+        drawn = draw(ks.key)
+        inputs = unused._replace(candidates=drawn[3], normal=drawn[2], light=drawn[4])
+        return act(ks, inputs, sp, shared), sp, drawn
 
     started = {g: first_action(g) for g in names}
     kernel_params = {g: started[g][1] for g in names}
 
-    def step(g, ks, keys, drawn):
-        """One control step of group g: its touches, its random numbers (drawn from the key in the step before;
-        the key advances only where the replication is active, as train_step keeps it) and the kernel."""
-        system, _, randoms, touches_of, _, learn, shared = parts[g]
+    def step(g, ks, drawn):
+        """One control step of group g: its touches (MJX's, or none with the closed form in the kernel) and the
+        kernel; with XLA's random numbers also those, drawn from the key in the step before (the key advances only
+        where the replication is active, as train_step keeps it)."""
+        system, draw, touches_of, unused, _, learn, shared = parts[g]
+        if randoms == "kernel":
+            return learn(ks, unused._replace(touches=touches_of(ks.next_q, ks.pending_candidates)), kernel_params[g],
+                         shared), ()
         key_after, uniforms, _, cands, light = drawn
         active = ks.trial_i[:, TRIALS_DONE] < system.tps
-        keys_next = jnp.where(active[:, None], key_after, keys)
-        drawn_next = randoms(keys_next)  # the next step's: its normal enters this kernel's action
+        ks = ks._replace(key=jnp.where(active[:, None], key_after, ks.key))
+        drawn_next = draw(ks.key)  # the next step's: its normal enters this kernel's action
         ks = learn(ks, StepInputs(touches_of(ks.next_q, cands), cands, uniforms, drawn_next[2], light), kernel_params[g],
                    shared)
-        return ks, keys_next, drawn_next
+        return ks, drawn_next
 
     def body(c):
         for _ in range(steps_per_iteration):
@@ -791,11 +849,12 @@ def train_groups(systems: dict, states: dict, params: dict, interpret: bool | No
     def cond(c):
         return jnp.any(jnp.stack([jnp.any(c[g][0].trial_i[:, TRIALS_DONE] < systems[g].tps) for g in names]))
 
-    done = lax.while_loop(cond, body, {g: (started[g][0], states[g].key, started[g][2]) for g in names})
-    return {g: from_kernel(systems[g], done[g][0], states[g])._replace(key=done[g][1]) for g in names}
+    done = lax.while_loop(cond, body, {g: (started[g][0], started[g][2]) for g in names})
+    return {g: from_kernel(systems[g], done[g][0], states[g]) for g in names}
 
 
 def train_segment(system: ge.GoalExpertSystem, st: ge.GoalExpertState, params: ge.GoalExpertParams,
-                  interpret: bool | None = None, steps_per_iteration: int = 1) -> ge.GoalExpertState:
+                  interpret: bool | None = None, steps_per_iteration: int = 1, randoms: str | None = None
+                  ) -> ge.GoalExpertState:
     """One group's training segment (train_groups of that group alone)."""
-    return train_groups({"g": system}, {"g": st}, {"g": params}, interpret, steps_per_iteration)["g"]
+    return train_groups({"g": system}, {"g": st}, {"g": params}, interpret, steps_per_iteration, randoms)["g"]

@@ -80,8 +80,9 @@ def ch5_pallas_trainer(groups: dict, steps_per_iteration: int = 1):
     its GoalExpertSystem as `.system`, checked here, before any compute."""
     systems = {g: s.system for g, s in groups.items()}
     ch5_step.check_supported(systems)
+    randoms = ch5_step.RANDOMS  # read when the trainer is built, as the module's other settings are
 
     def train(states, inputs):
-        return ch5_step.train_groups(systems, states, inputs, steps_per_iteration=steps_per_iteration)
+        return ch5_step.train_groups(systems, states, inputs, steps_per_iteration=steps_per_iteration, randoms=randoms)
 
     return train

@@ -10,6 +10,7 @@ threefry(key, (0, i)); uniform in [0, 1) = the top 23 bits as the mantissa of a 
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jax import lax
 
 ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
@@ -73,3 +74,11 @@ def uniform_at(k1, k2, counters):
     b1, b2 = threefry2x32(k1, k2, jnp.zeros_like(counters), counters)
     bits = lax.shift_right_logical(b1 ^ b2, jnp.uint32(9)) | jnp.uint32(0x3F800000)
     return jnp.maximum(0.0, lax.bitcast_convert_type(bits, jnp.float32) - 1.0)
+
+
+def normal_at(k1, k2, counters):
+    """jax.random.normal(key, (n,))[counters] (float32) for the raw key (k1, k2): √2 erf⁻¹(u), u uniform on
+    (nextafter(-1, 0), 1) as jax.random's _normal_real draws it (erf⁻¹ lowers in Pallas' Triton backend)."""
+    lo = jnp.float32(np.nextafter(np.float32(-1.0), np.float32(0.0)))
+    u = uniform_at(k1, k2, counters) * (jnp.float32(1.0) - lo) + lo
+    return jnp.float32(np.sqrt(2.0)) * lax.erf_inv(jnp.maximum(lo, u))
