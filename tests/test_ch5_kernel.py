@@ -117,6 +117,27 @@ def test_the_kernel_equals_the_xla_engine_on_chapter_6():
     assert 0 < success.sum() < success.size
 
 
+def test_the_kernel_follows_the_sphere_schedules():
+    """Exps. 2 and 3's sphere schedules in the kernel: GRAIL and GRAIL_PE (two replications each, the odd ones with
+    spheres 0 and 1's schedules swapped) where sphere 1 lights with probability 0.5, sphere 2 only on its first touch
+    and sphere 3 appears at trial 8 (the second segment): the kernel's runs are the XLA loop's, the spheres' state
+    (present, times lit) and the schedule's clock included."""
+    def config():
+        return ch6.Ch6Config(systems=("GRAIL", "GRAIL_PE"), replications=2,
+                             protocol=ch5.Ch5Protocol(trials=16, trials_per_segment=8, test_trials_per_goal=0,
+                                                      max_steps=100),
+                             world=ch6.Ch6World(appears_at=(0, 0, 0, 8), light_probability=(1.0, 0.5, 1.0, 1.0),
+                                                light_limit=(0, 0, 1, 0), counterbalance=(0, 1)))
+    xla, kernel = _plans(ch6.build_plan, config())
+    run_x = _run(xla, 2, _with_goals_formed(xla))
+    m = _assert_same(run_x, _run(kernel, 2, _with_goals_formed(kernel)))
+    memory = run_x[0]["all"].memory
+    assert np.asarray(memory.spheres.present).all() and (np.asarray(memory.trials) == 16).all()
+    assert (np.asarray(memory.spheres.lit_count)[:, 2] <= 1).all()
+    sphere = np.concatenate([mm["trial_sphere"] for mm in m], axis=1)
+    assert (sphere[:, :8] != 3).all() and (np.concatenate([mm["trial_lit"] for mm in m], axis=1).sum() >= 2)
+
+
 def test_the_kernels_random_numbers_are_the_reference_stream():
     """draw_randoms (the kernel's random numbers, kernels/threefry in lane form) equals step_randoms (jax.random, as
     train_step draws them) bit for bit, for 30 keys: the normal of the action, the next trial's two uniforms, the 4
