@@ -55,7 +55,12 @@ STEP_KERNEL_ENV = "IMJAX_CH5_STEP_KERNEL"
 # replication's key by kernels/threefry, jax.random's threefry in uint32 arithmetic: a step is then MJX's
 # kinematics call and the kernel) or "xla" (step_randoms, drawn by XLA between the kernels)
 RANDOMS = "kernel"
-NUM_WARPS = 4
+NUM_WARPS = 4  # warps a program (one replication); IMJAX_CH5_KERNEL_WARPS sets it without editing the code (a bench)
+WARPS_ENV = "IMJAX_CH5_KERNEL_WARPS"
+if os.environ.get(WARPS_ENV):
+    if os.environ[WARPS_ENV] not in ("1", "2", "4", "8", "16"):
+        raise ValueError(f"{WARPS_ENV} = {os.environ[WARPS_ENV]!r}: one of 1, 2, 4, 8, 16")
+    NUM_WARPS = int(os.environ[WARPS_ENV])
 PIXEL_CHUNK = 512  # level 1's pixels a pass handles at a time (EventGoals): [goal rows, PIXEL_CHUNK] arrays
 # trial_i's lanes (CLOCK: EventMemory.trials, the spheres' schedule clock)
 GOAL, EXPERT, T, LEARNS, TRIALS_DONE, ACTIVE_STEPS, CLOCK = range(7)
