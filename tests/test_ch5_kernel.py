@@ -11,7 +11,7 @@ from imjax.bench import module_flags
 from imjax.config import ConfigError
 from imjax.engine.runner import SegmentRunner
 from imjax.experiments import ch5, ch5_calibration, ch6
-from imjax.kernels import ch5_step
+from imjax.kernels import ch5_step, icub_lanes
 from imjax.systems import icub_goal_expert as ge
 
 from .test_kernels import _gpu_module_text
@@ -146,7 +146,7 @@ def test_the_kernels_random_numbers_are_the_reference_stream():
     world, sh = system.world, ch5_step.shapes_of(system)
     keys = jax.vmap(jax.random.key_data)(jax.random.split(jax.random.key(3), 30))
     expected = jax.vmap(lambda k: ch5_step.step_randoms(system, k))(keys)
-    got = jax.vmap(lambda k: ch5_step.draw_randoms(k[0], k[1], world.lo, world.hi, system.spec.start_candidates,
+    got = jax.vmap(lambda k: icub_lanes.draw_randoms(k[0], k[1], world.lo, world.hi, system.spec.start_candidates,
                                                    sh.sphere_lanes))(keys)
     normal, uniforms, candidates, light = got
     np.testing.assert_array_equal(normal, expected[2])
@@ -203,7 +203,7 @@ def test_the_closed_form_touches_in_the_kernel_equal_the_worlds():
     lanes = ch5_step.sphere_lanes(world, jax.numpy.asarray(spheres), 200, sh)
     configs = np.zeros((200, sh.rows, 8), np.float32)
     configs[:, :5] = q
-    got = jax.vmap(lambda c, sl: ch5_step.closed_form_touch_rows(world.closed_form.chains, c, sl,
+    got = jax.vmap(lambda c, sl: icub_lanes.closed_form_touch_rows(world.closed_form.chains, c, sl,
                                                                   world.params.sphere_radius, sh.spheres))(configs, lanes)
     assert expected[:, 0].sum() >= 200 and expected[:, 1:].sum() > 0
     np.testing.assert_array_equal(np.asarray(got), expected)
