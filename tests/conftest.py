@@ -34,6 +34,8 @@ BACKGROUND = ("tests/test_ch5_learning.py",
               "tests/test_engine.py::test_sharded_equals_unsharded_and_the_scaling_bench",
               "tests/test_grail.py", "tests/test_ch6_run.py",
               "tests/test_ch6_groups.py::test_skipping_level_1_in_quiet_steps_changes_no_array",
+              "tests/test_ch5_kernel.py::test_the_kernel_equals_the_xla_engine_on_chapter_6",
+              "tests/test_ch5_kernel.py::test_the_kernel_follows_the_sphere_schedules",
               "tests/test_cli.py::test_merge_of_parts_equals_the_whole_run",
               "tests/test_user_signals.py::test_the_report_ranks_a_user_signal_against_a_run_of_the_built_in_ones",
               "tests/test_committed_results.py")  # the last: the committed reports rebuilt, drawing without compiling

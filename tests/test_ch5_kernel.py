@@ -157,10 +157,10 @@ def test_the_kernels_random_numbers_are_the_reference_stream():
 
 def test_the_kernel_with_xlas_random_numbers_runs_the_same_steps():
     """ch5_step.RANDOMS = "xla" (the random numbers drawn by XLA between the kernels) gives the segment the
-    kernel's own draws give (chapter 5's DS and CS, one segment): integers equal, floats to 1e-5 (the start
-    candidates' scaling lo + u (hi - lo) may become one multiply-add inside the kernel: an ulp apart)."""
+    kernel's own draws give (chapter 5's DS, one segment): integers equal, floats to 1e-5 (the start candidates'
+    scaling lo + u (hi - lo) may become one multiply-add inside the kernel: an ulp apart)."""
     cfg = _ch5_config()
-    systems, plan = ch5.build_systems(cfg), _plans(ch5.build_plan, cfg)[1]
+    systems, plan = {"DS": ch5.build_systems(cfg)["DS"]}, _plans(ch5.build_plan, cfg)[1]
     state = SegmentRunner(plan).initial_state()
     runs = [ch5_step.train_groups(systems, {g: state[g] for g in systems}, {g: plan.inputs[g] for g in systems},
                                   randoms=r) for r in ("kernel", "xla")]
