@@ -32,11 +32,11 @@ def _calibration_config():
                                                 z=(0.22,), reach_samples=200, protocol=ch5.Ch5Protocol(max_steps=80))
 
 
-def _plans(build, cfg):
-    """(XLA plan, kernel plan) of one config."""
+def _plans(build, cfg, randoms="xla"):
+    """(XLA plan, kernel plan) of one config; randoms: where the kernel's random numbers are drawn (ch5_step.RANDOMS)."""
     with module_flags((ch5_step, "STEP_KERNEL", "xla")):
         xla = build(cfg)
-    with module_flags((ch5_step, "STEP_KERNEL", "pallas")):
+    with module_flags((ch5_step, "STEP_KERNEL", "pallas"), (ch5_step, "RANDOMS", randoms)):
         return xla, build(cfg)
 
 
@@ -64,18 +64,19 @@ def _assert_same(run_xla, run_kernel):
     return m_x
 
 
-@pytest.mark.parametrize("kinematics", ["mjx", "closed_form"])
-def test_the_kernel_equals_the_xla_engine(kinematics):
+@pytest.mark.parametrize(("kinematics", "randoms"), [("mjx", "xla"), ("closed_form", "kernel")])
+def test_the_kernel_equals_the_xla_engine(kinematics, randoms):
     """Two segments of 4 trials of DS and CS (2 replications each, trials of at most 120 steps; replications that
     finish first idle in the loop's last steps; the kernel's loop unrolled to 2 steps an iteration): the kernel's
     runs are the XLA loop's (one step an iteration), with touches and
-    time-outs both among the trials, with MJX's kinematics between the kernel's steps and with the closed form
-    inside the kernel. (The tests after a segment run the same code on either path: left out.)"""
+    time-outs both among the trials, with MJX's kinematics and XLA's random numbers between the kernel's steps,
+    and with the closed form and the random numbers inside the kernel (a step is the kernel alone). (The tests
+    after a segment run the same code on either path: left out.)"""
     xla = _plans(ch5.build_plan, _ch5_config(kinematics=kinematics))[0]
     # the kernel's loop with 2 steps an iteration (its arithmetic a step is the same; a replication that has done
     # its trials idles in the extra one)
-    kernel = _plans(ch5.build_plan, _ch5_config(steps_per_iteration=2, kinematics=kinematics))[1]
-    assert kernel.engine == {"step_kernel": "pallas"} and xla.engine == {}
+    kernel = _plans(ch5.build_plan, _ch5_config(steps_per_iteration=2, kinematics=kinematics), randoms)[1]
+    assert kernel.engine == {"step_kernel": "pallas", "randoms": randoms} and xla.engine == {}
     m = _assert_same(_run(xla, 2), _run(kernel, 2))
     success = np.concatenate([mm["trial_success"].ravel() for mm in m])
     assert 0 < success.sum() < success.size  # trials that reached their goal and trials that timed out
@@ -104,10 +105,11 @@ def test_the_kernel_equals_the_xla_engine_on_chapter_6():
     """Chapter 6's systems (EventGoals: GRAIL, DS, CS and GRAIL4G in one group, one replication each, two segments of
     8 trials of at most 100 steps), some of GRAIL's goals formed at the start: the kernel's runs are the XLA loop's,
     level 1 included (its weights, each trial's lit sphere, IR-V winner and ER-M peak, the goals formed), with
-    events, matched goals, given goals reached and time-outs among the trials."""
+    events, matched goals, given goals reached and time-outs among the trials; the random numbers (the lighting
+    draws among them) drawn in the kernel."""
     xla = _plans(ch6.build_plan, _ch6_config())[0]
-    kernel = _plans(ch6.build_plan, _ch6_config(steps_per_iteration=2))[1]
-    assert kernel.engine == {"step_kernel": "pallas"} and xla.engine == {}
+    kernel = _plans(ch6.build_plan, _ch6_config(steps_per_iteration=2), "kernel")[1]
+    assert kernel.engine == {"step_kernel": "pallas", "randoms": "kernel"} and xla.engine == {}
     m = _assert_same(_run(xla, 2, _with_goals_formed(xla)), _run(kernel, 2, _with_goals_formed(kernel)))
     lit = np.concatenate([mm["trial_lit"] for mm in m], axis=1)  # [replications, trials]
     success = np.concatenate([mm["trial_success"] for mm in m], axis=1)
@@ -128,7 +130,7 @@ def test_the_kernel_follows_the_sphere_schedules():
                                                       max_steps=100),
                              world=ch6.Ch6World(appears_at=(0, 0, 0, 8), light_probability=(1.0, 0.5, 1.0, 1.0),
                                                 light_limit=(0, 0, 1, 0), counterbalance=(0, 1)))
-    xla, kernel = _plans(ch6.build_plan, config())
+    xla, kernel = _plans(ch6.build_plan, config(), "kernel")
     run_x = _run(xla, 2, _with_goals_formed(xla))
     m = _assert_same(run_x, _run(kernel, 2, _with_goals_formed(kernel)))
     memory = run_x[0]["all"].memory
@@ -224,7 +226,7 @@ def test_the_kernels_lower_for_the_gpu(case):
         cfg = _calibration_config()
         with module_flags((ch5_step, "STEP_KERNEL", "pallas")):
             plan = ch5_calibration.build_plan(cfg)
-        assert plan.engine == {"step_kernel": "pallas"}  # the calibration trains through the kernel when asked
+        assert plan.engine["step_kernel"] == "pallas"  # the calibration trains through the kernel when asked
         systems = ch5_calibration.systems_of(cfg, ch5.world_of(cfg))
     else:
         cfg = _ch5_config(kinematics=case)
@@ -238,7 +240,10 @@ def test_the_kernels_lower_for_the_gpu(case):
 def test_what_the_kernel_cannot_run_is_refused(monkeypatch):
     """Goals of another kind and the dynamic world are named as the reason, as is a bad value of
     IMJAX_CH5_STEP_KERNEL; 'auto' on the CPU is the XLA loop."""
-    assert ch5_step.unsupported(ch6.build_system(ch6.Ch6Config(systems=("DS",), replications=1))) is None
+    chapter_6 = ch6.build_system(ch6.Ch6Config(systems=("DS",), replications=1))
+    assert ch5_step.unsupported(chapter_6) is None
+    # 'auto' on a GPU: the kernel for chapter 5's goals, the XLA step for chapter 6's until run on a GPU (AUTO_GOALS)
+    assert ch5_step.auto_takes(ch5.build_systems(_ch5_config())["DS"]) and not ch5_step.auto_takes(chapter_6)
     touch_system = ch5.build_systems(_ch5_config())["DS"]
     other_goals = ge.GoalExpertSystem(touch_system.spec, touch_system.world, 4, goals=_OtherGoals())
     assert "TouchGoals" in ch5_step.unsupported(other_goals)

@@ -202,13 +202,14 @@ def step_engine(systems: dict[str, ge.GoalExpertSystem], steps_per_iteration: in
     "auto" unless IMJAX_CH5_STEP_KERNEL says, resolved on the backend at hand): {} for the XLA loop. "pallas"
     for systems the kernel cannot run is a ConfigError naming why (before any compute)."""
     why = next(filter(None, (ch5_step.unsupported(s) for s in systems.values())), None)
-    step_kernel = dispatch.resolve_step_kernel(ch5_step.step_kernel_setting(), jax.default_backend(), why is None)
+    step_kernel = dispatch.resolve_step_kernel(ch5_step.step_kernel_setting(), jax.default_backend(),
+                                               all(ch5_step.auto_takes(s) for s in systems.values()))
     if step_kernel == "xla":
         return {}
     if why is not None:
         raise ConfigError(f"{ch5_step.STEP_KERNEL_ENV} = 'pallas': {why}")
     return {"trainer_of": lambda groups: dispatch.ch5_pallas_trainer(groups, steps_per_iteration),
-            "engine": {"step_kernel": step_kernel}}
+            "engine": {"step_kernel": step_kernel, "randoms": ch5_step.RANDOMS}}
 
 
 def describe(cfg: Ch5Config, plan: Plan) -> str:

@@ -54,8 +54,14 @@ STEP_KERNEL = "auto"
 STEP_KERNEL_ENV = "IMJAX_CH5_STEP_KERNEL"
 # where the kernel's step gets its random numbers (speed only, the same stream): "kernel" (drawn inside it from the
 # replication's key by kernels/threefry, jax.random's threefry in uint32 arithmetic: a step is then MJX's
-# kinematics call and the kernel) or "xla" (step_randoms, drawn by XLA between the kernels)
-RANDOMS = "kernel"
+# kinematics call and the kernel) or "xla" (step_randoms, drawn by XLA between the kernels). "xla" until "kernel"
+# has run on a GPU against it (CPU-tested in interpret mode and lowered for Triton; `imjax bench ch5 / ch6` time
+# both)
+RANDOMS = "xla"
+# the goals "auto" runs in the kernel on a GPU: those whose kernel runs were checked on a GPU against the XLA step
+# (docs/performance.md). EventGoals (chapter 6) is CPU-tested and lowered for Triton, not yet run on a GPU: "pallas"
+# runs it there, "auto" keeps the XLA step
+AUTO_GOALS = ("TouchGoals",)
 NUM_WARPS = 4  # warps a program (one replication); IMJAX_CH5_KERNEL_WARPS sets it without editing the code (a bench)
 WARPS_ENV = "IMJAX_CH5_KERNEL_WARPS"
 if os.environ.get(WARPS_ENV):
@@ -156,6 +162,11 @@ class StepShared(NamedTuple):
     """Inputs every program reads alike (one block for all)."""
 
     maps: jnp.ndarray  # [NC, S, C] float 0/1: sphere s's event map, pixel chunk · C + lane (EventGoals)
+
+
+def auto_takes(system: ge.GoalExpertSystem) -> bool:
+    """Whether STEP_KERNEL = "auto" runs this system in the kernel on a GPU (supported, and its goals in AUTO_GOALS)."""
+    return unsupported(system) is None and type(system.goals).__name__ in AUTO_GOALS
 
 
 def unsupported(system: ge.GoalExpertSystem) -> str | None:
