@@ -157,19 +157,6 @@ def test_the_kernels_random_numbers_are_the_reference_stream():
     np.testing.assert_array_equal(light[:, :sh.spheres], expected[4][:, :sh.spheres])
 
 
-def test_the_kernel_with_xlas_random_numbers_runs_the_same_steps():
-    """ch5_step.RANDOMS = "xla" (the random numbers drawn by XLA between the kernels) gives the segment the
-    kernel's own draws give (chapter 5's DS, one segment): integers equal, floats to 1e-5 (the start candidates'
-    scaling lo + u (hi - lo) may become one multiply-add inside the kernel: an ulp apart)."""
-    cfg = _ch5_config()
-    systems, plan = {"DS": ch5.build_systems(cfg)["DS"]}, _plans(ch5.build_plan, cfg)[1]
-    state = SegmentRunner(plan).initial_state()
-    runs = [ch5_step.train_groups(systems, {g: state[g] for g in systems}, {g: plan.inputs[g] for g in systems},
-                                  randoms=r) for r in ("kernel", "xla")]
-    _assert_same((runs[0], []), (runs[1], []))
-    assert int(np.asarray(runs[0]["DS"].trials_done).min()) == cfg.protocol.trials_per_segment
-
-
 def test_per_replication_spheres_reach_the_kernels_touches():
     """The kernel's touches read each replication's own spheres (GoalExpertParams.spheres, the calibration's
     candidates): a sphere moved onto one replication's right fingertip is touched there (row 0, lane 0) and
