@@ -61,7 +61,7 @@ RANDOMS = "xla"
 # the goals "auto" runs in the kernel on a GPU: those whose kernel runs were checked on a GPU against the XLA step
 # (docs/performance.md). EventGoals (chapter 6) is CPU-tested and lowered for Triton, not yet run on a GPU: "pallas"
 # runs it there, "auto" keeps the XLA step
-AUTO_GOALS = ("TouchGoals",)
+AUTO_GOALS = (ge.TouchGoals,)
 NUM_WARPS = 4  # warps a program (one replication); IMJAX_CH5_KERNEL_WARPS sets it without editing the code (a bench)
 WARPS_ENV = "IMJAX_CH5_KERNEL_WARPS"
 if os.environ.get(WARPS_ENV):
@@ -166,7 +166,7 @@ class StepShared(NamedTuple):
 
 def auto_takes(system: ge.GoalExpertSystem) -> bool:
     """Whether STEP_KERNEL = "auto" runs this system in the kernel on a GPU (supported, and its goals in AUTO_GOALS)."""
-    return unsupported(system) is None and type(system.goals).__name__ in AUTO_GOALS
+    return unsupported(system) is None and type(system.goals) in AUTO_GOALS
 
 
 def unsupported(system: ge.GoalExpertSystem) -> str | None:
@@ -330,14 +330,14 @@ def from_kernel(system: ge.GoalExpertSystem, ks: StepState, st: ge.GoalExpertSta
     bi, bf = ks.block_i[:, :, :tps], ks.block_f[:, :, :tps]
     record = st.block.record
     memory = st.memory
-    if isinstance(system.goals, grail.EventGoals):
+    sh = shapes_of(system)
+    if sh.events:
         record = {"sphere": bi[:, B_SPHERE], "lit": bi[:, B_LIT], "winner": bi[:, B_WINNER],
                   "erm_from_irv": bf[:, B_ERM_FROM_IRV]}
-        n_spheres, pixels = system.world.params.n_spheres, int(system.goals.maps.shape[1])
-        si = ks.sphere_i[:, :, :n_spheres]
+        si = ks.sphere_i[:, :, :sh.spheres]
         spheres = icub_reach.SphereState(present=si[:, PRESENT] > 0, lit=si[:, LIT_NOW] > 0,
                                          lit_count=si[:, LIT_COUNT].astype(memory.spheres.lit_count.dtype))
-        goals = memory.goals._replace(w=from_chunks(ks.irv_w, g, pixels), v=from_chunks(ks.irv_v, g, pixels))
+        goals = memory.goals._replace(w=from_chunks(ks.irv_w, g, sh.pixels), v=from_chunks(ks.irv_v, g, sh.pixels))
         memory = memory._replace(goals=goals, spheres=spheres, trials=ti[:, CLOCK].astype(memory.trials.dtype))
     blk = st.block._replace(goal=bi[:, B_GOAL], expert=bi[:, B_EXPERT], success=bi[:, B_SUCCESS], steps=bi[:, B_STEPS],
                             signal=bf[:, B_SIGNAL], active_steps=ti[:, ACTIVE_STEPS], record=record)
@@ -350,7 +350,7 @@ def from_kernel(system: ge.GoalExpertSystem, ks: StepState, st: ge.GoalExpertSta
 
 
 # -- the kernel --------------------------------------------------------------------------------------------
-def make_kernel(system: ge.GoalExpertSystem, learn: bool = True, randoms: str = "kernel"):
+def make_kernel(system: ge.GoalExpertSystem, learn: bool = True, *, randoms: str):
     """The body of one program (refs: StepState, StepInputs, StepParams, StepShared, then StepState out).
     learn=False: the next step's action alone (a segment's first step). randoms: RANDOMS' values."""
     s = system.spec
@@ -499,10 +499,9 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True, randoms: str = 
                 clock = clock + end.astype(jnp.int32)
                 present = jnp.where(end, (clock >= indexing.take(sched_i, APPEARS_AT)).astype(jnp.int32), present)
                 lit_now = jnp.where(end, 0, lit_now)
-                out.sphere_i[...] = jnp.where(lax.iota(jnp.int32, 4)[:, None] == PRESENT, present[None, :],
-                                              jnp.where(lax.iota(jnp.int32, 4)[:, None] == LIT_NOW, lit_now[None, :],
-                                                        jnp.where(lax.iota(jnp.int32, 4)[:, None] == LIT_COUNT,
-                                                                  lit_count[None, :], 0)))
+                row = lax.iota(jnp.int32, 4)[:, None]
+                out.sphere_i[...] = jnp.where(row == PRESENT, present[None, :], jnp.where(
+                    row == LIT_NOW, lit_now[None, :], jnp.where(row == LIT_COUNT, lit_count[None, :], 0)))
                 out.formed[...] = formed
             u = uniforms_now
             goal_new = selector.draw_from_uniform(lanes.lane(u, 0), goal_q, num(TAU_GOAL), mask=goal_mask)
@@ -591,9 +590,9 @@ def make_kernel(system: ge.GoalExpertSystem, learn: bool = True, randoms: str = 
     return kernel
 
 
-def step_call(system: ge.GoalExpertSystem, learn: bool = True, interpret: bool = False, randoms: str = "kernel"):
+def step_call(system: ge.GoalExpertSystem, learn: bool = True, interpret: bool = False, *, randoms: str):
     """(StepState, StepInputs, StepParams, StepShared) -> StepState: one pallas_call, one program per replication."""
-    kernel = make_kernel(system, learn, randoms)
+    kernel = make_kernel(system, learn, randoms=randoms)
 
     def spec(a):
         return pl.BlockSpec((None, *a.shape[1:]), lambda i: (i,) + (0,) * (a.ndim - 1))
@@ -678,7 +677,7 @@ def train_groups(systems: dict, states: dict, params: dict, interpret: bool | No
             touches_of = lambda next_q, cands, no_touches=no_touches: no_touches  # noqa: E731
         unused = StepInputs(no_touches, jnp.zeros((b, 1, 1)), jnp.zeros((b, 1)), jnp.zeros((b, 1)), jnp.zeros((b, 1)))
         parts[g] = (system, jax.vmap(lambda kd, system=system: step_randoms(system, kd)), touches_of, unused,
-                    step_call(system, False, interpret, randoms), step_call(system, True, interpret, randoms),
+                    step_call(system, False, interpret, randoms=randoms), step_call(system, True, interpret, randoms=randoms),
                     shared_of(system))
 
     def first_action(g):
