@@ -101,6 +101,17 @@ def test_goal_selection_shares_count_each_trials_goal_by_its_units_sphere():
     assert tail_segments(70) == slice(63, 70) and tail_segments(3) == slice(2, 3)
 
 
+def test_expert_concentration_by_hand():
+    """Goal 0's 4 trials: experts 2, 2, 2, 5 (top share 0.75, both used); goal 1's 20: expert 1 in 19, expert 3
+    in 1 (0.95; expert 3's 5% counts as used); −1 (no goal) left out: means 0.85 and 2."""
+    from imjax.analysis.ch6_report import expert_concentration, head_segments
+    goals = np.array([0, 0, 0, 0] + [1] * 20 + [-1, -1])
+    experts = np.array([2, 2, 2, 5] + [1] * 19 + [3] + [7, 7])
+    top, used = expert_concentration(goals, experts)
+    assert abs(top - 0.85) < 1e-12 and used == 2.0
+    assert head_segments(70) == slice(0, 7) and head_segments(3) == slice(0, 1)
+
+
 def test_a_system_rerun_in_the_whole_runs_shapes_replaces_its_rows(tmp_path):
     """`imjax merge --replace` (experiments/runs.merge_runs): GRAIL4G run alone in the shapes of a (GRAIL,
     GRAIL4G) run (shapes_of) puts in that run's GRAIL4G rows the same trials; its ER-M peaks may differ by an

@@ -39,3 +39,15 @@ def test_as_fast_as_is_no_significant_difference_and_other_experiments_are_not_m
     only_ds = _exp1({"DS": 7800}, {})
     assert like(only_ds).verdict == st.NOT_MEASURED and cs._exp1_order(only_ds).verdict == st.NOT_MEASURED
     assert cs._formation_count(only_ds).verdict == st.NOT_MEASURED  # no GRAIL system
+
+
+def test_without_a_tukey_test_no_p_value_is_made_up():
+    """Every score at the cap (the report runs no test: all values identical): the equivalences are not measured,
+    with the reason in place of a p value, and the ordering is not reproduced (equal means)."""
+    capped = {"DS": 40000, "GRAIL": 40000, "CS": 40000, "GRAIL4G": 40000, "GRAIL16Ex": 40000, "GRAIL32Ex": 40000}
+    a = _exp1(capped, {})
+    a.test = {"anova": None, "tukey_hsd": None, "note": "all values identical"}
+    for m in (cs._like("GRAIL4G", "DS")(a), cs._exp1_experts(a)):
+        assert m.verdict == st.NOT_MEASURED and "no Tukey test (all values identical)" in m.ours and "p 1" not in m.ours
+    order = cs._exp1_order(a)
+    assert order.verdict == st.NOT_REPRODUCED and "Tukey p" not in order.ours

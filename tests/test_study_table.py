@@ -79,6 +79,7 @@ def test_verdicts_and_the_layouts_a_finding_holds_on():
     assert holds_on({"A": REPRODUCED, "B": PARTLY}) == "A; partly on B"
     assert holds_on({"A": NOT_REPRODUCED, "B": NOT_REPRODUCED}) == "none"
     assert holds_on({"A": NOT_MEASURED}) == "-" and holds_on({"this run": REPRODUCED}) == "this layout"
+    assert holds_on({"A": NOT_MEASURED, "B": REPRODUCED}) == "B only"  # the one column measured, named
 
 
 def test_chapter_4_findings_on_a_hand_made_run(tmp_path):

@@ -102,6 +102,27 @@ def goal_selection_shares(trial_goal: np.ndarray, unit_sphere: np.ndarray, n_sph
     return np.stack([(sphere == k).mean(axis=1) for k in range(n_spheres + 1)], axis=1)
 
 
+EXPERT_FLOOR = 0.05  # an expert "used" for a goal: it took at least this share of the goal's trials
+
+
+def expert_concentration(trial_goal: np.ndarray, trial_expert: np.ndarray) -> tuple[float, float]:
+    """(mean over the goals selected in these trials of the share of a goal's trials that its most-selected
+    expert took, mean number of experts taking ≥ EXPERT_FLOOR of them): how far the expert selector (§5.3)
+    has settled each goal on one expert. CS's coupled goal and expert: 1.0 and 1."""
+    goals, experts = trial_goal.reshape(-1), trial_expert.reshape(-1)
+    tops, used = [], []
+    for g in np.unique(goals[goals >= 0]):
+        counts = np.bincount(experts[goals == g])
+        tops.append(counts.max() / counts.sum())
+        used.append(int((counts >= EXPERT_FLOOR * counts.sum()).sum()))
+    return (float(np.mean(tops)), float(np.mean(used))) if tops else (float("nan"), float("nan"))
+
+
+def head_segments(n_segments: int) -> slice:
+    """The first tenth of a run's segments (at least one), as tail_segments the last."""
+    return slice(0, max(n_segments // 10, 1))
+
+
 def tail_segments(n_segments: int) -> slice:
     """The last tenth of a run's segments (at least one): where the report reads its end-of-training shares."""
     return slice(n_segments - max(n_segments // 10, 1), n_segments)
@@ -171,6 +192,13 @@ def analyse(run: SavedRun) -> Analysis:
                       "reached_fraction": float(reached[k].mean()), "mean_final_success": float(final[k].mean()),
                       "final_success_per_sphere": m["test_success"][k, -1].mean(axis=0).round(4).tolist(),
                       "mean_steps_per_trial": float(m["trial_steps"][k].mean())}
+        for part, seg in (("first", head_segments(m["trial_goal"].shape[1])),
+                          ("last", tail_segments(m["trial_goal"].shape[1]))):
+            spread = np.array([expert_concentration(m["trial_goal"][i, seg], m["trial_expert"][i, seg]) for i in k])
+            summary[s][f"expert_selection_{part}_tenth"] = {
+                "top_expert_share": round(float(spread[:, 0].mean()), 4),
+                "experts_used": round(float(spread[:, 1].mean()), 2),
+                "training_success": round(float(m["trial_success"][k, seg].mean()), 4)}
         if SYSTEMS[s].events:
             summary[s]["formed_goals_at_end"] = float(m["goal_formed"][k, -1, : SYSTEMS[s].goal_units].sum(axis=1).mean())
     arm_counts = {s: [{name: sum(rows[i][f"arm_sphere{g + 1}"] == name for i in idx[s]) for name in (*ARM_NAMES, NONE)}
@@ -569,6 +597,19 @@ def markdown(a: Analysis, fig_dir: Path, formation_note: str) -> list[str]:
           "|---|" + "---|" * a.n_spheres]
     for s in a.systems:
         L.append(f"| {s} | " + " | ".join(f"{c['right']} / {c['left']} / {c[NONE]}" for c in a.arm_counts[s]) + " |")
+    n_seg = len(a.x_trials)
+    head, tail = head_segments(n_seg), tail_segments(n_seg)
+    L += ["", "## Expert selection per goal in training", "",
+          f"Per goal selected in the first tenth of training (trials 1-{head.stop * tps:,}) and in the last (after "
+          f"trial {tail.start * tps:,}): the share of its trials that its most-selected expert took, and the number "
+          f"of experts that took at least {EXPERT_FLOOR:.0%} of them (means over goals and replications; CS couples "
+          "each goal to one expert); and the training trials' success.", "",
+          "| system | top expert's share, first / last tenth | experts used, first / last | training success, "
+          "first / last |", "|---|---|---|---|"]
+    for s in a.systems:
+        f, t = (a.summary[s][f"expert_selection_{p}_tenth"] for p in ("first", "last"))
+        L.append(f"| {s} | {f['top_expert_share']:.2f} / {t['top_expert_share']:.2f} | {f['experts_used']:.1f} / "
+                 f"{t['experts_used']:.1f} | {f['training_success']:.2f} / {t['training_success']:.2f} |")
     if a.units:
         L += ["", "## Goal units associated with each sphere at the end", "",
               "Replications with a goal unit associated with the sphere (the sphere its formed pattern matches best) / "

@@ -51,7 +51,9 @@ def holds_on(verdicts: dict[str, str], kind: str = "layout") -> str:
         return "-"
     if len(full) == len(measured):
         word = kind or "column"
-        return f"every {word}" if len(measured) > 1 else f"this {word}"
+        if len(measured) > 1:
+            return f"every {word}"
+        return f"{full[0]} only" if len(verdicts) > 1 else f"this {word}"  # the others not measured
     if not full and not part:
         return "none"
     out = ", ".join(full) + (" only" if full and len(measured) > 1 and not part else "")
