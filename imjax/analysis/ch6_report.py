@@ -36,7 +36,7 @@ from imjax.core.goal_formation import FORMATION_THRESHOLD, MAP_WEIGHT, MATCH_THR
 from imjax.engine import io  # noqa: E402
 from imjax.engine.store import SavedRun  # noqa: E402
 from imjax.envs.icub_reach import ARM_NAMES, same_side_arm  # noqa: E402
-from imjax.systems.grail import SYSTEMS, group_spec, system_variant  # noqa: E402
+from imjax.systems.grail import SWAPPED, SYSTEMS, group_spec, system_variant  # noqa: E402
 
 NONE = "none"  # no goal for the sphere (GRAIL) at the end
 
@@ -219,7 +219,8 @@ def analyse(run: SavedRun) -> Analysis:
 
 
 def sphere_labels(cfg) -> list[str]:
-    """'sphere 1 (right side)' plus what its schedule does (§5.5 exps 2-3)."""
+    """'sphere 1 (right side)' plus what its schedule does (§5.5 exps 2-3), as configured (a counterbalanced pair's
+    labels say so)."""
     sch = cfg.world.schedule()
     out = []
     for k, c in enumerate(cfg.world.sphere_centres):
@@ -232,6 +233,9 @@ def sphere_labels(cfg) -> list[str]:
             notes.append(f"lights with p = {sch.light_probability[k]:g}")
         if sch.light_limit[k]:
             notes.append(f"lights on its first {sch.light_limit[k]} touches")
+        if k in cfg.world.counterbalance:  # §5.5 exp. 3: the pair trades roles in the odd-numbered replications
+            other = [j for j in cfg.world.counterbalance if j != k][0]
+            notes.append(f"roles traded with sphere {other + 1} in odd replications")
         out.append(f"sphere {k + 1} ({', '.join(notes)})")
     return out
 
@@ -268,6 +272,9 @@ def system_panels(n: int, panel_height: float, extra_height: float, min_width: f
     return fig, axes, cols, rows
 
 
+LEGEND_INCHES_PER_CHAR, LEGEND_HANDLE_INCHES = 0.065, 0.7  # a legend entry's width at fontsize 8, about
+
+
 def close_system_panels(fig, axes, used: int, ylabel: str, wide_ncol: int) -> int:
     """The y label on the left column, unused panels hidden, the first panel's legend below them all (one
     panel: two columns, so that it fits the width); returns the legend's rows."""
@@ -276,7 +283,8 @@ def close_system_panels(fig, axes, used: int, ylabel: str, wide_ncol: int) -> in
     for ax in list(axes.flat)[used:]:
         ax.axis("off")
     handles, names = axes.flat[0].get_legend_handles_labels()
-    ncol = min(len(names), wide_ncol if axes.shape[1] > 1 else 2)
+    fits = int(fig.get_figwidth() / (LEGEND_INCHES_PER_CHAR * max(map(len, names)) + LEGEND_HANDLE_INCHES))
+    ncol = max(1, min(len(names), wide_ncol if axes.shape[1] > 1 else 2, fits))  # long labels: fewer columns
     fig.legend(handles, names, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
     return -(-len(names) // ncol)
 
@@ -431,7 +439,8 @@ def figure_replications(a: Analysis, fig_dir: Path) -> None:
             i = a.idx[s][c]
             for g in range(a.n_spheres):
                 ax.plot(a.x_trials, a.run.metrics["test_success"][i, :, g], color=plt.cm.tab10(g), lw=1)
-            ax.set_title(f"{s} rep {a.run.table[i]['rep']}", fontsize=8)
+            swapped = a.run.table[i].get("roles") == SWAPPED
+            ax.set_title(f"{s} rep {a.run.table[i]['rep']}" + (" (roles swapped)" if swapped else ""), fontsize=8)
             ax.tick_params(labelsize=7)
             ax.set_ylim(-0.05, 1.05)
     for row in axes:

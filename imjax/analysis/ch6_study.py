@@ -17,6 +17,7 @@ import numpy as np
 from imjax.analysis.scores import meets, success_counts
 from imjax.analysis.study_table import NOT_MEASURED, Finding, Measured, not_measured, verdict_of
 from imjax.core.goal_formation import FORMATION_THRESHOLD
+from imjax.systems.grail import SWAPPED
 
 P_SIGNIFICANT = 0.05
 REACH_SHARE = 0.5  # [D] a system "reaches 95%": at least half of its replications do (as chapter 4's rule)
@@ -66,7 +67,7 @@ def sphere_roles(cfg, row: dict) -> list[str]:
     or "appears at …" / "lights from …"; a counterbalanced replication (its table's roles) has its pair's swapped."""
     sch = cfg.world.schedule()
     order = list(range(len(cfg.world.sphere_centres)))
-    if row.get("roles") == "swapped":
+    if row.get("roles") == SWAPPED:
         i, j = cfg.world.counterbalance
         order[i], order[j] = order[j], order[i]
     out = []

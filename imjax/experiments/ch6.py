@@ -140,7 +140,7 @@ def build_group(cfg: Ch6Config) -> ch5.GoalExpertGroup:
     return ch5.GoalExpertGroup(system, system.spec.n_experts)
 
 
-SWAPPED = "swapped"  # a replication whose counterbalanced spheres trade schedules (its table's "roles")
+SWAPPED = grail.SWAPPED  # a replication whose counterbalanced spheres trade schedules (its table's "roles")
 
 
 def replication_table(cfg: Ch6Config) -> list[dict]:

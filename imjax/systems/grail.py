@@ -38,6 +38,7 @@ class SystemSetting(NamedTuple):
 
 
 N, M_PER_ARM = goal_formation.N_GOALS, ge.EXPERTS_PER_ARM  # §5.4: 10 goal units, 8 experts (half per arm)
+SWAPPED = "swapped"  # a replication table's "roles" where Variant.roles_swapped is set (§5.5 exp. 3)
 SYSTEMS = {
     "GRAIL": SystemSetting(True, True, N, M_PER_ARM, "PEI"),
     "GRAIL_PE": SystemSetting(True, True, N, M_PER_ARM, "PE"),  # exp. 3
