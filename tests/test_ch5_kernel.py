@@ -229,8 +229,8 @@ def test_what_the_kernel_cannot_run_is_refused(monkeypatch):
     IMJAX_CH5_STEP_KERNEL; 'auto' on the CPU is the XLA loop."""
     chapter_6 = ch6.build_system(ch6.Ch6Config(systems=("DS",), replications=1))
     assert ch5_step.unsupported(chapter_6) is None
-    # 'auto' on a GPU: the kernel for chapter 5's goals, the XLA step for chapter 6's until run on a GPU (AUTO_GOALS)
-    assert ch5_step.auto_takes(ch5.build_systems(_ch5_config())["DS"]) and not ch5_step.auto_takes(chapter_6)
+    # 'auto' on a GPU: the kernel for chapter 5's goals and chapter 6's, both checked on a GPU (AUTO_GOALS)
+    assert ch5_step.auto_takes(ch5.build_systems(_ch5_config())["DS"]) and ch5_step.auto_takes(chapter_6)
     touch_system = ch5.build_systems(_ch5_config())["DS"]
     other_goals = ge.GoalExpertSystem(touch_system.spec, touch_system.world, 4, goals=_OtherGoals())
     assert "TouchGoals" in ch5_step.unsupported(other_goals)

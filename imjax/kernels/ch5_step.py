@@ -54,14 +54,13 @@ STEP_KERNEL = "auto"
 STEP_KERNEL_ENV = "IMJAX_CH5_STEP_KERNEL"
 # where the kernel's step gets its random numbers (speed only, the same stream): "kernel" (drawn inside it from the
 # replication's key by kernels/threefry, jax.random's threefry in uint32 arithmetic: a step is then MJX's
-# kinematics call and the kernel) or "xla" (step_randoms, drawn by XLA between the kernels). "xla" until "kernel"
-# has run on a GPU against it (CPU-tested in interpret mode and lowered for Triton; `imjax bench ch5 / ch6` time
-# both)
-RANDOMS = "xla"
+# kinematics call and the kernel) or "xla" (step_randoms, drawn by XLA between the kernels). On an H200 (3924fa7)
+# "kernel" gave the XLA step's arrays bit for bit and its step was 0.83-0.93x the "xla" option's at batch 60 (DS, GRAIL,
+# exp. 1's group, chapter 5's DS; docs/performance.md)
+RANDOMS = "kernel"
 # the goals "auto" runs in the kernel on a GPU: those whose kernel runs were checked on a GPU against the XLA step
-# (docs/performance.md). EventGoals (chapter 6) is CPU-tested and lowered for Triton, not yet run on a GPU: "pallas"
-# runs it there, "auto" keeps the XLA step
-AUTO_GOALS = (ge.TouchGoals,)
+# (chapter 5's TouchGoals on an H100, chapter 6's EventGoals on an H200; docs/performance.md)
+AUTO_GOALS = (ge.TouchGoals, grail.EventGoals)
 NUM_WARPS = 4  # warps a program (one replication); IMJAX_CH5_KERNEL_WARPS sets it without editing the code (a bench)
 WARPS_ENV = "IMJAX_CH5_KERNEL_WARPS"
 if os.environ.get(WARPS_ENV):
