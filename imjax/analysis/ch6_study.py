@@ -44,16 +44,16 @@ def _tukey(a, x, y) -> float:
     return float(a.test["tukey_hsd"][x][y])
 
 
-def _no_test(a) -> Measured | None:
-    """Where the report ran no Tukey HSD (all scores identical: every replication at the cap), an equivalence of
-    speeds has nothing to read: "not measured", with the scores and the reason in place of a p value never
-    computed (an ordering's row keeps its own verdict, from the means)."""
+def _no_test(a) -> str | None:
+    """Where the report ran no Tukey HSD (all scores identical: every replication at the cap), the text that
+    stands in place of a p value never computed: the reason and the scores (None: the test ran). An equivalence
+    of speeds then has nothing to read ("not measured"); an ordering keeps its verdict from the means."""
     if a.test.get("tukey_hsd"):
         return None
     means = {s: _mean(a, s) for s in a.systems}
     scores = (f"every system's mean score {next(iter(means.values())):,.0f}" if len(set(means.values())) == 1
               else "mean scores " + ", ".join(f"{s} {v:,.0f}" for s, v in means.items()))
-    return Measured(f"no Tukey test ({a.test.get('note')}): {scores}", NOT_MEASURED)
+    return f"no Tukey test ({a.test.get('note')}): {scores}"
 
 
 def _mean(a, s) -> float:
@@ -129,8 +129,8 @@ def _exp1_order(a) -> Measured:
     if not _has(a, "DS", "GRAIL", "CS"):
         return not_measured("needs DS, GRAIL and CS (exp. 1)")
     ds, gr, cs = (_mean(a, s) for s in ("DS", "GRAIL", "CS"))
-    if none := _no_test(a):  # the order of the means alone: none significant
-        return Measured(none.ours, verdict_of([ds < gr, gr < cs, False, False, False]))
+    if why := _no_test(a):  # the order of the means alone: none significant
+        return Measured(why, verdict_of([ds < gr, gr < cs, False, False, False]))
     p = {k: _tukey(a, *k) for k in (("DS", "CS"), ("GRAIL", "CS"), ("GRAIL", "DS"))}
     checks = [ds < gr, gr < cs, ds < cs and p[("DS", "CS")] < 0.001, gr < cs and p[("GRAIL", "CS")] < 0.001,
               ds < gr and p[("GRAIL", "DS")] < 0.01]
@@ -159,8 +159,8 @@ def _like(x, y):
     def measure(a) -> Measured:
         if not _has(a, x, y):
             return not_measured(f"needs {x} and {y} (exp. 1)")
-        if none := _no_test(a):
-            return none
+        if why := _no_test(a):
+            return Measured(why, NOT_MEASURED)
         p = _tukey(a, x, y)
         return Measured(f"{x} {_mean(a, x):,.0f} vs {y} {_mean(a, y):,.0f}; Tukey p {_p(p)}",
                         verdict_of([p >= P_SIGNIFICANT]))
@@ -170,8 +170,8 @@ def _like(x, y):
 def _exp1_experts(a) -> Measured:
     if not _has(a, "GRAIL", "GRAIL16Ex", "GRAIL32Ex"):
         return not_measured("needs GRAIL, GRAIL16Ex and GRAIL32Ex (exp. 1)")
-    if none := _no_test(a):
-        return none
+    if why := _no_test(a):
+        return Measured(why, NOT_MEASURED)
     p = {s: _tukey(a, "GRAIL", s) for s in ("GRAIL16Ex", "GRAIL32Ex")}
     return Measured(f"GRAIL {_mean(a, 'GRAIL'):,.0f}, " + ", ".join(f"{s} {_mean(a, s):,.0f} (Tukey p {_p(q)})"
                                                                       for s, q in p.items()),
