@@ -5,6 +5,8 @@
 #   1. once per machine: `imjax bench ch6 --systems exp1` over the earlier XLA step, the kernel, the kernel with 4
 #      steps per iteration and the two closed-form rows ($OUT/bench_ch6_exp1.json), then the first three under XLA's
 #      command buffers with WHILE and CONDITIONAL ($OUT/bench_ch6_exp1_cb.json);
+#      CH5DYN=1 also times chapter 5's world alone at batch 2,048 (the dynamic backend against mujoco.rollout; issue
+#      43 point 4) under those command buffers ($OUT/bench_ch5_dyn_cb.json);
 #   2. the run's speed settings are the fastest of those MJX rows whose arrays equal the XLA step's (the closed form
 #      is an option, not the default, so it is not picked): steps per iteration (engine.steps_per_iteration, a speed
 #      field: the same arrays) and the compiler flags, written to runs/.ch6e1p_speed so that a later call on the same
@@ -31,6 +33,9 @@ BENCH="python3 -m imjax bench ch6 --batches 60 --trials 3 --level1-steps 20 --sy
 if [ ! -f runs/.ch6e1p_speed ]; then
   timeout 240 $BENCH --settings 0,5,6,7,8 --out "$OUT/bench_ch6_exp1.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
   XLA_FLAGS=$CB timeout 150 $BENCH --settings 0,5,6 --out "$OUT/bench_ch6_exp1_cb.json" 2>&1 | grep -v -i warn \
+    | tee -a "$OUT/log.txt"
+  [ -n "${CH5DYN:-}" ] && XLA_FLAGS=$CB timeout 150 python3 -m imjax bench ch5 --batches 2048 --trials 1 --max-steps 200 \
+    --world-steps 20 --dynamic-batches 2048 --settings 0 --out "$OUT/bench_ch5_dyn_cb.json" 2>&1 | grep -v -i warn \
     | tee -a "$OUT/log.txt"
   python3 - "$OUT" "$CB" > runs/.ch6e1p_speed <<'EOF'
 import json, sys
