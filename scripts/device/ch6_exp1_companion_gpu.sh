@@ -7,6 +7,8 @@
 #      command buffers with WHILE and CONDITIONAL ($OUT/bench_ch6_exp1_cb.json);
 #      CH5DYN=1 also times chapter 5's world alone at batch 2,048 (the dynamic backend against mujoco.rollout; issue
 #      43 point 4) under those command buffers ($OUT/bench_ch5_dyn_cb.json);
+#      WARPS="2 8" also times chapter 5's kernel at batch 2,048 with each number of warps a program
+#      (IMJAX_CH5_KERNEL_WARPS; $OUT/bench_ch5_warps_W.json), after the run's settings are picked;
 #   2. the run's speed settings are the fastest of those MJX rows whose arrays equal the XLA step's (the closed form
 #      is an option, not the default, so it is not picked): steps per iteration (engine.steps_per_iteration, a speed
 #      field: the same arrays) and the compiler flags, written to runs/.ch6e1p_speed so that a later call on the same
@@ -14,7 +16,7 @@
 #   3. the run in runs/ch6_exp1_pei_positive until the call's time is nearly spent (resumable: call again while the
 #      machine is warm); once complete, $OUT/ch6_exp1_pei_positive_done.tgz.part-* (without metrics.npz and
 #      checkpoint.npz) to land here.
-# TOTAL: the seconds this call may take (default 580).
+# RUN=0: the bench alone, no run. TOTAL: the seconds this call may take (default 580).
 set -u -o pipefail
 T0=$(date +%s)
 TOTAL=${TOTAL:-580}
@@ -53,6 +55,12 @@ print(best[1], best[2] or "-")
 print(f"picked: {best[1]} steps per iteration, XLA_FLAGS {best[2] or 'defaults'} ({best[0]:.1f} us)", file=sys.stderr)
 EOF
 fi
+for w in ${WARPS:-}; do
+  IMJAX_CH5_KERNEL_WARPS=$w timeout 120 python3 -m imjax bench ch5 --batches 2048 --trials 2 --max-steps 400 \
+    --world-steps 20 --dynamic-batches 1 --settings 0,5 --out "$OUT/bench_ch5_warps_$w.json" 2>&1 | grep -v -i warn \
+    | tee -a "$OUT/log.txt"
+done
+[ "${RUN:-1}" = 0 ] && { echo "done at $(( $(date +%s) - T0 )) s (RUN=0: no run)" | tee -a "$OUT/log.txt"; exit 0; }
 read -r SPI FLAGS < runs/.ch6e1p_speed
 [ "$FLAGS" = "-" ] && FLAGS=""
 echo "the run: $SPI steps per iteration, XLA_FLAGS='$FLAGS'" | tee -a "$OUT/log.txt"
