@@ -7,8 +7,10 @@
 #      command buffers with WHILE and CONDITIONAL ($OUT/bench_ch6_exp1_cb.json);
 #      CH5DYN=1 also times chapter 5's world alone at batch 2,048 (the dynamic backend against mujoco.rollout; issue
 #      43 point 4) under those command buffers ($OUT/bench_ch5_dyn_cb.json);
-#      WARPS="2 8" also times chapter 5's kernel at batch 2,048 with each number of warps a program
-#      (IMJAX_CH5_KERNEL_WARPS; $OUT/bench_ch5_warps_W.json), after the run's settings are picked;
+#      WARPS="8 4 2" also times chapter 5's kernel at batch 2,048 with each number of warps a program
+#      (IMJAX_CH5_KERNEL_WARPS; $OUT/bench_ch5_warps_W.json); TIMELINE=1 writes the kernel step's timeline
+#      (scripts/profiling/step_timeline.py: exp. 1's group at 60, and chapter 5's DS at 2,048 with the 4 warps of
+#      WARPS) to $OUT/timeline_*.txt;
 #   2. the run's speed settings are the fastest of those MJX rows whose arrays equal the XLA step's (the closed form
 #      is an option, not the default, so it is not picked): steps per iteration (engine.steps_per_iteration, a speed
 #      field: the same arrays) and the compiler flags, written to runs/.ch6e1p_speed so that a later call on the same
@@ -32,10 +34,19 @@ python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco._
   | tee -a "$OUT/log.txt"
 CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE,DYNAMIC_SLICE_FUSION"
 BENCH="python3 -m imjax bench ch6 --batches 60 --trials 3 --level1-steps 20 --systems exp1 --no-closed-form"
-if [ ! -f runs/.ch6e1p_speed ]; then
-  timeout 240 $BENCH --settings 0,5,6,7,8 --out "$OUT/bench_ch6_exp1.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
+if [ ! -f runs/.ch6e1p_speed ]; then  # in order of need, each held to a time limit (whatever ends comes back)
+  timeout 200 $BENCH --settings 0,5,6,7,8 --out "$OUT/bench_ch6_exp1.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
+  [ -n "${TIMELINE:-}" ] && timeout 90 python3 scripts/profiling/step_timeline.py ch6 - 60 3 800 5 \
+    > "$OUT/timeline_ch6_exp1_kernel.txt" 2>&1
   XLA_FLAGS=$CB timeout 150 $BENCH --settings 0,5,6 --out "$OUT/bench_ch6_exp1_cb.json" 2>&1 | grep -v -i warn \
     | tee -a "$OUT/log.txt"
+  for w in ${WARPS:-}; do
+    IMJAX_CH5_KERNEL_WARPS=$w timeout 120 python3 -m imjax bench ch5 --batches 2048 --trials 2 --max-steps 400 \
+      --world-steps 20 --dynamic-batches 1 --settings 0,5 --out "$OUT/bench_ch5_warps_$w.json" 2>&1 | grep -v -i warn \
+      | tee -a "$OUT/log.txt"
+    [ -n "${TIMELINE:-}" ] && [ "$w" = 4 ] && timeout 90 python3 scripts/profiling/step_timeline.py ch5 - 2048 2 400 5 \
+      > "$OUT/timeline_ch5_2048_kernel.txt" 2>&1
+  done
   [ -n "${CH5DYN:-}" ] && XLA_FLAGS=$CB timeout 150 python3 -m imjax bench ch5 --batches 2048 --trials 1 --max-steps 200 \
     --world-steps 20 --dynamic-batches 2048 --settings 0 --out "$OUT/bench_ch5_dyn_cb.json" 2>&1 | grep -v -i warn \
     | tee -a "$OUT/log.txt"
@@ -55,11 +66,6 @@ print(best[1], best[2] or "-")
 print(f"picked: {best[1]} steps per iteration, XLA_FLAGS {best[2] or 'defaults'} ({best[0]:.1f} us)", file=sys.stderr)
 EOF
 fi
-for w in ${WARPS:-}; do
-  IMJAX_CH5_KERNEL_WARPS=$w timeout 120 python3 -m imjax bench ch5 --batches 2048 --trials 2 --max-steps 400 \
-    --world-steps 20 --dynamic-batches 1 --settings 0,5 --out "$OUT/bench_ch5_warps_$w.json" 2>&1 | grep -v -i warn \
-    | tee -a "$OUT/log.txt"
-done
 [ "${RUN:-1}" = 0 ] && { echo "done at $(( $(date +%s) - T0 )) s (RUN=0: no run)" | tee -a "$OUT/log.txt"; exit 0; }
 read -r SPI FLAGS < runs/.ch6e1p_speed
 [ "$FLAGS" = "-" ] && FLAGS=""
