@@ -3,14 +3,16 @@
 # exp. 1's step timed under its speed settings first in the same call (issue 43 points 2 and 5). Run from the
 # repository root on the device, carrying .whl (the mujoco/mjx wheels) and .carry/commit (park_results.sh park).
 #   1. once per machine: `imjax bench ch6 --systems exp1` over the earlier XLA step, the kernel, the kernel with 4
-#      steps per iteration and the two closed-form rows ($OUT/bench_ch6_exp1.json), then the first three under XLA's
-#      command buffers with WHILE and CONDITIONAL ($OUT/bench_ch6_exp1_cb.json);
+#      steps per iteration and the two closed-form rows (bench_ch6_exp1.json), the kernel with each number of warps a
+#      program in WARPS6 (e.g. "1 2 8"; bench_ch6_exp1_warps_W.json), then the first three rows under XLA's command
+#      buffers with WHILE and CONDITIONAL (bench_ch6_exp1_cb.json); every file of this step comes back in
+#      $OUT/bench.tgz, packed again after each bench, so that a call cut by its time limit returns what ended;
 #      CH5DYN=1 also times chapter 5's world alone at batch 2,048 (the dynamic backend against mujoco.rollout; issue
-#      43 point 4) under those command buffers ($OUT/bench_ch5_dyn_cb.json);
+#      43 point 4) under those command buffers (bench_ch5_dyn_cb.json);
 #      WARPS="8 4 2" also times chapter 5's kernel at batch 2,048 with each number of warps a program
-#      (IMJAX_CH5_KERNEL_WARPS; $OUT/bench_ch5_warps_W.json); TIMELINE=1 writes the kernel step's timeline
+#      (IMJAX_CH5_KERNEL_WARPS; bench_ch5_warps_W.json); TIMELINE=1 writes the kernel step's timeline
 #      (scripts/profiling/step_timeline.py: exp. 1's group at 60, and chapter 5's DS at 2,048 with the 4 warps of
-#      WARPS) to $OUT/timeline_*.txt;
+#      WARPS) to timeline_*.txt;
 #   2. the run's speed settings are the fastest of those MJX rows whose arrays equal the XLA step's (the closed form
 #      is an option, not the default, so it is not picked): steps per iteration (engine.steps_per_iteration, a speed
 #      field: the same arrays) and the compiler flags, written to runs/.ch6e1p_speed so that a later call on the same
@@ -34,28 +36,38 @@ python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco._
   | tee -a "$OUT/log.txt"
 CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE,DYNAMIC_SLICE_FUSION"
 BENCH="python3 -m imjax bench ch6 --batches 60 --trials 3 --level1-steps 20 --systems exp1 --no-closed-form"
+B=/tmp/bench; mkdir -p $B  # the benches' files, packed into $OUT/bench.tgz after each (8 files come back at most)
+pack() { tar czf "$OUT/bench.tgz" -C $B . ; }
 if [ ! -f runs/.ch6e1p_speed ]; then  # in order of need, each held to a time limit (whatever ends comes back)
-  timeout 200 $BENCH --settings 0,5,6,7,8 --out "$OUT/bench_ch6_exp1.json" 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
-  [ -n "${TIMELINE:-}" ] && timeout 90 python3 scripts/profiling/step_timeline.py ch6 - 60 3 800 5 \
-    > "$OUT/timeline_ch6_exp1_kernel.txt" 2>&1
-  XLA_FLAGS=$CB timeout 150 $BENCH --settings 0,5,6 --out "$OUT/bench_ch6_exp1_cb.json" 2>&1 | grep -v -i warn \
+  timeout 200 $BENCH --settings 0,5,6,7,8 --out $B/bench_ch6_exp1.json 2>&1 | grep -v -i warn | tee -a "$OUT/log.txt"
+  pack
+  for w in ${WARPS6:-}; do  # the kernel with other warps a program (IMJAX_CH5_KERNEL_WARPS), exp. 1's group at 60
+    IMJAX_CH5_KERNEL_WARPS=$w timeout 100 $BENCH --settings 0,5 --out $B/bench_ch6_exp1_warps_$w.json 2>&1 \
+      | grep -v -i warn | grep -E "Pallas|rror" | tee -a "$OUT/log.txt"
+    pack
+  done
+  XLA_FLAGS=$CB timeout 150 $BENCH --settings 0,5,6 --out $B/bench_ch6_exp1_cb.json 2>&1 | grep -v -i warn \
     | tee -a "$OUT/log.txt"
+  pack
+  [ -n "${TIMELINE:-}" ] && timeout 90 python3 scripts/profiling/step_timeline.py ch6 - 60 3 800 5 \
+    > $B/timeline_ch6_exp1_kernel.txt 2>&1 && pack
   for w in ${WARPS:-}; do
     IMJAX_CH5_KERNEL_WARPS=$w timeout 120 python3 -m imjax bench ch5 --batches 2048 --trials 2 --max-steps 400 \
-      --world-steps 20 --dynamic-batches 1 --settings 0,5 --out "$OUT/bench_ch5_warps_$w.json" 2>&1 | grep -v -i warn \
-      | tee -a "$OUT/log.txt"
+      --world-steps 20 --dynamic-batches 1 --settings 0,5 --out $B/bench_ch5_warps_$w.json 2>&1 | grep -v -i warn \
+      | grep -E "Pallas|earlier|rror" | tee -a "$OUT/log.txt"
+    pack
     [ -n "${TIMELINE:-}" ] && [ "$w" = 4 ] && timeout 90 python3 scripts/profiling/step_timeline.py ch5 - 2048 2 400 5 \
-      > "$OUT/timeline_ch5_2048_kernel.txt" 2>&1
+      > $B/timeline_ch5_2048_kernel.txt 2>&1 && pack
   done
   [ -n "${CH5DYN:-}" ] && XLA_FLAGS=$CB timeout 150 python3 -m imjax bench ch5 --batches 2048 --trials 1 --max-steps 200 \
-    --world-steps 20 --dynamic-batches 2048 --settings 0 --out "$OUT/bench_ch5_dyn_cb.json" 2>&1 | grep -v -i warn \
-    | tee -a "$OUT/log.txt"
-  python3 - "$OUT" "$CB" > runs/.ch6e1p_speed <<'EOF'
+    --world-steps 20 --dynamic-batches 2048 --settings 0 --out $B/bench_ch5_dyn_cb.json 2>&1 | grep -v -i warn \
+    | tee -a "$OUT/log.txt" && pack
+  python3 - $B "$CB" > runs/.ch6e1p_speed <<'EOF'
 import json, sys
 from pathlib import Path
 out, cb = Path(sys.argv[1]), sys.argv[2]
 best = (float("inf"), 1, "")  # (µs, steps per iteration, XLA_FLAGS); the kernel under XLA's defaults if no bench
-for name, flags in (("bench_ch6_exp1.json", ""), ("bench_ch6_exp1_cb.json", cb)):
+for name, flags in (("bench_ch6_exp1.json", ""), ("bench_ch6_exp1_cb.json", cb)):  # warps: not a run setting
     if not (out / name).exists():
         continue
     for r in json.loads((out / name).read_text())["training"]:
