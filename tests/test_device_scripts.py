@@ -1,7 +1,7 @@
 """The device-session shell scripts (scripts/device/): land_runs.sh lands what full_runs.sh returns (whole
 or in pieces, complete or stopped by its criterion) and leaves a resumable run's unfinished pieces alone;
 park_results.sh moves the committed results' large files out of the tree and back; keep_unfinished.sh keeps
-an unfinished run across sessions."""
+an unfinished run across sessions; pick_speed.py picks a GPU run's speed settings from a bench of the same call."""
 
 import json
 import shutil
@@ -111,3 +111,34 @@ def test_keep_unfinished_saves_a_run_in_pieces_and_loads_it_back(tmp_path):
     assert (run / "checkpoint.npz").read_bytes() == b"a later segment"
     r = subprocess.run(script + ["save", "other"], cwd=repo, capture_output=True, text=True)
     assert r.returncode == 1 and "runs/other/checkpoint.npz: no such file" in r.stderr
+
+
+def _bench(path: Path, rows) -> Path:
+    path.write_text(json.dumps({"training": [
+        {"setting": s, "kinematics": k, "sequential_step_seconds": us * 1e-6, "same_arrays_as_earlier_xla_step": same}
+        for s, k, us, same in rows]}))
+    return path
+
+
+def test_pick_speed_takes_the_fastest_kernel_row_with_mjx_and_the_same_arrays(tmp_path):
+    """scripts/device/pick_speed.py: among the Pallas rows with MJX's kinematics whose arrays equal the XLA step's,
+    the fastest, with its file's XLA_FLAGS; the closed form, a row with other arrays and the XLA step are never
+    picked; with no file, the kernel's defaults."""
+    plain = _bench(tmp_path / "plain.json", [("earlier XLA step", "mjx", 10.0, True),
+                                              ("Pallas step kernel", "mjx", 50.0, True),
+                                              ("Pallas step kernel, 4 steps per iteration", "mjx", 44.0, True),
+                                              ("Pallas step kernel, closed-form kinematics", "closed_form", 30.0, True),
+                                              ("Pallas step kernel, closed form, 4 steps/iteration", "closed_form", 25.0,
+                                               True)])
+    flagged = _bench(tmp_path / "cb.json", [("Pallas step kernel", "mjx", 46.0, True),
+                                             ("Pallas step kernel, 4 steps per iteration", "mjx", 40.0, False)])
+
+    def pick(*args):
+        r = subprocess.run(["python3", str(SCRIPTS / "pick_speed.py"), *args], capture_output=True, text=True, check=True)
+        return r.stdout.split()
+
+    assert pick(str(plain)) == ["4", "-"]
+    assert pick(str(plain), f"{flagged}=--xla_a=B,C") == ["4", "-"]  # the flagged 40 µs row changed the arrays
+    faster = _bench(tmp_path / "cb2.json", [("Pallas step kernel", "mjx", 43.0, True)])
+    assert pick(str(plain), f"{faster}=--xla_a=B,C") == ["1", "--xla_a=B,C"]
+    assert pick(str(tmp_path / "missing.json")) == ["1", "-"]

@@ -13,7 +13,7 @@
 #      (IMJAX_CH5_KERNEL_WARPS; bench_ch5_warps_W.json); TIMELINE=1 writes the kernel step's timeline
 #      (scripts/profiling/step_timeline.py: exp. 1's group at 60, and chapter 5's DS at 2,048 with the 4 warps of
 #      WARPS) to timeline_*.txt;
-#   2. the run's speed settings are the fastest of those MJX rows whose arrays equal the XLA step's (the closed form
+#   2. the run's speed settings (scripts/device/pick_speed.py) are the fastest of those MJX rows whose arrays equal the XLA step's (the closed form
 #      is an option, not the default, so it is not picked): steps per iteration (engine.steps_per_iteration, a speed
 #      field: the same arrays) and the compiler flags, written to runs/.ch6e1p_speed so that a later call on the same
 #      warm machine continues under the same ones;
@@ -62,21 +62,7 @@ if [ ! -f runs/.ch6e1p_speed ]; then  # in order of need, each held to a time li
   [ -n "${CH5DYN:-}" ] && XLA_FLAGS=$CB timeout 150 python3 -m imjax bench ch5 --batches 2048 --trials 1 --max-steps 200 \
     --world-steps 20 --dynamic-batches 2048 --settings 0 --out $B/bench_ch5_dyn_cb.json 2>&1 | grep -v -i warn \
     | tee -a "$OUT/log.txt" && pack
-  python3 - $B "$CB" > runs/.ch6e1p_speed <<'EOF'
-import json, sys
-from pathlib import Path
-out, cb = Path(sys.argv[1]), sys.argv[2]
-best = (float("inf"), 1, "")  # (µs, steps per iteration, XLA_FLAGS); the kernel under XLA's defaults if no bench
-for name, flags in (("bench_ch6_exp1.json", ""), ("bench_ch6_exp1_cb.json", cb)):  # warps: not a run setting
-    if not (out / name).exists():
-        continue
-    for r in json.loads((out / name).read_text())["training"]:
-        if r["kinematics"] == "mjx" and r.get("same_arrays_as_earlier_xla_step") and "Pallas" in r["setting"]:
-            spi = 4 if "4 steps" in r["setting"] else 1
-            best = min(best, (r["sequential_step_seconds"] * 1e6, spi, flags))
-print(best[1], best[2] or "-")
-print(f"picked: {best[1]} steps per iteration, XLA_FLAGS {best[2] or 'defaults'} ({best[0]:.1f} us)", file=sys.stderr)
-EOF
+  python3 scripts/device/pick_speed.py $B/bench_ch6_exp1.json "$B/bench_ch6_exp1_cb.json=$CB" > runs/.ch6e1p_speed
 fi
 [ "${RUN:-1}" = 0 ] && { echo "done at $(( $(date +%s) - T0 )) s (RUN=0: no run)" | tee -a "$OUT/log.txt"; exit 0; }
 read -r SPI FLAGS < runs/.ch6e1p_speed
