@@ -1,12 +1,13 @@
 """The device-session shell scripts (scripts/device/): land_runs.sh lands what full_runs.sh returns (whole
 or in pieces, complete or stopped by its criterion) and leaves a resumable run's unfinished pieces alone;
 park_results.sh moves the committed results' large files out of the tree and back; keep_unfinished.sh keeps
-an unfinished run across sessions; pick_speed.py picks a GPU run's speed settings from a bench of the same call."""
+an unfinished run across sessions (and exp. 1's companion joins exp. 1's report as it lands); pick_speed.py picks a GPU run's speed settings from a bench of the same call."""
 
 import json
 import shutil
 import subprocess
 import tarfile
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -142,3 +143,20 @@ def test_pick_speed_takes_the_fastest_kernel_row_with_mjx_and_the_same_arrays(tm
     faster = _bench(tmp_path / "cb2.json", [("Pallas step kernel", "mjx", 43.0, True)])
     assert pick(str(plain), f"{faster}=--xla_a=B,C") == ["1", "--xla_a=B,C"]
     assert pick(str(tmp_path / "missing.json")) == ["1", "-"]
+
+
+def test_land_runs_adds_exp1s_companion_to_exp1s_report_once(tmp_path):
+    """Exp. 1's pei_mode = "positive" companion lands in results/ch6 and becomes a column of exp. 1's report: one
+    line added to the [layouts] table that ends exp. 1's report_with.toml, not added again on a second landing."""
+    made, back, repo = tmp_path / "made", tmp_path / "back", tmp_path / "repo"
+    back.mkdir()
+    _tar(_run_dir(made, "ch6_exp1_pei_positive", complete=True), back / "ch6_exp1_pei_positive_done.tgz")
+    with_toml = repo / "results" / "ch6" / "ch6_exp1" / "report_with.toml"
+    with_toml.parent.mkdir(parents=True)
+    with_toml.write_text('layout = "new defaults"\n[layouts]\n"earlier" = "../variants/learned_biases/ch6_exp1"\n')
+    for _ in range(2):
+        r = subprocess.run(["bash", str(SCRIPTS / "land_runs.sh"), str(back)], cwd=repo, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    assert tomllib.loads(with_toml.read_text())["layouts"] == {
+        "earlier": "../variants/learned_biases/ch6_exp1", "new defaults, pei_mode positive": "../ch6_exp1_pei_positive"}
+    assert (repo / "results" / "ch6" / "ch6_exp1_pei_positive" / "manifest.json").exists()

@@ -13,7 +13,8 @@
 # The pieces of an unfinished run (NAME.tgz.part-* of a resumable run) are not results: carry them into the
 # next call in .carry/. Once chapter 4's layout B and PEI modes are both there, results/ch4/ch4_full/
 # report_with.toml names them (issue 15); once chapter 5's layout B is, results/ch5/ch5_full/report_with.toml
-# names it (issue 16). Then: `imjax report` on each landed run, and open every PNG.
+# names it (issue 16); once exp. 1's pei_mode = "positive" companion is, exp. 1's report_with.toml names it
+# (issue 42). Then: `imjax report` on each landed run, and open every PNG.
 set -eu -o pipefail
 dir=${1:?usage: land_runs.sh DIR (the folder holding the call\'s .tgz files)}
 [ -d "$dir" ] || { echo "land_runs.sh: no folder $dir" >&2; exit 2; }
@@ -49,6 +50,16 @@ if [ -f results/ch4/ch4_full_layout_b/manifest.json ] && [ -f results/ch4/ch4_pe
   printf 'layout = "A"\n[layouts]\nB = "../ch4_full_layout_b"\n[pei_modes]\nrun = "../ch4_pei_modes"\n' \
     > results/ch4/ch4_full/report_with.toml
   echo "wrote results/ch4/ch4_full/report_with.toml"
+fi
+# exp. 1's pei_mode = "positive" companion is a column of exp. 1's report (issue 42, point 2): its line is added to
+# the [layouts] table that ends results/ch6/ch6_exp1/report_with.toml (written with exp. 1's learned-biases column)
+exp1_with=results/ch6/ch6_exp1/report_with.toml
+if [ -f results/ch6/ch6_exp1_pei_positive/manifest.json ] && [ -f "$exp1_with" ] \
+    && ! grep -q ch6_exp1_pei_positive "$exp1_with"; then
+  [ "$(grep '^\[' "$exp1_with" | tail -1)" = "[layouts]" ] \
+    || { echo "land_runs.sh: $exp1_with does not end with its [layouts] table: add the companion by hand" >&2; exit 1; }
+  echo '"new defaults, pei_mode positive" = "../ch6_exp1_pei_positive"' >> "$exp1_with"
+  echo "added the companion to $exp1_with"
 fi
 # a user signal's run is ranked against the committed 14 conditions of its layout (issue 45)
 for name in ch4_competence_progress ch4_competence_progress_b; do
