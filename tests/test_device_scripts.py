@@ -1,7 +1,8 @@
 """The device-session shell scripts (scripts/device/): land_runs.sh lands what full_runs.sh returns (whole
-or in pieces, complete or stopped by its criterion) and leaves a resumable run's unfinished pieces alone;
-park_results.sh moves the committed results' large files out of the tree and back; keep_unfinished.sh keeps
-an unfinished run across sessions (and exp. 1's companion joins exp. 1's report as it lands); pick_speed.py picks a GPU run's speed settings from a bench of the same call."""
+or in pieces, complete or stopped by its criterion), leaves a resumable run's unfinished pieces alone and makes
+exp. 1's companion a column of exp. 1's report; park_results.sh moves the committed results' large files out of
+the tree and back; keep_unfinished.sh keeps an unfinished run across sessions; pick_speed.py picks a GPU run's
+speed settings from a bench of the same call."""
 
 import json
 import shutil
