@@ -119,7 +119,7 @@ def test_a_counterbalanced_replication_equals_the_config_that_swaps_the_two_sphe
                         world=ch6.Ch6World(light_probability=(1.0, 0.5, 1.0, 1.0), counterbalance=(0, 1), **world))
     direct = dataclasses.replace(cfg, world=ch6.Ch6World(light_probability=(0.5, 1.0, 1.0, 1.0), **world))
     table = ch6.replication_table(cfg)
-    assert [r["roles"] for r in table] == ["as configured", ch6.SWAPPED] and "roles" not in ch6.replication_table(direct)[0]
+    assert [r["roles"] for r in table] == ["as configured", grail.SWAPPED] and "roles" not in ch6.replication_table(direct)[0]
     mixed, swapped = _segments(ch6.build_plan(cfg)), _segments(ch6.build_plan(direct))
     for key in mixed:
         np.testing.assert_array_equal(mixed[key][1], swapped[key][1], err_msg=key)

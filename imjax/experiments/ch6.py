@@ -140,15 +140,12 @@ def build_group(cfg: Ch6Config) -> ch5.GoalExpertGroup:
     return ch5.GoalExpertGroup(system, system.spec.n_experts)
 
 
-SWAPPED = grail.SWAPPED  # a replication whose counterbalanced spheres trade schedules (its table's "roles")
-
-
 def replication_table(cfg: Ch6Config) -> list[dict]:
     """A row per system and replication; with world.counterbalance, "roles": "as configured" for the even-numbered
-    replications, SWAPPED for the odd ones (common keys: a replication's key does not depend on its roles)."""
+    replications, grail.SWAPPED for the odd ones (common keys: a replication's key does not depend on its roles)."""
     rows = [{"system": name, "rep": r} for name in cfg.systems for r in range(cfg.replications)]
     if cfg.world.counterbalance:
-        rows = [r | {"roles": SWAPPED if r["rep"] % 2 else "as configured"} for r in rows]
+        rows = [r | {"roles": grail.SWAPPED if r["rep"] % 2 else "as configured"} for r in rows]
     return rows
 
 
@@ -159,7 +156,7 @@ def build_plan(cfg: Ch6Config) -> Plan:
     return grouped_plan(
         "ch6", replication_table(cfg),
         group_of=lambda row: "all", system_of=lambda g, _: group,
-        inputs_of=lambda row: params_of(cfg, row["system"], row.get("roles") == SWAPPED),
+        inputs_of=lambda row: params_of(cfg, row["system"], row.get("roles") == grail.SWAPPED),
         key_of=lambda row: replication_key(cfg.seed, row["system"], row["rep"]),
         n_segments=p.trials // p.trials_per_segment, trials_per_segment=p.trials_per_segment,
         test_trials=p.test_trials_per_goal, steps_per_iteration=cfg.engine.steps_per_iteration,
