@@ -17,9 +17,9 @@
 #      is an option, not the default, so it is not picked): steps per iteration (engine.steps_per_iteration, a speed
 #      field: the same arrays) and the compiler flags, written to runs/.ch6e1p_speed so that a later call on the same
 #      warm machine continues under the same ones;
-#   3. the run in runs/ch6_exp1_pei_positive until the call's time is nearly spent (resumable: call again while the
-#      machine is warm); once complete, $OUT/ch6_exp1_pei_positive_done.tgz.part-* (without metrics.npz and
-#      checkpoint.npz) to land here.
+#   3. the run, by full_runs.sh (CH6E1P=1 with CH6SPI and CH6XLA set to the pick), in runs/ch6_exp1_pei_positive
+#      until the call's time is nearly spent (resumable: call again while the machine is warm); once complete,
+#      $OUT/ch6_exp1_pei_positive_done.tgz.part-* to land here with land_runs.sh.
 # RUN=0: the bench alone, no run. TOTAL: the seconds this call may take (default 580).
 set -u -o pipefail
 T0=$(date +%s)
@@ -34,7 +34,7 @@ export IMJAX_GIT_COMMIT=${IMJAX_GIT_COMMIT:-}
 nvidia-smi -L | tee -a "$OUT/log.txt"
 python3 -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" \
   | tee -a "$OUT/log.txt"
-CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE,DYNAMIC_SLICE_FUSION"
+source scripts/device/xla_flags.sh; CB=$CH6_COMMAND_BUFFERS
 BENCH="python3 -m imjax bench ch6 --batches 60 --trials 3 --level1-steps 20 --systems exp1 --no-closed-form"
 B=/tmp/bench; mkdir -p $B  # the benches' files, packed into $OUT/bench.tgz after each (8 files come back at most)
 pack() { tar czf "$OUT/bench.tgz" -C $B . ; }
@@ -68,14 +68,5 @@ fi
 read -r SPI FLAGS < runs/.ch6e1p_speed
 [ "$FLAGS" = "-" ] && FLAGS=""
 echo "the run: $SPI steps per iteration, XLA_FLAGS='$FLAGS'" | tee -a "$OUT/log.txt"
-cfg=runs/ch6_exp1_pei_positive.toml
-cp configs/ch6_exp1_pei_positive.toml "$cfg"
-[ "$SPI" != 1 ] && sed -i "s/^checkpoint_every = 1$/checkpoint_every = 1\nsteps_per_iteration = $SPI/" "$cfg"
-name=ch6_exp1_pei_positive
-XLA_FLAGS=$FLAGS python3 -m imjax run "$cfg" --out "runs/$name" --resume --no-report --max-seconds $(( $(left) - 40 )) \
-  2>&1 | grep -v -i warn | tee -a "$OUT/log_$name.txt"
-if grep -qE '"complete": true' "runs/$name/manifest.json" 2>/dev/null; then
-  tar czf - -C runs --exclude metrics.npz --exclude checkpoint.npz "$name" | split -b 15m - "$OUT/${name}_done.tgz.part-"
-fi
-echo "done at $(( $(date +%s) - T0 )) s" | tee -a "$OUT/log.txt"
-ls -la "$OUT"
+# the run as full_runs.sh makes every resumable run (its pieces, or once complete NAME_done.tgz, in $OUT)
+CH6E1P=1 CH6SPI=$SPI CH6XLA=$FLAGS TOTAL=$(left) OUT=$OUT bash scripts/device/full_runs.sh

@@ -36,7 +36,9 @@
 #          set of XLA_FLAGS ($OUT/bench_ch6_flags0.json for the defaults, _flags1.json, …), before the runs;
 #          CH6XLA="FLAGS" runs the chapter-6 experiments under those XLA_FLAGS (compiler options: the same arrays);
 #          unset: CH6_COMMAND_BUFFERS below, measured 1.06-1.13× faster than XLA's defaults on an H200
-#          (2026-12-20, docs/performance.md); CH6XLA="" for the defaults.
+#          (2026-12-20, docs/performance.md); CH6XLA="" for the defaults. CH6SPI=N runs them with N control steps
+#          per loop iteration (engine.steps_per_iteration, a speed field: the same arrays), from a copy of the config
+#          in runs/ that says so (a run started without it is refused on resume: its config differs).
 # TOTAL: the seconds this call may take (default 585). IMJAX_GIT_COMMIT: the commit the runs record (default:
 # .carry/commit, which park_results.sh park writes).
 # JAXCACHE=1: JAX's persistent compilation cache in /tmp/jax_cache, started from .carry/jax_cache.tgz if it was
@@ -127,9 +129,17 @@ if [ -n "${CH6FLAGS:-}" ]; then  # the chapter-6 step under other compiler optio
       --out "$OUT/bench_ch6_flags$i.json" 2>&1 | grep -v -i warn | grep -E "replication-steps|level 1|rror" | tee -a "$OUT/log.txt"
   done
 fi
-CH6_COMMAND_BUFFERS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE,DYNAMIC_SLICE_FUSION"
+source scripts/device/xla_flags.sh  # CH6_COMMAND_BUFFERS
 ch6_flags=${CH6XLA-$CH6_COMMAND_BUFFERS}  # the chapter-6 runs' compiler options (CH6XLA for them alone)
-echo "chapter-6 runs (if any) under XLA_FLAGS=$ch6_flags" | tee -a "$OUT/log.txt"
+echo "chapter-6 runs (if any) under XLA_FLAGS=$ch6_flags, ${CH6SPI:-1} steps per iteration" | tee -a "$OUT/log.txt"
+ch6_config() {  # SRC: the chapter-6 config to run, with CH6SPI's steps per iteration where it is set
+  local src=$1 copy
+  if [ -z "${CH6SPI:-}" ] || [ "$CH6SPI" = 1 ]; then echo "$src"; return; fi
+  copy=runs/$(basename "$src" .toml)_spi$CH6SPI.toml
+  sed "s/^checkpoint_every = 1$/checkpoint_every = 1\nsteps_per_iteration = $CH6SPI/" "$src" > "$copy"
+  grep -q "^steps_per_iteration = $CH6SPI$" "$copy" || { echo "full_runs.sh: $src: no [engine] checkpoint_every = 1 line for CH6SPI" >&2; exit 1; }
+  echo "$copy"
+}
 # CH6PAR=1: the chosen chapter-6 experiments at once, one process each (the hope was that latency-bound loops
 # leave room for each other; measured, they slowed each other down more than that, see the header); else one
 # after the other
@@ -139,12 +149,12 @@ for e in 1 2 3; do
   need_mujoco
   if [ -n "${CH6PAR:-}" ]; then  # each process preallocates its share, not XLA's default 75% (the second one ran out)
     XLA_FLAGS=$ch6_flags XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $n_ch6, 2))") \
-      resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml" & else
-    XLA_FLAGS=$ch6_flags resumable_part "ch6_exp$e" run "configs/ch6_exp$e.toml"; fi
+      resumable_part "ch6_exp$e" run "$(ch6_config "configs/ch6_exp$e.toml")" & else
+    XLA_FLAGS=$ch6_flags resumable_part "ch6_exp$e" run "$(ch6_config "configs/ch6_exp$e.toml")"; fi
 done
 wait
-[ -n "${CH6E1G4:-}" ] && need_mujoco && XLA_FLAGS=$ch6_flags resumable_part ch6_exp1_grail4g run configs/ch6_exp1_grail4g.toml
-[ -n "${CH6E1P:-}" ] && need_mujoco && XLA_FLAGS=$ch6_flags resumable_part ch6_exp1_pei_positive run configs/ch6_exp1_pei_positive.toml
+[ -n "${CH6E1G4:-}" ] && need_mujoco && XLA_FLAGS=$ch6_flags resumable_part ch6_exp1_grail4g run "$(ch6_config configs/ch6_exp1_grail4g.toml)"
+[ -n "${CH6E1P:-}" ] && need_mujoco && XLA_FLAGS=$ch6_flags resumable_part ch6_exp1_pei_positive run "$(ch6_config configs/ch6_exp1_pei_positive.toml)"
 [ -n "${CH4:-}" ] && ch4_part ch4_full run configs/ch4_full.toml
 [ -n "${CH4B:-}" ] && ch4_part ch4_full_layout_b run configs/ch4_full_layout_b.toml
 [ -n "${PEI:-}" ] && ch4_part ch4_pei_modes sweep sweeps/ch4_pei_modes.toml
